@@ -1,0 +1,11 @@
+"""Run-time half of nullimpact: load the generated C library and drive it from numpy.
+
+The hot path imports only numpy and ctypes. CasADi is imported lazily, for two
+build-time jobs: building a missing library, and the IPOPT search for the
+initial configuration.
+"""
+
+from .loader import StaleLibraryError, load_model
+from .model import Model
+
+__all__ = ["Model", "StaleLibraryError", "load_model"]

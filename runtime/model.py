@@ -1,0 +1,123 @@
+"""`Model`: the numpy face of one generated library.
+
+Every method takes and returns numpy arrays (vectors 1-D, matrices 2-D, scalars
+float). They copy in and out, so they are for analysis and tests; the simulator
+drives `chunk` on bound buffers instead.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from symbolic.params import Layout
+from symbolic.robot import RobotSpec, robot_from_dict
+
+from .library import Library
+
+
+class Model:
+    """A robot's generated functions plus the layouts that describe their vectors."""
+
+    def __init__(self, directory: Path, manifest: dict[str, Any]) -> None:
+        self.library = Library(directory, manifest)
+        self.manifest = manifest
+        self.hash: str = manifest["hash"]
+        self.robot: RobotSpec = robot_from_dict(manifest["robot"], source=str(directory))
+        self.n: int = int(manifest["n"])
+        self.substeps: int = int(manifest["substeps"])
+        self.chunk_periods: int = int(manifest["chunk"])
+        layouts = manifest["layouts"]
+        self.theta_layout = Layout.from_manifest(layouts["theta"])
+        self.memory_layout = Layout.from_manifest(layouts["memory"])
+        self.substep_layout = Layout.from_manifest(layouts["substep"])
+        self.control_layout = Layout.from_manifest(layouts["control"])
+        f = self.library.functions
+        self._fk, self._jac, self._jdot = f["fk"], f["jacobian"], f["jdot_qd"]
+        self._mass, self._bias, self._ke = f["mass_matrix"], f["bias"], f["kinetic_energy"]
+        self._linv, self._index, self._grad = f["inverse_task_inertia"], f["index"], f["index_gradient"]
+
+    def __repr__(self) -> str:
+        return f"Model({self.robot.name!r}, n={self.n}, hash={self.hash[:12]})"
+
+    def function(self, name: str):
+        """Any generated function by its short name (see the manifest)."""
+        return self.library[name]
+
+    # configuration-level quantities
+    def fk(self, q: np.ndarray) -> np.ndarray:
+        """End-effector position p(q)."""
+        return self._fk(q)
+
+    def jacobian(self, q: np.ndarray) -> np.ndarray:
+        """J(q) = ∂p/∂q (2 × n)."""
+        return self._jac(q)
+
+    def jdot_qd(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """J̇(q, q̇) q̇."""
+        return self._jdot(q, qd)
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """Joint inertia M(q) (n × n)."""
+        return self._mass(q)
+
+    def bias(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """h(q, q̇) = C(q, q̇) q̇ (no gravity)."""
+        return self._bias(q, qd)
+
+    def kinetic_energy(self, q: np.ndarray, qd: np.ndarray) -> float:
+        return self._ke(q, qd)
+
+    def inverse_task_inertia(self, q: np.ndarray) -> np.ndarray:
+        """Λ⁻¹(q) = J M⁻¹ Jᵀ (2 × 2)."""
+        return self._linv(q)
+
+    def index(self, q: np.ndarray, u: np.ndarray) -> float:
+        """Impact index m(q; u) = uᵀ J M⁻¹ Jᵀ u."""
+        return self._index(q, u)
+
+    def index_gradient(self, q: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Exact ∇_q m(q; u)."""
+        return self._grad(q, u)
+
+    def decomposition(self, q: np.ndarray) -> dict[str, Any]:
+        """KD-JSD matrices Z, J#, Ẑ and the condition numbers of J_a and Λ⁻¹."""
+        return dict(zip(self.library["kdjsd"].output_names, self.library["kdjsd"](q)))
+
+    # control and integration
+    def theta(self, **values: Any) -> np.ndarray:
+        """Pack named scenario parameters into the flat `theta` vector (missing = 0)."""
+        out = np.zeros(self.theta_layout.size)
+        offsets = self.theta_layout.offsets()
+        for key, val in values.items():
+            if key not in offsets:
+                raise KeyError(f"unknown theta field {key!r}; fields: {', '.join(offsets)}")
+            a, b = offsets[key]
+            out[a:b] = val
+        return out
+
+    def control(
+        self, q: np.ndarray, qd: np.ndarray, t: float, u: np.ndarray, theta: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """KD-JSD torque τ and the control-log row at (q, q̇, t) for index direction u."""
+        return self.library["control"](q, qd, t, u, theta)
+
+    def forward_dynamics(
+        self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, theta: np.ndarray
+    ) -> np.ndarray:
+        """q̈ = M⁻¹(τ + Jᵀ F − h) with the wall force F from theta."""
+        return self.library["forward_dynamics"](q, qd, tau, theta)
+
+    def rk4_period(
+        self, x: np.ndarray, tau: np.ndarray, t: float, theta: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """One control period of RK4 substeps with τ held: (x_next, substep log)."""
+        return self.library["rk4_period"](x, tau, t, theta)
+
+    def period(
+        self, x: np.ndarray, z: np.ndarray, theta: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Sense, switch, control and integrate one period: (x_next, z_next, log_sub, log_ctrl)."""
+        return self.library["period"](x, z, theta)

@@ -1,0 +1,118 @@
+"""KD-JSD (kinematically decomposed joint-space decomposition) and the control law.
+
+Everything follows formulation.md, "KD-JSD decomposition and control law":
+J = [J_a J_b], Z = [−J_a⁻¹ J_b; I], J# = M⁻¹Jᵀ Λ, Ẑ = (ZᵀMZ)⁻¹ZᵀM, ν = Ẑ q̇,
+ν_d = κ Zᵀ∇m(q; u), q̈* = J#(a_p − J̇q̇) + Z(a_ν − Ẑ̇q̇), τ = M q̈* + h.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+
+from .arm import ArmExpressions, impact_index
+from .robot import TASK_DIM
+
+
+def inv2(A: ca.SX) -> ca.SX:
+    """Closed-form inverse of a 2×2 matrix."""
+    det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+    adj = ca.vertcat(ca.horzcat(A[1, 1], -A[0, 1]), ca.horzcat(-A[1, 0], A[0, 0]))
+    return adj / det
+
+
+def cond2(A: ca.SX) -> ca.SX:
+    """2-norm condition number σ_max/σ_min of a 2×2 matrix, in closed form (inf if singular)."""
+    det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+    fro2 = ca.sumsqr(A)
+    s1sq = 0.5 * (fro2 + ca.sqrt(ca.fmax(fro2**2 - 4 * det**2, 0)))
+    return s1sq / ca.fabs(det)
+
+
+@dataclass(frozen=True)
+class Decomposition:
+    """Z, J#, Ẑ and Λ at the symbolic configuration of `arm`."""
+
+    Ja: ca.SX
+    Z: ca.SX
+    Lambda: ca.SX
+    Jsharp: ca.SX
+    Zhat: ca.SX
+
+
+def decompose(arm: ArmExpressions) -> Decomposition:
+    """Build the KD-JSD matrices (J_a = first m columns of J)."""
+    m = TASK_DIM
+    r = arm.n - m
+    Ja, Jb = arm.J[:, :m], arm.J[:, m:]
+    Z = ca.vertcat(-inv2(Ja) @ Jb, ca.SX.eye(r))
+    Lambda = inv2(arm.Linv)
+    Jsharp = arm.Minv_JT @ Lambda
+    ZtM = Z.T @ arm.M
+    Zhat = ca.solve(ZtM @ Z, ZtM)
+    return Decomposition(Ja, Z, Lambda, Jsharp, Zhat)
+
+
+@dataclass(frozen=True)
+class NullTerms:
+    """Null-space velocity quantities for index direction u and rate κ."""
+
+    nu: ca.SX
+    nu_d: ca.SX
+    nu_d_dot: ca.SX
+    Zhat_dot_qd: ca.SX
+    index: ca.SX
+    grad: ca.SX
+
+
+def null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX) -> NullTerms:
+    """ν, ν_d = κ Zᵀ∇m and the exact time derivatives ν̇_d (u held) and Ẑ̇q̇."""
+    q, qd = arm.q, arm.qd
+    index = impact_index(arm, u)
+    grad = ca.gradient(index, q)
+    nu_d = kappa * (dec.Z.T @ grad)
+    return NullTerms(
+        nu=dec.Zhat @ qd,
+        nu_d=nu_d,
+        nu_d_dot=ca.jtimes(nu_d, q, qd),
+        Zhat_dot_qd=ca.jtimes(dec.Zhat @ qd, q, qd),
+        index=index,
+        grad=grad,
+    )
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Controller gains as symbols (they are runtime parameters)."""
+
+    kp: ca.SX  # (2)
+    kd: ca.SX  # (2)
+    kn: ca.SX  # scalar
+    kappa: ca.SX  # scalar
+
+
+@dataclass(frozen=True)
+class ControlLaw:
+    tau: ca.SX
+    qdd_star: ca.SX
+    null: NullTerms
+
+
+def control_law(
+    arm: ArmExpressions,
+    dec: Decomposition,
+    gains: Gains,
+    u: ca.SX,
+    p_d: ca.SX,
+    pd_dot: ca.SX,
+    pd_ddot: ca.SX,
+) -> ControlLaw:
+    """Task PD + null velocity loop, mapped to torque by the inverse dynamics."""
+    null = null_terms(arm, dec, u, gains.kappa)
+    pdot = arm.J @ arm.qd
+    a_p = pd_ddot + gains.kd * (pd_dot - pdot) + gains.kp * (p_d - arm.p)
+    a_nu = null.nu_d_dot + gains.kn * (null.nu_d - null.nu)
+    qdd_star = dec.Jsharp @ (a_p - arm.Jdot_qd) + dec.Z @ (a_nu - null.Zhat_dot_qd)
+    tau = arm.M @ qdd_star + arm.h
+    return ControlLaw(tau, qdd_star, null)

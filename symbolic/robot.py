@@ -1,0 +1,133 @@
+"""Robot description: a planar serial chain of n >= 3 revolute links, no gravity.
+
+Pure Python (no CasADi), so the runtime can read and hash a robot without
+building anything.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from . import validation as v
+from ._toml import tomllib
+from .errors import ConfigError
+
+TASK_DIM = 2
+"""The end-effector task is the planar position (m = 2)."""
+
+MIN_LINKS = TASK_DIM + 1
+
+
+@dataclass(frozen=True)
+class Link:
+    """One link: length l, centre-of-mass distance h from its joint, mass, inertia about the COM."""
+
+    length: float
+    com: float
+    mass: float
+    inertia: float
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """A named chain of links; everything the generated library bakes in."""
+
+    name: str
+    links: tuple[Link, ...]
+
+    @property
+    def n(self) -> int:
+        """Number of joints."""
+        return len(self.links)
+
+    @property
+    def reach(self) -> float:
+        """Outer radius of the workspace (sum of link lengths)."""
+        return sum(link.length for link in self.links)
+
+    def to_dict(self) -> dict[str, Any]:
+        """A plain dict in the TOML layout (round-trips through `robot_from_dict`)."""
+        return {"name": self.name, "links": [asdict(link) for link in self.links]}
+
+    def digest(self) -> str:
+        """A stable hash of the numeric description (float repr is exact)."""
+        text = json.dumps(self.to_dict(), sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()
+
+
+DDARM_II = RobotSpec(
+    name="DDArm-II",
+    links=(
+        Link(length=0.350, com=0.141, mass=7.86, inertia=0.112),
+        Link(length=0.350, com=0.150, mass=4.10, inertia=0.067),
+        Link(length=0.260, com=0.155, mass=2.35, inertia=0.035),
+    ),
+)
+"""Table 1 of the paper: POSTECH DDArm-II."""
+
+PAPER_Q0 = (-0.575139, 2.242696, 1.504732)
+"""The paper's initial configuration for DDArm-II (rad)."""
+
+_LINK_KEYS = ("length", "com", "mass", "inertia")
+
+
+def robot_from_dict(data: Mapping[str, Any], source: str = "robot", path: str = "") -> RobotSpec:
+    """Validate a robot table and build a `RobotSpec`; errors name the key path."""
+    prefix = f"{path}." if path else ""
+    v.check_keys(data, ("name", "links"), source, path)
+    name = data.get("name", "custom")
+    if not isinstance(name, str) or not name:
+        raise v.fail(source, f"{prefix}name", name, "a non-empty string")
+    links_raw = data.get("links")
+    if not isinstance(links_raw, list):
+        raise v.fail(source, f"{prefix}links", links_raw, "an array of link tables ([[links]])")
+    if len(links_raw) < MIN_LINKS:
+        raise v.fail(
+            source,
+            f"{prefix}links",
+            f"{len(links_raw)} links",
+            f"at least {MIN_LINKS} links (the task is {TASK_DIM}-D, so n >= {MIN_LINKS} is redundant)",
+        )
+    links = []
+    for i, raw in enumerate(links_raw):
+        lp = f"{prefix}links[{i}]"
+        v.check_keys(raw, _LINK_KEYS, source, lp)
+        for key in _LINK_KEYS:
+            if key not in raw:
+                raise ConfigError(f"{source}: {lp}.{key} is missing")
+        length = v.number(raw["length"], source, f"{lp}.length", gt=0)
+        mass = v.number(raw["mass"], source, f"{lp}.mass", gt=0)
+        inertia = v.number(raw["inertia"], source, f"{lp}.inertia", ge=0)
+        com = v.number(raw["com"], source, f"{lp}.com", ge=0, le=length)
+        links.append(Link(length=length, com=com, mass=mass, inertia=inertia))
+    return RobotSpec(name=name, links=tuple(links))
+
+
+def load_robot(path: str | Path) -> RobotSpec:
+    """Read a robot TOML file (top-level `name` and `[[links]]`)."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"robot file {path} does not exist") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    return robot_from_dict(data, source=str(path))
+
+
+def resolve_robot(robot: RobotSpec | str | Path | Mapping[str, Any] | None) -> RobotSpec:
+    """Accept None (default DDArm-II), a spec, a dict or a TOML path."""
+    if robot is None:
+        return DDARM_II
+    if isinstance(robot, RobotSpec):
+        return robot
+    if isinstance(robot, Mapping):
+        return robot_from_dict(robot)
+    if isinstance(robot, (str, Path)):
+        return load_robot(robot)
+    raise ConfigError(f"robot = {robot!r}: expected None, a RobotSpec, a table or a TOML path")

@@ -1,0 +1,109 @@
+"""Small checkers for values read from TOML tables.
+
+They raise `ConfigError` with the source, the dotted key path, the value and what
+was expected, so that a typo or an out-of-range number is never silently accepted.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+from .errors import ConfigError
+
+
+def fail(source: str, path: str, value: Any, expected: str) -> ConfigError:
+    """Build the one error message format used everywhere."""
+    where = f"{source}: " if source else ""
+    return ConfigError(f"{where}{path} = {value!r}: expected {expected}")
+
+
+def check_keys(table: Mapping[str, Any], allowed: Iterable[str], source: str, path: str) -> None:
+    """Reject keys that are not in `allowed` (a typo must not fall back to a default)."""
+    if not isinstance(table, Mapping):
+        raise fail(source, path or "<top>", table, "a table")
+    allowed = list(allowed)
+    for key in table:
+        if key not in allowed:
+            full = f"{path}.{key}" if path else key
+            raise ConfigError(
+                f"{source + ': ' if source else ''}unknown key {full!r}; "
+                f"allowed here: {', '.join(sorted(allowed))}"
+            )
+
+
+def number(
+    value: Any,
+    source: str,
+    path: str,
+    *,
+    gt: float | None = None,
+    ge: float | None = None,
+    lt: float | None = None,
+    le: float | None = None,
+) -> float:
+    """Return `value` as a finite float inside the given bounds, or raise."""
+    bounds = []
+    if gt is not None:
+        bounds.append(f"> {gt:g}")
+    if ge is not None:
+        bounds.append(f">= {ge:g}")
+    if lt is not None:
+        bounds.append(f"< {lt:g}")
+    if le is not None:
+        bounds.append(f"<= {le:g}")
+    expected = "a finite number" + (" " + " and ".join(bounds) if bounds else "")
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise fail(source, path, value, expected)
+    x = float(value)
+    if not math.isfinite(x):
+        raise fail(source, path, value, expected)
+    if (gt is not None and not x > gt) or (ge is not None and not x >= ge):
+        raise fail(source, path, value, expected)
+    if (lt is not None and not x < lt) or (le is not None and not x <= le):
+        raise fail(source, path, value, expected)
+    return x
+
+
+def integer(value: Any, source: str, path: str, *, ge: int | None = None) -> int:
+    """Return `value` as an int (no bools, no floats), at least `ge`."""
+    expected = "an integer" + (f" >= {ge}" if ge is not None else "")
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise fail(source, path, value, expected)
+    if ge is not None and value < ge:
+        raise fail(source, path, value, expected)
+    return value
+
+
+def vector(
+    value: Any, size: int, source: str, path: str, *, gt: float | None = None
+) -> tuple[float, ...]:
+    """Return a finite float tuple of length `size` (each entry > `gt` if given)."""
+    expected = f"a list of {size} finite numbers" + (f" > {gt:g}" if gt is not None else "")
+    if not isinstance(value, (list, tuple)) or len(value) != size:
+        raise fail(source, path, value, expected)
+    out = []
+    for i, item in enumerate(value):
+        try:
+            out.append(number(item, source, f"{path}[{i}]", gt=gt))
+        except ConfigError:
+            raise fail(source, path, value, expected) from None
+    return tuple(out)
+
+
+def unit_vector(value: Any, source: str, path: str) -> tuple[float, float]:
+    """Return a normalised 2-vector; reject zero, NaN or infinite entries."""
+    x, y = vector(value, 2, source, path)
+    norm = math.hypot(x, y)
+    if not norm > 1e-12:
+        raise fail(source, path, value, "a non-zero 2-vector")
+    return (x / norm, y / norm)
+
+
+def choice(value: Any, options: Iterable[str], source: str, path: str) -> str:
+    """Return `value` if it is one of `options`."""
+    options = list(options)
+    if not isinstance(value, str) or value not in options:
+        raise fail(source, path, value, "one of " + ", ".join(repr(o) for o in options))
+    return value
