@@ -1,0 +1,38 @@
+# nullimpact: every target sets up what it needs (virtual environment, packages, library).
+PYTHON ?= python3
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+
+.PHONY: all install codegen test run bench study clean distclean
+
+all: test
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[dev,cluster]'
+	touch $(STAMP)
+
+install: $(STAMP)
+
+codegen: $(STAMP)
+	$(VENV)/bin/nullimpact codegen
+
+test: codegen
+	$(PY) -m pytest -q
+
+run: codegen
+	$(VENV)/bin/nullimpact reproduce --out results/ --force
+
+bench: codegen
+	$(VENV)/bin/nullimpact bench --json bench.json
+
+study: codegen
+	$(VENV)/bin/nullimpact study unknown-wall --out results/study --force
+
+clean:
+	rm -rf generated/ni_* generated/.tmp-* generated/.*.lock results bench.json .pytest_cache
+
+distclean: clean
+	rm -rf $(VENV) *.egg-info
