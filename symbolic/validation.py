@@ -98,6 +98,8 @@ def unit_vector(value: Any, source: str, path: str) -> tuple[float, float]:
     norm = math.hypot(x, y)
     if not norm > 1e-12:
         raise fail(source, path, value, "a non-zero 2-vector")
+    if abs(norm - 1.0) <= 4e-16:  # already unit: keep the exact values (round-trips)
+        return (x, y)
     return (x / norm, y / norm)
 
 

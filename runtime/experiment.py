@@ -1,0 +1,174 @@
+"""One scenario end to end: checks, initial configuration, simulation, measurements."""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from symbolic.errors import ConfigError
+from symbolic.manifest import BuildOptions
+
+from .episodes import Episode, find_episodes
+from .initial import check_reachable, optimal_q0, paper_q0
+from .loader import load_model
+from .model import Model
+from .scenario import Scenario
+from .simulate import RawRun, Simulator, scenario_theta
+
+RK4_STABILITY_LIMIT = 2.785  # |hω| bound of classical RK4 on the imaginary axis
+MIN_SUBSTEPS_PER_CONTACT = 10
+
+
+class NullimpactWarning(UserWarning):
+    """A scenario that runs but probably does not do what the user meant."""
+
+
+@dataclass
+class RunResult:
+    scenario: Scenario
+    q0: np.ndarray
+    raw: RawRun
+    episodes: list[Episode]
+    warnings: list[str] = field(default_factory=list)
+    setup_s: float = 0.0
+
+    @property
+    def first_impact_time(self) -> float | None:
+        hit = np.flatnonzero(self.raw.z[:, 2] > 0.5)
+        return float(self.raw.t_ctrl[hit[0]] + self.scenario.timing.dt) if hit.size else None
+
+    def summary(self) -> dict:
+        """The `summary.json` record (schema in the README)."""
+        sc = self.scenario
+        fnorm = force_norm(self)
+        ep = [e.to_dict() for e in self.episodes]
+        return {
+            "alpha_deg": sc.trajectory.alpha_deg,
+            "strategy": sc.strategy,
+            "q0": self.q0.tolist(),
+            "q0_mode": sc.q0 if isinstance(sc.q0, str) else "given",
+            "duration_s": sc.timing.duration,
+            "simulated_s": float(self.raw.t_sub[-1] + sc.timing.dt / sc.timing.substeps) if self.raw.t_sub.size else 0.0,
+            "status": self.raw.status,
+            "message": self.raw.message,
+            "pre_impact_speed": ep[0]["pre_impact_speed"] if ep else None,
+            "first_impact_time": self.first_impact_time,
+            "episodes": ep,
+            "n_episodes": len(ep),
+            "max_force": float(fnorm.max()) if fnorm.size else 0.0,
+            "final_force": float(fnorm[-1]) if fnorm.size else 0.0,
+            "wall_time_s": self.raw.wall_time_s,
+            "setup_time_s": self.setup_s,
+            "warnings": self.warnings,
+            "scenario_hash": sc.digest(),
+        }
+
+
+def force_norm(result: RunResult) -> np.ndarray:
+    a, b = result_model(result).substep_layout.offsets()["force"]
+    f = result.raw.sub[:, a:b]
+    return np.hypot(f[:, 0], f[:, 1])
+
+
+_MODELS: dict[int, Model] = {}
+
+
+def result_model(result: RunResult) -> Model:
+    return model_for(result.scenario)
+
+
+def model_for(sc: Scenario) -> Model:
+    """The generated model for a scenario's robot and substep count (cached per process)."""
+    key = hash((sc.robot, sc.timing.substeps))
+    if key not in _MODELS:
+        _MODELS[key] = load_model(sc.robot, options=BuildOptions(substeps=sc.timing.substeps))
+    return _MODELS[key]
+
+
+def resolve_q0(model: Model, sc: Scenario) -> np.ndarray:
+    """The initial joint angles the scenario asks for; p(q0) must be the start point."""
+    start = np.asarray(sc.trajectory.start, float)
+    check_reachable(sc.robot, start)
+    if sc.q0 == "paper":
+        q0 = paper_q0(sc.robot)
+    elif sc.q0 == "optimal":
+        # "none" starts where "velocity" starts, so the comparison is fair
+        u = sc.initial_index_direction()
+        q0 = optimal_q0(sc.robot, start, u)
+    else:
+        q0 = np.asarray(sc.q0, float)
+        err = float(np.linalg.norm(model.fk(q0) - start))
+        if err > 1e-6:
+            raise ConfigError(
+                f"q0 = {list(q0)} puts the tip at {np.round(model.fk(q0), 6).tolist()}, "
+                f"{err:.3e} m from trajectory.start = {list(start)}"
+            )
+    return q0
+
+
+def preflight(model: Model, sc: Scenario, q0: np.ndarray) -> list[str]:
+    """Reject impossible set-ups, and return warnings for doubtful ones."""
+    notes = []
+    n_w = np.asarray(sc.wall.normal)
+    start = np.asarray(sc.trajectory.start)
+    gap0 = float((start - np.asarray(sc.wall.point)) @ n_w)
+    if gap0 <= 0:
+        raise ConfigError(
+            f"trajectory.start = {list(start)} is already in the wall (signed distance {gap0:.4g} m "
+            f"along wall.normal); the free side is where (p - wall.point)·normal > 0"
+        )
+    # step size against the contact frequency, with the stiffest direction at q0
+    linv = model.inverse_task_inertia(q0)
+    m_eff_min = 1.0 / float(np.linalg.eigvalsh(linv).max())
+    omega = math.sqrt(sc.wall.stiffness / m_eff_min)
+    h = sc.timing.dt / sc.timing.substeps
+    if h * omega > RK4_STABILITY_LIMIT:
+        raise ConfigError(
+            f"timing: substep h = {h:.3g} s with wall.stiffness = {sc.wall.stiffness:g} N/m gives "
+            f"h·ω = {h * omega:.2f} > {RK4_STABILITY_LIMIT} (RK4 unstable; ω = √(K_s/m_eff) = "
+            f"{omega:.1f} rad/s, m_eff = {m_eff_min:.3f} kg); raise timing.substeps or lower dt"
+        )
+    per_contact = math.pi / (omega * h)
+    if per_contact < MIN_SUBSTEPS_PER_CONTACT:
+        notes.append(
+            f"only {per_contact:.1f} substeps fall in one contact half-period (π/ω = "
+            f"{math.pi / omega * 1e3:.2f} ms); peaks and impulses will be coarse: raise timing.substeps"
+        )
+    # does the commanded path reach the wall at all?
+    v = sc.direction
+    approach = -float(v @ n_w)
+    tr = sc.trajectory
+    travel = 0.5 * tr.speed * tr.ramp_time + tr.speed * max(sc.timing.duration - tr.ramp_time, 0.0)
+    if approach <= 1e-9 or gap0 / approach > travel:
+        notes.append(
+            f"the desired path never reaches the wall within {sc.timing.duration:g} s "
+            f"(gap {gap0:.3f} m, path travels {travel:.3f} m"
+            + (", moving away from it)" if approach <= 1e-9 else ")")
+            + "; expect no impact"
+        )
+    return notes
+
+
+def run_scenario(sc: Scenario, simulator: Simulator | None = None, q0: np.ndarray | None = None) -> RunResult:
+    """Simulate one scenario and measure its contact episodes."""
+    t0 = time.perf_counter()
+    model = simulator.model if simulator is not None else model_for(sc)
+    if q0 is None:
+        q0 = resolve_q0(model, sc)
+    notes = preflight(model, sc, q0)
+    for note in notes:
+        warnings.warn(note, NullimpactWarning, stacklevel=2)
+    sim = simulator or Simulator(model)
+    theta = scenario_theta(model, sc)
+    x0 = np.concatenate([q0, np.zeros(model.n)])
+    z0 = np.concatenate([sc.initial_index_direction(), [0.0, 0.0]])
+    setup = time.perf_counter() - t0
+    raw = sim.run(theta, x0, z0, sc.timing.n_periods, sc)
+    episodes = find_episodes(
+        model, raw.t_sub, raw.sub, np.asarray(sc.wall.normal), sc.wall.stiffness, sc.direction, sc.impact_threshold
+    )
+    return RunResult(sc, q0, raw, episodes, notes, setup)

@@ -1,0 +1,99 @@
+"""Initial configuration: the index maximiser on the self-motion manifold through p(0).
+
+Solves  max_q m(q; u)  s.t.  p(q) = p(0)  with CasADi's IPOPT and exact derivatives
+(CasADi differentiates the symbolic model). The solver is built once per robot,
+with p(0) and u as parameters, so sweeps pay only the solve.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+
+from symbolic.errors import NullimpactError
+from symbolic.robot import DDARM_II, PAPER_Q0, RobotSpec
+
+RESIDUAL_TOL = 1e-8  # m: p(q0) must hit the start point this closely
+
+
+class InitialConfigError(NullimpactError):
+    """The start point is unreachable or the optimiser failed."""
+
+
+def workspace_bounds(spec: RobotSpec) -> tuple[float, float]:
+    """Inner and outer radius of the annulus the tip can reach."""
+    lengths = [link.length for link in spec.links]
+    outer = sum(lengths)
+    inner = max(0.0, 2 * max(lengths) - outer)
+    return inner, outer
+
+
+def check_reachable(spec: RobotSpec, point: np.ndarray, margin: float = 1e-6) -> None:
+    """Raise with the reach and the distance when `point` is outside the workspace."""
+    inner, outer = workspace_bounds(spec)
+    dist = float(np.hypot(*point))
+    if dist > outer - margin or dist < inner + margin:
+        raise InitialConfigError(
+            f"start point ({point[0]:g}, {point[1]:g}) is at distance {dist:.4f} m from the base, "
+            f"outside the workspace of {spec.name!r} (reach {inner:.4f} to {outer:.4f} m)"
+        )
+
+
+def paper_q0(spec: RobotSpec) -> np.ndarray:
+    """The paper's q(0); defined for DDArm-II only."""
+    if spec != DDARM_II:
+        raise InitialConfigError(f"q0 = 'paper' is defined only for DDArm-II, not {spec.name!r}")
+    return np.array(PAPER_Q0)
+
+
+def seed_configuration(spec: RobotSpec, point: np.ndarray) -> np.ndarray:
+    """A starting guess for IPOPT: the paper's q(0) for DDArm-II, else an elbow-up fold."""
+    if spec == DDARM_II:
+        return np.array(PAPER_Q0)
+    n = spec.n
+    q = np.full(n, 2.0 / n)
+    q[0] = math.atan2(point[1], point[0]) - 0.5
+    return q
+
+
+@lru_cache(maxsize=16)
+def _solver(spec: RobotSpec):
+    import casadi as ca
+
+    from symbolic.arm import build_arm, impact_index
+
+    arm = build_arm(spec)
+    par = ca.SX.sym("par", 4)  # p0 (2), u (2)
+    u = par[2:] / ca.norm_2(par[2:])
+    nlp = {"x": arm.q, "p": par, "f": -impact_index(arm, u), "g": arm.p - par[:2]}
+    opts = {
+        "ipopt.print_level": 0,
+        "ipopt.tol": 1e-12,
+        "ipopt.constr_viol_tol": 1e-12,
+        "ipopt.max_iter": 500,
+        "ipopt.sb": "yes",
+        "print_time": False,
+    }
+    return ca.nlpsol("q0_index_max", "ipopt", nlp, opts)
+
+
+def optimal_q0(
+    spec: RobotSpec, point: np.ndarray, u: np.ndarray, seed: np.ndarray | None = None
+) -> np.ndarray:
+    """Local maximiser of m(q; u) with p(q) = point, started from `seed`."""
+    point = np.asarray(point, float)
+    check_reachable(spec, point)
+    seed = seed_configuration(spec, point) if seed is None else np.asarray(seed, float)
+    solver = _solver(spec)
+    sol = solver(x0=seed, p=np.concatenate([point, u]), lbg=0, ubg=0)
+    q = np.array(sol["x"]).ravel()
+    residual = float(np.linalg.norm(np.array(sol["g"]).ravel()))
+    stats = solver.stats()
+    if not stats.get("success", False) or not np.all(np.isfinite(q)) or residual > RESIDUAL_TOL:
+        raise InitialConfigError(
+            f"IPOPT could not place the tip at ({point[0]:g}, {point[1]:g}) while maximising the "
+            f"index: status {stats.get('return_status')!r}, residual |p(q) - p0| = {residual:.3e} m"
+        )
+    return (q + np.pi) % (2 * np.pi) - np.pi

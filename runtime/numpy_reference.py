@@ -1,0 +1,540 @@
+"""An independent pure-NumPy implementation of the arm, the KD-JSD controller and the wall simulation.
+
+It is the benchmark baseline ("NumPy, hand-written") and the test oracle for the
+generated C code. It follows the conventions of `shared/design/formulation.md`, but
+shares no code with `symbolic/` beyond the CasADi-free robot description and the
+`THETA` parameter layout; it imports neither CasADi nor the generated library.
+
+Algorithms, chosen to differ from the symbolic layer where that is possible:
+
+- ``M(q)`` by an explicit closed form. The vector from joint j to the centre of mass of
+  link i is ``r_ij = sum_{a=j..i} rho_ia e(theta_a)``, with ``rho_ia = l_a`` for a < i
+  and ``h_i`` for a = i. So ``M_jk = sum_{a,b} W_jkab cos(theta_a - theta_b) + I_jk``,
+  where ``W`` and ``I`` are constant tensors precomputed from the link data.
+- ``dM/dq`` analytically from the same form. Then the Christoffel symbols
+  ``Gamma_jks = 1/2 (dM_jk/dq_s + dM_js/dq_k - dM_ks/dq_j)``, ``C = Gamma . qd`` and
+  ``h = C qd``.
+- A recursive Newton–Euler inverse dynamics (`NumpyArm.inverse_dynamics`) as a second,
+  independent route to ``M`` and ``h`` (used as a cross-check in the tests).
+- ``J``, ``dJ/dq`` and ``Jdot qd`` from the geometry of the planar chain:
+  ``J[:, s] = S (p - o_s)``, ``dJ[:, j]/dq_s = -(p - o_max(j,s))`` and
+  ``Jdot qd = -sum_i l_i omega_i^2 e(theta_i)``.
+- ``grad m`` analytically: with ``w = M^-1 J^T u``,
+  ``dm/dq_s = 2 u^T (dJ/dq_s) w - w^T (dM/dq_s) w``.
+- The time derivatives ``nu_d_dot = d(kappa Z^T grad m)/dq . qd`` and
+  ``Zhat_dot qd = d(Zhat qd)/dq . qd`` by the complex-step method,
+  ``Im f(q + i eps qd) / eps`` with ``eps = 1e-30``. Everything on that path is
+  holomorphic, so the result is exact to rounding: there is no subtractive
+  cancellation, unlike a real finite difference.
+
+The same period logic as the generated `period` function: sense the wall force at the
+sample, switch the index direction to ``F/|F|`` when ``|F| > threshold`` and the
+switch is enabled, compute the torque, then hold it over `substeps` RK4 steps. The
+state is logged at the start of each substep as ``[q, qd, p, p_d, F]``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from symbolic.errors import NullimpactError
+from symbolic.params import MEMORY, THETA, control_layout, substep_layout
+from symbolic.robot import TASK_DIM, RobotSpec
+
+__all__ = [
+    "NumpyArm",
+    "SimulationResult",
+    "SingularityError",
+    "unpack_params",
+    "pack_params",
+    "desired",
+    "simulate",
+]
+
+COMPLEX_STEP = 1e-30
+"""Step of the complex-step derivative (any tiny value works: no cancellation)."""
+
+SINGULAR_COND = 1e12
+"""A 2-norm condition number of J_a above this is treated as a singular decomposition."""
+
+_S = np.array([[0.0, -1.0], [1.0, 0.0]])  # rotation by +90 degrees: d e(theta)/d theta = S e
+
+
+class SingularityError(NullimpactError, ArithmeticError):
+    """J_a (the first two columns of J) is singular, so Z = [-J_a^-1 J_b; I] does not exist."""
+
+
+# ----------------------------------------------------------------------------- parameters
+
+
+def unpack_params(params: Mapping[str, Any] | np.ndarray) -> dict[str, Any]:
+    """Scenario parameters as a dict: vectors as arrays, scalars as floats.
+
+    Accepts a mapping with every `THETA` field name (see `symbolic/params.py`) or a flat
+    vector in the `THETA` layout (what the generated functions take).
+    """
+    offsets = THETA.offsets()
+    if isinstance(params, Mapping):
+        unknown = set(params) - set(offsets)
+        missing = set(offsets) - set(params)
+        if unknown or missing:
+            raise KeyError(
+                f"params: unknown fields {sorted(unknown)}, missing fields {sorted(missing)}; "
+                f"expected {', '.join(offsets)}"
+            )
+        raw = {k: np.asarray(params[k], dtype=float).reshape(-1) for k in offsets}
+    else:
+        vec = np.asarray(params, dtype=float).reshape(-1)
+        if vec.size != THETA.size:
+            raise ValueError(f"params vector has {vec.size} entries, THETA needs {THETA.size}")
+        raw = {k: vec[a:b].copy() for k, (a, b) in offsets.items()}
+    out: dict[str, Any] = {}
+    for name, size in THETA.fields:
+        if raw[name].size != size:
+            raise ValueError(f"params[{name!r}] has {raw[name].size} entries, expected {size}")
+        out[name] = float(raw[name][0]) if size == 1 else raw[name]
+    return out
+
+
+def pack_params(params: Mapping[str, Any]) -> np.ndarray:
+    """The flat `THETA` vector of a complete parameter mapping."""
+    p = unpack_params(params)
+    return np.concatenate([np.atleast_1d(np.asarray(p[name], dtype=float)) for name, _ in THETA.fields])
+
+
+def desired(t: float, params: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """p_d, pdot_d, pddot_d: a straight line whose speed follows a quintic blend, then cruises.
+
+    `params` is an unpacked mapping (see `unpack_params`).
+    """
+    start, v = params["start"], params["direction"]
+    speed, ramp = params["speed"], params["ramp_time"]
+    if t >= ramp:
+        s, sd, sdd = speed * (t - 0.5 * ramp), speed, 0.0
+    else:
+        x = min(max(t / ramp, 0.0), 1.0)
+        # speed 10x^3 - 15x^4 + 6x^5, its integral and its derivative
+        s = speed * ramp * (2.5 * x**4 - 3.0 * x**5 + x**6)
+        sd = speed * (10.0 * x**3 - 15.0 * x**4 + 6.0 * x**5)
+        sdd = speed / ramp * (30.0 * x**2 - 60.0 * x**3 + 30.0 * x**4)
+    return start + s * v, sd * v, sdd * v
+
+
+# ----------------------------------------------------------------------------- the arm
+
+
+class NumpyArm:
+    """Kinematics, dynamics, impact index and KD-JSD control of a planar n-link arm.
+
+    Every configuration-level method accepts real arrays. The private `_...` helpers
+    also accept complex ones; the complex-step derivatives rely on this.
+    """
+
+    def __init__(self, spec: RobotSpec) -> None:
+        if spec.n < TASK_DIM + 1:
+            raise ValueError(f"{spec.name}: n = {spec.n} joints, need at least {TASK_DIM + 1}")
+        self.spec = spec
+        n = self.n = spec.n
+        self.r = n - TASK_DIM
+        self.length = np.array([lk.length for lk in spec.links])
+        self.com = np.array([lk.com for lk in spec.links])
+        self.mass = np.array([lk.mass for lk in spec.links])
+        self.inertia = np.array([lk.inertia for lk in spec.links])
+        # theta = D q (absolute angles), D[a, s] = 1 if s <= a
+        self._D = np.tril(np.ones((n, n)))
+        # rho[i, a]: lever of e(theta_a) in the vector from the base joint to COM i
+        rho = np.zeros((n, n))
+        for i in range(n):
+            rho[i, :i] = self.length[:i]
+            rho[i, i] = self.com[i]
+        # W[j, k, a, b] = sum_i m_i rho_ia rho_ib [a >= j][b >= k]
+        upper = np.triu(np.ones((n, n))).astype(bool)  # upper[j, a] = a >= j
+        W = np.einsum("i,ia,ib->ab", self.mass, rho, rho)
+        self._W = W[None, None, :, :] * upper[:, None, :, None] * upper[None, :, None, :]
+        # I[j, k] = sum_{i >= max(j, k)} I_i
+        idx = np.arange(n)
+        self._Iconst = np.array(
+            [[self.inertia[max(j, k):].sum() for k in idx] for j in idx], dtype=float
+        )
+        # E[a, b, s] = d(theta_a - theta_b)/dq_s
+        self._E = self._D[:, None, :] - self._D[None, :, :]
+        self._maxidx = np.maximum.outer(idx, idx)
+
+    def __repr__(self) -> str:
+        return f"NumpyArm({self.spec.name!r}, n={self.n})"
+
+    # -- kinematics -------------------------------------------------------------------
+
+    def _angles(self, q: np.ndarray) -> np.ndarray:
+        return self._D @ q
+
+    def _joints(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Joint origins o_1..o_n (n x 2; o_1 = base) and the tip p."""
+        th = self._angles(q)
+        seg = self.length[:, None] * np.stack([np.cos(th), np.sin(th)], axis=1)
+        ends = np.cumsum(seg, axis=0)
+        origins = np.concatenate([np.zeros((1, 2), dtype=ends.dtype), ends[:-1]], axis=0)
+        return origins, ends[-1]
+
+    def fk(self, q: np.ndarray) -> np.ndarray:
+        """End-effector position p(q)."""
+        return self._joints(np.asarray(q))[1]
+
+    def _jacobian(self, q: np.ndarray) -> np.ndarray:
+        origins, p = self._joints(q)
+        return _S @ (p[None, :] - origins).T
+
+    def jacobian(self, q: np.ndarray) -> np.ndarray:
+        """J(q) = dp/dq (2 x n): column s is the tip velocity of a unit rate of joint s."""
+        return self._jacobian(np.asarray(q, dtype=float))
+
+    def _jacobian_derivative(self, q: np.ndarray) -> np.ndarray:
+        origins, p = self._joints(q)
+        rel = p[None, :] - origins  # (n, 2)
+        return -np.transpose(rel[self._maxidx], (2, 0, 1))
+
+    def jacobian_derivative(self, q: np.ndarray) -> np.ndarray:
+        """dJ/dq as a (2, n, n) array H with H[:, j, s] = d J[:, j] / d q_s."""
+        return self._jacobian_derivative(np.asarray(q, dtype=float))
+
+    def jdot_qd(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Jdot(q, qd) qd = -sum_i l_i omega_i^2 e(theta_i) (centripetal tip acceleration)."""
+        th, om = self._angles(q), self._D @ qd
+        return -np.stack([np.cos(th), np.sin(th)]) @ (self.length * om**2)
+
+    # -- dynamics ---------------------------------------------------------------------
+
+    def _mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        th = self._angles(q)
+        diff = th[:, None] - th[None, :]
+        return np.tensordot(self._W, np.cos(diff), axes=2) + self._Iconst
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """M(q) = sum_i m_i Jc_i^T Jc_i + I_i Jw_i^T Jw_i, by the closed form (n x n)."""
+        return self._mass_matrix(np.asarray(q, dtype=float))
+
+    def _mass_matrix_derivative(self, q: np.ndarray) -> np.ndarray:
+        th = self._angles(q)
+        diff = th[:, None] - th[None, :]
+        return np.tensordot(self._W, -np.sin(diff)[:, :, None] * self._E, axes=2)
+
+    def mass_matrix_derivative(self, q: np.ndarray) -> np.ndarray:
+        """dM/dq as an (n, n, n) array G with G[j, k, s] = d M_jk / d q_s (analytic)."""
+        return self._mass_matrix_derivative(np.asarray(q, dtype=float))
+
+    def mass_matrix_dot(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Mdot = sum_s dM/dq_s qd_s."""
+        return self.mass_matrix_derivative(q) @ np.asarray(qd, dtype=float)
+
+    def christoffel(self, q: np.ndarray) -> np.ndarray:
+        """Gamma[j, k, s] = 1/2 (dM_jk/dq_s + dM_js/dq_k - dM_ks/dq_j), so C = Gamma . qd."""
+        G = self.mass_matrix_derivative(q)
+        return 0.5 * (G + np.transpose(G, (0, 2, 1)) - np.transpose(G, (2, 1, 0)))
+
+    def coriolis_matrix(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """C(q, qd) from the Christoffel symbols (Mdot - 2C is skew-symmetric)."""
+        return self.christoffel(q) @ np.asarray(qd, dtype=float)
+
+    def _bias(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        G = self._mass_matrix_derivative(q)
+        # h_j = sum_{k,s} (dM_jk/dq_s - 1/2 dM_ks/dq_j) qd_k qd_s  (= C qd, Gamma symmetric in k, s)
+        return (G @ qd) @ qd - 0.5 * np.einsum("ksj,k,s->j", G, qd, qd)
+
+    def bias(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """h(q, qd) = C(q, qd) qd (Coriolis and centrifugal torque, no gravity)."""
+        return self._bias(np.asarray(q, dtype=float), np.asarray(qd, dtype=float))
+
+    def kinetic_energy(self, q: np.ndarray, qd: np.ndarray) -> float:
+        """T = 1/2 qd^T M qd."""
+        qd = np.asarray(qd, dtype=float)
+        return 0.5 * float(qd @ self.mass_matrix(q) @ qd)
+
+    def inverse_dynamics(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        """tau = M qdd + h by the recursive Newton–Euler algorithm (planar, no gravity).
+
+        A second, independent route to M (columns at qd = 0) and h (at qdd = 0).
+        """
+        q, qd, qdd = (np.asarray(a, dtype=float) for a in (q, qd, qdd))
+        n = self.n
+        th, om, al = self._D @ q, self._D @ qd, self._D @ qdd
+        e = np.stack([np.cos(th), np.sin(th)], axis=1)
+        ep = e @ _S.T  # S e_i
+        a_joint = np.zeros(2)
+        a_com = np.zeros((n, 2))
+        for i in range(n):  # outward: accelerations
+            a_com[i] = a_joint + self.com[i] * (al[i] * ep[i] - om[i] ** 2 * e[i])
+            a_joint = a_joint + self.length[i] * (al[i] * ep[i] - om[i] ** 2 * e[i])
+        tau = np.zeros(n)
+        f_next, n_next = np.zeros(2), 0.0
+        for i in reversed(range(n)):  # inward: force and moment that link i-1 exerts on link i
+            f_in = self.mass[i] * a_com[i]
+            r_c, r_e = self.com[i] * e[i], self.length[i] * e[i]
+            moment = (
+                self.inertia[i] * al[i]
+                + n_next
+                + (r_c[0] * f_in[1] - r_c[1] * f_in[0])
+                + (r_e[0] * f_next[1] - r_e[1] * f_next[0])
+            )
+            f_next, n_next = f_in + f_next, moment
+            tau[i] = moment
+        return tau
+
+    # -- impact index -----------------------------------------------------------------
+
+    def _minv_jt(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        J, M = self._jacobian(q), self._mass_matrix(q)
+        return J, M, np.linalg.solve(M, J.T)
+
+    def inverse_task_inertia(self, q: np.ndarray) -> np.ndarray:
+        """Lambda^-1 = J M^-1 J^T (2 x 2)."""
+        J, _, X = self._minv_jt(np.asarray(q, dtype=float))
+        return J @ X
+
+    def index(self, q: np.ndarray, u: np.ndarray) -> float:
+        """Impact index m(q; u) = u^T J M^-1 J^T u."""
+        u = np.asarray(u, dtype=float)
+        return float(u @ self.inverse_task_inertia(q) @ u)
+
+    def _index_gradient(self, q: np.ndarray, u: np.ndarray) -> np.ndarray:
+        J, M = self._jacobian(q), self._mass_matrix(q)
+        w = np.linalg.solve(M, J.T @ u)
+        H, G = self._jacobian_derivative(q), self._mass_matrix_derivative(q)
+        # dm/dq_s = 2 u^T (dJ/dq_s) w - w^T (dM/dq_s) w
+        return 2.0 * np.einsum("a,ajs,j->s", u, H, w) - np.einsum("j,jks,k->s", w, G, w)
+
+    def index_gradient(self, q: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Exact grad_q m(q; u) (analytic)."""
+        return self._index_gradient(np.asarray(q, dtype=float), np.asarray(u, dtype=float))
+
+    # -- KD-JSD -----------------------------------------------------------------------
+
+    def _null_basis(self, q: np.ndarray) -> np.ndarray:
+        J = self._jacobian(q)
+        Ja, Jb = J[:, :TASK_DIM], J[:, TASK_DIM:]
+        return np.vstack([-np.linalg.solve(Ja, Jb), np.eye(self.r)])
+
+    def _zhat(self, q: np.ndarray) -> np.ndarray:
+        Z, M = self._null_basis(q), self._mass_matrix(q)
+        ZtM = Z.T @ M
+        return np.linalg.solve(ZtM @ Z, ZtM)
+
+    def _nu_d(self, q: np.ndarray, u: np.ndarray, kappa: float) -> np.ndarray:
+        return kappa * (self._null_basis(q).T @ self._index_gradient(q, u))
+
+    def _check_regular(self, J: np.ndarray) -> float:
+        cond = float(np.linalg.cond(J[:, :TASK_DIM], 2))
+        if not np.isfinite(cond) or cond > SINGULAR_COND:
+            raise SingularityError(
+                f"J_a = J[:, :2] is singular (cond = {cond:.3g} > {SINGULAR_COND:g}); "
+                "q_2 is near 0 or pi, the KD-JSD null basis Z is undefined there"
+            )
+        return cond
+
+    def decomposition(self, q: np.ndarray) -> dict[str, Any]:
+        """KD-JSD matrices: Z, J# = M^-1 J^T Lambda, Zhat = (Z^T M Z)^-1 Z^T M, Lambda, J_a,
+        and the 2-norm condition numbers of J_a and Lambda^-1 (same keys as the generated
+        `kdjsd` function, plus "Ja" and "Lambda"). Raises `SingularityError` if J_a is singular.
+        """
+        q = np.asarray(q, dtype=float)
+        J, M, X = self._minv_jt(q)
+        cond_ja = self._check_regular(J)
+        Linv = J @ X
+        Lam = np.linalg.inv(Linv)
+        Z = self._null_basis(q)
+        ZtM = Z.T @ M
+        return {
+            "Z": Z,
+            "Jsharp": X @ Lam,
+            "Zhat": np.linalg.solve(ZtM @ Z, ZtM),
+            "cond_ja": cond_ja,
+            "cond_linv": float(np.linalg.cond(Linv, 2)),
+            "Ja": J[:, :TASK_DIM],
+            "Lambda": Lam,
+        }
+
+    def null_terms(
+        self, q: np.ndarray, qd: np.ndarray, u: np.ndarray, kappa: float
+    ) -> dict[str, np.ndarray]:
+        """nu = Zhat qd, nu_d = kappa Z^T grad m, and (complex step) nu_d_dot and Zhat_dot qd."""
+        q, qd, u = (np.asarray(a, dtype=float) for a in (q, qd, u))
+        return {
+            "nu": self._zhat(q) @ qd,
+            "nu_d": self._nu_d(q, u, kappa),
+            "nu_d_dot": _complex_step(lambda x: self._nu_d(x, u, kappa), q, qd),
+            "zhat_dot_qd": _complex_step(lambda x: self._zhat(x) @ qd, q, qd),
+        }
+
+    # -- environment, control, dynamics -------------------------------------------------
+
+    def contact_force(self, q: np.ndarray, qd: np.ndarray, params: Mapping[str, Any] | np.ndarray) -> np.ndarray:
+        """Wall force on the tip: max(0, Ks delta - D pdot.n) n while the tip is behind the wall."""
+        prm = _as_params(params)
+        q, qd = np.asarray(q, dtype=float), np.asarray(qd, dtype=float)
+        return self._force(self.fk(q), self.jacobian(q) @ qd, prm)
+
+    @staticmethod
+    def _force(p: np.ndarray, pdot: np.ndarray, prm: Mapping[str, Any]) -> np.ndarray:
+        normal = prm["wall_normal"]
+        gap = float((p - prm["wall_point"]) @ normal)
+        if gap >= 0.0:
+            return np.zeros(2)
+        push = prm["wall_stiffness"] * (-gap) - prm["wall_damping"] * float(pdot @ normal)
+        return max(push, 0.0) * normal
+
+    def control(
+        self,
+        q: np.ndarray,
+        qd: np.ndarray,
+        t: float,
+        u: np.ndarray,
+        params: Mapping[str, Any] | np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """KD-JSD torque tau = M qdd* + h and the control-log row
+        [tau, u, m(q; u), nu, nu_d, cond(J_a), cond(Lambda^-1)] (layout `control_layout(n)`).
+        """
+        prm = _as_params(params)
+        q, qd, u = (np.asarray(a, dtype=float) for a in (q, qd, u))
+        J, M, X = self._minv_jt(q)
+        cond_ja = self._check_regular(J)
+        Linv = J @ X
+        Jsharp = X @ np.linalg.inv(Linv)
+        Z = self._null_basis(q)
+        ZtM = Z.T @ M
+        Zhat = np.linalg.solve(ZtM @ Z, ZtM)
+        grad = self._index_gradient(q, u)
+        kappa = prm["kappa"]
+        nu = Zhat @ qd
+        nu_d = kappa * (Z.T @ grad)
+        nu_d_dot = _complex_step(lambda x: self._nu_d(x, u, kappa), q, qd)
+        zhat_dot_qd = _complex_step(lambda x: self._zhat(x) @ qd, q, qd)
+        p_d, pd_dot, pd_ddot = desired(t, prm)
+        p, pdot = self.fk(q), J @ qd
+        a_p = pd_ddot + prm["kd"] * (pd_dot - pdot) + prm["kp"] * (p_d - p)
+        a_nu = nu_d_dot + prm["kn"] * (nu_d - nu)
+        qdd_star = Jsharp @ (a_p - self.jdot_qd(q, qd)) + Z @ (a_nu - zhat_dot_qd)
+        tau = M @ qdd_star + self._bias(q, qd)
+        row = np.concatenate(
+            [tau, u, [float(u @ Linv @ u)], nu, nu_d, [cond_ja, float(np.linalg.cond(Linv, 2))]]
+        )
+        return tau, row
+
+    def forward_dynamics(
+        self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, params: Mapping[str, Any] | np.ndarray
+    ) -> np.ndarray:
+        """qdd = M^-1 (tau + J^T F - h), with the wall force F from params."""
+        prm = _as_params(params)
+        return self._qdd(np.asarray(q, float), np.asarray(qd, float), np.asarray(tau, float), prm)
+
+    def _qdd(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, prm: Mapping[str, Any]) -> np.ndarray:
+        origins, p = self._joints(q)
+        J = _S @ (p[None, :] - origins).T
+        F = self._force(p, J @ qd, prm)
+        return np.linalg.solve(self._mass_matrix(q), tau + J.T @ F - self._bias(q, qd))
+
+
+def _complex_step(f: Callable[[np.ndarray], np.ndarray], q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Directional derivative df/dq . v = Im f(q + i eps v) / eps, exact to rounding."""
+    return np.imag(f(q + 1j * COMPLEX_STEP * v)) / COMPLEX_STEP
+
+
+def _as_params(params: Mapping[str, Any] | np.ndarray) -> Mapping[str, Any]:
+    if isinstance(params, _Unpacked):
+        return params
+    return _Unpacked(unpack_params(params))
+
+
+class _Unpacked(dict):
+    """Marks an already-unpacked parameter dict so hot calls skip the validation."""
+
+
+# ----------------------------------------------------------------------------- simulation
+
+
+@dataclass
+class SimulationResult:
+    """Logs of `simulate`, in the generated `period` layouts.
+
+    - `log_sub`: (n_periods * substeps, 2n + 6) rows [q, qd, p, p_d, F] at the start of
+      each RK4 substep (`substep_layout(n)`), at times `t_sub`.
+    - `log_ctrl`: (n_periods, control_layout(n).size) rows at each control sample, at `t_ctrl`.
+    - `x`, `z`: (n_periods + 1, ...) state [q, qd] and memory [u, impacted, t] at each
+      period boundary (row 0 is the initial value).
+    """
+
+    t_sub: np.ndarray
+    log_sub: np.ndarray
+    t_ctrl: np.ndarray
+    log_ctrl: np.ndarray
+    x: np.ndarray
+    z: np.ndarray
+
+
+def simulate(
+    spec: RobotSpec,
+    params: Mapping[str, Any] | np.ndarray,
+    x0: np.ndarray,
+    z0: np.ndarray,
+    n_periods: int,
+    substeps: int = 5,
+    arm: NumpyArm | None = None,
+) -> SimulationResult:
+    """Run `n_periods` control periods: sense, switch the index direction, control, and
+    `substeps` RK4 steps with the torque held (zero-order hold).
+
+    `x0 = [q, qd]`, `z0 = [u, impacted, t]` (the `MEMORY` layout). Each period mirrors
+    the generated `period`: F at the sample; if |F| > threshold and force_switch > 0.5,
+    u = F/|F|; impacted = max(impacted, |F| > threshold); then tau = control(...).
+    """
+    arm = arm or NumpyArm(spec)
+    prm = _as_params(params)
+    n = arm.n
+    x = np.asarray(x0, dtype=float).reshape(-1).copy()
+    z = np.asarray(z0, dtype=float).reshape(-1).copy()
+    if x.size != 2 * n or z.size != MEMORY.size:
+        raise ValueError(f"x0 needs {2 * n} entries and z0 {MEMORY.size}, got {x.size} and {z.size}")
+    mem = MEMORY.offsets()
+    ua, ub = mem["u"]
+    i_imp, i_t = mem["impacted"][0], mem["t"][0]
+    dt = prm["dt"]
+    h = dt / substeps
+    n_sub, n_ctrl = substep_layout(n).size, control_layout(n).size
+    log_sub = np.empty((n_periods * substeps, n_sub))
+    t_sub = np.empty(n_periods * substeps)
+    log_ctrl = np.empty((n_periods, n_ctrl))
+    t_ctrl = np.empty(n_periods)
+    xs = np.empty((n_periods + 1, 2 * n))
+    zs = np.empty((n_periods + 1, MEMORY.size))
+    xs[0], zs[0] = x, z
+
+    def rhs(state: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        return np.concatenate([state[n:], arm._qdd(state[:n], state[n:], tau, prm)])
+
+    for k in range(n_periods):
+        q, qd, t = x[:n], x[n:], z[i_t]
+        force = arm._force(arm.fk(q), arm.jacobian(q) @ qd, prm)
+        fnorm = float(np.hypot(force[0], force[1]))
+        hit = fnorm > prm["threshold"]
+        u = force / fnorm if (hit and prm["force_switch"] > 0.5) else z[ua:ub].copy()
+        impacted = max(z[i_imp], 1.0 if hit else 0.0)
+        tau, log_ctrl[k] = arm.control(q, qd, t, u, prm)
+        t_ctrl[k] = t
+        for j in range(substeps):
+            tj = t + j * h
+            qj, qdj = x[:n], x[n:]
+            row = k * substeps + j
+            t_sub[row] = tj
+            log_sub[row] = np.concatenate(
+                [qj, qdj, arm.fk(qj), desired(tj, prm)[0], arm._force(arm.fk(qj), arm.jacobian(qj) @ qdj, prm)]
+            )
+            k1 = rhs(x, tau)
+            k2 = rhs(x + 0.5 * h * k1, tau)
+            k3 = rhs(x + 0.5 * h * k2, tau)
+            k4 = rhs(x + h * k3, tau)
+            x = x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        z = np.concatenate([u, [impacted, t + dt]])
+        xs[k + 1], zs[k + 1] = x, z
+    return SimulationResult(t_sub, log_sub, t_ctrl, log_ctrl, xs, zs)

@@ -1,0 +1,174 @@
+"""The simulation loop: generated `chunk` calls on buffers allocated once.
+
+Everything per step (sensing, the eq. 18 index switch, control, 5 RK4 substeps,
+contact, logging) happens inside the generated code. Python only moves the
+output pointers along preallocated logs and, once per chunk, checks the last
+state so a diverging run stops early. After the loop one vectorised scan finds
+the first step that is non-finite, too fast or too ill-conditioned.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .model import Model
+from .scenario import Scenario
+
+STATUS_OK = "ok"
+STATUS_DIVERGED = "diverged"
+STATUS_SINGULAR = "singular"
+
+
+def scenario_theta(model: Model, sc: Scenario) -> np.ndarray:
+    """Pack a scenario into the generated code's parameter vector."""
+    kappa = 0.0 if sc.strategy == "none" else sc.gains.kappa
+    return model.theta(
+        start=sc.trajectory.start,
+        direction=sc.direction,
+        speed=sc.trajectory.speed,
+        ramp_time=sc.trajectory.ramp_time,
+        kp=sc.gains.kp,
+        kd=sc.gains.kd,
+        kn=sc.gains.kn,
+        kappa=kappa,
+        wall_point=sc.wall.point,
+        wall_normal=sc.wall.normal,
+        wall_stiffness=sc.wall.stiffness,
+        wall_damping=sc.wall.damping,
+        threshold=sc.impact_threshold,
+        force_switch=1.0 if sc.strategy == "velocity+force" else 0.0,
+        dt=sc.timing.dt,
+    )
+
+
+@dataclass
+class RawRun:
+    """Logs of one run, truncated at the first bad step if any.
+
+    `sub` has one row per RK4 substep (state at its start; columns per
+    `model.substep_layout`), `ctrl` one row per control period
+    (`model.control_layout`), `z` the controller memory after each period.
+    """
+
+    t_sub: np.ndarray
+    sub: np.ndarray
+    t_ctrl: np.ndarray
+    ctrl: np.ndarray
+    z: np.ndarray
+    x_final: np.ndarray
+    status: str
+    message: str
+    wall_time_s: float
+
+
+class Simulator:
+    """Runs scenarios on one model, reusing its log buffers between runs."""
+
+    def __init__(self, model: Model) -> None:
+        self.model = model
+        self._fn = model.library["chunk"]
+        self._k = model.chunk_periods
+        self._periods = -1
+        n = model.n
+        self._x0 = np.zeros(2 * n)
+        self._z0 = np.zeros(model.memory_layout.size)
+
+    def _allocate(self, n_periods: int) -> None:
+        if n_periods == self._periods:
+            return
+        m, k = self.model, self._k
+        self._chunks = -(-n_periods // k)
+        cap = self._chunks * k
+        self._periods = n_periods
+        # column-major (CasADi) = row-major with one row per step
+        self._xs = np.zeros((cap, 2 * m.n))
+        self._zs = np.zeros((cap, m.memory_layout.size))
+        self._sub = np.zeros((cap * m.substeps, m.substep_layout.size))
+        self._ctrl = np.zeros((cap, m.control_layout.size))
+        bases = [a.ctypes.data for a in (self._xs, self._zs, self._sub, self._ctrl)]
+        strides = [a.strides[0] * rows for a, rows in ((self._xs, k), (self._zs, k), (self._sub, k * m.substeps), (self._ctrl, k))]
+        self._out_ptrs = [[b + c * s for b, s in zip(bases, strides)] for c in range(self._chunks)]
+        row_x, row_z = self._xs.strides[0], self._zs.strides[0]
+        self._in_ptrs = [(self._x0.ctypes.data, self._z0.ctypes.data)] + [
+            (bases[0] + (c * k - 1) * row_x, bases[1] + (c * k - 1) * row_z) for c in range(1, self._chunks)
+        ]
+        self._last_qd = [self._xs[(c + 1) * k - 1, m.n :] for c in range(self._chunks)]
+
+    def run(self, theta: np.ndarray, x0: np.ndarray, z0: np.ndarray, n_periods: int, sc: Scenario) -> RawRun:
+        """Simulate `n_periods` control periods from (x0, z0)."""
+        m = self.model
+        self._allocate(n_periods)
+        self._x0[:] = x0
+        self._z0[:] = z0
+        fn = self._fn
+        fn.inputs[2][:, 0] = theta
+        fn.bind_input(2, fn.inputs[2].ctypes.data)
+        limit = sc.limits.max_joint_speed
+        start = time.perf_counter()
+        done = 0
+        for c in range(self._chunks):
+            xin, zin = self._in_ptrs[c]
+            fn.bind_input(0, xin)
+            fn.bind_input(1, zin)
+            for i, ptr in enumerate(self._out_ptrs[c]):
+                fn.bind_output(i, ptr)
+            fn.call()
+            done = c + 1
+            if not np.abs(self._last_qd[c]).max() < limit:  # NaN fails this too
+                break
+        wall = time.perf_counter() - start
+        return self._finish(min(done * self._k, n_periods), sc, wall)
+
+    def _finish(self, periods: int, sc: Scenario, wall: float) -> RawRun:
+        m = self.model
+        N = m.substeps
+        dt = sc.timing.dt
+        sub = self._sub[: periods * N]
+        ctrl = self._ctrl[:periods]
+        status, message, cut = STATUS_OK, "", periods
+        # first substep with a non-finite value or a joint speed over the limit
+        qd_a, qd_b = m.substep_layout.offsets()["qd"]
+        speed_limit = sc.limits.max_joint_speed
+        too_fast = np.zeros(sub.shape, dtype=bool)
+        too_fast[:, qd_a:qd_b] = np.abs(sub[:, qd_a:qd_b]) > speed_limit
+        bad_cells = ~np.isfinite(sub) | too_fast
+        bad_rows = bad_cells.any(axis=1)
+        first_state = int(np.argmax(bad_rows)) if bad_rows.any() else None
+        # first control period whose decomposition is too ill-conditioned
+        offs = m.control_layout.offsets()
+        conds = ctrl[:, [offs["cond_ja"][0], offs["cond_linv"][0]]]
+        bad_cond = ~(conds.max(axis=1) <= sc.limits.max_condition)
+        first_cond = int(np.argmax(bad_cond)) if bad_cond.any() else None
+        if first_cond is not None and (first_state is None or first_cond <= first_state // N):
+            cut = first_cond
+            q = sub[first_cond * N, : m.n]
+            which = "J_a" if conds[first_cond, 0] > sc.limits.max_condition else "J M^-1 J^T"
+            status = STATUS_SINGULAR
+            message = (
+                f"stopped at t = {first_cond * dt:.4f} s: cond({which}) = {conds[first_cond].max():.3e} "
+                f"exceeds limits.max_condition = {sc.limits.max_condition:g} at q = {np.round(q, 6).tolist()}"
+            )
+        elif first_state is not None:
+            cut = first_state // N
+            col = int(np.argmax(bad_cells[first_state]))
+            names = [f"{name}[{i}]" for name, size in m.substep_layout.fields for i in range(size)]
+            status = STATUS_DIVERGED
+            message = (
+                f"diverged at substep {first_state} (t = {first_state * dt / N:.5f} s): "
+                f"{names[col]} = {sub[first_state, col]!r} (must be finite, |qd| <= {speed_limit:g} rad/s)"
+            )
+        n_sub = cut * N
+        return RawRun(
+            t_sub=np.arange(n_sub) * (dt / N),
+            sub=self._sub[:n_sub].copy(),
+            t_ctrl=np.arange(cut) * dt,
+            ctrl=self._ctrl[:cut].copy(),
+            z=self._zs[:cut].copy(),
+            x_final=self._xs[cut - 1].copy() if cut > 0 else self._x0.copy(),
+            status=status,
+            message=message,
+            wall_time_s=wall,
+        )
