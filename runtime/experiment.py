@@ -39,7 +39,7 @@ class RunResult:
     @property
     def first_impact_time(self) -> float | None:
         hit = np.flatnonzero(self.raw.z[:, 2] > 0.5)
-        return float(self.raw.t_ctrl[hit[0]] + self.scenario.timing.dt) if hit.size else None
+        return float(self.raw.t_ctrl[hit[0]]) if hit.size else None
 
     def summary(self) -> dict:
         """The `summary.json` record (schema in the README)."""

@@ -154,7 +154,8 @@ class NumpyArm:
         # W[j, k, a, b] = sum_i m_i rho_ia rho_ib [a >= j][b >= k]
         upper = np.triu(np.ones((n, n))).astype(bool)  # upper[j, a] = a >= j
         W = np.einsum("i,ia,ib->ab", self.mass, rho, rho)
-        self._W = W[None, None, :, :] * upper[:, None, :, None] * upper[None, :, None, :]
+        W = W[None, None, :, :] * upper[:, None, :, None] * upper[None, :, None, :]
+        self._W = W.reshape(n * n, n * n)  # rows (j, k), columns (a, b)
         # I[j, k] = sum_{i >= max(j, k)} I_i
         idx = np.arange(n)
         self._Iconst = np.array(
@@ -172,30 +173,25 @@ class NumpyArm:
     def _angles(self, q: np.ndarray) -> np.ndarray:
         return self._D @ q
 
-    def _joints(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Joint origins o_1..o_n (n x 2; o_1 = base) and the tip p."""
+    def _tails(self, q: np.ndarray) -> np.ndarray:
+        """(2, n): column s is p - o_s, the vector from joint s to the tip."""
         th = self._angles(q)
-        seg = self.length[:, None] * np.stack([np.cos(th), np.sin(th)], axis=1)
-        ends = np.cumsum(seg, axis=0)
-        origins = np.concatenate([np.zeros((1, 2), dtype=ends.dtype), ends[:-1]], axis=0)
-        return origins, ends[-1]
+        seg = self.length * np.stack([np.cos(th), np.sin(th)])
+        return seg @ self._D  # sum over links a >= s
 
     def fk(self, q: np.ndarray) -> np.ndarray:
         """End-effector position p(q)."""
-        return self._joints(np.asarray(q))[1]
+        return self._tails(np.asarray(q, dtype=float))[:, 0]
 
     def _jacobian(self, q: np.ndarray) -> np.ndarray:
-        origins, p = self._joints(q)
-        return _S @ (p[None, :] - origins).T
+        return _S @ self._tails(q)
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
-        """J(q) = dp/dq (2 x n): column s is the tip velocity of a unit rate of joint s."""
+        """J(q) = dp/dq (2 x n): column s is S (p - o_s), S the +90 degree rotation."""
         return self._jacobian(np.asarray(q, dtype=float))
 
     def _jacobian_derivative(self, q: np.ndarray) -> np.ndarray:
-        origins, p = self._joints(q)
-        rel = p[None, :] - origins  # (n, 2)
-        return -np.transpose(rel[self._maxidx], (2, 0, 1))
+        return -self._tails(q)[:, self._maxidx]
 
     def jacobian_derivative(self, q: np.ndarray) -> np.ndarray:
         """dJ/dq as a (2, n, n) array H with H[:, j, s] = d J[:, j] / d q_s."""
@@ -208,23 +204,29 @@ class NumpyArm:
 
     # -- dynamics ---------------------------------------------------------------------
 
+    def _inertia_terms(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """M and dM/dq from one evaluation of cos/sin(theta_a - theta_b)."""
+        th = self._angles(q)
+        diff = th[:, None] - th[None, :]
+        n = self.n
+        M = (self._W @ np.cos(diff).reshape(n * n)).reshape(n, n) + self._Iconst
+        dcos = -np.sin(diff)[:, :, None] * self._E  # d cos(theta_a - theta_b) / dq_s
+        G = (self._W @ dcos.reshape(n * n, n)).reshape(n, n, n)
+        return M, G
+
     def _mass_matrix(self, q: np.ndarray) -> np.ndarray:
         th = self._angles(q)
         diff = th[:, None] - th[None, :]
-        return np.tensordot(self._W, np.cos(diff), axes=2) + self._Iconst
+        n = self.n
+        return (self._W @ np.cos(diff).reshape(n * n)).reshape(n, n) + self._Iconst
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """M(q) = sum_i m_i Jc_i^T Jc_i + I_i Jw_i^T Jw_i, by the closed form (n x n)."""
         return self._mass_matrix(np.asarray(q, dtype=float))
 
-    def _mass_matrix_derivative(self, q: np.ndarray) -> np.ndarray:
-        th = self._angles(q)
-        diff = th[:, None] - th[None, :]
-        return np.tensordot(self._W, -np.sin(diff)[:, :, None] * self._E, axes=2)
-
     def mass_matrix_derivative(self, q: np.ndarray) -> np.ndarray:
         """dM/dq as an (n, n, n) array G with G[j, k, s] = d M_jk / d q_s (analytic)."""
-        return self._mass_matrix_derivative(np.asarray(q, dtype=float))
+        return self._inertia_terms(np.asarray(q, dtype=float))[1]
 
     def mass_matrix_dot(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """Mdot = sum_s dM/dq_s qd_s."""
@@ -233,16 +235,20 @@ class NumpyArm:
     def christoffel(self, q: np.ndarray) -> np.ndarray:
         """Gamma[j, k, s] = 1/2 (dM_jk/dq_s + dM_js/dq_k - dM_ks/dq_j), so C = Gamma . qd."""
         G = self.mass_matrix_derivative(q)
-        return 0.5 * (G + np.transpose(G, (0, 2, 1)) - np.transpose(G, (2, 1, 0)))
+        return 0.5 * (G + np.transpose(G, (0, 2, 1)) - np.transpose(G, (2, 0, 1)))
 
     def coriolis_matrix(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """C(q, qd) from the Christoffel symbols (Mdot - 2C is skew-symmetric)."""
         return self.christoffel(q) @ np.asarray(qd, dtype=float)
 
-    def _bias(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        G = self._mass_matrix_derivative(q)
+    @staticmethod
+    def _bias_from(G: np.ndarray, qd: np.ndarray) -> np.ndarray:
         # h_j = sum_{k,s} (dM_jk/dq_s - 1/2 dM_ks/dq_j) qd_k qd_s  (= C qd, Gamma symmetric in k, s)
-        return (G @ qd) @ qd - 0.5 * np.einsum("ksj,k,s->j", G, qd, qd)
+        Gqd = G @ qd
+        return Gqd @ qd - 0.5 * (qd @ (qd @ G))  # second term: qd^T (dM/dq_j) qd
+
+    def _bias(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        return self._bias_from(self._inertia_terms(q)[1], qd)
 
     def bias(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """h(q, qd) = C(q, qd) qd (Coriolis and centrifugal torque, no gravity)."""
@@ -300,9 +306,10 @@ class NumpyArm:
         return float(u @ self.inverse_task_inertia(q) @ u)
 
     def _index_gradient(self, q: np.ndarray, u: np.ndarray) -> np.ndarray:
-        J, M = self._jacobian(q), self._mass_matrix(q)
+        tails = self._tails(q)
+        J, H = _S @ tails, -tails[:, self._maxidx]
+        M, G = self._inertia_terms(q)
         w = np.linalg.solve(M, J.T @ u)
-        H, G = self._jacobian_derivative(q), self._mass_matrix_derivative(q)
         # dm/dq_s = 2 u^T (dJ/dq_s) w - w^T (dM/dq_s) w
         return 2.0 * np.einsum("a,ajs,j->s", u, H, w) - np.einsum("j,jks,k->s", w, G, w)
 
@@ -430,10 +437,11 @@ class NumpyArm:
         return self._qdd(np.asarray(q, float), np.asarray(qd, float), np.asarray(tau, float), prm)
 
     def _qdd(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, prm: Mapping[str, Any]) -> np.ndarray:
-        origins, p = self._joints(q)
-        J = _S @ (p[None, :] - origins).T
-        F = self._force(p, J @ qd, prm)
-        return np.linalg.solve(self._mass_matrix(q), tau + J.T @ F - self._bias(q, qd))
+        tails = self._tails(q)
+        J = _S @ tails
+        F = self._force(tails[:, 0], J @ qd, prm)
+        M, G = self._inertia_terms(q)
+        return np.linalg.solve(M, tau + J.T @ F - self._bias_from(G, qd))
 
 
 def _complex_step(f: Callable[[np.ndarray], np.ndarray], q: np.ndarray, v: np.ndarray) -> np.ndarray:

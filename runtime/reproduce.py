@@ -1,0 +1,211 @@
+"""The paper's section 5: α ∈ {0, 30, 45, 60}° × four strategies, its figures and claims."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from .experiment import RunResult, model_for, run_scenario
+from .outputs import prepare_out_dir, save_figure, write_json, write_text
+from .scenario import PAPER_ALPHAS_DEG, STRATEGIES, Scenario
+from .simulate import Simulator
+
+FIGURES = ("fig1_ellipsoid.png", "fig3_setup.png", "fig4_alpha45.png", "fig5_forces.png")
+REPRODUCE_FILES = {"summary.json", "table.md", "report.md", *FIGURES}
+PAPER_METHOD = "velocity+force"
+
+
+@dataclass(frozen=True)
+class Claim:
+    text: str
+    passed: bool
+    evidence: str
+
+    @property
+    def verdict(self) -> str:
+        return "PASS" if self.passed else "FAIL"
+
+
+def run_grid(base: Scenario, alphas=PAPER_ALPHAS_DEG, strategies=STRATEGIES, progress=None) -> dict:
+    """{(alpha, strategy): RunResult}; `progress(result)` is called after each run."""
+    sim = Simulator(model_for(base))
+    out = {}
+    for alpha in alphas:
+        for strategy in strategies:
+            sc = replace(base, strategy=strategy, trajectory=replace(base.trajectory, alpha_deg=alpha))
+            out[(alpha, strategy)] = res = run_scenario(sc, sim)
+            if progress:
+                progress(res)
+    return out
+
+
+def _peaks(res: RunResult, k: int = 3) -> list[float | None]:
+    peaks = [e.peak_force for e in res.episodes[:k]]
+    return peaks + [None] * (k - len(peaks))
+
+
+def _fmt(x: float | None, spec: str) -> str:
+    return "—" if x is None else format(x, spec)
+
+
+TABLE_HEAD = ("α (deg)", "strategy", "peak 1 (N)", "peak 2 (N)", "peak 3 (N)", "impulse 1 (N s)", "eq. 10 (N s)", "v pre (m/s)")
+
+
+def table_rows(results: dict) -> list[list[str]]:
+    rows = []
+    for (alpha, strategy), res in results.items():
+        e = res.episodes[0] if res.episodes else None
+        rows.append(
+            [f"{alpha:g}", strategy, *[_fmt(p, ".1f") for p in _peaks(res)],
+             _fmt(e and e.impulse, ".4f"), _fmt(e and e.predicted_impulse, ".4f"), _fmt(e and e.pre_impact_speed, ".3f")]
+        )
+    return rows
+
+
+def markdown_table(results: dict) -> str:
+    lines = ["| " + " | ".join(TABLE_HEAD) + " |", "|" + "---|" * len(TABLE_HEAD)]
+    lines += ["| " + " | ".join(r) + " |" for r in table_rows(results)]
+    return "\n".join(lines) + "\n"
+
+
+def text_table(results: dict) -> str:
+    rows = [list(TABLE_HEAD)] + table_rows(results)
+    widths = [max(len(r[i]) for r in rows) for i in range(len(TABLE_HEAD))]
+    return "\n".join("  ".join(c.rjust(w) for c, w in zip(r, widths)) for r in rows)
+
+
+def tracking_error_before_impact(res: RunResult) -> float:
+    """max |p_d − p| over substeps before the first contact (m)."""
+    offs = model_for(res.scenario).substep_layout.offsets()
+    sub = res.raw.sub
+    stop = int(np.searchsorted(res.raw.t_sub, res.episodes[0].t_onset)) if res.episodes else len(sub)
+    err = sub[:stop, slice(*offs["p_d"])] - sub[:stop, slice(*offs["p"])]
+    return float(np.hypot(err[:, 0], err[:, 1]).max()) if stop else 0.0
+
+
+def check_claims(results: dict) -> list[Claim]:
+    """The paper's section-5 claims, each with the measured numbers."""
+    alphas = sorted({a for a, _ in results})
+    pm = {a: results[(a, PAPER_METHOD)] for a in alphas if (a, PAPER_METHOD) in results}
+    claims = []
+
+    def first(res):
+        return res.episodes[0] if res.episodes else None
+
+    err = {k: tracking_error_before_impact(r) for k, r in results.items()}
+    worst = max(err, key=err.get)
+    claims.append(Claim(
+        "Perfect tracking before the first impact: |p_d − p| < 1 mm until the first contact (all runs).",
+        err[worst] < 1e-3,
+        f"largest: {err[worst] * 1e3:.4f} mm (α = {worst[0]:g}°, {worst[1]})",
+    ))
+    speeds = {k: first(r).pre_impact_speed for k, r in results.items() if first(r)}
+    ok = len(speeds) == len(results) and all(abs(s - 0.4) <= 0.04 for s in speeds.values())
+    claims.append(Claim(
+        "Pre-impact speed is 0.4 ± 0.04 m/s for every α (all runs).",
+        ok,
+        f"range {min(speeds.values()):.4f} to {max(speeds.values()):.4f} m/s over {len(speeds)} of {len(results)} runs",
+    ))
+    p1 = [first(pm[a]).peak_force if first(pm[a]) else float("nan") for a in pm]
+    claims.append(Claim(
+        "With the paper's method, the first-impact peak force falls strictly as α grows (Fig. 5).",
+        bool(np.all(np.diff(p1) < 0)),
+        ", ".join(f"{a:g}°: {p:.1f} N" for a, p in zip(pm, p1)),
+    ))
+    pairs = []
+    for a in pm:
+        base = results.get((a, "none"))
+        if base is not None and first(base) and first(pm[a]):
+            pairs.append((a, first(pm[a]).peak_force, first(base).peak_force))
+    claims.append(Claim(
+        "The paper's method lowers the first-impact peak below the `none` baseline at every α.",
+        len(pairs) == len(pm) and all(p < b for _, p, b in pairs),
+        ", ".join(f"{a:g}°: {p:.1f} vs {b:.1f} N ({100 * (1 - p / b):.0f}% lower)" for a, p, b in pairs),
+    ))
+    second = []
+    for a in pm:
+        vel = results.get((a, "velocity"))
+        if a > 0 and vel is not None and len(vel.episodes) > 1 and len(pm[a].episodes) > 1:
+            second.append((a, pm[a].episodes[1].peak_force, vel.episodes[1].peak_force))
+    claims.append(Claim(
+        "Switching to the force direction (eq. 18) lowers the second-impact peak against `velocity` alone, wherever α > 0.",
+        len(second) == len([a for a in pm if a > 0]) and all(p < q for _, p, q in second),
+        ", ".join(f"{a:g}°: {p:.1f} vs {q:.1f} N" for a, p, q in second),
+    ))
+    rel_j = [(a, first(pm[a]).impulse / first(pm[a]).predicted_impulse - 1) for a in pm if first(pm[a])]
+    claims.append(Claim(
+        "The simulated first impulse agrees with the eq. 10 prediction (e = 1) to within 20% (paper's method).",
+        bool(rel_j) and all(abs(r) <= 0.2 for _, r in rel_j),
+        ", ".join(f"{a:g}°: {100 * r:+.1f}%" for a, r in rel_j),
+    ))
+    rel_p = [(a, first(pm[a]).peak_force / first(pm[a]).predicted_peak - 1) for a in pm if first(pm[a])]
+    claims.append(Claim(
+        "The first peak agrees with v_n √(K_s m_eff) to within 20% (paper's method).",
+        bool(rel_p) and all(abs(r) <= 0.2 for _, r in rel_p),
+        ", ".join(f"{a:g}°: {100 * r:+.1f}%" for a, r in rel_p),
+    ))
+    return claims
+
+
+def report_markdown(results: dict, claims: list[Claim], wall_s: float) -> str:
+    passed = sum(c.passed for c in claims)
+    lines = [
+        "# nullimpact: reproduction of the paper's simulation study (section 5)",
+        "",
+        f"{len(results)} runs (α ∈ {{{', '.join(f'{a:g}' for a in sorted({a for a, _ in results}))}}}° × "
+        f"{len({s for _, s in results})} strategies), 1 kHz control, RK4 at 5 substeps, "
+        f"K_s = 2·10⁵ N/m; total wall time {wall_s:.2f} s.",
+        "",
+        f"## Claims: {passed} of {len(claims)} pass",
+        "",
+    ]
+    lines += [f"- **{c.verdict}**: {c.text}  \n  Measured: {c.evidence}" for c in claims]
+    lines += ["", "## First three impacts per run", "", markdown_table(results), "## Figures", ""]
+    captions = {
+        "fig1_ellipsoid.png": "Fig. 1: normalized impact ellipsoid m(q; n) on the arm at the initial configuration (α = 45°).",
+        "fig3_setup.png": "Fig. 3: desired paths for each α, the initial configuration and the wall.",
+        "fig4_alpha45.png": "Fig. 4: α = 45° with the paper's method: snapshots, tracking error, index.",
+        "fig5_forces.png": "Fig. 5: contact force for each α, paper's method (solid) against `none` (dashed).",
+    }
+    for name in FIGURES:
+        lines += [f"![{captions[name]}]({name})", "", captions[name], ""]
+    return "\n".join(lines)
+
+
+def reproduce(out: Path, base: Scenario | None = None, force: bool = False, echo=print) -> tuple[dict, list[Claim]]:
+    """Run the study, write every file into `out`, and return (results, claims)."""
+    from . import plots
+
+    base = base or Scenario()
+    out = prepare_out_dir(Path(out), REPRODUCE_FILES, force)
+    start = time.perf_counter()
+    done: list[dict] = []
+
+    def progress(res: RunResult) -> None:
+        done.append(res.summary())
+        write_json(out / "summary.json", done)  # keeps what finished if interrupted
+
+    results = run_grid(base, progress=progress)
+    wall = time.perf_counter() - start
+    claims = check_claims(results)
+    write_text(out / "table.md", markdown_table(results))
+    model = model_for(base)
+    r45 = results.get((45.0, PAPER_METHOD))
+    if r45 is not None:
+        save_figure(plots.plot_ellipsoid(model, r45.q0, v=r45.scenario.direction, wall_normal=np.asarray(base.wall.normal)).figure, out / FIGURES[0])
+        save_figure(plots.plot_setup(model, r45.q0, base, PAPER_ALPHAS_DEG).figure, out / FIGURES[1])
+        save_figure(plots.plot_alpha45(r45, model), out / FIGURES[2])
+    by_alpha = {a: r for (a, s), r in results.items() if s == PAPER_METHOD}
+    baseline = {a: r for (a, s), r in results.items() if s == "none"}
+    fig5 = plots.plot_forces(by_alpha, baseline)
+    save_figure(getattr(fig5, "figure", fig5) if not hasattr(fig5, "savefig") else fig5, out / FIGURES[3])
+    write_text(out / "report.md", report_markdown(results, claims, wall))
+    echo(text_table(results))
+    echo("")
+    for c in claims:
+        echo(f"{c.verdict}  {c.text}\n      {c.evidence}")
+    echo(f"\n{len(results)} runs in {wall:.2f} s; wrote {', '.join(sorted(REPRODUCE_FILES))} to {out}/")
+    return results, claims

@@ -1,0 +1,76 @@
+"""The files of one run: summary.json, trajectory.csv, run.png (all written atomically)."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+
+from .experiment import RunResult, model_for
+from .outputs import atomic_write, save_figure, write_json
+
+RUN_FILES = {"summary.json", "trajectory.csv", "run.png"}
+
+
+def trajectory_table(result: RunResult) -> tuple[list[str], np.ndarray]:
+    """Header and one row per substep: t, q, qd, p, p_d, force, index value and direction."""
+    model = model_for(result.scenario)
+    raw = result.raw
+    n, N = model.n, model.substeps
+    names = ["t"] + [f"q{i + 1}" for i in range(n)] + [f"qd{i + 1}" for i in range(n)]
+    names += ["px", "py", "pdx", "pdy", "fx", "fy", "index", "ux", "uy"]
+    coffs = model.control_layout.offsets()
+    per_period = raw.ctrl[:, [coffs["index"][0], *range(*coffs["u"])]]
+    table = np.column_stack([raw.t_sub, raw.sub, np.repeat(per_period, N, axis=0)])
+    return names, table
+
+
+def write_trajectory_csv(path: Path, result: RunResult) -> None:
+    names, table = trajectory_table(result)
+
+    def write(fh):
+        buf = io.StringIO()
+        np.savetxt(buf, table, delimiter=",", header=",".join(names), comments="", fmt="%.10g")
+        fh.write(buf.getvalue())
+
+    atomic_write(path, write)
+
+
+def write_run(result: RunResult, out: Path, figure: bool = True) -> dict:
+    """Write the three files of a run into `out`; returns the summary."""
+    summary = result.summary()
+    write_trajectory_csv(out / "trajectory.csv", result)
+    if figure:
+        from . import plots
+
+        save_figure(plots.plot_run(result, model_for(result.scenario)), out / "run.png")
+    write_json(out / "summary.json", summary)
+    return summary
+
+
+def format_summary(summary: dict) -> str:
+    """A few human lines for the terminal."""
+    lines = [
+        f"strategy {summary['strategy']}, alpha {summary['alpha_deg']:g} deg, "
+        f"q0 = {np.round(summary['q0'], 4).tolist()} ({summary['q0_mode']}), status {summary['status']}"
+    ]
+    if summary["message"]:
+        lines.append(f"  {summary['message']}")
+    eps = summary["episodes"]
+    if not eps:
+        lines.append("  no impact")
+    for i, e in enumerate(eps[:5]):
+        lines.append(
+            f"  impact {i + 1}: t = {e['t_onset']:.4f} s, peak {e['peak_force']:.1f} N, impulse "
+            f"{e['impulse']:.4f} N s (eq. 10: {e['predicted_impulse']:.4f}), {e['duration'] * 1e3:.1f} ms"
+        )
+    if len(eps) > 5:
+        lines.append(f"  ... {len(eps) - 5} more episodes")
+    speed = summary["pre_impact_speed"]
+    lines.append(
+        (f"  pre-impact speed {speed:.3f} m/s, " if speed is not None else "  ")
+        + f"max force {summary['max_force']:.1f} N, final force {summary['final_force']:.1f} N, "
+        f"simulation {summary['wall_time_s'] * 1e3:.2f} ms"
+    )
+    return "\n".join(lines)
