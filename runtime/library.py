@@ -94,6 +94,16 @@ class CompiledFunction:
             ctypes.c_int(mem),
         )
 
+    @property
+    def arg_table(self) -> ctypes.Array:
+        """The input pointer table (hot loops assign slices of it directly)."""
+        return self._arg
+
+    @property
+    def res_table(self) -> ctypes.Array:
+        """The output pointer table."""
+        return self._res
+
     def call(self) -> None:
         """Evaluate on the bound buffers (the hot path: no allocation, no conversion)."""
         if self._fn(*self._call_args):

@@ -35,7 +35,7 @@ state is logged at the start of each substep as ``[q, qd, p, p_d, F]``.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -332,6 +332,18 @@ class NumpyArm:
     def _nu_d(self, q: np.ndarray, u: np.ndarray, kappa: float) -> np.ndarray:
         return kappa * (self._null_basis(q).T @ self._index_gradient(q, u))
 
+    def _null_pair(self, q: np.ndarray, qd: np.ndarray, u: np.ndarray, kappa: float) -> np.ndarray:
+        """[nu_d(q), Zhat(q) qd] with qd held fixed: holomorphic in q, so one complex-step
+        evaluation at q + i eps qd gives both values (real part) and both time
+        derivatives nu_d_dot and Zhat_dot qd (imaginary part / eps)."""
+        return np.concatenate([self._nu_d(q, u, kappa), self._zhat(q) @ qd])
+
+    def _null_terms(self, q: np.ndarray, qd: np.ndarray, u: np.ndarray, kappa: float):
+        val = self._null_pair(q + 1j * COMPLEX_STEP * qd, qd, u, kappa)
+        r = self.r
+        value, deriv = val.real, val.imag / COMPLEX_STEP
+        return value[r:], value[:r], deriv[:r], deriv[r:]  # nu, nu_d, nu_d_dot, Zhat_dot qd
+
     def _check_regular(self, J: np.ndarray) -> float:
         cond = float(np.linalg.cond(J[:, :TASK_DIM], 2))
         if not np.isfinite(cond) or cond > SINGULAR_COND:
@@ -368,12 +380,8 @@ class NumpyArm:
     ) -> dict[str, np.ndarray]:
         """nu = Zhat qd, nu_d = kappa Z^T grad m, and (complex step) nu_d_dot and Zhat_dot qd."""
         q, qd, u = (np.asarray(a, dtype=float) for a in (q, qd, u))
-        return {
-            "nu": self._zhat(q) @ qd,
-            "nu_d": self._nu_d(q, u, kappa),
-            "nu_d_dot": _complex_step(lambda x: self._nu_d(x, u, kappa), q, qd),
-            "zhat_dot_qd": _complex_step(lambda x: self._zhat(x) @ qd, q, qd),
-        }
+        nu, nu_d, nu_d_dot, zhat_dot_qd = self._null_terms(q, qd, u, float(kappa))
+        return {"nu": nu, "nu_d": nu_d, "nu_d_dot": nu_d_dot, "zhat_dot_qd": zhat_dot_qd}
 
     # -- environment, control, dynamics -------------------------------------------------
 
@@ -410,20 +418,13 @@ class NumpyArm:
         Linv = J @ X
         Jsharp = X @ np.linalg.inv(Linv)
         Z = self._null_basis(q)
-        ZtM = Z.T @ M
-        Zhat = np.linalg.solve(ZtM @ Z, ZtM)
-        grad = self._index_gradient(q, u)
-        kappa = prm["kappa"]
-        nu = Zhat @ qd
-        nu_d = kappa * (Z.T @ grad)
-        nu_d_dot = _complex_step(lambda x: self._nu_d(x, u, kappa), q, qd)
-        zhat_dot_qd = _complex_step(lambda x: self._zhat(x) @ qd, q, qd)
+        nu, nu_d, nu_d_dot, zhat_dot_qd = self._null_terms(q, qd, u, prm["kappa"])
         p_d, pd_dot, pd_ddot = desired(t, prm)
         p, pdot = self.fk(q), J @ qd
         a_p = pd_ddot + prm["kd"] * (pd_dot - pdot) + prm["kp"] * (p_d - p)
         a_nu = nu_d_dot + prm["kn"] * (nu_d - nu)
         qdd_star = Jsharp @ (a_p - self.jdot_qd(q, qd)) + Z @ (a_nu - zhat_dot_qd)
-        tau = M @ qdd_star + self._bias(q, qd)
+        tau = M @ qdd_star + self._bias(q, qd)  # (M, h recomputed: clarity over speed)
         row = np.concatenate(
             [tau, u, [float(u @ Linv @ u)], nu, nu_d, [cond_ja, float(np.linalg.cond(Linv, 2))]]
         )
@@ -442,11 +443,6 @@ class NumpyArm:
         F = self._force(tails[:, 0], J @ qd, prm)
         M, G = self._inertia_terms(q)
         return np.linalg.solve(M, tau + J.T @ F - self._bias_from(G, qd))
-
-
-def _complex_step(f: Callable[[np.ndarray], np.ndarray], q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Directional derivative df/dq . v = Im f(q + i eps v) / eps, exact to rounding."""
-    return np.imag(f(q + 1j * COMPLEX_STEP * v)) / COMPLEX_STEP
 
 
 def _as_params(params: Mapping[str, Any] | np.ndarray) -> Mapping[str, Any]:

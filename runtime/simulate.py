@@ -106,18 +106,18 @@ class Simulator:
         fn = self._fn
         fn.inputs[2][:, 0] = theta
         fn.bind_input(2, fn.inputs[2].ctypes.data)
-        limit = sc.limits.max_joint_speed
+        limit_sq = sc.limits.max_joint_speed**2
+        arg, res, call = fn.arg_table, fn.res_table, fn.call
+        last_qd, in_ptrs, out_ptrs = self._last_qd, self._in_ptrs, self._out_ptrs
         start = time.perf_counter()
         done = 0
         for c in range(self._chunks):
-            xin, zin = self._in_ptrs[c]
-            fn.bind_input(0, xin)
-            fn.bind_input(1, zin)
-            for i, ptr in enumerate(self._out_ptrs[c]):
-                fn.bind_output(i, ptr)
-            fn.call()
+            arg[0:2] = in_ptrs[c]
+            res[0:4] = out_ptrs[c]
+            call()
             done = c + 1
-            if not np.abs(self._last_qd[c]).max() < limit:  # NaN fails this too
+            qd = last_qd[c]
+            if not qd.dot(qd) < limit_sq:  # early stop; NaN fails this too
                 break
         wall = time.perf_counter() - start
         return self._finish(min(done * self._k, n_periods), sc, wall)

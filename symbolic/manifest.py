@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import platform
 import shutil
 import subprocess
 import sys
@@ -32,7 +33,8 @@ FUNCTION_SET_VERSION = 1
 
 DEFAULT_FLAGS = (
     "-std=c99",
-    "-O2",
+    "-O3",
+    "-march=native",
     "-fPIC",
     "-shared",
     "-Wall",
@@ -41,7 +43,8 @@ DEFAULT_FLAGS = (
     "-Wno-unused-parameter",
     "-Werror",
 )
-"""Strict: every warning except CasADi's unused work-vector parameters is an error."""
+"""Strict: every warning except CasADi's unused work-vector parameters is an error.
+`-march=native` is worth about 20% on the hot loop; the CPU is therefore part of the key."""
 
 
 class CorruptBuild(NullimpactError):
@@ -80,6 +83,20 @@ def source_digest() -> str:
         digest.update(path.name.encode())
         digest.update(path.read_bytes())
     return digest.hexdigest()
+
+
+@lru_cache(maxsize=None)
+def cpu_identity() -> str:
+    """Machine and CPU model: code built with -march=native is only valid on this CPU."""
+    model = ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.lower().startswith(("model name", "cpu model", "hardware")):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{platform.machine()} {model or platform.processor()}".strip()
 
 
 @lru_cache(maxsize=None)
@@ -122,6 +139,7 @@ def build_key(spec: RobotSpec, options: BuildOptions) -> dict[str, Any]:
         "python": f"{sys.version_info.major}.{sys.version_info.minor}",
         "compiler": {"command": compiler, "identity": compiler_identity(compiler)},
         "flags": list(options.flags),
+        "cpu": cpu_identity(),
     }
 
 

@@ -1,0 +1,45 @@
+"""Shared constants and helpers for the tests (imported by the test modules)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+# Paper's wall (formulation.md, "Environment and contact"): x - y + 0.4 = 0, free side x - y + 0.4 > 0.
+WALL_POINT = np.array([-0.4, 0.0])
+WALL_NORMAL = np.array([1.0, -1.0]) / np.sqrt(2.0)
+
+# Paper's gains (formulation.md, "The simulation study").
+KP, KD, KN, KAPPA = 150.0, 30.0, 50.0, 30.0
+DT = 1e-3
+
+
+def paper_theta(m, **overrides) -> np.ndarray:
+    """Paper scenario for alpha = pi/4 (v = (0, 1)) with the paper's gains; override any field."""
+    fields = dict(
+        start=[0.0, 0.15],
+        direction=[0.0, 1.0],
+        speed=0.4,
+        ramp_time=0.2,
+        kp=[KP, KP],
+        kd=[KD, KD],
+        kn=KN,
+        kappa=KAPPA,
+        wall_point=WALL_POINT,
+        wall_normal=WALL_NORMAL,
+        wall_stiffness=2e5,
+        wall_damping=0.0,
+        threshold=1.0,
+        force_switch=1.0,
+        dt=DT,
+    )
+    fields.update(overrides)
+    return m.theta(**fields)
+
+
+def random_q(rng: np.random.Generator, n: int) -> np.ndarray:
+    return rng.uniform(-np.pi, np.pi, n)
+
+
+def unit(v) -> np.ndarray:
+    v = np.asarray(v, dtype=float)
+    return v / np.linalg.norm(v)
