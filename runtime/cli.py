@@ -83,6 +83,17 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from .bench import run_bench
+    from .outputs import write_json
+
+    record = run_bench(rounds=args.rounds, duration=args.duration)
+    if args.json:
+        write_json(Path(args.json), record)
+        print(f"wrote {args.json}")
+    return 0
+
+
 def _add_scenario_args(p: argparse.ArgumentParser, single: bool) -> None:
     from .scenario import STRATEGIES
 
@@ -120,6 +131,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scenario_args(p, single=False)
     p.add_argument("--out", default="results", metavar="DIR", help="output directory (default results)")
     p.set_defaults(func=_cmd_reproduce)
+
+    p = sub.add_parser("bench", help="time the simulation against a C floor, CasADi calls and NumPy")
+    p.add_argument("--json", metavar="FILE", help="write the measurements as JSON (e.g. bench.json)")
+    p.add_argument("--rounds", type=int, default=7, help="interleaved timing rounds after one warm-up")
+    p.add_argument("--duration", type=float, default=1.5, help="simulated seconds per run")
+    p.set_defaults(func=_cmd_bench)
     return parser
 
 

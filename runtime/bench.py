@@ -1,0 +1,219 @@
+"""`make bench`: the full paper scenario timed against its references, side by side.
+
+Implementations, interleaved A B C D A B C D … in one process after a warm-up:
+
+- project: `Simulator.run` (the chunked loop, guards and log copy included);
+- c_floor: the same generated `period` driven by C alone, as one whole-trajectory
+  call (`chunk` with K = all periods), timed around the bare call;
+- casadi_call: a Python loop calling the CasADi `period` Function with numpy arrays;
+- numpy: the independent NumPy implementation (`runtime.numpy_reference`).
+
+Also measured: `nullimpact codegen` from clean and as a no-op, and the peak RSS of
+`nullimpact run`, each in a subprocess.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from symbolic.manifest import BuildOptions
+
+from .experiment import model_for, resolve_q0
+from .loader import load_model
+from .scenario import Scenario
+from .simulate import Simulator, scenario_theta
+
+TARGETS = {
+    "project_ms": ("<=", 5.0),
+    "ratio_c_floor": ("<=", 1.5),
+    "speedup_numpy": (">=", 150.0),
+    "speedup_casadi_call": (">=", 10.0),
+    "codegen_clean_s": ("<=", 20.0),
+    "codegen_noop_s": ("<=", 1.0),
+    "run_peak_rss_mb": ("<=", 200.0),
+}
+
+
+def machine() -> dict:
+    cpu = platform.processor()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()}
+
+
+class _Case:
+    """Shared set-up of the α = 45°, velocity+force scenario."""
+
+    def __init__(self, duration: float) -> None:
+        self.sc = replace(Scenario(), timing=replace(Scenario().timing, duration=duration))
+        self.model = model_for(self.sc)
+        self.q0 = resolve_q0(self.model, self.sc)
+        self.theta = scenario_theta(self.model, self.sc)
+        self.x0 = np.concatenate([self.q0, np.zeros(self.model.n)])
+        self.z0 = np.concatenate([self.sc.initial_index_direction(), [0.0, 0.0]])
+        self.periods = self.sc.timing.n_periods
+
+
+def _project(case: _Case):
+    sim = Simulator(case.model)
+
+    def once() -> tuple[float, np.ndarray]:
+        t = time.perf_counter()
+        raw = sim.run(case.theta, case.x0, case.z0, case.periods, case.sc)
+        return time.perf_counter() - t, raw.sub
+
+    return once
+
+
+def _c_floor(case: _Case):
+    whole = load_model(case.sc.robot, options=BuildOptions(substeps=case.sc.timing.substeps, chunk=case.periods))
+    fn = whole.library["chunk"]
+
+    def once() -> tuple[float, np.ndarray]:
+        fn.inputs[0][:, 0] = case.x0
+        fn.inputs[1][:, 0] = case.z0
+        fn.inputs[2][:, 0] = case.theta
+        t = time.perf_counter()
+        fn.call()
+        elapsed = time.perf_counter() - t
+        return elapsed, fn.outputs[2].T
+
+    return once
+
+
+def _casadi_call(case: _Case):
+    from symbolic.functions import build_functions
+
+    period = build_functions(case.sc.robot, BuildOptions(substeps=case.sc.timing.substeps), "bench")["period"]
+    N, rows = case.model.substeps, case.model.substep_layout.size
+
+    def once() -> tuple[float, np.ndarray]:
+        log = np.zeros((case.periods * N, rows))
+        t = time.perf_counter()
+        x, z = case.x0, case.z0
+        for k in range(case.periods):
+            xn, zn, sub, _ = period(x, z, case.theta)
+            x, z = np.asarray(xn).ravel(), np.asarray(zn).ravel()
+            log[k * N : (k + 1) * N] = np.asarray(sub).T
+        return time.perf_counter() - t, log
+
+    return once
+
+
+def _numpy(case: _Case):
+    from . import numpy_reference as ref
+
+    arm = ref.NumpyArm(case.sc.robot)
+
+    def once() -> tuple[float, np.ndarray]:
+        t = time.perf_counter()
+        res = ref.simulate(case.sc.robot, case.theta, case.x0, case.z0, case.periods, case.sc.timing.substeps, arm=arm)
+        return time.perf_counter() - t, res.log_sub
+
+    return once
+
+
+def _timed_subprocess(cmd: list[str]) -> tuple[float, float, int]:
+    """(seconds, peak RSS in MB, exit code) of one child process."""
+    t = time.perf_counter()
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    _, status, usage = os.wait4(proc.pid, 0)
+    elapsed = time.perf_counter() - t
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    if proc.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed: {proc.stderr.read().decode()[-2000:]}")
+    return elapsed, usage.ru_maxrss / 1024.0, proc.returncode
+
+
+def _cli() -> list[str]:
+    return [sys.executable, "-m", "runtime.cli"]
+
+
+def run_bench(rounds: int = 7, duration: float = 1.5, numpy_duration: float | None = None, echo=print) -> dict:
+    """Measure everything; returns the `bench.json` record."""
+    case = _Case(duration)
+    impls = {"project": _project(case), "c_floor": _c_floor(case), "casadi_call": _casadi_call(case)}
+    np_case = case if numpy_duration is None else _Case(numpy_duration)
+    impls["numpy"] = _numpy(np_case)
+    times: dict[str, list[float]] = {k: [] for k in impls}
+    logs = {}
+    for r in range(rounds + 1):  # round 0 is the warm-up
+        for name, once in impls.items():
+            elapsed, log = once()
+            if r:
+                times[name].append(elapsed)
+            logs[name] = log
+    ref_log = logs["project"]
+    agree = {
+        "c_floor_max_abs_diff": float(np.max(np.abs(logs["c_floor"] - ref_log))),
+        "casadi_call_max_abs_diff": float(np.max(np.abs(logs["casadi_call"] - ref_log))),
+    }
+    n_np = logs["numpy"].shape[0]
+    scale = np.maximum(np.abs(ref_log[:n_np]), 1.0)
+    agree["numpy_max_rel_diff"] = float(np.max(np.abs(logs["numpy"] - ref_log[:n_np]) / scale))
+    per_run = {k: [t * 1e3 * (case.periods / np_case.periods if k == "numpy" else 1) for t in v] for k, v in times.items()}
+    med = {k: statistics.median(v) for k, v in per_run.items()}
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp) / "cache"
+        clean_s, _, _ = _timed_subprocess(_cli() + ["codegen", "--root", str(root)])
+        noop_s, _, _ = _timed_subprocess(_cli() + ["codegen", "--root", str(root)])
+        _, rss_mb, _ = _timed_subprocess(_cli() + ["run", "--out", str(Path(tmp) / "run"), "--duration", str(duration)])
+    record = {
+        "machine": machine(),
+        "scenario": {"alpha_deg": case.sc.trajectory.alpha_deg, "strategy": case.sc.strategy, "duration_s": duration,
+                     "periods": case.periods, "substeps": case.sc.timing.substeps},
+        "rounds": rounds,
+        "times_ms": per_run,
+        "project_ms": med["project"],
+        "c_floor_ms": med["c_floor"],
+        "numpy_ms": med["numpy"],
+        "casadi_call_ms": med["casadi_call"],
+        "numpy_extrapolated_from_s": np_case.sc.timing.duration,
+        "ratio_c_floor": med["project"] / med["c_floor"],
+        "speedup_numpy": med["numpy"] / med["project"],
+        "speedup_casadi_call": med["casadi_call"] / med["project"],
+        "codegen_clean_s": clean_s,
+        "codegen_noop_s": noop_s,
+        "run_peak_rss_mb": rss_mb,
+        "agreement": agree,
+    }
+    record["targets"] = {k: {"target": f"{op} {lim:g}", "value": record[k],
+                             "met": record[k] <= lim if op == "<=" else record[k] >= lim} for k, (op, lim) in TARGETS.items()}
+    echo(format_bench(record))
+    return record
+
+
+def format_bench(rec: dict) -> str:
+    m = rec["machine"]
+    lines = [f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}",
+             f"scenario: α = {rec['scenario']['alpha_deg']:g}°, {rec['scenario']['strategy']}, "
+             f"{rec['scenario']['duration_s']:g} s = {rec['scenario']['periods']} periods × {rec['scenario']['substeps']} RK4 substeps; "
+             f"{rec['rounds']} interleaved rounds after a warm-up",
+             "", f"{'implementation':<14} {'median ms':>10} {'min ms':>9} {'max ms':>9} {'× project':>10}"]
+    for name in ("project", "c_floor", "casadi_call", "numpy"):
+        v = rec["times_ms"][name]
+        lines.append(f"{name:<14} {statistics.median(v):>10.3f} {min(v):>9.3f} {max(v):>9.3f} {statistics.median(v) / rec['project_ms']:>10.2f}")
+    if rec["numpy_extrapolated_from_s"] != rec["scenario"]["duration_s"]:
+        lines.append(f"(numpy timed on {rec['numpy_extrapolated_from_s']:g} s and scaled to the full duration)")
+    lines.append("")
+    for k, t in rec["targets"].items():
+        lines.append(f"{'PASS' if t['met'] else 'FAIL'}  {k:<20} {t['value']:>10.3f}   target {t['target']}")
+    a = rec["agreement"]
+    lines.append(f"\nagreement with project log: c_floor max |Δ| = {a['c_floor_max_abs_diff']:.1e}, "
+                 f"casadi_call max |Δ| = {a['casadi_call_max_abs_diff']:.1e}, numpy max rel = {a['numpy_max_rel_diff']:.1e}")
+    return "\n".join(lines)
