@@ -104,8 +104,8 @@ def resolve_q0(model: Model, sc: Scenario) -> np.ndarray:
         err = float(np.linalg.norm(model.fk(q0) - start))
         if err > 1e-6:
             raise ConfigError(
-                f"q0 = {list(q0)} puts the tip at {np.round(model.fk(q0), 6).tolist()}, "
-                f"{err:.3e} m from trajectory.start = {list(start)}"
+                f"q0 = {q0.tolist()} puts the tip at {np.round(model.fk(q0), 6).tolist()}, "
+                f"{err:.3e} m from trajectory.start = {start.tolist()}"
             )
     return q0
 
@@ -118,7 +118,7 @@ def preflight(model: Model, sc: Scenario, q0: np.ndarray) -> list[str]:
     gap0 = float((start - np.asarray(sc.wall.point)) @ n_w)
     if gap0 <= 0:
         raise ConfigError(
-            f"trajectory.start = {list(start)} is already in the wall (signed distance {gap0:.4g} m "
+            f"trajectory.start = {start.tolist()} is already in the wall (signed distance {gap0:.4g} m "
             f"along wall.normal); the free side is where (p - wall.point)·normal > 0"
         )
     # step size against the contact frequency, with the stiffest direction at q0

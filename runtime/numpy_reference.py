@@ -349,7 +349,8 @@ class NumpyArm:
         if not np.isfinite(cond) or cond > SINGULAR_COND:
             raise SingularityError(
                 f"J_a = J[:, :2] is singular (cond = {cond:.3g} > {SINGULAR_COND:g}); "
-                "q_2 is near 0 or pi, the KD-JSD null basis Z is undefined there"
+                "joint 1, joint 2 and the tip are (nearly) collinear, so the KD-JSD null basis "
+                "Z = [-J_a^-1 J_b; I] is undefined there"
             )
         return cond
 

@@ -2,8 +2,8 @@
 
 Every function draws into a given `ax=` (or `axes=` / `fig=` for multi-panel
 figures) or, if none is given, into a new `matplotlib.figure.Figure` that is
-not registered with pyplot; it returns the Axes or Figure. Nothing here calls
-`plt.show()` or selects a backend: save with `fig.savefig(...)` or
+not registered with pyplot; it returns the Axes or Figure. Nothing here opens
+a window, imports pyplot or selects a backend: save with `fig.savefig(...)` or
 `runtime.outputs.save_figure`.
 """
 
@@ -12,8 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
-from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from matplotlib import cm, colormaps, colors
@@ -377,17 +376,16 @@ def default_ellipsoid_scale(model: Model, q: np.ndarray, size: float | None = No
     return size / float(np.linalg.eigvalsh(model.inverse_task_inertia(q)).max())
 
 
-def _arrow(ax: Axes, start: np.ndarray, vec: np.ndarray, color: str, text: str) -> None:
-    """An arrow start → start + vec with `text` just beyond its head."""
-    ax.annotate(
-        "", xy=start + vec, xytext=start, arrowprops=dict(arrowstyle="-|>", color=color, lw=1.8), zorder=6
-    )
-    u = vec / np.linalg.norm(vec)
+def _arrow(ax: Axes, start: np.ndarray, vec: np.ndarray, color: str, text: str, label: str) -> None:
+    """An arrow patch start → start + vec (in the legend as `label`) with `text` at its head."""
+    size = float(np.linalg.norm(vec))
+    ax.arrow(*start, *vec, width=0.012 * size, head_width=0.09 * size, head_length=0.12 * size,
+             length_includes_head=True, color=color, label=label, zorder=6)
+    u = vec / size
     ha = "left" if u[0] > 0.3 else "right" if u[0] < -0.3 else "center"
     va = "bottom" if u[1] > 0.3 else "top" if u[1] < -0.3 else "center"
-    ax.annotate(text, xy=start + vec, xytext=(5 * u[0], 5 * u[1]), textcoords="offset points", color=color,
-                fontsize=9, ha=ha, va=va, zorder=6,
-                bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.8))
+    ax.annotate(text, xy=start + vec, xytext=(4 * u[0], 4 * u[1]), textcoords="offset points", color=color,
+                fontsize=10, ha=ha, va=va, zorder=6)
 
 
 def plot_ellipsoid(
@@ -423,10 +421,10 @@ def plot_ellipsoid(
     length = 0.6 * s * lam[1] if arrow_length is None else arrow_length
     if v is not None:
         v = np.asarray(v, float) / np.linalg.norm(v)
-        _arrow(ax, p, length * v, "tab:green", f"v: m = {model.index(q, v):.3f}")
+        _arrow(ax, p, length * v, "tab:green", "v", f"commanded direction v: m(q; v) = {model.index(q, v):.3f} 1/kg")
     if wall_normal is not None:
         nw = np.asarray(wall_normal, float) / np.linalg.norm(wall_normal)
-        _arrow(ax, p, -length * nw, "tab:red", f"−n_w: m = {model.index(q, nw):.3f}")
+        _arrow(ax, p, -length * nw, "tab:red", "−n_w", f"toward the wall −n_w: m(q; n_w) = {model.index(q, nw):.3f} 1/kg")
     pts = np.vstack([joint_positions(model, q), curve, p + 1.2 * length * np.eye(2), p - 1.2 * length * np.eye(2)])
     _finish_workspace(ax, _pad_extent(pts))
     ax.legend(loc="best", fontsize=7, framealpha=0.85)
@@ -559,41 +557,16 @@ def _first_peak(result: RunResult) -> float:
 # ---------------------------------------------------------------- everything for the paper scenario
 
 
-def paper_figures(
-    out_dir: str | Path,
-    alphas_deg: Sequence[float] = (0.0, 30.0, 45.0, 60.0),
-    strategy: str = "velocity+force",
-    baseline: str | None = "none",
-    base: Scenario | None = None,
-) -> dict[str, Path]:
-    """Run the paper's scenarios and save fig1/fig3/fig4/fig5 and one run_*.png per run as PNGs."""
-    from .experiment import model_for, run_scenario
-    from .outputs import save_figure
-    from .scenario import Scenario
-
-    base = Scenario() if base is None else base
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-
-    def scen(a: float, strat: str) -> Scenario:
-        return replace(base, strategy=strat, trajectory=replace(base.trajectory, alpha_deg=float(a)))
-
-    main = {a: run_scenario(scen(a, strategy)) for a in alphas_deg}
-    other = {a: run_scenario(scen(a, baseline)) for a in alphas_deg} if baseline else None
-    model = model_for(base)
-    ref = main.get(45.0, main[alphas_deg[0]])
+def study_figures(results: Mapping[tuple[float, str], Any], model: Any,
+                  strategy: str = "velocity+force", baseline: str = "none") -> dict[str, Figure]:
+    """Figs. 1, 3, 4 and 5 of the paper from `{(alpha_deg, strategy): RunResult}`."""
+    main = {a: r for (a, s), r in results.items() if s == strategy}
+    other = {a: r for (a, s), r in results.items() if s == baseline} or None
+    ref = main.get(45.0, next(iter(main.values())))
     sc = ref.scenario
-    figs: dict[str, Figure] = {
+    return {
         "fig1_ellipsoid": plot_ellipsoid(model, ref.q0, v=sc.direction, wall_normal=np.asarray(sc.wall.normal)).figure,
-        "fig3_setup": plot_setup(model, ref.q0, sc, alphas_deg).figure,
+        "fig3_setup": plot_setup(model, ref.q0, sc, sorted(main)).figure,
         "fig4_alpha45": plot_alpha45(ref, model),
         "fig5_forces": plot_forces(main, other, model=model),
     }
-    for a in alphas_deg:
-        for r in [main[a]] + ([other[a]] if other else []):
-            figs[f"run_{r.scenario.strategy.replace('+', '_')}_a{a:g}"] = plot_run(r, model)
-    paths = {}
-    for name, fig in figs.items():
-        paths[name] = out / f"{name}.png"
-        save_figure(fig, paths[name])
-    return paths

@@ -192,16 +192,8 @@ def reproduce(out: Path, base: Scenario | None = None, force: bool = False, echo
     wall = time.perf_counter() - start
     claims = check_claims(results)
     write_text(out / "table.md", markdown_table(results))
-    model = model_for(base)
-    r45 = results.get((45.0, PAPER_METHOD))
-    if r45 is not None:
-        save_figure(plots.plot_ellipsoid(model, r45.q0, v=r45.scenario.direction, wall_normal=np.asarray(base.wall.normal)).figure, out / FIGURES[0])
-        save_figure(plots.plot_setup(model, r45.q0, base, PAPER_ALPHAS_DEG).figure, out / FIGURES[1])
-        save_figure(plots.plot_alpha45(r45, model), out / FIGURES[2])
-    by_alpha = {a: r for (a, s), r in results.items() if s == PAPER_METHOD}
-    baseline = {a: r for (a, s), r in results.items() if s == "none"}
-    fig5 = plots.plot_forces(by_alpha, baseline)
-    save_figure(getattr(fig5, "figure", fig5) if not hasattr(fig5, "savefig") else fig5, out / FIGURES[3])
+    for name, fig in plots.study_figures(results, model_for(base), PAPER_METHOD).items():
+        save_figure(fig, out / f"{name}.png")
     write_text(out / "report.md", report_markdown(results, claims, wall))
     echo(text_table(results))
     echo("")

@@ -72,7 +72,7 @@ class Limits:
     """Run-time guards: beyond these the run stops with a status instead of NaN."""
 
     max_joint_speed: float = 1.0e3  # rad/s
-    max_condition: float = 1.0e6  # cond(J_a) or cond(J M⁻¹ Jᵀ)
+    max_condition: float = 1.0e3  # cond(J_a) or cond(J M⁻¹ Jᵀ); the paper runs stay below 20
 
 
 @dataclass(frozen=True)

@@ -158,7 +158,7 @@ class Simulator:
             status = STATUS_DIVERGED
             message = (
                 f"diverged at substep {first_state} (t = {first_state * dt / N:.5f} s): "
-                f"{names[col]} = {sub[first_state, col]!r} (must be finite, |qd| <= {speed_limit:g} rad/s)"
+                f"{names[col]} = {float(sub[first_state, col]):.6g} (must be finite, |qd| <= {speed_limit:g} rad/s)"
             )
         n_sub = cut * N
         return RawRun(

@@ -103,17 +103,21 @@ def cpu_identity() -> str:
 def compiler_identity(compiler: str) -> str:
     """First line of `<compiler> --version`; a clear BuildError if it cannot run."""
     exe = shutil.which(compiler)
+    cmd = f"{compiler} --version"
     if exe is None:
         raise BuildError(
-            f"C compiler {compiler!r} not found on PATH (set NULLIMPACT_CC or install gcc: "
-            f"apt-get install gcc)"
+            f"C compiler {compiler!r} not found (command: {cmd}; stderr: none, no such program on "
+            f"PATH). Install gcc (apt-get install gcc) or point NULLIMPACT_CC / --cc at a compiler."
         )
     try:
         res = subprocess.run([exe, "--version"], capture_output=True, text=True, timeout=30)
-    except OSError as exc:
-        raise BuildError(f"C compiler {compiler!r} ({exe}) cannot run: {exc}") from None
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        raise BuildError(f"C compiler {compiler!r} cannot run (command: {cmd}): {exc}") from None
     if res.returncode != 0:
-        raise BuildError(f"`{exe} --version` failed ({res.returncode}): {res.stderr.strip()}")
+        raise BuildError(
+            f"C compiler {compiler!r} failed (command: {cmd}, exit {res.returncode}); "
+            f"stderr:\n{res.stderr.strip()}"
+        )
     return res.stdout.splitlines()[0].strip() if res.stdout else exe
 
 

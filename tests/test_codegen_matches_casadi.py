@@ -8,8 +8,11 @@ the condition number of the expression. We therefore demand 12 significant digit
 
     |compiled - reference| <= 1e-12 * max(|reference|, scale)
 
-elementwise, where `scale` is the largest magnitude of the same output (taken per row for the
-time-series outputs, whose rows are different physical quantities over the columns' samples).
+elementwise, where `scale` is the largest magnitude of the same physical quantity: for the
+packed vectors and logs (x, z, log_sub, log_ctrl and their histories) the max over that field's
+rows (e.g. all of tau, or all of the force) and over every column (samples in time); for every
+other output the max over the whole output (a matrix's entries share one scale: they come out
+of the same solves).
 A difference in *any* generated formula (wrong sign, missing term, stale library built from
 other sources, mis-bound buffer) is O(1) relative and fails by many orders of magnitude.
 
@@ -27,14 +30,13 @@ import pytest
 from _common import KAPPA, KD, KN, KP, DT, WALL_NORMAL, unit
 from symbolic.functions import build_functions
 from symbolic.manifest import BuildOptions
+from symbolic.params import Layout
 
 N_SAMPLES = 120
 RTOL = 1e-12
 COND_SKIP = 1e6
 SEED = 20240611
 
-# Outputs whose columns are samples in time (per period or per substep): rows are quantities.
-TIME_SERIES = {"log_sub", "xs", "zs"}
 
 FUNCTIONS = [
     "fk",
@@ -150,10 +152,29 @@ def test_reference_has_the_manifest_function_set(model, reference):
         assert [list(f.size_out(i)) for i in range(f.n_out())] == [e["shape"] for e in info["outputs"]]
 
 
-def _scale(ref: np.ndarray, name: str) -> np.ndarray:
-    if name in TIME_SERIES or (name == "log_ctrl" and ref.shape[1] > 1):
-        return np.max(np.abs(ref), axis=1, keepdims=True)
-    return np.full_like(ref, np.max(np.abs(ref)))
+def _field_layouts(model):
+    """Row layouts of the packed outputs: each field is one physical quantity."""
+    n = model.n
+    state = Layout((("q", n), ("qd", n)))
+    return {
+        "x_next": state,
+        "xs": state,
+        "z_next": model.memory_layout,
+        "zs": model.memory_layout,
+        "log_sub": model.substep_layout,
+        "log_ctrl": model.control_layout,
+    }
+
+
+def _scale(ref: np.ndarray, name: str, layouts) -> np.ndarray:
+    layout = layouts.get(name)
+    if layout is None:
+        return np.full_like(ref, np.max(np.abs(ref)))
+    assert layout.size == ref.shape[0], name
+    scale = np.empty_like(ref)
+    for a, b in layout.offsets().values():
+        scale[a:b, :] = np.max(np.abs(ref[a:b, :]))
+    return scale
 
 
 @pytest.mark.parametrize("name", FUNCTIONS)
@@ -163,6 +184,7 @@ def test_compiled_matches_interpreter(model, reference, samples, name):
     compiled = model.library[name]
     ref_fn = reference[name]
     info = model.manifest["functions"][name]
+    layouts = _field_layouts(model)
     worst = 0.0
     for k, s in enumerate(samples):
         args = [s[e["name"]] for e in info["inputs"]]
@@ -174,7 +196,8 @@ def test_compiled_matches_interpreter(model, reference, samples, name):
             w = np.array(w, dtype=float)
             g = np.asarray(g, dtype=float).reshape(w.shape)
             assert np.all(np.isfinite(w)), f"{name}.{entry['name']}: reference not finite at sample {k}"
-            bound = RTOL * np.maximum(np.abs(w), _scale(w, entry["name"]))
+            scale = np.maximum(np.abs(w), _scale(w, entry["name"], layouts))
+            bound = RTOL * scale
             err = np.abs(g - w)
             bad = err > bound
             assert not bad.any(), (
@@ -182,7 +205,7 @@ def test_compiled_matches_interpreter(model, reference, samples, name):
                 f"1e-12 x scale at {np.argwhere(bad)[:3].tolist()} (inputs {args})"
             )
             with np.errstate(divide="ignore", invalid="ignore"):
-                rel = np.where(err > 0, err / np.maximum(np.abs(w), _scale(w, entry["name"])), 0.0)
+                rel = np.where(err > 0, err / scale, 0.0)
             worst = max(worst, float(rel.max()))
     print(f"{name}: max relative difference {worst:.2e}")
 

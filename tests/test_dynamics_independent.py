@@ -7,19 +7,25 @@ a closed-form M(q) and analytic dM/dq, a recursive Newton–Euler cross-check, a
 grad m, and complex-step time derivatives. Agreement therefore checks the mathematics,
 not only the transcription.
 
-Tolerance, 1e-10 relative (normwise: the max |difference| of an output over the max |value|
-of the reference output). Both sides evaluate mathematically identical quantities in
-IEEE double. They differ only by rounding, about 1e-16 times the conditioning of the
-computation:
-- O(1) for M, h, J, p;
-- cond(M) ~ 1e2 for M^-1 J^T and Lambda^-1;
-- up to cond(J_a) cond(Z^T M Z) for Z, J#, Zhat and their derivatives.
+Tolerance. Agreement is normwise relative: the max |difference| of an output over the max
+|value| of the reference output. Both sides evaluate mathematically identical quantities in
+IEEE double, so they differ only by rounding. First-order error analysis bounds the
+relative forward error of each output by c u kappa, with u = 1.1e-16, c a modest constant
+and kappa the conditioning of the computation:
+- M, h, J, p, Lambda^-1, grad m, F and qdd: kappa <= cond(M) ~ 1e2. The tolerance is
+  RTOL = 1e-10; the observed worst is 1e-13.
+- Z, J#, Zhat, nu, nu_d, their time derivatives and the control torque: these involve
+  J_a^-1 and (Z^T M Z)^-1, so kappa_Z = cond(J_a) cond(Z^T M Z). For n >= 4 this reaches
+  1e8 at cond(J_a) ~ 1e4. There, *both* implementations are off by ~1e-4 against a
+  60-digit mpmath reference: the loss is in the formulation's numerics, not in either
+  code. The tolerance is RTOL * kappa_Z. Over 8000 random configurations the observed
+  error / kappa_Z was <= 2e-12, a margin above 50x.
 
-Configurations with cond(J_a) > 1e4 are redrawn. Near the KD-JSD singularity the rounding
-disagreement of the Z-dependent outputs grows like cond(J_a), which says nothing about the
-formulas. The observed worst case is a few 1e-15, so 1e-10 leaves a margin above 1e4. Any
-mistake in a formula (a sign, a missing Coriolis term, a transposed Jacobian, a different
-convention) is an O(1e-3 .. 1) relative error and fails by orders of magnitude.
+Samples with cond(J_a) > 1e4 or kappa_Z > 1e5 are redrawn (3.5 % for the 4-link arm, none
+for DDArm-II). The median kappa_Z is ~4 (n = 3) and ~60 (n = 4), so most samples are held
+to 1e-10 .. 1e-8. Any mistake in a formula (a sign, a missing Coriolis term, a transposed
+Jacobian, another convention) is an O(1e-3 .. 1) relative error and fails by orders of
+magnitude.
 """
 
 from __future__ import annotations
@@ -33,7 +39,8 @@ from symbolic.errors import NullimpactError
 from symbolic.robot import DDARM_II, Link, RobotSpec
 
 RTOL = 1e-10
-COND_MAX = 1e4
+COND_MAX = 1e4  # redraw configurations with cond(J_a) above this
+KAPPA_Z_MAX = 1e5  # ... or with cond(J_a) cond(Z^T M Z) above this
 N_CONFIGS = 60
 SEED = 20251212
 
@@ -94,16 +101,23 @@ def _params(arm: NumpyArm, q: np.ndarray, rng: np.random.Generator) -> dict:
 
 @pytest.fixture(scope="module")
 def samples(pair):
-    """N_CONFIGS seeded samples (q uniform in [-pi, pi]^n, cond(J_a) <= COND_MAX)."""
+    """N_CONFIGS seeded samples (q uniform in [-pi, pi]^n, cond(J_a) <= COND_MAX and
+    kappa_Z <= KAPPA_Z_MAX); `rtol_z` is the tolerance of the Z-dependent outputs."""
     _, arm = pair
     rng = np.random.default_rng(SEED + arm.n)
     out = []
     while len(out) < N_CONFIGS:
         q = rng.uniform(-np.pi, np.pi, arm.n)
-        if np.linalg.cond(arm.jacobian(q)[:, :2]) > COND_MAX:
+        cond_ja = np.linalg.cond(arm.jacobian(q)[:, :2])
+        if cond_ja > COND_MAX:
+            continue
+        Z = arm.decomposition(q)["Z"]
+        kappa_z = cond_ja * np.linalg.cond(Z.T @ arm.mass_matrix(q) @ Z)
+        if kappa_z > KAPPA_Z_MAX:
             continue
         out.append(
             dict(
+                rtol_z=RTOL * kappa_z,
                 q=q,
                 qd=rng.normal(0.0, 1.0, arm.n),
                 qdd=rng.normal(0.0, 5.0, arm.n),
@@ -130,8 +144,14 @@ def _close(name: str, got, want, rtol: float = RTOL) -> float:
     return err
 
 
-def _report(name: str, errs: list[float]) -> None:
-    print(f"{name}: max relative difference {max(errs):.2e}")
+def _report(name: str, errs: list) -> None:
+    """Print the worst relative difference (and, for (err, tol) pairs, the worst err/tol)."""
+    if errs and isinstance(errs[0], tuple):
+        worst = max(e for e, _ in errs)
+        ratio = max(e / t for e, t in errs)
+        print(f"{name}: max relative difference {worst:.2e}, max difference/tolerance {ratio:.2e}")
+    else:
+        print(f"{name}: max relative difference {max(errs):.2e}")
 
 
 # ------------------------------------------------------------------ generated vs NumPy
@@ -176,7 +196,7 @@ def test_decomposition(pair, samples):
     for s in samples:
         got, want = model.decomposition(s["q"]), arm.decomposition(s["q"])
         for key in ("Z", "Jsharp", "Zhat", "cond_ja", "cond_linv"):
-            errs.append(_close(f"decomposition[{key}]", got[key], want[key]))
+            errs.append((_close(f"decomposition[{key}]", got[key], want[key], s["rtol_z"]), s["rtol_z"]))
     _report("Z, J#, Zhat, conds", errs)
 
 
@@ -189,7 +209,7 @@ def test_null_terms(pair, samples):
         got = null(s["q"], s["qd"], s["u"], s["kappa"])
         want = arm.null_terms(s["q"], s["qd"], s["u"], s["kappa"])
         for key, g in zip(("nu", "nu_d", "nu_d_dot", "zhat_dot_qd"), got):
-            errs.append(_close(f"null_terms[{key}]", g, want[key]))
+            errs.append((_close(f"null_terms[{key}]", g, want[key], s["rtol_z"]), s["rtol_z"]))
     _report("null terms", errs)
 
 
@@ -221,10 +241,11 @@ def test_control(pair, samples):
         theta = model.theta(**s["params"])
         tau, row = model.control(s["q"], s["qd"], s["t"], s["u"], theta)
         tau_np, row_np = arm.control(s["q"], s["qd"], s["t"], s["u"], s["params"])
-        errs.append(_close("control tau", tau, tau_np))
+        tol = s["rtol_z"]
+        errs.append((_close("control tau", tau, tau_np, tol), tol))
         assert row.shape == row_np.shape == (model.control_layout.size,)
         for name, (a, b) in model.control_layout.offsets().items():
-            errs.append(_close(f"control log[{name}]", row[a:b], row_np[a:b]))
+            errs.append((_close(f"control log[{name}]", row[a:b], row_np[a:b], tol), tol))
     _report("control", errs)
 
 
@@ -277,11 +298,22 @@ def test_mdot_minus_2c_is_skew(pair, samples):
 
 
 def test_singular_ja_is_reported(pair):
-    """At q_2 = 0, J_a is singular: the NumPy side raises and the library reports cond_ja = inf/huge."""
+    """J_a = J[:, :2] is singular where joint 1, joint 2 and the tip are collinear:
+    det J_a = l_1 sum_{i>=2} l_i sin(theta_i - theta_1). (For n >= 3 that is not "q_2 = 0":
+    at q_2 = 0 with the distal joints bent, J_a is regular.) Build such a configuration,
+    with the distal joints q_4.. = 0 so that links 3..n act as one straight link of length L.
+    The NumPy side raises; the library reports cond_ja = inf or huge. The full J stays
+    regular, so this is a singularity of the decomposition, not of the arm."""
     model, arm = pair
+    l2, rest = arm.length[1], arm.length[2:].sum()
     q = np.zeros(arm.n)
-    q[0], q[2:] = 0.3, 0.4
-    with pytest.raises(SingularityError, match="singular"):
+    q[0], q[1] = 0.3, 0.5
+    q[2] = -np.arcsin(l2 * np.sin(q[1]) / rest) - q[1]
+    with pytest.raises(SingularityError, match="collinear"):
         arm.decomposition(q)
     cond = model.decomposition(q)["cond_ja"]
     assert not np.isfinite(cond) or cond > 1e12
+    assert np.linalg.cond(arm.jacobian(q)) < 1e3  # the arm itself is not singular
+    # and at q_2 = 0 with a bent distal joint, J_a is regular
+    q_bent = np.array([0.3, 0.0, 0.8] + [0.0] * (arm.n - 3))
+    assert arm.decomposition(q_bent)["cond_ja"] < 1e3

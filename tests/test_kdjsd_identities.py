@@ -125,3 +125,29 @@ def test_paper_q0_reaches_the_paper_start(model, q0):
     """
     p = model.fk(q0)
     assert np.max(np.abs(p - np.array([0.0, 0.15]))) < 1e-6, p
+
+
+def test_ja_singular_set_is_tip_on_link_one_line(model):
+    """det J_a = p_1 x p (up to sign): J_a is singular iff the tip lies on the line of link 1.
+
+    J_a = [z x p, z x (p - p_1)] with p_1 the elbow, so det J_a = -(p x p_1). For n = 3 that is
+    l2 sin q2 + l3 sin(q2 + q3) = 0, a curve in (q2, q3), *not* the lines q2 = 0 or pi alone
+    (formulation.md's "q_2 ~ 0 or pi" holds only with q3 ~ 0 or pi as well). cond_ja must flag
+    the true set (>= 1e10: det is then ~1e-17 from rounding of q3) and stay moderate at q2 = 0.
+    """
+    l1, l2, l3 = (link.length for link in model.robot.links)
+    rng = np.random.default_rng(SEED + 2)
+    tested = 0
+    for _ in range(40):
+        q1, q2 = rng.uniform(-np.pi, np.pi, 2)
+        if abs(l2 * np.sin(q2)) > l3:  # no solution: link 3 is too short to reach back
+            continue
+        q3 = np.arcsin(-l2 * np.sin(q2) / l3) - q2
+        q = np.array([q1, q2, q3])
+        p, p1 = model.fk(q), l1 * np.array([np.cos(q1), np.sin(q1)])
+        assert abs(p[0] * p1[1] - p[1] * p1[0]) < 1e-14  # the tip is on link 1's line
+        assert model.decomposition(q)["cond_ja"] > 1e10
+        tested += 1
+    assert tested >= 10
+    for q3 in (0.5, -1.0, 2.0):
+        assert model.decomposition(np.array([0.3, 0.0, q3]))["cond_ja"] < 1e3
