@@ -148,8 +148,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except NullimpactError as exc:
         print(f"nullimpact {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"nullimpact {args.command}: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        detail = f": {exc}" if str(exc) else ""
+        print(f"nullimpact {args.command}: interrupted{detail}", file=sys.stderr)
         return 130
 
 

@@ -143,12 +143,10 @@ def preflight(model: Model, sc: Scenario, q0: np.ndarray) -> list[str]:
     approach = -float(v @ n_w)
     tr = sc.trajectory
     travel = 0.5 * tr.speed * tr.ramp_time + tr.speed * max(sc.timing.duration - tr.ramp_time, 0.0)
-    if approach <= 1e-9 or gap0 / approach > travel:
+    if gap0 / approach > travel:  # approach > 0: |α| < 90° points v into the wall
         notes.append(
             f"the desired path never reaches the wall within {sc.timing.duration:g} s "
-            f"(gap {gap0:.3f} m, path travels {travel:.3f} m"
-            + (", moving away from it)" if approach <= 1e-9 else ")")
-            + "; expect no impact"
+            f"(gap {gap0:.3f} m, path travels {travel:.3f} m); expect no impact"
         )
     return notes
 

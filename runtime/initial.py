@@ -8,6 +8,9 @@ with p(0) and u as parameters, so sweeps pay only the solve.
 from __future__ import annotations
 
 import math
+import signal
+import threading
+from contextlib import contextmanager
 from functools import lru_cache
 
 import numpy as np
@@ -58,6 +61,26 @@ def seed_configuration(spec: RobotSpec, point: np.ndarray) -> np.ndarray:
     return q
 
 
+@contextmanager
+def _deferred_interrupt():
+    """Hold Ctrl-C until IPOPT returns (a few ms), then raise it.
+
+    CasADi would otherwise catch the KeyboardInterrupt inside the solve and report
+    it as a solver failure.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pending = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: pending.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if pending:
+        raise KeyboardInterrupt
+
+
 @lru_cache(maxsize=16)
 def _solver(spec: RobotSpec):
     import casadi as ca
@@ -87,7 +110,8 @@ def optimal_q0(
     check_reachable(spec, point)
     seed = seed_configuration(spec, point) if seed is None else np.asarray(seed, float)
     solver = _solver(spec)
-    sol = solver(x0=seed, p=np.concatenate([point, u]), lbg=0, ubg=0)
+    with _deferred_interrupt():
+        sol = solver(x0=seed, p=np.concatenate([point, u]), lbg=0, ubg=0)
     q = np.array(sol["x"]).ravel()
     residual = float(np.linalg.norm(np.array(sol["g"]).ravel()))
     stats = solver.stats()

@@ -100,19 +100,30 @@ def unpack_params(params: Mapping[str, Any] | np.ndarray) -> dict[str, Any]:
     return out
 
 
+class _Unpacked(dict):
+    """Marks an already-unpacked parameter dict so hot calls skip the validation."""
+
+
+def _as_params(params: Mapping[str, Any] | np.ndarray) -> Mapping[str, Any]:
+    if isinstance(params, _Unpacked):
+        return params
+    return _Unpacked(unpack_params(params))
+
+
 def pack_params(params: Mapping[str, Any]) -> np.ndarray:
     """The flat `THETA` vector of a complete parameter mapping."""
     p = unpack_params(params)
     return np.concatenate([np.atleast_1d(np.asarray(p[name], dtype=float)) for name, _ in THETA.fields])
 
 
-def desired(t: float, params: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """p_d, pdot_d, pddot_d: a straight line whose speed follows a quintic blend, then cruises.
-
-    `params` is an unpacked mapping (see `unpack_params`).
-    """
-    start, v = params["start"], params["direction"]
-    speed, ramp = params["speed"], params["ramp_time"]
+def desired(
+    t: float, params: Mapping[str, Any] | np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """p_d, pdot_d, pddot_d: a straight line from `start` along `direction` whose speed rises
+    from 0 to `speed` by the quintic blend 10x^3 - 15x^4 + 6x^5 over `ramp_time`, then cruises."""
+    prm = _as_params(params)
+    start, v = prm["start"], prm["direction"]
+    speed, ramp = prm["speed"], prm["ramp_time"]
     if t >= ramp:
         s, sd, sdd = speed * (t - 0.5 * ramp), speed, 0.0
     else:
@@ -425,7 +436,7 @@ class NumpyArm:
         a_p = pd_ddot + prm["kd"] * (pd_dot - pdot) + prm["kp"] * (p_d - p)
         a_nu = nu_d_dot + prm["kn"] * (nu_d - nu)
         qdd_star = Jsharp @ (a_p - self.jdot_qd(q, qd)) + Z @ (a_nu - zhat_dot_qd)
-        tau = M @ qdd_star + self._bias(q, qd)  # (M, h recomputed: clarity over speed)
+        tau = M @ qdd_star + self._bias(q, qd)
         row = np.concatenate(
             [tau, u, [float(u @ Linv @ u)], nu, nu_d, [cond_ja, float(np.linalg.cond(Linv, 2))]]
         )
@@ -444,16 +455,6 @@ class NumpyArm:
         F = self._force(tails[:, 0], J @ qd, prm)
         M, G = self._inertia_terms(q)
         return np.linalg.solve(M, tau + J.T @ F - self._bias_from(G, qd))
-
-
-def _as_params(params: Mapping[str, Any] | np.ndarray) -> Mapping[str, Any]:
-    if isinstance(params, _Unpacked):
-        return params
-    return _Unpacked(unpack_params(params))
-
-
-class _Unpacked(dict):
-    """Marks an already-unpacked parameter dict so hot calls skip the validation."""
 
 
 # ----------------------------------------------------------------------------- simulation

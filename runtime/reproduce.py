@@ -188,7 +188,13 @@ def reproduce(out: Path, base: Scenario | None = None, force: bool = False, echo
         done.append(res.summary())
         write_json(out / "summary.json", done)  # keeps what finished if interrupted
 
-    results = run_grid(base, progress=progress)
+    try:
+        results = run_grid(base, progress=progress)
+    except KeyboardInterrupt:
+        raise KeyboardInterrupt(
+            f"stopped after {len(done)} of {len(PAPER_ALPHAS_DEG) * len(STRATEGIES)} runs; "
+            f"the finished ones are in {out / 'summary.json'}"
+        ) from None
     wall = time.perf_counter() - start
     claims = check_claims(results)
     write_text(out / "table.md", markdown_table(results))

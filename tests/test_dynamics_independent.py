@@ -30,6 +30,10 @@ magnitude.
 
 from __future__ import annotations
 
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -53,20 +57,28 @@ FOUR_LINK = RobotSpec(
         Link(length=0.18, com=0.09, mass=1.2, inertia=0.010),
     ),
 )
-"""A plausible 4-link arm (0.9 m reach, masses and inertias decreasing outward)."""
+"""A plausible 4-link arm (1.0 m reach, masses and inertias decreasing outward)."""
 
 WALL_NORMAL = np.array([1.0, -1.0]) / np.sqrt(2.0)
 
 
 @pytest.fixture(scope="module", params=[DDARM_II, FOUR_LINK], ids=["n3", "n4"])
-def pair(request):
-    """(generated Model, NumpyArm) for one robot."""
-    spec = request.param
+def spec(request) -> RobotSpec:
+    return request.param
+
+
+@pytest.fixture(scope="module")
+def arm(spec) -> NumpyArm:
+    return NumpyArm(spec)
+
+
+@pytest.fixture(scope="module")
+def model(spec):
+    """The generated library for `spec` (built on demand); a load failure is a test failure."""
     try:
-        model = load_model(spec)
+        return load_model(spec)
     except NullimpactError as exc:
         pytest.fail(f"the generated library for {spec.name} (n={spec.n}) cannot be loaded: {exc}")
-    return model, NumpyArm(spec)
 
 
 def _unit(v):
@@ -100,10 +112,9 @@ def _params(arm: NumpyArm, q: np.ndarray, rng: np.random.Generator) -> dict:
 
 
 @pytest.fixture(scope="module")
-def samples(pair):
+def samples(arm):
     """N_CONFIGS seeded samples (q uniform in [-pi, pi]^n, cond(J_a) <= COND_MAX and
     kappa_Z <= KAPPA_Z_MAX); `rtol_z` is the tolerance of the Z-dependent outputs."""
-    _, arm = pair
     rng = np.random.default_rng(SEED + arm.n)
     out = []
     while len(out) < N_CONFIGS:
@@ -157,8 +168,7 @@ def _report(name: str, errs: list) -> None:
 # ------------------------------------------------------------------ generated vs NumPy
 
 
-def test_kinematics(pair, samples):
-    model, arm = pair
+def test_kinematics(model, arm, samples):
     errs = []
     for s in samples:
         q, qd = s["q"], s["qd"]
@@ -168,8 +178,7 @@ def test_kinematics(pair, samples):
     _report("kinematics", errs)
 
 
-def test_mass_matrix_and_bias(pair, samples):
-    model, arm = pair
+def test_mass_matrix_and_bias(model, arm, samples):
     errs = []
     for s in samples:
         q, qd = s["q"], s["qd"]
@@ -179,8 +188,7 @@ def test_mass_matrix_and_bias(pair, samples):
     _report("M, h, T", errs)
 
 
-def test_task_inertia_and_index(pair, samples):
-    model, arm = pair
+def test_task_inertia_and_index(model, arm, samples):
     errs = []
     for s in samples:
         q, u = s["q"], s["u"]
@@ -190,8 +198,7 @@ def test_task_inertia_and_index(pair, samples):
     _report("Linv, m, grad m", errs)
 
 
-def test_decomposition(pair, samples):
-    model, arm = pair
+def test_decomposition(model, arm, samples):
     errs = []
     for s in samples:
         got, want = model.decomposition(s["q"]), arm.decomposition(s["q"])
@@ -200,9 +207,8 @@ def test_decomposition(pair, samples):
     _report("Z, J#, Zhat, conds", errs)
 
 
-def test_null_terms(pair, samples):
+def test_null_terms(model, arm, samples):
     """nu, nu_d and the exact time derivatives (CasADi jtimes vs the NumPy complex step)."""
-    model, arm = pair
     null = model.function("null_terms")
     errs = []
     for s in samples:
@@ -213,8 +219,7 @@ def test_null_terms(pair, samples):
     _report("null terms", errs)
 
 
-def test_contact_force_and_forward_dynamics(pair, samples):
-    model, arm = pair
+def test_contact_force_and_forward_dynamics(model, arm, samples):
     contact = model.function("contact_force")
     errs, in_contact = [], 0
     for s in samples:
@@ -233,9 +238,8 @@ def test_contact_force_and_forward_dynamics(pair, samples):
     _report("F, qdd", errs)
 
 
-def test_control(pair, samples):
+def test_control(model, arm, samples):
     """KD-JSD torque and the whole control-log row [tau, u, m, nu, nu_d, cond_ja, cond_linv]."""
-    model, arm = pair
     errs = []
     for s in samples:
         theta = model.theta(**s["params"])
@@ -252,18 +256,16 @@ def test_control(pair, samples):
 # ------------------------------------------------------------------ structural properties
 
 
-def test_mass_matrix_symmetric_positive_definite(pair, samples):
-    model, arm = pair
+def test_mass_matrix_symmetric_positive_definite(model, arm, samples):
     for s in samples:
         for M in (arm.mass_matrix(s["q"]), model.mass_matrix(s["q"])):
             np.testing.assert_allclose(M, M.T, rtol=0, atol=1e-14 * np.abs(M).max())
             assert np.linalg.eigvalsh(0.5 * (M + M.T)).min() > 0.0
 
 
-def test_newton_euler_agrees_with_closed_form(pair, samples):
+def test_newton_euler_agrees_with_closed_form(arm, samples):
     """Recursive Newton–Euler (a third algorithm): columns of M at qd = 0, h at qdd = 0,
     and tau = M qdd + h in general. The Christoffel route C qd gives the same h."""
-    _, arm = pair
     n = arm.n
     for s in samples:
         q, qd, qdd = s["q"], s["qd"], s["qdd"]
@@ -275,13 +277,12 @@ def test_newton_euler_agrees_with_closed_form(pair, samples):
         _close("C qd", arm.coriolis_matrix(q, qd) @ qd, h, 1e-13)
 
 
-def test_mdot_minus_2c_is_skew(pair, samples):
+def test_mdot_minus_2c_is_skew(model, arm, samples):
     """Passivity: N = Mdot - 2C is skew-symmetric, with C from the Christoffel symbols and
     Mdot from the analytic dM/dq along qd. Mdot is also checked against a central finite
     difference of the *generated* M along qd, with step e = 1e-5: truncation error
     ~ e^2 |M'''| ~ 1e-10, rounding error ~ 1e-16 |M| / e ~ 1e-11. So 1e-8 relative, while a
     wrong dM/dq (e.g. a missing sin term) would be O(1) off."""
-    model, arm = pair
     eps = 1e-5
     errs = []
     for s in samples:
@@ -297,14 +298,13 @@ def test_mdot_minus_2c_is_skew(pair, samples):
     _report("Mdot finite-difference cross-check", errs)
 
 
-def test_singular_ja_is_reported(pair):
+def test_singular_ja_is_reported(model, arm):
     """J_a = J[:, :2] is singular where joint 1, joint 2 and the tip are collinear:
     det J_a = l_1 sum_{i>=2} l_i sin(theta_i - theta_1). (For n >= 3 that is not "q_2 = 0":
     at q_2 = 0 with the distal joints bent, J_a is regular.) Build such a configuration,
     with the distal joints q_4.. = 0 so that links 3..n act as one straight link of length L.
     The NumPy side raises; the library reports cond_ja = inf or huge. The full J stays
     regular, so this is a singularity of the decomposition, not of the arm."""
-    model, arm = pair
     l2, rest = arm.length[1], arm.length[2:].sum()
     q = np.zeros(arm.n)
     q[0], q[1] = 0.3, 0.5
@@ -317,3 +317,9 @@ def test_singular_ja_is_reported(pair):
     # and at q_2 = 0 with a bent distal joint, J_a is regular
     q_bent = np.array([0.3, 0.0, 0.8] + [0.0] * (arm.n - 3))
     assert arm.decomposition(q_bent)["cond_ja"] < 1e3
+
+
+def test_reference_is_casadi_free():
+    """The oracle must not lean on the symbolic layer: importing it loads no CasADi."""
+    code = "import sys, runtime.numpy_reference; assert 'casadi' not in sys.modules, 'casadi imported'"
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=Path(__file__).resolve().parent.parent)

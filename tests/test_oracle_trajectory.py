@@ -12,20 +12,20 @@ Tolerances (normwise: the max |difference| over a window, divided by the max |va
 the same quantity over the run):
 
 - Before the first contact: 1e-9. The closed loop is smooth and exponentially stable
-  (task error poles at -5 and -25 1/s, null velocity at -50 1/s). The per-step rounding
+  (task error poles at -6.3 and -23.7 1/s, null velocity at -50 1/s). The per-step rounding
   differences of the two implementations (~1e-16 relative) are damped, not amplified, so
-  they stay far below 1e-9. The observed worst is ~3e-15. A modelling difference, such as
-  a missing or mis-signed Coriolis, null-space or trajectory term, shows up at >= 1e-4
-  within the 0.2 s ramp.
+  they stay far below 1e-9. The observed worst is ~3e-15. Measured sensitivity: a 1e-6
+  relative change of kappa or K_n already moves qd by 5e-8 before the contact. A missing
+  or mis-signed term moves it by orders of magnitude more.
 - From the first contact on: 1e-6. The wall makes the dynamics stiff and non-smooth.
-  omega = sqrt(K_s / m_eff) ~ 300 rad/s, so a disagreement is amplified by ~omega in
-  velocity. The force has a kink at gap = 0 inside RK4 stages. The eq. 18 switch and the
-  |F| > 1 N detection are discrete decisions taken on the sampled force. With K_s = 2e5, a
+  omega = sqrt(K_s / m_eff) ~ 430 rad/s (m_eff ~ 1.1 kg), so a disagreement is amplified
+  by ~omega in velocity. The force has a kink at gap = 0 inside RK4 stages. The eq. 18
+  switch and the |F| > 1 N detection are discrete decisions taken on the sampled force. With K_s = 2e5, a
   1e-12 m difference in penetration is already 2e-7 N. Rounding-level differences can
-  therefore grow by a few orders of magnitude over the contact episodes (observed:
-  ~3e-12 relative for the forces). 1e-6 leaves a margin of ~1e5 for that. It still
-  detects a physical discrepancy: a 1e-6 relative change in K_s, D or the wall geometry
-  moves the 187 N peak by ~1e-4 N.
+  therefore grow by a few orders of magnitude over the contact episodes (observed: ~3e-12
+  relative for the forces, ~4e-13 for qd). 1e-6 leaves a margin of ~1e5 for that growth,
+  and it still resolves physics. Measured: a 1e-6 relative change of K_s changes F by
+  1.5e-6, and a 0.1 um shift of the wall changes F by 8e-5. Either fails the test.
 - The discrete events must be identical: the same substeps in contact, the same control
   samples with |F| > threshold, the same impact flag and switched index direction.
 
@@ -89,7 +89,8 @@ def _compare(model, params: dict, seconds: float):
     start = time.perf_counter()
     ref = simulate(DDARM_II, params, x0, z0, periods, substeps=model.substeps)
     elapsed = time.perf_counter() - start
-    return dict(gen_sub=gen_sub, gen_ctrl=gen_ctrl, gen_x=gen_x, gen_z=gen_z, ref=ref, seconds=elapsed)
+    return dict(gen_sub=gen_sub, gen_ctrl=gen_ctrl, gen_x=gen_x, gen_z=gen_z, ref=ref, seconds=elapsed,
+                params=params)
 
 
 @pytest.fixture(scope="module")
@@ -117,6 +118,12 @@ def _check_logs(model, run, label: str) -> dict:
     in_contact_ref = np.any(ref[:, fa:fb] != 0.0, axis=1)
     np.testing.assert_array_equal(in_contact_gen, in_contact_ref, err_msg=f"{label}: contact substeps differ")
     assert in_contact_ref.any(), f"{label}: the arm never reached the wall"
+    # the force sensor reads the state at the control sample = the first substep of a period
+    sampled = slice(0, None, model.substeps)
+    threshold = run["params"]["threshold"]
+    hit_gen = np.linalg.norm(gen[sampled, fa:fb], axis=1) > threshold
+    hit_ref = np.linalg.norm(ref[sampled, fa:fb], axis=1) > threshold
+    np.testing.assert_array_equal(hit_gen, hit_ref, err_msg=f"{label}: impact detections differ")
     first = int(np.argmax(in_contact_ref))
     worst = {}
     for name, (a, b) in blocks.items():

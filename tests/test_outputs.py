@@ -1,0 +1,88 @@
+"""Result files are complete or absent, and an interrupted study keeps what finished."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from runtime.outputs import OutputDirError, atomic_write, prepare_out_dir, write_json
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_interrupted_write_keeps_the_previous_file(tmp_path):
+    path = tmp_path / "summary.json"
+    write_json(path, {"run": 1})
+
+    def half_then_ctrl_c(fh):
+        fh.write('{"run": 2, "episodes": [')
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        atomic_write(path, half_then_ctrl_c)
+    assert json.loads(path.read_text()) == {"run": 1}
+    assert [p.name for p in tmp_path.iterdir()] == ["summary.json"], "no temporary file is left behind"
+
+
+def test_interrupted_first_write_leaves_no_file(tmp_path):
+    def boom(fh):
+        fh.write("t,q1\n0,")
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        atomic_write(tmp_path / "trajectory.csv", boom)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_nan_is_refused_in_json(tmp_path):
+    with pytest.raises(ValueError):
+        write_json(tmp_path / "s.json", {"peak": float("nan")})
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_output_dir_with_other_files_needs_force(tmp_path):
+    (tmp_path / "notes.txt").write_text("mine")
+    with pytest.raises(OutputDirError, match=r"already holds other files \(notes\.txt\); .*--force"):
+        prepare_out_dir(tmp_path, {"summary.json"}, force=False)
+    prepare_out_dir(tmp_path, {"summary.json"}, force=True)
+    assert (tmp_path / "notes.txt").read_text() == "mine", "--force never deletes anything"
+    own = tmp_path / "own"
+    own.mkdir()
+    (own / "summary.json").write_text("{}")
+    prepare_out_dir(own, {"summary.json"}, force=False)  # our own previous result: fine
+
+
+def test_cli_refuses_foreign_output_dir(tmp_path):
+    (tmp_path / "thesis.tex").write_text("precious")
+    proc = subprocess.run([sys.executable, "-m", "runtime.cli", "run", "--out", str(tmp_path), "--no-plot"],
+                          capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 2 and "already holds other files (thesis.tex)" in proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["thesis.tex"]
+
+
+def test_ctrl_c_during_reproduce_keeps_finished_runs(tmp_path):
+    cfg = tmp_path / "long.toml"
+    cfg.write_text("[timing]\nduration = 30.0\n[limits]\nmax_condition = 1e12\nmax_joint_speed = 1e6\n")
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "runtime.cli", "reproduce", "--config", str(cfg), "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    deadline = time.time() + 120
+    while not (out / "summary.json").exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.02)
+    assert proc.poll() is None, f"reproduce ended before it could be interrupted: {proc.communicate()}"
+    os.kill(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    lines = [line for line in err.strip().splitlines() if line]
+    assert len(lines) == 1 and "interrupted: stopped after" in lines[0], err
+    kept = json.loads((out / "summary.json").read_text())
+    assert isinstance(kept, list) and 1 <= len(kept) < 16
+    assert all(r["status"] in ("ok", "diverged", "singular") and "episodes" in r for r in kept)
+    assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]

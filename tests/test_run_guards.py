@@ -1,0 +1,120 @@
+"""Impossible or doubtful scenarios: clear errors, warnings and run statuses, never NaN."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+import warnings
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from runtime.experiment import NullimpactWarning, run_scenario
+from runtime.initial import InitialConfigError
+from runtime.scenario import Scenario
+from symbolic.errors import ConfigError
+
+BASE = Scenario()
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_unreachable_start_names_reach_and_distance():
+    sc = replace(BASE, trajectory=replace(BASE.trajectory, start=(1.2, 0.0)))
+    with pytest.raises(InitialConfigError, match=r"start point \(1\.2, 0\) is at distance 1\.2000 m .*\(reach 0\.0000 to 0\.9600 m\)"):
+        run_scenario(sc)
+
+
+def test_start_inside_the_wall_is_an_error():
+    sc = replace(BASE, wall=replace(BASE.wall, point=(0.1, 0.0)))
+    with pytest.raises(ConfigError, match=r"already in the wall \(signed distance -0\.1768 m"):
+        run_scenario(sc)
+
+
+def test_wall_never_reached_warns_and_records_no_impact():
+    sc = replace(BASE, wall=replace(BASE.wall, point=(-3.0, 0.0)))
+    with pytest.warns(NullimpactWarning, match="never reaches the wall"):
+        res = run_scenario(sc)
+    s = res.summary()
+    assert s["status"] == "ok" and s["episodes"] == [] and s["max_force"] == 0.0
+    assert s["first_impact_time"] is None and "never reaches" in s["warnings"][0]
+
+
+def test_step_unstable_for_the_wall_stiffness_is_refused():
+    # h ω = 2e-4 · √(2e9 / 1.35) ≈ 7.7 > 2.785: RK4 is unstable on the contact oscillation
+    sc = replace(BASE, wall=replace(BASE.wall, stiffness=2e9))
+    with pytest.raises(ConfigError, match=r"h·ω = 7\.\d+ > 2\.785 \(RK4 unstable"):
+        run_scenario(sc)
+
+
+def test_coarse_step_for_the_wall_stiffness_warns():
+    # ω ≈ √(2e7 / 1.35) ≈ 3.8e3 rad/s: π/(ω h) ≈ 4 substeps per contact half-period (< 10)
+    sc = replace(BASE, wall=replace(BASE.wall, stiffness=2e7))
+    with pytest.warns(NullimpactWarning, match=r"only 4\.\d substeps fall in one contact half-period"):
+        res = run_scenario(sc)
+    assert res.summary()["status"] == "ok"
+
+
+def test_divergence_stops_with_step_time_joint_value():
+    # k_p = 1e8 with a 1 ms zero-order hold is far beyond the sampled loop's stability
+    sc = replace(BASE, gains=replace(BASE.gains, kp=(1e8, 1e8)))
+    res = run_scenario(sc)
+    s = res.summary()
+    assert s["status"] == "diverged"
+    assert s["message"].startswith("diverged at substep ") and "qd[" in s["message"] and "rad/s" in s["message"]
+    assert res.raw.sub.shape[0] > 0 and np.all(np.isfinite(res.raw.sub)), "the kept log is the part before the blow-up"
+    assert s["simulated_s"] < 0.1
+
+
+def test_singularity_stops_with_condition_and_q():
+    # the target runs out of the workspace: the arm stretches into the J_a / J singularity
+    sc = replace(BASE, wall=replace(BASE.wall, point=(-5.0, 0.0)), timing=replace(BASE.timing, duration=3.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NullimpactWarning)
+        res = run_scenario(sc)
+    s = res.summary()
+    assert s["status"] == "singular"
+    assert "exceeds limits.max_condition = 1000 at q = [" in s["message"]
+    offs = res.raw.ctrl[:, -2:]
+    assert np.all(offs <= 1e3), "every kept period is below the condition limit"
+    assert np.all(np.isfinite(res.raw.sub))
+
+
+def test_cli_run_writes_partial_log_of_a_diverged_run(tmp_path):
+    cfg = tmp_path / "bad_gains.toml"
+    cfg.write_text("[gains]\nkp = [1e8, 1e8]\n")
+    out = tmp_path / "out"
+    proc = subprocess.run(
+        [sys.executable, "-m", "runtime.cli", "run", "--config", str(cfg), "--out", str(out), "--no-plot"],
+        capture_output=True, text=True, cwd=ROOT,
+    )
+    assert proc.returncode == 1, proc.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "diverged"
+    rows = (out / "trajectory.csv").read_text().splitlines()
+    assert rows[0].startswith("t,q1,q2,q3") and len(rows) > 2
+    assert "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize(
+    "args, match",
+    [
+        (["--alpha", "95"], r"--alpha = 95: expected an angle in \(-90, 90\)"),
+        (["--duration", "-1"], r"--duration = -1: expected a positive number"),
+        (["--q0", "1,2"], r"--q0 = \[1\.0, 2\.0\]: expected a list of 3"),
+        (["--config", "/no/such/file.toml"], r"scenario file /no/such/file\.toml does not exist"),
+    ],
+)
+def test_cli_bad_arguments_give_one_line(tmp_path, args, match):
+    proc = subprocess.run(
+        [sys.executable, "-m", "runtime.cli", "run", "--out", str(tmp_path / "o"), "--no-plot", *args],
+        capture_output=True, text=True, cwd=ROOT,
+    )
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    import re
+
+    assert re.search(match, proc.stderr), proc.stderr
