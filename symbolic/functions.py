@@ -111,8 +111,12 @@ def build_functions(spec: RobotSpec, options: BuildOptions, prefix: str) -> dict
 
 
 def _function(name, ins, outs, in_names, out_names) -> ca.Function:
-    """An SX Function with common subexpressions eliminated (about 25% fewer operations)."""
-    return ca.Function(name, ins, ca.cse(list(outs)), in_names, out_names)
+    """An SX Function with common subexpressions eliminated (about 25% fewer operations).
+
+    Outputs are densified: structural zeros (e.g. the identity block of Z for n >= 4)
+    would otherwise make the C layout sparse, and the runtime's buffers are dense.
+    """
+    return ca.Function(name, ins, [ca.densify(o) for o in ca.cse(list(outs))], in_names, out_names)
 
 
 def _substep_row(f: dict[str, ca.Function], q, qd, t, theta) -> ca.SX:

@@ -105,6 +105,14 @@ def robot_from_dict(data: Mapping[str, Any], source: str = "robot", path: str = 
         inertia = v.number(raw["inertia"], source, f"{lp}.inertia", ge=0)
         com = v.number(raw["com"], source, f"{lp}.com", ge=0, le=length)
         links.append(Link(length=length, com=com, mass=mass, inertia=inertia))
+    last = links[-1]
+    if last.com == 0 and last.inertia == 0:
+        raise v.fail(
+            source,
+            f"{prefix}links[{len(links) - 1}].inertia",
+            last.inertia,
+            "> 0 when com = 0 (the last joint would move no inertia, so M(q) would be singular)",
+        )
     return RobotSpec(name=name, links=tuple(links))
 
 
@@ -115,6 +123,8 @@ def load_robot(path: str | Path) -> RobotSpec:
         data = tomllib.loads(path.read_text())
     except FileNotFoundError:
         raise ConfigError(f"robot file {path} does not exist") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"robot file {path} cannot be read: {exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
     return robot_from_dict(data, source=str(path))

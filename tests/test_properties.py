@@ -1,0 +1,129 @@
+"""Property tests (hypothesis): random valid robots obey the physics; random invalid
+configs always raise the project's own ConfigError, never a numpy/CasADi/ctypes error.
+
+The robot properties use the CasADi interpreter of the symbolic model (the generated
+library is shown equal to it elsewhere), so each example costs milliseconds, not a build.
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from runtime.scenario import scenario_from_dict
+from symbolic import kdjsd
+from symbolic.arm import build_arm, impact_index
+from symbolic.errors import ConfigError
+from symbolic.robot import RobotSpec, robot_from_dict
+
+SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+@st.composite
+def robots(draw):
+    """Random robots that pass validation (n = 3..6, positive lengths and masses)."""
+    n = draw(st.integers(3, 6))
+    links = []
+    for _ in range(n):
+        length = draw(st.floats(0.05, 1.0))
+        links.append({"length": length, "com": draw(st.floats(0.0, 1.0)) * length,
+                      "mass": draw(st.floats(0.1, 20.0)), "inertia": draw(st.floats(0.0, 0.5))})
+    try:
+        return robot_from_dict({"name": "random", "links": links})
+    except ConfigError:
+        assume(False)
+
+
+def _functions(spec: RobotSpec):
+    arm = build_arm(spec)
+    dec = kdjsd.decompose(arm)
+    u = ca.SX.sym("u", 2)
+    m = impact_index(arm, u)
+    f = ca.Function("f", [arm.q, u], [arm.M, m, ca.gradient(m, arm.q), arm.J, dec.Z, dec.Jsharp, dec.Zhat,
+                                      arm.Minv_JT, kdjsd.cond2(dec.Ja)])
+    return f
+
+
+@SETTINGS
+@given(spec=robots(), seed=st.integers(0, 2**32 - 1))
+def test_random_robot_mass_matrix_gradient_and_decoupling(spec, seed):
+    rng = np.random.default_rng(seed)
+    f = _functions(spec)
+    q = rng.uniform(-np.pi, np.pi, spec.n)
+    phi = rng.uniform(0, 2 * np.pi)
+    u = np.array([math.cos(phi), math.sin(phi)])
+    M, m, g, J, Z, Js, Zh, MiJt, cja = (np.array(x) for x in f(q, u))
+    m, cja = m.item(), cja.item()
+    # M symmetric positive definite (each link has positive mass)
+    assert np.allclose(M, M.T, rtol=0, atol=1e-12 * np.abs(M).max())
+    assert np.linalg.eigvalsh(M).min() > 0
+    # gradient against a central difference (h = 1e-6: truncation ~h² |m'''| and round-off
+    # ~eps |m| / h are both ~1e-10 relative to the scale of m; tolerance 1e-5 is far above)
+    h = 1e-6
+    fd = np.array([(float(f(q + h * e, u)[1]) - float(f(q - h * e, u)[1])) / (2 * h) for e in np.eye(spec.n)])
+    scale = max(np.abs(g).max(), m)
+    assert np.allclose(fd, g.ravel(), rtol=0, atol=1e-5 * scale)
+    # KD-JSD identities where J_a is well conditioned
+    if cja < 1e3:
+        n, r = spec.n, spec.n - 2
+        tol = 1e-9 * cja
+        assert np.abs(J @ Z).max() <= tol * np.abs(J).max() * np.abs(Z).max()
+        assert np.abs(Zh @ MiJt).max() <= tol * np.abs(Zh).max() * np.abs(MiJt).max()
+        I = np.vstack([J, Zh]) @ np.hstack([Js, Z])
+        assert np.abs(I - np.eye(n)).max() <= tol * max(1.0, np.abs(np.vstack([J, Zh])).max() * np.abs(np.hstack([Js, Z])).max())
+        assert Z.shape == (n, r)
+
+
+junk = st.one_of(
+    st.none(), st.booleans(), st.integers(-10**6, 10**6), st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=8), st.lists(st.floats(allow_nan=True, allow_infinity=True), max_size=4),
+    st.dictionaries(st.text(max_size=6), st.integers(), max_size=3),
+)
+SECTIONS = {
+    "wall": ["point", "normal", "stiffness", "damping"],
+    "trajectory": ["start", "alpha_deg", "speed", "ramp_time"],
+    "gains": ["kp", "kd", "kn", "kappa"],
+    "timing": ["dt", "substeps", "duration"],
+    "impact": ["threshold"],
+    "limits": ["max_joint_speed", "max_condition"],
+}
+
+
+@st.composite
+def mangled_scenarios(draw):
+    data: dict = {}
+    for _ in range(draw(st.integers(1, 4))):
+        where = draw(st.sampled_from(sorted(SECTIONS) + ["strategy", "q0", "robot", "typo"]))
+        if where in SECTIONS:
+            key = draw(st.sampled_from(SECTIONS[where] + ["unknown_key"]))
+            data.setdefault(where, {})[key] = draw(junk)
+        elif where == "typo":
+            data[draw(st.text(min_size=1, max_size=6))] = draw(junk)
+        else:
+            data[where] = draw(junk)
+    return data
+
+
+@settings(max_examples=300, deadline=None)
+@given(data=mangled_scenarios())
+def test_invalid_scenarios_raise_only_config_error(data):
+    try:
+        scenario_from_dict(data, source="fuzz.toml")
+    except ConfigError as exc:
+        assert str(exc).startswith("fuzz.toml") or "fuzz.toml" in str(exc) or "robot" in str(exc)
+    # accepting is fine too (the junk may happen to be valid); anything else fails the test
+
+
+@settings(max_examples=200, deadline=None)
+@given(links=st.lists(st.dictionaries(st.sampled_from(["length", "com", "mass", "inertia", "lenght"]), junk, max_size=5), max_size=6),
+       name=junk)
+def test_invalid_robots_raise_only_config_error(links, name):
+    try:
+        robot_from_dict({"name": name, "links": links}, source="fuzz_robot.toml")
+    except ConfigError:
+        pass
