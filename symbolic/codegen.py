@@ -30,6 +30,7 @@ from .manifest import (
     file_sha256,
     key_hash,
     prefix_for,
+    sources_on_disk_digest,
     verify_build,
 )
 from .params import MEMORY, THETA, control_layout, substep_layout
@@ -159,6 +160,11 @@ def ensure_built(
             return BuildResult(final, verify_build(final, digest), False, time.perf_counter() - start)
         except CorruptBuild:
             pass
+        if sources_on_disk_digest() != key["function_set"]["sources"]:
+            raise BuildError(
+                "the sources in symbolic/ changed after this process loaded them; the library "
+                "would not match its hash. Restart the process (or rerun the command)."
+            )
         for leftover in root.glob(f".tmp-{prefix}-*"):  # from killed builders
             shutil.rmtree(leftover, ignore_errors=True)
         work = Path(tempfile.mkdtemp(dir=root, prefix=f".tmp-{prefix}-"))

@@ -75,14 +75,23 @@ def default_root() -> Path:
     return Path.home() / ".cache" / "nullimpact"
 
 
-@lru_cache(maxsize=None)
-def source_digest() -> str:
-    """Hash of the symbolic layer's sources: a code change must never reuse an old build."""
+def sources_on_disk_digest() -> str:
+    """Hash of the symbolic layer's source files as they are on disk now."""
     digest = hashlib.sha256()
     for path in sorted(Path(__file__).parent.glob("*.py")):
         digest.update(path.name.encode())
         digest.update(path.read_bytes())
     return digest.hexdigest()
+
+
+@lru_cache(maxsize=None)
+def source_digest() -> str:
+    """Hash of the symbolic sources this process runs: a code change never reuses an old build.
+
+    Cached at first use; `symbolic.codegen` refuses to build if the files changed since,
+    because the code it would run could then differ from the code the hash names.
+    """
+    return sources_on_disk_digest()
 
 
 @lru_cache(maxsize=None)

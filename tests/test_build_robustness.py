@@ -153,3 +153,12 @@ def test_abi_and_work_sizes_are_checked_at_load(built_root, monkeypatch):
     bad["functions"]["mass_matrix"]["outputs"][0]["shape"] = [3, 2]
     with pytest.raises(LibraryError, match=r"mass_matrix output 'M': library has 3x3"):
         Library(d, bad)
+
+
+def test_sources_edited_after_import_refuse_to_build(tmp_path, monkeypatch):
+    from symbolic import codegen
+
+    monkeypatch.setattr(codegen, "sources_on_disk_digest", lambda: "edited-on-disk")
+    with pytest.raises(BuildError, match=r"sources in symbolic/ changed after this process loaded them"):
+        codegen.ensure_built(ROBOT, root=tmp_path)
+    assert not any(tmp_path.glob("ni_*"))

@@ -26,13 +26,17 @@ SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[Healt
 
 @st.composite
 def robots(draw):
-    """Random robots that pass validation (n = 3..6, positive lengths and masses)."""
+    """Random robots with positive parameters (n = 3..6).
+
+    Bounded away from degenerate links (a point mass on the joint axis makes M
+    singular; the validator rejects the exact case, these bounds keep M well posed).
+    """
     n = draw(st.integers(3, 6))
     links = []
     for _ in range(n):
         length = draw(st.floats(0.05, 1.0))
-        links.append({"length": length, "com": draw(st.floats(0.0, 1.0)) * length,
-                      "mass": draw(st.floats(0.1, 20.0)), "inertia": draw(st.floats(0.0, 0.5))})
+        links.append({"length": length, "com": draw(st.floats(0.05, 0.95)) * length,
+                      "mass": draw(st.floats(0.1, 20.0)), "inertia": draw(st.floats(1e-3, 0.5))})
     try:
         return robot_from_dict({"name": "random", "links": links})
     except ConfigError:
