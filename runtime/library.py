@@ -77,10 +77,10 @@ class CompiledFunction:
         self.outputs = [np.zeros(_shape(e), order="F") for e in info["outputs"]]
         self._arg = (ctypes.c_void_p * max(sz_arg, 1))()
         self._res = (ctypes.c_void_p * max(sz_res, 1))()
-        for i, a in enumerate(self.inputs):
-            self._arg[i] = a.ctypes.data
-        for i, a in enumerate(self.outputs):
-            self._res[i] = a.ctypes.data
+        self._in_addrs = [a.ctypes.data for a in self.inputs]
+        self._out_addrs = [a.ctypes.data for a in self.outputs]
+        self._arg[0 : len(self.inputs)] = self._in_addrs
+        self._res[0 : len(self.outputs)] = self._out_addrs
         self._iw = np.zeros(max(sz_iw, 1), dtype=np.int64)
         self._w = np.zeros(max(sz_w, 1), dtype=np.float64)
         incref()
@@ -128,11 +128,10 @@ class CompiledFunction:
                     f"{self.name}: input {self.input_names[i]!r} needs {buf.shape[0]}x{buf.shape[1]} "
                     f"values, got shape {arr.shape}"
                 )
-            buf[...] = arr.reshape(buf.shape, order="F")
-        for i, a in enumerate(self.inputs):  # re-point in case bind_input moved them
-            self._arg[i] = a.ctypes.data
-        for i, a in enumerate(self.outputs):
-            self._res[i] = a.ctypes.data
+            buf.T.flat = arr.T.flat if arr.ndim == 2 else arr  # column-major fill
+        # re-point in case bind_input/bind_output moved them
+        self._arg[0 : len(self.inputs)] = self._in_addrs
+        self._res[0 : len(self.outputs)] = self._out_addrs
         self.call()
         outs = [_natural(o) for o in self.outputs]
         return outs[0] if len(outs) == 1 else tuple(outs)

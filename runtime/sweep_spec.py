@@ -1,0 +1,228 @@
+"""Sweep files: a base scenario, parameters to vary, a sampling plan, strategies to pair.
+
+```toml
+base = "scenario.toml"            # optional; or a [base] table in the scenario layout
+[sweep]
+sampling = "uniform"              # grid | uniform | lhs
+samples = 1000                    # uniform and lhs
+seed = 0
+strategies = ["none", "normal", "velocity", "velocity+force"]   # each sample runs all (paired)
+chunk = 25                        # samples per task sent to a worker
+[sweep.parameters]
+"trajectory.alpha_deg" = {min = -45.0, max = 45.0}
+"wall.angle_deg" = {min = -80.0, max = -10.0}    # direction of the wall normal (derived)
+"wall.distance" = {min = 0.10, max = 0.25}       # start point to wall, m (derived)
+"gains.kappa" = [10.0, 30.0]                     # a list: grid values, or a random choice
+```
+
+Every sample is a full scenario, validated by the same checks as a scenario file.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from symbolic import validation as v
+from symbolic._toml import tomllib
+from symbolic.errors import ConfigError
+
+from .scenario import STRATEGIES, Scenario, load_scenario, scenario_from_dict
+
+SAMPLINGS = ("grid", "uniform", "lhs")
+DERIVED = ("wall.angle_deg", "wall.distance")
+"""Wall placement relative to the start point: normal (cos φ, sin φ), start − d·normal on it."""
+
+_PATH = re.compile(r"^(?P<section>[a-z_]+)\.(?P<key>[a-z_]+)(\[(?P<index>\d+)\])?$")
+_ROBOT_PATH = re.compile(r"^robot\.links\[(?P<link>\d+)\]\.(?P<key>length|com|mass|inertia)$")
+
+
+@dataclass(frozen=True)
+class Dimension:
+    """One swept parameter: a list of values, or a [min, max] range."""
+
+    path: str
+    values: tuple[Any, ...] | None = None
+    low: float | None = None
+    high: float | None = None
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    base: Scenario
+    dimensions: tuple[Dimension, ...]
+    sampling: str = "uniform"
+    samples: int = 100
+    seed: int = 0
+    strategies: tuple[str, ...] = STRATEGIES
+    chunk: int = 25
+    name: str = "sweep"
+
+
+def apply_parameters(base: dict, params: Mapping[str, Any], source: str = "sweep") -> Scenario:
+    """A validated Scenario: `base` (Scenario.to_dict layout) with `params` applied."""
+    data = {k: (dict(x) if isinstance(x, dict) else x) for k, x in base.items()}
+    data["robot"] = {"name": base["robot"]["name"], "links": [dict(link) for link in base["robot"]["links"]]}
+    derived = {}
+    for path, value in params.items():
+        if path in DERIVED:
+            derived[path] = value
+            continue
+        if path == "strategy":
+            data["strategy"] = value
+            continue
+        m = _ROBOT_PATH.match(path)
+        if m:
+            links = data["robot"]["links"]
+            i = int(m["link"])
+            if i >= len(links):
+                raise ConfigError(f"{source}: {path}: the robot has {len(links)} links")
+            links[i][m["key"]] = value
+            continue
+        m = _PATH.match(path)
+        if not m or m["section"] not in data or not isinstance(data[m["section"]], dict):
+            raise ConfigError(f"{source}: unknown sweep parameter {path!r}")
+        section = data[m["section"]] = dict(data[m["section"]])
+        if m["key"] not in section:
+            raise ConfigError(f"{source}: unknown sweep parameter {path!r} (no key {m['key']!r} in [{m['section']}])")
+        if m["index"] is not None:
+            vec = list(section[m["key"]])
+            vec[int(m["index"])] = value
+            section[m["key"]] = vec
+        else:
+            section[m["key"]] = value
+    if derived:
+        wall = data["wall"] = dict(data["wall"])
+        angle = derived.get("wall.angle_deg")
+        if angle is not None:
+            phi = math.radians(v.number(angle, source, "wall.angle_deg"))
+            wall["normal"] = [math.cos(phi), math.sin(phi)]
+        dist = derived.get("wall.distance")
+        if dist is not None:
+            d = v.number(dist, source, "wall.distance", gt=0)
+            n = np.asarray(v.unit_vector(wall["normal"], source, "wall.normal"))
+            start = np.asarray(data["trajectory"]["start"], float)
+            wall["point"] = (start - d * n).tolist()
+    return scenario_from_dict(data, source=source)
+
+
+def _dimension(path: str, raw: Any, source: str) -> Dimension:
+    where = f"sweep.parameters.{path!r}"
+    if isinstance(raw, list):
+        if not raw:
+            raise v.fail(source, where, raw, "a non-empty list of values or {min, max}")
+        return Dimension(path, values=tuple(raw))
+    if isinstance(raw, Mapping):
+        v.check_keys(raw, ("min", "max", "num"), source, where)
+        low = v.number(raw.get("min"), source, f"{where}.min")
+        high = v.number(raw.get("max"), source, f"{where}.max")
+        if not high > low:
+            raise v.fail(source, f"{where}.max", high, f"a number > min = {low:g}")
+        if "num" in raw:
+            num = v.integer(raw["num"], source, f"{where}.num", ge=2)
+            return Dimension(path, values=tuple(np.linspace(low, high, num).tolist()), low=low, high=high)
+        return Dimension(path, low=low, high=high)
+    raise v.fail(source, where, raw, "a list of values or a {min, max} table")
+
+
+def sweep_from_dict(data: Mapping[str, Any], source: str = "sweep", base_dir: Path | None = None) -> SweepSpec:
+    v.check_keys(data, ("base", "sweep", "name"), source, "")
+    raw_base = data.get("base", {})
+    if isinstance(raw_base, str):
+        path = Path(raw_base)
+        base = load_scenario(base_dir / path if base_dir and not path.is_absolute() else path)
+    elif isinstance(raw_base, Mapping):
+        base = scenario_from_dict(raw_base, source=f"{source} [base]", base_dir=base_dir)
+    else:
+        raise v.fail(source, "base", raw_base, "a scenario TOML path or a [base] table")
+    sw = data.get("sweep", {})
+    v.check_keys(sw, ("sampling", "samples", "seed", "strategies", "chunk", "parameters"), source, "sweep")
+    sampling = v.choice(sw.get("sampling", "uniform"), SAMPLINGS, source, "sweep.sampling")
+    samples = v.integer(sw.get("samples", 100), source, "sweep.samples", ge=1)
+    seed = v.integer(sw.get("seed", 0), source, "sweep.seed", ge=0)
+    chunk = v.integer(sw.get("chunk", 25), source, "sweep.chunk", ge=1)
+    strategies = sw.get("strategies", list(STRATEGIES))
+    if not isinstance(strategies, list) or not strategies:
+        raise v.fail(source, "sweep.strategies", strategies, "a non-empty list of strategies")
+    strategies = tuple(v.choice(s, STRATEGIES, source, f"sweep.strategies[{i}]") for i, s in enumerate(strategies))
+    params = sw.get("parameters", {})
+    v.check_keys(params, list(params), source, "sweep.parameters")
+    dims = tuple(_dimension(path, raw, source) for path, raw in params.items())
+    if sampling == "grid":
+        for d in dims:
+            if d.values is None:
+                raise v.fail(source, f"sweep.parameters.{d.path!r}", {"min": d.low, "max": d.high},
+                             "a list of values or {min, max, num} for grid sampling")
+    spec = SweepSpec(base, dims, sampling, samples, seed, strategies, chunk, str(data.get("name", "sweep")))
+    for params in sample_parameters(spec)[:1]:  # fail early on a bad path or value
+        apply_parameters(base.to_dict(), params, source)
+    return spec
+
+
+def load_sweep(path: str | Path) -> SweepSpec:
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"sweep file {path} does not exist") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"sweep file {path} cannot be read: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    return sweep_from_dict(data, source=str(path), base_dir=path.parent)
+
+
+def sample_parameters(spec: SweepSpec) -> list[dict[str, Any]]:
+    """The parameter sets, deterministic in the seed (one per sample, before pairing)."""
+    dims = spec.dimensions
+    if not dims:
+        return [{}]
+    if spec.sampling == "grid":
+        return [dict(zip((d.path for d in dims), combo)) for combo in itertools.product(*(d.values for d in dims))]
+    rng = np.random.default_rng(spec.seed)
+    n = spec.samples
+    if spec.sampling == "lhs":  # one stratum per sample in every dimension, strata shuffled
+        unit = (rng.permuted(np.tile(np.arange(n), (len(dims), 1)), axis=1).T + rng.random((n, len(dims)))) / n
+    else:
+        unit = rng.random((n, len(dims)))
+    out = []
+    for row in unit:
+        params = {}
+        for d, x in zip(dims, row):
+            if d.values is not None:
+                params[d.path] = d.values[min(int(x * len(d.values)), len(d.values) - 1)]
+            else:
+                params[d.path] = float(d.low + x * (d.high - d.low))
+        out.append(params)
+    return out
+
+
+UNKNOWN_WALL = {
+    "name": "unknown-wall",
+    "sweep": {
+        "sampling": "uniform",
+        "seed": 2026,
+        "strategies": list(STRATEGIES),
+        "chunk": 25,
+        "parameters": {
+            "wall.angle_deg": {"min": -80.0, "max": -10.0},
+            "wall.distance": {"min": 0.10, "max": 0.25},
+            "trajectory.alpha_deg": {"min": -45.0, "max": 45.0},
+        },
+    },
+}
+"""The built-in study: walls the controller does not know, approached from random directions."""
+
+
+def unknown_wall_spec(samples: int, seed: int | None = None) -> SweepSpec:
+    data = {**UNKNOWN_WALL, "sweep": {**UNKNOWN_WALL["sweep"], "samples": samples}}
+    if seed is not None:
+        data["sweep"]["seed"] = seed
+    return sweep_from_dict(data, source="study unknown-wall")
