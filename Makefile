@@ -29,7 +29,8 @@ bench: codegen
 	$(VENV)/bin/nullimpact bench --json bench.json
 
 study: codegen
-	$(VENV)/bin/nullimpact study unknown-wall --out results/study --force
+	rm -rf results/study
+	$(VENV)/bin/nullimpact study unknown-wall --out results/study
 
 clean:
 	rm -rf generated/ni_* generated/.tmp-* generated/.*.lock results bench.json .pytest_cache

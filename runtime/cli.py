@@ -94,6 +94,60 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sweep_and_report(spec, args: argparse.Namespace) -> int:
+    from .outputs import prepare_out_dir, save_figure, write_text
+    from .sweep import run_sweep
+    from .sweep_plots import plot_peak_distributions, plot_peak_vs_misalignment
+    from .sweep_report import stats_table, strategy_stats, summary_markdown
+
+    if args.workers is not None and args.workers < 1:
+        from symbolic.errors import ConfigError
+
+        raise ConfigError(f"--workers = {args.workers}: expected at least 1")
+    out = Path(args.out)
+    expected = {"chunks", "runs.csv", "runs.parquet", "summary.md", "peaks.png", "misalignment.png"}
+    prepare_out_dir(out, expected, args.force)
+    info = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+                     progress=not args.no_progress)
+    rows = info["rows"]
+    stats = strategy_stats(rows, spec.strategies, seed=spec.seed)
+    figures = {"peaks.png": plot_peak_distributions(rows, spec.strategies),
+               "misalignment.png": plot_peak_vs_misalignment(rows, spec.strategies, seed=spec.seed)}
+    for name, ax in figures.items():
+        save_figure(ax.figure, out / name)
+    info["backend"] = f"scheduler {args.scheduler}" if args.scheduler else f"{args.workers or 'all'} local workers"
+    write_text(out / "summary.md", summary_markdown(spec.name, rows, stats, info, list(figures)))
+    print(stats_table(stats))
+    print(f"wrote {Path(info['table']).name}, summary.md, {', '.join(figures)} to {out}/")
+    return 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep_spec import load_sweep
+
+    return _sweep_and_report(load_sweep(args.config), args)
+
+
+def _cmd_study(args: argparse.Namespace) -> int:
+    from .sweep_spec import unknown_wall_spec
+
+    if args.samples < 2:
+        from symbolic.errors import ConfigError
+
+        raise ConfigError(f"--samples = {args.samples}: expected at least 2")
+    return _sweep_and_report(unknown_wall_spec(args.samples, args.seed), args)
+
+
+def _add_execution_args(p: argparse.ArgumentParser, default_out: str) -> None:
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: core count)")
+    where.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler, e.g. tcp://host:8786 (pip install '.[cluster]')")
+    p.add_argument("--out", default=default_out, metavar="DIR", help=f"output directory (default {default_out})")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted sweep in DIR, skipping finished runs")
+    p.add_argument("--force", action="store_true", help="write into a directory that holds other files")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
 def _add_scenario_args(p: argparse.ArgumentParser, single: bool) -> None:
     from .scenario import STRATEGIES
 
@@ -137,6 +191,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rounds", type=int, default=7, help="interleaved timing rounds after one warm-up")
     p.add_argument("--duration", type=float, default=1.5, help="simulated seconds per run")
     p.set_defaults(func=_cmd_bench)
+
+    p = sub.add_parser("sweep", help="many runs over a parameter grid or random samples, in parallel")
+    p.add_argument("--config", required=True, metavar="SWEEP.toml", help="sweep file (see README)")
+    _add_execution_args(p, "results/sweep")
+    p.set_defaults(func=_cmd_sweep)
+
+    p = sub.add_parser("study", help="built-in studies; unknown-wall: random walls the controller does not know")
+    p.add_argument("name", choices=["unknown-wall"], help="which study")
+    p.add_argument("--samples", type=int, default=2500, help="random walls (each runs all four strategies)")
+    p.add_argument("--seed", type=int, default=None, help="sampling seed (default 2026)")
+    _add_execution_args(p, "results/study")
+    p.set_defaults(func=_cmd_study)
     return parser
 
 

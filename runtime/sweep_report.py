@@ -1,0 +1,126 @@
+"""Per-strategy statistics of a sweep, paired against `none`, and its summary.md."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+BOOTSTRAP = 2000
+CONFIDENCE = 0.95
+
+
+@dataclass(frozen=True)
+class StrategyStats:
+    strategy: str
+    runs: int
+    ok: int
+    with_impact: int
+    median_peak: float | None
+    p90_peak: float | None
+    paired: int  # samples where this strategy and `none` both hit the wall
+    mean_reduction: float | None  # mean of 1 − peak/peak_none over paired samples
+    reduction_ci: tuple[float, float] | None
+    share_beats_none: float | None
+    median_gap_to_oracle: float | None  # median of peak/peak_normal − 1
+
+
+def _peaks_by_sample(rows: list[dict], strategy: str) -> dict[int, float]:
+    return {r["sample"]: float(r["peak1"]) for r in rows
+            if r["strategy"] == strategy and r["status"] == "ok" and r.get("peak1") is not None}
+
+
+def bootstrap_mean_ci(values: np.ndarray, rng: np.random.Generator, n: int = BOOTSTRAP,
+                      level: float = CONFIDENCE) -> tuple[float, float]:
+    """Percentile bootstrap interval of the mean."""
+    idx = rng.integers(0, values.size, size=(n, values.size))
+    means = values[idx].mean(axis=1)
+    lo, hi = np.quantile(means, [(1 - level) / 2, (1 + level) / 2])
+    return float(lo), float(hi)
+
+
+def strategy_stats(rows: list[dict], strategies: tuple[str, ...], seed: int = 0) -> list[StrategyStats]:
+    rng = np.random.default_rng(seed)
+    base = _peaks_by_sample(rows, "none")
+    oracle = _peaks_by_sample(rows, "normal")
+    out = []
+    for s in strategies:
+        mine = _peaks_by_sample(rows, s)
+        peaks = np.array(list(mine.values()))
+        runs = [r for r in rows if r["strategy"] == s]
+        keys = sorted(set(mine) & set(base))
+        red = np.array([1 - mine[k] / base[k] for k in keys])
+        gap_keys = sorted(set(mine) & set(oracle))
+        gap = np.array([mine[k] / oracle[k] - 1 for k in gap_keys])
+        paired = s != "none" and red.size > 1
+        out.append(StrategyStats(
+            strategy=s,
+            runs=len(runs),
+            ok=sum(r["status"] == "ok" for r in runs),
+            with_impact=int(peaks.size),
+            median_peak=float(np.median(peaks)) if peaks.size else None,
+            p90_peak=float(np.quantile(peaks, 0.9)) if peaks.size else None,
+            paired=len(keys) if s != "none" else 0,
+            mean_reduction=float(red.mean()) if paired else None,
+            reduction_ci=bootstrap_mean_ci(red, rng) if paired else None,
+            share_beats_none=float((red > 0).mean()) if paired else None,
+            median_gap_to_oracle=float(np.median(gap)) if s != "normal" and gap.size else None,
+        ))
+    return out
+
+
+def _f(x, spec: str, scale: float = 1.0, suffix: str = "") -> str:
+    return "—" if x is None else format(x * scale, spec) + suffix
+
+
+def stats_table(stats: list[StrategyStats]) -> str:
+    head = ("strategy", "ok / runs", "median peak 1 (N)", "p90 peak 1 (N)", "reduction vs none (mean, 95% CI)",
+            "beats none", "gap to oracle (median)")
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for s in stats:
+        ci = f" [{s.reduction_ci[0] * 100:.1f}, {s.reduction_ci[1] * 100:.1f}]" if s.reduction_ci else ""
+        lines.append("| " + " | ".join([
+            s.strategy, f"{s.ok} / {s.runs}", _f(s.median_peak, ".1f"), _f(s.p90_peak, ".1f"),
+            _f(s.mean_reduction, ".1f", 100, "%") + ci, _f(s.share_beats_none, ".1f", 100, "%"),
+            _f(s.median_gap_to_oracle, "+.1f", 100, "%"),
+        ]) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def status_counts(rows: list[dict]) -> dict[str, dict[str, int]]:
+    out: dict[str, dict[str, int]] = {}
+    for r in rows:
+        d = out.setdefault(r["strategy"], {})
+        d[r["status"]] = d.get(r["status"], 0) + 1
+    return out
+
+
+def summary_markdown(name: str, rows: list[dict], stats: list[StrategyStats], run_info: dict,
+                     figures: list[str]) -> str:
+    samples = len({r["sample"] for r in rows})
+    lines = [
+        f"# Sweep `{name}`: {samples} samples × {len(stats)} strategies = {len(rows)} runs",
+        "",
+        f"Ran {run_info.get('runs', len(rows))} runs in {run_info.get('seconds', 0):.1f} s "
+        f"({run_info.get('backend', '')}); {run_info.get('skipped', 0)} were already done.",
+        "",
+        "First-impact peak force per strategy. *Reduction vs none* is the mean over samples of "
+        "1 − peak/peak(none) on the same sample (paired), with a percentile bootstrap 95% interval "
+        f"({BOOTSTRAP} resamples); *beats none* is the share of those samples where the strategy's "
+        "peak is lower; *gap to oracle* is the median of peak/peak(normal) − 1, the price of not "
+        "knowing the wall. Only runs that ended `ok` and hit the wall count.",
+        "",
+        stats_table(stats),
+        "## Run status",
+        "",
+        "| strategy | " + " | ".join(sorted({r['status'] for r in rows})) + " |",
+        "|---|" + "---|" * len({r["status"] for r in rows}),
+    ]
+    statuses = sorted({r["status"] for r in rows})
+    for s, counts in status_counts(rows).items():
+        lines.append(f"| {s} | " + " | ".join(str(counts.get(k, 0)) for k in statuses) + " |")
+    lines += ["", "A `diverged` or `singular` run stopped with the time, condition number or joint speed in "
+              "its `message` column (runs table).", ""]
+    for fig in figures:
+        lines += [f"![{fig}]({fig})", ""]
+    return "\n".join(lines)
