@@ -1,0 +1,22 @@
+"""`make bench` cannot rot: one tiny round of every benchmark path (timings are not asserted)."""
+
+from __future__ import annotations
+
+from runtime.bench import TARGETS, format_bench, run_bench
+
+KEYS = ("project_ms", "c_floor_ms", "numpy_ms", "casadi_call_ms", "ratio_c_floor", "speedup_numpy",
+        "speedup_casadi_call", "codegen_clean_s", "codegen_noop_s")
+
+
+def test_bench_runs_and_its_implementations_agree():
+    lines = []
+    rec = run_bench(rounds=1, duration=0.05, numpy_duration=0.02, echo=lines.append)
+    for key in KEYS:
+        assert key in rec and rec[key] > 0
+    assert set(rec["targets"]) == set(TARGETS)
+    assert rec["machine"]["cores"] >= 1 and rec["machine"]["cpu"]
+    # the four implementations compute the same trajectory (independent NumPy to round-off)
+    assert rec["agreement"]["c_floor_max_abs_diff"] == 0.0, "same generated code, same inputs: bit-identical"
+    assert rec["agreement"]["casadi_call_max_abs_diff"] < 1e-9
+    assert rec["agreement"]["numpy_max_rel_diff"] < 1e-9
+    assert "project" in lines[0] and format_bench(rec) == lines[0]
