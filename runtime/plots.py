@@ -318,19 +318,25 @@ def _run_title(result: RunResult) -> str:
     return f"{_strategy_label(sc.strategy)},  α = {sc.trajectory.alpha_deg:g}°{status}"
 
 
+def _arm_middle_index(result: RunResult, model: Model, middle, fig: Figure | None,
+                      axes: Sequence[Axes] | None, every: float) -> tuple[Axes, Axes, Axes]:
+    """The shared layout: arm snapshots, a middle time plot, and the index below it."""
+    ax_arm, ax_mid, ax_m = _three_panel(fig, axes, (12.0, 6.0))
+    plot_workspace(result, model, ax_arm, every=every)
+    middle(result, model, ax_mid)
+    plot_index(result, model, ax_m)
+    ax_m.sharex(ax_mid)
+    return ax_arm, ax_mid, ax_m
+
+
 def plot_run(
     result: RunResult, model: Model, fig: Figure | None = None, *, axes: Sequence[Axes] | None = None,
     every: float = 0.1,
 ) -> Figure:
     """`run.png`: arm snapshots and paths, contact force with episode peaks, index vs time."""
-    ax_arm, ax_f, ax_m = _three_panel(fig, axes, (12.0, 6.0))
-    plot_workspace(result, model, ax_arm, every=every)
-    plot_force(result, model, ax_f)
-    plot_index(result, model, ax_m)
-    ax_m.sharex(ax_f)
-    out = ax_arm.figure
-    out.suptitle(_run_title(result))
-    return out
+    ax_arm, _, _ = _arm_middle_index(result, model, plot_force, fig, axes, every)
+    ax_arm.figure.suptitle(_run_title(result))
+    return ax_arm.figure
 
 
 def plot_alpha45(
@@ -338,16 +344,11 @@ def plot_alpha45(
     every: float = 0.1,
 ) -> Figure:
     """Fig. 4: (a) arm snapshots, (b) tracking error |p_d − p|, (c) index vs time."""
-    ax_arm, ax_e, ax_m = _three_panel(fig, axes, (12.0, 6.0))
-    plot_workspace(result, model, ax_arm, every=every)
-    plot_tracking_error(result, model, ax_e)
-    plot_index(result, model, ax_m)
-    ax_m.sharex(ax_e)
-    for ax, tag in zip((ax_arm, ax_e, ax_m), "abc"):
+    panels = _arm_middle_index(result, model, plot_tracking_error, fig, axes, every)
+    for ax, tag in zip(panels, "abc"):
         ax.set_title(f"({tag}) {ax.get_title()}")
-    out = ax_arm.figure
-    out.suptitle(f"Fig. 4 — {_run_title(result)}")
-    return out
+    panels[0].figure.suptitle(f"Fig. 4 — {_run_title(result)}")
+    return panels[0].figure
 
 
 # ---------------------------------------------------------------- Fig. 1: impact ellipsoid

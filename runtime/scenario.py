@@ -17,7 +17,6 @@ from typing import Any
 import numpy as np
 
 from symbolic import validation as v
-from symbolic._toml import tomllib
 from symbolic.errors import ConfigError
 from symbolic.robot import DDARM_II, RobotSpec, load_robot, robot_from_dict
 
@@ -207,14 +206,7 @@ def parse_q0(value: Any, n: int, source: str, path: str) -> str | tuple[float, .
 def load_scenario(path: str | Path) -> Scenario:
     """Read a scenario TOML file; relative robot paths are relative to the file."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"scenario file {path} does not exist") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"scenario file {path} cannot be read: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    data = v.read_toml(path, "scenario")
     return scenario_from_dict(data, source=str(path), base_dir=path.parent)
 
 

@@ -31,7 +31,6 @@ from typing import Any
 import numpy as np
 
 from symbolic import validation as v
-from symbolic._toml import tomllib
 from symbolic.errors import ConfigError
 
 from .scenario import STRATEGIES, Scenario, load_scenario, scenario_from_dict
@@ -168,14 +167,7 @@ def sweep_from_dict(data: Mapping[str, Any], source: str = "sweep", base_dir: Pa
 
 def load_sweep(path: str | Path) -> SweepSpec:
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"sweep file {path} does not exist") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"sweep file {path} cannot be read: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    data = v.read_toml(path, "sweep")
     return sweep_from_dict(data, source=str(path), base_dir=path.parent)
 
 

@@ -14,7 +14,6 @@ from pathlib import Path
 from typing import Any
 
 from . import validation as v
-from ._toml import tomllib
 from .errors import ConfigError
 
 TASK_DIM = 2
@@ -119,14 +118,7 @@ def robot_from_dict(data: Mapping[str, Any], source: str = "robot", path: str = 
 def load_robot(path: str | Path) -> RobotSpec:
     """Read a robot TOML file (top-level `name` and `[[links]]`)."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"robot file {path} does not exist") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"robot file {path} cannot be read: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    data = v.read_toml(path, "robot")
     return robot_from_dict(data, source=str(path))
 
 

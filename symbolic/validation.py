@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping
+from pathlib import Path
 from typing import Any
 
+from ._toml import tomllib
 from .errors import ConfigError
 
 
@@ -109,3 +111,17 @@ def choice(value: Any, options: Iterable[str], source: str, path: str) -> str:
     if not isinstance(value, str) or value not in options:
         raise fail(source, path, value, "one of " + ", ".join(repr(o) for o in options))
     return value
+
+
+def read_toml(path: str | Path, what: str) -> dict[str, Any]:
+    """Parse a TOML file; a missing, unreadable or malformed file is a ConfigError naming it."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{what} file {path} does not exist") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{what} file {path} cannot be read: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    return data
