@@ -75,7 +75,7 @@ def apply_parameters(base: dict, params: Mapping[str, Any], source: str = "sweep
             derived[path] = value
             continue
         if path == "strategy":
-            data["strategy"] = value
+            data["strategy"] = value  # set by the sweep's pairing, never by a parameter
             continue
         m = _ROBOT_PATH.match(path)
         if m:
@@ -153,6 +153,9 @@ def sweep_from_dict(data: Mapping[str, Any], source: str = "sweep", base_dir: Pa
     strategies = tuple(v.choice(s, STRATEGIES, source, f"sweep.strategies[{i}]") for i, s in enumerate(strategies))
     params = sw.get("parameters", {})
     v.check_keys(params, list(params), source, "sweep.parameters")
+    if "strategy" in params:
+        raise v.fail(source, "sweep.parameters.'strategy'", params["strategy"],
+                     "no strategy parameter: list them in sweep.strategies (every sample runs each)")
     dims = tuple(_dimension(path, raw, source) for path, raw in params.items())
     if sampling == "grid":
         for d in dims:

@@ -121,6 +121,7 @@ def test_sampling_is_deterministic_and_lhs_is_stratified():
     ({"sweep": {"strategies": ["velocity", "magic"]}}, r"sweep\.strategies\[1\] = 'magic'"),
     ({"sweep": {"samples": 0}}, r"sweep\.samples = 0"),
     ({"sweep": {"sample": 10}}, r"unknown key 'sweep\.sample'"),
+    ({"sweep": {"parameters": {"strategy": ["none"]}}}, r"list them in sweep\.strategies"),
 ])
 def test_bad_sweep_files_name_the_key(data, match):
     with pytest.raises(ConfigError, match=match):
