@@ -69,21 +69,18 @@ class RunResult:
 
 
 def force_norm(result: RunResult) -> np.ndarray:
-    a, b = result_model(result).substep_layout.offsets()["force"]
+    """|F| at every substep of a run."""
+    a, b = model_for(result.scenario).substep_layout.offsets()["force"]
     f = result.raw.sub[:, a:b]
     return np.hypot(f[:, 0], f[:, 1])
 
 
-_MODELS: dict[int, Model] = {}
-
-
-def result_model(result: RunResult) -> Model:
-    return model_for(result.scenario)
+_MODELS: dict[tuple, Model] = {}
 
 
 def model_for(sc: Scenario) -> Model:
     """The generated model for a scenario's robot and substep count (cached per process)."""
-    key = hash((sc.robot, sc.timing.substeps))
+    key = (sc.robot, sc.timing.substeps)
     if key not in _MODELS:
         _MODELS[key] = load_model(sc.robot, options=BuildOptions(substeps=sc.timing.substeps))
     return _MODELS[key]

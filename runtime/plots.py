@@ -21,6 +21,8 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Polygon
 
+from .experiment import force_norm
+
 if TYPE_CHECKING:
     from .experiment import RunResult
     from .model import Model
@@ -63,11 +65,6 @@ def _sub(model: Model, result: RunResult, name: str) -> np.ndarray:
 def _ctrl(model: Model, result: RunResult, name: str) -> np.ndarray:
     """A block of the per-period control log (rows = control samples)."""
     return _columns(model.control_layout, result.raw.ctrl, name)
-
-
-def _force_norm(model: Model, result: RunResult) -> np.ndarray:
-    f = _sub(model, result, "force")
-    return np.hypot(f[:, 0], f[:, 1])
 
 
 def _mark_first_impact(ax: Axes, result: RunResult) -> Line2D | None:
@@ -238,7 +235,7 @@ def plot_workspace(
 def plot_force(result: RunResult, model: Model, ax: Axes | None = None, *, peaks: bool = True) -> Axes:
     """Contact force |F| at every substep, with each episode's peak marked."""
     ax = _new_axes(ax, (6.0, 3.0))
-    fn = _force_norm(model, result)
+    fn = force_norm(result)
     ax.plot(result.raw.t_sub, fn, "-", color=STRATEGY_COLORS.get(result.scenario.strategy, "k"), lw=1.0, label="|F|")
     if peaks and result.episodes:
         tp, fp = [], []
@@ -536,7 +533,7 @@ def plot_forces(
         lo, hi = _force_window(res, before)
         for run, style in runs:
             m = model if model is not None else model_for(run.scenario)
-            fn = _force_norm(m, run)
+            fn = force_norm(run)
             strat = run.scenario.strategy
             ax.plot(run.raw.t_sub, fn, style, color=STRATEGY_COLORS.get(strat, "k"), lw=1.1 if style == "-" else 1.0,
                     label=f"{_strategy_label(strat)}: first peak {_first_peak(run):.0f} N")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 import multiprocessing as mp
 import os
 import time
@@ -58,8 +59,6 @@ _WORKER: dict[str, Any] = {}
 
 
 def _row(run: dict, sc, summary: dict | None, status: str, message: str) -> dict[str, Any]:
-    import math
-
     n = [sc.wall.normal[0], sc.wall.normal[1]]
     start = sc.trajectory.start
     row = {
@@ -119,11 +118,6 @@ def run_chunk(runs: list[dict]) -> list[dict[str, Any]]:
         except Exception as exc:  # noqa: BLE001 - a sweep records every failure and goes on
             rows.append(_row(run, sc, None, "error", f"{type(exc).__name__}: {exc}"))
     return rows
-
-
-def _worker_init() -> None:
-    for name in THREAD_ENV:
-        os.environ[name] = "1"
 
 
 # ---- files -----------------------------------------------------------------------
@@ -205,7 +199,7 @@ def _execute_local(tasks: list[list[dict]], workers: int, on_done: Callable[[lis
         os.environ[k] = "1"
     try:
         ctx = mp.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init) as pool:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
             pending = {pool.submit(run_chunk, t) for t in tasks}
             try:
                 while pending:
