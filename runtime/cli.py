@@ -28,7 +28,7 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
 def _scenario(args: argparse.Namespace):
     from symbolic.errors import ConfigError
 
-    from .scenario import STRATEGIES, Scenario, load_scenario, parse_q0
+    from .scenario import Scenario, load_scenario, parse_q0
 
     sc = load_scenario(args.config) if args.config else Scenario()
     if getattr(args, "alpha", None) is not None:
@@ -49,7 +49,6 @@ def _scenario(args: argparse.Namespace):
         if not args.duration > 0:
             raise ConfigError(f"--duration = {args.duration:g}: expected a positive number of seconds")
         sc = replace(sc, timing=replace(sc.timing, duration=args.duration))
-    assert sc.strategy in STRATEGIES
     return sc
 
 
@@ -78,8 +77,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from .reproduce import reproduce
 
-    base = _scenario(args)
-    _, claims = reproduce(Path(args.out), base, force=args.force)
+    reproduce(Path(args.out), _scenario(args), force=args.force)
     return 0
 
 
@@ -155,7 +153,7 @@ def _add_scenario_args(p: argparse.ArgumentParser, single: bool) -> None:
     if single:
         p.add_argument("--alpha", type=float, metavar="DEG", help="misalignment α in degrees, in (-90, 90)")
         p.add_argument("--strategy", choices=STRATEGIES, help="null-motion strategy (default velocity+force)")
-        p.add_argument("--q0", metavar="optimal|paper|a,b,c", help="initial configuration")
+        p.add_argument("--q0", metavar="optimal|paper|a,b,c", help="initial configuration (angles: --q0=-0.6,2.2,1.5)")
         p.add_argument("--duration", type=float, metavar="S", help="simulated time in seconds")
     p.add_argument("--force", action="store_true", help="write into an output directory that holds other files")
 

@@ -99,7 +99,6 @@ class Simulator:
 
     def run(self, theta: np.ndarray, x0: np.ndarray, z0: np.ndarray, n_periods: int, sc: Scenario) -> RawRun:
         """Simulate `n_periods` control periods from (x0, z0)."""
-        m = self.model
         self._allocate(n_periods)
         self._x0[:] = x0
         self._z0[:] = z0

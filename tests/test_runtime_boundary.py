@@ -1,0 +1,25 @@
+"""The run-time world stays out of CasADi: loading a built library and simulating import
+only numpy and ctypes (CasADi is for building and for the IPOPT start configuration)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+CODE = """
+import sys
+from runtime import load_model
+from runtime.experiment import run_scenario
+from runtime.scenario import Scenario
+load_model()
+res = run_scenario(Scenario(q0="paper"))
+assert res.summary()["status"] == "ok" and res.episodes
+print("casadi" in sys.modules)
+"""
+
+
+def test_simulating_with_a_built_library_does_not_import_casadi(model):
+    out = subprocess.run([sys.executable, "-c", CODE], capture_output=True, text=True, check=True,
+                         cwd=Path(__file__).resolve().parents[1])
+    assert out.stdout.strip() == "False"
