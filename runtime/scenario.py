@@ -10,7 +10,7 @@ import hashlib
 import json
 import math
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -113,9 +113,6 @@ class Scenario:
         """Stable hash of the scenario (keys sweeps' --resume)."""
         return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()
 
-    def with_(self, **changes: Any) -> Scenario:
-        """Copy with top-level fields replaced; nested ones via e.g. trajectory=replace(...)."""
-        return replace(self, **changes)
 
 
 def _section(data: Mapping[str, Any], key: str, source: str) -> Mapping[str, Any]:
