@@ -67,6 +67,15 @@ def _ctrl(model: Model, result: RunResult, name: str) -> np.ndarray:
     return _columns(model.control_layout, result.raw.ctrl, name)
 
 
+def _time_axes(ax: Axes, ylabel: str, title: str, legend_loc: str = "best", grid_which: str = "major") -> None:
+    """The common finish of a plot against time: labels, title, light grid, small legend."""
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(True, which=grid_which, lw=0.4, alpha=0.5)
+    ax.legend(loc=legend_loc, fontsize=7)
+
+
 def _mark_first_impact(ax: Axes, result: RunResult) -> Line2D | None:
     """A vertical dotted line at the first detected impact, if any."""
     t = result.first_impact_time
@@ -249,11 +258,7 @@ def plot_force(result: RunResult, model: Model, ax: Axes | None = None, *, peaks
         ax.plot(tp, fp, "v", color=IMPACT_COLOR, ms=5, label=f"episode peaks (first {fp[0]:.0f} N)")
     if fn.size and fn.max() > 0:
         ax.set_ylim(-0.03 * fn.max(), 1.3 * fn.max())  # headroom for the legend
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("|F| (N)")
-    ax.set_title("contact force")
-    ax.grid(True, lw=0.4, alpha=0.5)
-    ax.legend(loc="upper left", fontsize=7)
+    _time_axes(ax, "|F| (N)", "contact force", "upper left")
     return ax
 
 
@@ -270,11 +275,7 @@ def plot_index(result: RunResult, model: Model, ax: Axes | None = None, *, refer
         ref = np.array([model.index(qi, n_w) for qi in q])
         ax.plot(t, ref, "--", color="0.45", lw=1.0, label="m(q; n_w) (wall normal, not known to the controller)")
     _mark_first_impact(ax, result)
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("m (1/kg)")
-    ax.set_title("impact index  m(q; u) = uᵀ J M⁻¹ Jᵀ u")
-    ax.grid(True, lw=0.4, alpha=0.5)
-    ax.legend(loc="best", fontsize=7)
+    _time_axes(ax, "m (1/kg)", "impact index  m(q; u) = uᵀ J M⁻¹ Jᵀ u")
     return ax
 
 
@@ -287,11 +288,7 @@ def plot_tracking_error(result: RunResult, model: Model, ax: Axes | None = None,
     _mark_first_impact(ax, result)
     if np.nanmin(shown, initial=np.inf) < floor:
         ax.set_ylim(bottom=floor)
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("|p_d − p| (m)")
-    ax.set_title("tracking error")
-    ax.grid(True, which="both", lw=0.3, alpha=0.5)
-    ax.legend(loc="best", fontsize=7)
+    _time_axes(ax, "|p_d − p| (m)", "tracking error", grid_which="both")
     return ax
 
 
@@ -538,11 +535,7 @@ def plot_forces(
             ax.plot(run.raw.t_sub, fn, style, color=STRATEGY_COLORS.get(strat, "k"), lw=1.1 if style == "-" else 1.0,
                     label=f"{_strategy_label(strat)}: first peak {_first_peak(run):.0f} N")
         ax.set_xlim(lo, hi)
-        ax.set_title(f"α = {a:g}°")
-        ax.set_xlabel("t (s)")
-        ax.set_ylabel("|F| (N)")
-        ax.grid(True, lw=0.4, alpha=0.5)
-        ax.legend(loc="upper right", fontsize=7)
+        _time_axes(ax, "|F| (N)", f"α = {a:g}°", "upper right")
     fig = axes[0].figure
     fig.suptitle("contact force for each misalignment α")
     return fig
