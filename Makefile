@@ -4,7 +4,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: all install codegen test run bench study clean distclean
+.PHONY: all install codegen test fuzz run bench study clean distclean
 
 all: test
 
@@ -21,6 +21,9 @@ codegen: $(STAMP)
 
 test: codegen
 	$(PY) -m pytest -q
+
+fuzz: codegen
+	HYPOTHESIS_PROFILE=fuzz $(PY) -m pytest -q tests/test_properties.py
 
 run: codegen
 	$(VENV)/bin/nullimpact reproduce --out results/ --force

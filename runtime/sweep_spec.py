@@ -24,7 +24,7 @@ import itertools
 import math
 import re
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -92,8 +92,12 @@ def apply_parameters(base: dict, params: Mapping[str, Any], source: str = "sweep
         if m["key"] not in section:
             raise ConfigError(f"{source}: unknown sweep parameter {path!r} (no key {m['key']!r} in [{m['section']}])")
         if m["index"] is not None:
-            vec = list(section[m["key"]])
-            vec[int(m["index"])] = value
+            vec, i = section[m["key"]], int(m["index"])
+            if not isinstance(vec, (list, tuple)) or i >= len(vec):
+                size = f"has {len(vec)} entries" if isinstance(vec, (list, tuple)) else "is a scalar"
+                raise ConfigError(f"{source}: sweep parameter {path!r}: [{m['section']}] {m['key']} {size}")
+            vec = list(vec)
+            vec[i] = value
             section[m["key"]] = vec
         else:
             section[m["key"]] = value
@@ -163,7 +167,7 @@ def sweep_from_dict(data: Mapping[str, Any], source: str = "sweep", base_dir: Pa
                 raise v.fail(source, f"sweep.parameters.{d.path!r}", {"min": d.low, "max": d.high},
                              "a list of values or {min, max, num} for grid sampling")
     spec = SweepSpec(base, dims, sampling, samples, seed, strategies, chunk, str(data.get("name", "sweep")))
-    for params in sample_parameters(spec)[:1]:  # fail early on a bad path or value
+    for params in sample_parameters(replace(spec, samples=1)):  # fail early on a bad path or value
         apply_parameters(base.to_dict(), params, source)
     return spec
 

@@ -117,11 +117,12 @@ def read_toml(path: str | Path, what: str) -> dict[str, Any]:
     """Parse a TOML file; a missing, unreadable or malformed file is a ConfigError naming it."""
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text())
+        text = path.read_text()
     except FileNotFoundError:
         raise ConfigError(f"{what} file {path} does not exist") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{what} file {path} cannot be read: {exc}") from None
+    except (OSError, UnicodeDecodeError, ValueError) as exc:  # ValueError: e.g. a NUL byte in the name
+        raise ConfigError(f"{what} file {str(path)!r} cannot be read: {exc}") from None
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
-    return data

@@ -12,16 +12,22 @@ import math
 import casadi as ca
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 from runtime.scenario import scenario_from_dict
+from runtime.sweep_spec import sweep_from_dict
 from symbolic import kdjsd
 from symbolic.arm import build_arm, impact_index
 from symbolic.errors import ConfigError
 from symbolic.robot import RobotSpec, robot_from_dict
 
-SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def examples(n: int) -> int:
+    """`n` examples under the default profile, scaled up under `make fuzz` (conftest.py)."""
+    return max(1, n * settings.default.max_examples // 100)
+
+
+SETTINGS = settings(max_examples=examples(40), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
 @st.composite
@@ -113,8 +119,10 @@ def mangled_scenarios(draw):
     return data
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300), deadline=None)
 @given(data=mangled_scenarios())
+@example(data={"robot": "\x00"})  # a NUL byte in a path: open() raises ValueError, not OSError
+@example(data={"robot": ""})  # the empty path is the current directory
 def test_invalid_scenarios_raise_only_config_error(data):
     try:
         scenario_from_dict(data, source="fuzz.toml")
@@ -123,7 +131,7 @@ def test_invalid_scenarios_raise_only_config_error(data):
     # accepting is fine too (the junk may happen to be valid); anything else fails the test
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(links=st.lists(st.dictionaries(st.sampled_from(["length", "com", "mass", "inertia", "lenght"]), junk, max_size=5), max_size=6),
        name=junk)
 def test_invalid_robots_raise_only_config_error(links, name):
@@ -131,3 +139,23 @@ def test_invalid_robots_raise_only_config_error(links, name):
         robot_from_dict({"name": name, "links": links}, source="fuzz_robot.toml")
     except ConfigError:
         pass
+
+
+SWEEP_PATHS = ["trajectory.alpha_deg", "wall.point[0]", "wall.point[5]", "wall.normal[1]", "gains.kappa",
+               "gains.kappa[0]", "timing.substeps", "timing.dt", "robot.links[0].mass", "robot.links[9].mass",
+               "robot.links[0].lenght", "wall.angle_deg", "wall.distance", "strategy", "wall", "typo"]
+sweep_values = st.one_of(st.lists(junk, max_size=3),
+                         st.dictionaries(st.sampled_from(["min", "max", "num", "step"]), junk, max_size=3), junk)
+
+
+@settings(max_examples=examples(200), deadline=None)
+@given(params=st.dictionaries(st.sampled_from(SWEEP_PATHS), sweep_values, max_size=3),
+       sweep=st.dictionaries(st.sampled_from(["sampling", "samples", "seed", "strategies", "chunk"]),
+                             st.one_of(junk, st.sampled_from(["grid", "lhs", "uniform"])), max_size=3))
+@example(params={"gains.kappa[0]": [1.0]}, sweep={})  # indexing a scalar
+@example(params={"wall.point[5]": [0.0]}, sweep={})  # index past the end of a 2-vector
+def test_invalid_sweeps_raise_only_config_error(params, sweep):
+    try:
+        sweep_from_dict({"sweep": {**sweep, "parameters": params}}, source="fuzz_sweep.toml")
+    except ConfigError as exc:
+        assert "fuzz_sweep.toml" in str(exc)
