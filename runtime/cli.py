@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import math
+import re
 import sys
 import warnings
 from collections.abc import Sequence
@@ -46,8 +48,8 @@ def _scenario(args: argparse.Namespace):
                 raise ConfigError(f"--q0 = {args.q0!r}: expected optimal, paper or comma-separated angles") from None
         sc = replace(sc, q0=parse_q0(value, sc.robot.n, "command line", "--q0"))
     if getattr(args, "duration", None) is not None:
-        if not args.duration > 0:
-            raise ConfigError(f"--duration = {args.duration:g}: expected a positive number of seconds")
+        if not 0 < args.duration < math.inf:
+            raise ConfigError(f"--duration = {args.duration:g}: expected a positive, finite number of seconds")
         sc = replace(sc, timing=replace(sc.timing, duration=args.duration))
     return sc
 
@@ -82,14 +84,26 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from .bench import run_bench
-    from .outputs import write_json
+    from symbolic.errors import ConfigError
 
+    from .bench import run_bench
+    from .outputs import ensure_writable_dir, write_json
+
+    if args.rounds < 1:
+        raise ConfigError(f"--rounds = {args.rounds}: expected at least 1")
+    if not 0 < args.duration < math.inf:
+        raise ConfigError(f"--duration = {args.duration:g}: expected a positive, finite number of seconds")
+    if args.json:  # fail now, not after minutes of timing
+        ensure_writable_dir(Path(args.json).parent)
     record = run_bench(rounds=args.rounds, duration=args.duration)
     if args.json:
         write_json(Path(args.json), record)
         print(f"wrote {args.json}")
     return 0
+
+
+SCHEDULER_ADDRESS = re.compile(r"^([a-z]+://)?(\[[0-9a-fA-F:.]+\]|[^\s/:\[\]]+):\d{1,5}$")
+"""A Dask scheduler address: [protocol://]host:port."""
 
 
 def _sweep_and_report(spec, args: argparse.Namespace) -> int:
@@ -98,10 +112,12 @@ def _sweep_and_report(spec, args: argparse.Namespace) -> int:
     from .sweep_plots import plot_peak_distributions, plot_peak_vs_misalignment
     from .sweep_report import stats_table, strategy_stats, summary_markdown
 
-    if args.workers is not None and args.workers < 1:
-        from symbolic.errors import ConfigError
+    from symbolic.errors import ConfigError
 
+    if args.workers is not None and args.workers < 1:
         raise ConfigError(f"--workers = {args.workers}: expected at least 1")
+    if args.scheduler is not None and not SCHEDULER_ADDRESS.match(args.scheduler):
+        raise ConfigError(f"--scheduler = {args.scheduler!r}: expected an address like tcp://host:8786")
     out = Path(args.out)
     expected = {"chunks", "runs.csv", "runs.parquet", "summary.md", "peaks.png", "misalignment.png"}
     prepare_out_dir(out, expected, args.force)

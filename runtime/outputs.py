@@ -16,13 +16,32 @@ from symbolic.errors import NullimpactError
 
 
 class OutputDirError(NullimpactError):
-    """The output directory holds other files and --force was not given."""
+    """The output directory cannot be used: it holds other files (and no --force), or cannot be written."""
+
+
+class OutputWriteError(NullimpactError):
+    """A result file could not be written (disk full, permissions); the previous file is intact."""
+
+
+def ensure_writable_dir(path: Path) -> Path:
+    """Create `path` if needed and prove that files can be created in it."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise OutputDirError(f"output path {path} exists and is not a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=path, prefix=".write-probe-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise OutputDirError(f"cannot write to output directory {path}: {exc.strerror or exc}") from None
+    return path
 
 
 def atomic_write(path: Path, write: Callable[[IO], None], mode: str = "w") -> None:
     """Call `write(fh)` on a temporary file next to `path`, then rename it over `path`."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    ensure_writable_dir(path.parent)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, mode) as fh:
@@ -30,11 +49,13 @@ def atomic_write(path: Path, write: Callable[[IO], None], mode: str = "w") -> No
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         try:
             os.unlink(tmp)
         except FileNotFoundError:
             pass
+        if isinstance(exc, OSError):
+            raise OutputWriteError(f"cannot write {path}: {exc.strerror or exc}") from None
         raise
 
 
@@ -53,10 +74,8 @@ def save_figure(fig: Any, path: Path, dpi: int = 110) -> None:
 
 def prepare_out_dir(path: Path, expected: set[str], force: bool) -> Path:
     """Create `path`; refuse a non-empty one holding files we would not write, unless forced."""
-    path = Path(path)
-    if path.exists() and not path.is_dir():
-        raise OutputDirError(f"output path {path} exists and is not a directory")
-    if path.is_dir() and not force:
+    path = ensure_writable_dir(path)
+    if not force:
         others = sorted(p.name for p in path.iterdir() if p.name not in expected and not p.name.startswith("."))
         if others:
             shown = ", ".join(others[:5]) + (" …" if len(others) > 5 else "")
@@ -64,5 +83,4 @@ def prepare_out_dir(path: Path, expected: set[str], force: bool) -> Path:
                 f"output directory {path} already holds other files ({shown}); "
                 "choose another --out or pass --force"
             )
-    path.mkdir(parents=True, exist_ok=True)
     return path

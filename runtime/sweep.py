@@ -227,7 +227,7 @@ def _execute_dask(tasks: list[list[dict]], address: str, on_done: Callable[[list
         ) from None
     try:
         client = Client(address, timeout="10s")
-    except (OSError, TimeoutError) as exc:
+    except (OSError, TimeoutError, ValueError) as exc:  # ValueError: a malformed address
         raise NullimpactError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
     try:
         futures = client.map(run_chunk, tasks, pure=False)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import signal
@@ -12,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from runtime.outputs import OutputDirError, atomic_write, prepare_out_dir, write_json
+from runtime.outputs import OutputDirError, OutputWriteError, atomic_write, prepare_out_dir, write_json
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -29,6 +30,20 @@ def test_interrupted_write_keeps_the_previous_file(tmp_path):
         atomic_write(path, half_then_ctrl_c)
     assert json.loads(path.read_text()) == {"run": 1}
     assert [p.name for p in tmp_path.iterdir()] == ["summary.json"], "no temporary file is left behind"
+
+
+def test_disk_full_is_a_clear_error_and_keeps_the_previous_file(tmp_path):
+    path = tmp_path / "summary.json"
+    write_json(path, {"run": 1})
+
+    def disk_full(fh):
+        fh.write('{"run": 2')
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    with pytest.raises(OutputWriteError, match=r"cannot write .*summary\.json: No space left on device"):
+        atomic_write(path, disk_full)
+    assert json.loads(path.read_text()) == {"run": 1}
+    assert [p.name for p in tmp_path.iterdir()] == ["summary.json"]
 
 
 def test_interrupted_first_write_leaves_no_file(tmp_path):

@@ -20,7 +20,7 @@ from runtime.sweep_spec import sweep_from_dict
 from symbolic import kdjsd
 from symbolic.arm import build_arm, impact_index
 from symbolic.errors import ConfigError
-from symbolic.robot import RobotSpec, robot_from_dict
+from symbolic.robot import Link, RobotSpec, robot_from_dict
 
 def examples(n: int) -> int:
     """`n` examples under the default profile, scaled up under `make fuzz` (conftest.py)."""
@@ -59,8 +59,18 @@ def _functions(spec: RobotSpec):
     return f
 
 
+def _robot(*links: tuple[float, float, float, float]) -> RobotSpec:
+    return RobotSpec("random", tuple(Link(*lk) for lk in links))
+
+
 @SETTINGS
 @given(spec=robots(), seed=st.integers(0, 2**32 - 1))
+# found by `make fuzz`: a short, light third link gives cond(M) = 5e4 (finite-difference round-off)
+@example(spec=_robot((1, .5, 1, .5), (1, .125, 2, .125), (.0625, .03125, 1, .001953125), (1, .5, 1, .5), (.5, .25, 6, .5)),
+         seed=0)
+# ... and cond(Z^T M Z) = 1.4e6 while cond(J_a) = 109 (the identities through Ẑ lose more digits)
+@example(spec=_robot((1, .5, 1, .5), (.5, .25, 1, .5), (.0546875, .02734375, 1, .5), (1, .5, 1, .5), (1, .5, 1, .5),
+                     (1, .5, 1, .5)), seed=5)
 def test_random_robot_mass_matrix_gradient_and_decoupling(spec, seed):
     rng = np.random.default_rng(seed)
     f = _functions(spec)
@@ -72,16 +82,20 @@ def test_random_robot_mass_matrix_gradient_and_decoupling(spec, seed):
     # M symmetric positive definite (each link has positive mass)
     assert np.allclose(M, M.T, rtol=0, atol=1e-12 * np.abs(M).max())
     assert np.linalg.eigvalsh(M).min() > 0
-    # gradient against a central difference (h = 1e-6: truncation ~h² |m'''| and round-off
-    # ~eps |m| / h are both ~1e-10 relative to the scale of m; tolerance 1e-5 is far above)
+    # gradient against a central difference, h = 1e-6. Truncation ~h² |m'''| is ~1e-12 of the
+    # scale; round-off is ~eps cond(M) |m| / h, because m is evaluated through a solve with M
+    # (a light, short link makes cond(M) ~1e5). Bound: 1e-5 of the scale plus 10x that round-off.
     h = 1e-6
     fd = np.array([(float(f(q + h * e, u)[1]) - float(f(q - h * e, u)[1])) / (2 * h) for e in np.eye(spec.n)])
     scale = max(np.abs(g).max(), m)
-    assert np.allclose(fd, g.ravel(), rtol=0, atol=1e-5 * scale)
-    # KD-JSD identities where J_a is well conditioned
+    eps = np.finfo(float).eps
+    assert np.allclose(fd, g.ravel(), rtol=0, atol=(1e-5 + 10 * eps * np.linalg.cond(M) / h) * scale)
+    # KD-JSD identities where J_a is well conditioned. J# and Z come from solves with J_a, Ẑ from
+    # a solve with Z^T M Z, whose condition can be far worse than J_a's (large Z entries):
+    # the identities hold to ~eps x the worse condition number x the entry scales.
     if cja < 1e3:
         n, r = spec.n, spec.n - 2
-        tol = 1e-9 * cja
+        tol = 1e-9 * max(cja, np.linalg.cond(Z.T @ M @ Z))
         assert np.abs(J @ Z).max() <= tol * np.abs(J).max() * np.abs(Z).max()
         assert np.abs(Zh @ MiJt).max() <= tol * np.abs(Zh).max() * np.abs(MiJt).max()
         I = np.vstack([J, Zh]) @ np.hstack([Js, Z])

@@ -103,7 +103,8 @@ def test_cli_run_writes_partial_log_of_a_diverged_run(tmp_path):
     "args, match",
     [
         (["--alpha", "95"], r"--alpha = 95: expected an angle in \(-90, 90\)"),
-        (["--duration", "-1"], r"--duration = -1: expected a positive number"),
+        (["--duration", "-1"], r"--duration = -1: expected a positive, finite number"),
+        (["--duration", "inf"], r"--duration = inf: expected a positive, finite number"),
         (["--q0", "1,2"], r"--q0 = \[1\.0, 2\.0\]: expected a list of 3"),
         (["--config", "/no/such/file.toml"], r"scenario file /no/such/file\.toml does not exist"),
     ],
@@ -114,6 +115,30 @@ def test_cli_bad_arguments_give_one_line(tmp_path, args, match):
         capture_output=True, text=True, cwd=ROOT,
     )
     assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    import re
+
+    assert re.search(match, proc.stderr), proc.stderr
+
+
+@pytest.mark.parametrize(
+    "command, match",
+    [
+        (["run", "--no-plot", "--out", "{blocker}/run"], r"cannot write to output directory .*blocker/run: Not a directory"),
+        (["bench", "--rounds", "1", "--json", "{blocker}/b.json"], r"output path .*blocker exists and is not a directory"),
+        (["bench", "--rounds", "0"], r"--rounds = 0: expected at least 1"),
+        (["study", "unknown-wall", "--samples", "2", "--scheduler", "bogus", "--out", "{tmp}/s"],
+         r"--scheduler = 'bogus': expected an address like tcp://host:8786"),
+    ],
+)
+def test_cli_unusable_outputs_and_addresses_fail_before_any_work(tmp_path, command, match):
+    """Checked up front: a bench or sweep must not run for minutes and then fail to write."""
+    blocker = tmp_path / "blocker"
+    blocker.write_text("a file where a directory is expected")  # works as root too, unlike chmod
+    args = [a.format(blocker=blocker, tmp=tmp_path) for a in command]
+    proc = subprocess.run([sys.executable, "-m", "runtime.cli", *args], capture_output=True, text=True, cwd=ROOT,
+                          timeout=120)
+    assert proc.returncode == 2, proc.stderr
     assert "Traceback" not in proc.stderr
     import re
 
