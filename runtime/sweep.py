@@ -292,7 +292,7 @@ def run_sweep(
     bad = {k: v for k, v in counts.items() if k != "ok" and v}
     echo(
         f"{len(todo)} runs in {elapsed:.1f} s ({len(todo) / elapsed if elapsed > 0 else 0:.0f} runs/s, "
-        f"{'scheduler ' + scheduler if scheduler else f'{workers} workers'}): {counts['ok']} ok"
+        f"{'scheduler ' + scheduler if scheduler else f'{workers} worker' + 's' * (workers != 1)}): {counts['ok']} ok"
         + "".join(f", {v} {k}" for k, v in sorted(bad.items()))
         + (f"; {len(done_hashes)} already done" if done_hashes else "")
         + f"; table {table}"
