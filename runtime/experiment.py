@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -17,7 +17,8 @@ from .initial import check_reachable, optimal_q0, paper_q0
 from .loader import load_model
 from .model import Model
 from .scenario import Scenario
-from .simulate import RawRun, Simulator, scenario_theta
+from .diagnosis import initial_null_flow_note, stiff_null_flow
+from .simulate import STATUS_DIVERGED, RawRun, Simulator, scenario_theta
 
 RK4_STABILITY_LIMIT = 2.785  # |hω| bound of classical RK4 on the imaginary axis
 MIN_SUBSTEPS_PER_CONTACT = 10
@@ -35,6 +36,7 @@ class RunResult:
     episodes: list[Episode]
     warnings: list[str] = field(default_factory=list)
     setup_s: float = 0.0
+    diagnosis: str | None = None  # why a diverged run diverged, when known (runtime.diagnosis)
 
     @property
     def first_impact_time(self) -> float | None:
@@ -55,6 +57,7 @@ class RunResult:
             "simulated_s": float(self.raw.t_sub[-1] + sc.timing.dt / sc.timing.substeps) if self.raw.t_sub.size else 0.0,
             "status": self.raw.status,
             "message": self.raw.message,
+            "diagnosis": self.diagnosis,
             "pre_impact_speed": ep[0]["pre_impact_speed"] if ep else None,
             "first_impact_time": self.first_impact_time,
             "episodes": ep,
@@ -135,6 +138,9 @@ def preflight(model: Model, sc: Scenario, q0: np.ndarray) -> list[str]:
             f"only {per_contact:.1f} substeps fall in one contact half-period (π/ω = "
             f"{math.pi / omega * 1e3:.2f} ms); peaks and impulses will be coarse: raise timing.substeps"
         )
+    note = initial_null_flow_note(model, sc, q0)
+    if note:
+        notes.append(note)
     # does the commanded path reach the wall at all?
     v = sc.direction
     approach = -float(v @ n_w)
@@ -163,7 +169,10 @@ def run_scenario(sc: Scenario, simulator: Simulator | None = None, q0: np.ndarra
     z0 = np.concatenate([sc.initial_index_direction(), [0.0, 0.0]])
     setup = time.perf_counter() - t0
     raw = sim.run(theta, x0, z0, sc.timing.n_periods, sc)
+    diagnosis = stiff_null_flow(model, raw, sc) if raw.status == STATUS_DIVERGED else None
+    if diagnosis:
+        raw = replace(raw, message=f"{raw.message}; cause: {diagnosis}")
     episodes = find_episodes(
         model, raw.t_sub, raw.sub, np.asarray(sc.wall.normal), sc.wall.stiffness, sc.direction, sc.impact_threshold
     )
-    return RunResult(sc, q0, raw, episodes, notes, setup)
+    return RunResult(sc, q0, raw, episodes, notes, setup, diagnosis)

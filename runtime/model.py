@@ -86,6 +86,23 @@ class Model:
         """KD-JSD matrices Z, J#, Ẑ and the condition numbers of J_a and Λ⁻¹."""
         return dict(zip(self.library["kdjsd"].output_names, self.library["kdjsd"](q)))
 
+    def null_terms(self, q: np.ndarray, qd: np.ndarray, u: np.ndarray, kappa: float) -> dict[str, np.ndarray]:
+        """ν = Ẑq̇, ν_d = κZᵀ∇m and their exact time derivatives ν̇_d (u held) and Ẑ̇q̇."""
+        return dict(zip(self.library["null_terms"].output_names, self.library["null_terms"](q, qd, u, kappa)))
+
+    def null_flow_rate(self, q: np.ndarray, u: np.ndarray, kappa: float) -> float:
+        """Fastest rate (1/s) of the null-space gradient flow: the spectral radius of κ(∂(Zᵀ∇m)/∂q)Z.
+
+        The null velocity loop makes ν follow ν_d = κZᵀ∇m, so the self-motion obeys
+        dν/dt ≈ (∂ν_d/∂q)Z ν. A torque held for dt keeps that mode stable only while
+        rate·dt < 2. ν̇_d is (∂ν_d/∂q)q̇ exactly, so column j comes from q̇ = Z e_j.
+        """
+        Z = np.reshape(self.decomposition(q)["Z"], (self.n, self.n - 2))
+        f = self.library["null_terms"]
+        slot = f.output_names.index("nu_d_dot")
+        A = np.column_stack([np.atleast_1d(f(q, Z[:, j], u, kappa)[slot]) for j in range(Z.shape[1])])
+        return float(np.abs(np.linalg.eigvals(A)).max())
+
     # control and integration
     def theta(self, **values: Any) -> np.ndarray:
         """Pack named scenario parameters into the flat `theta` vector (missing = 0)."""

@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .diagnosis import HELD_INPUT_STABILITY_LIMIT, STIFF_NULL_FLOW
+
 BOOTSTRAP = 2000
 CONFIDENCE = 0.95
 
@@ -121,6 +123,13 @@ def summary_markdown(name: str, rows: list[dict], stats: list[StrategyStats], ru
         lines.append(f"| {s} | " + " | ".join(str(counts.get(k, 0)) for k in statuses) + " |")
     lines += ["", "A `diverged` or `singular` run stopped with the time, condition number or joint speed in "
               "its `message` column (runs table).", ""]
+    diverged = [r for r in rows if r["status"] == "diverged"]
+    if diverged:
+        stiff = sum(STIFF_NULL_FLOW in str(r.get("message", "")) for r in diverged)
+        lines += [f"Of the {len(diverged)} `diverged` runs, {stiff} ({100 * stiff / len(diverged):.0f}%) were "
+                  f"diagnosed as *{STIFF_NULL_FLOW}*: the gradient flow's rate κ·ρ(∂(Zᵀ∇m)/∂q Z) times dt "
+                  f"passed {HELD_INPUT_STABILITY_LIMIT:g}, the stability limit of a mode under a torque held for "
+                  "one period (README: where the method fails).", ""]
     for fig in figures:
         lines += [f"![{fig}]({fig})", ""]
     return "\n".join(lines)

@@ -219,6 +219,19 @@ def test_null_terms(model, arm, samples):
     _report("null terms", errs)
 
 
+def test_null_flow_rate(model, arm, samples):
+    """The gradient flow's rate ρ(κ ∂(Zᵀ∇m)/∂q Z) behind the divergence diagnosis, with the
+    NumPy Z and complex-step ν̇_d along each column of Z."""
+    errs = []
+    for s in samples:
+        q, u, kappa = s["q"], s["u"], s["kappa"]
+        Z = arm.decomposition(q)["Z"].reshape(arm.n, arm.n - 2)
+        A = np.column_stack([np.atleast_1d(arm.null_terms(q, Z[:, j], u, kappa)["nu_d_dot"]) for j in range(arm.n - 2)])
+        want = np.abs(np.linalg.eigvals(A)).max()
+        errs.append((_close("null_flow_rate", model.null_flow_rate(q, u, kappa), want, s["rtol_z"]), s["rtol_z"]))
+    _report("null flow rate", errs)
+
+
 def test_contact_force_and_forward_dynamics(model, arm, samples):
     contact = model.function("contact_force")
     errs, in_contact = [], 0

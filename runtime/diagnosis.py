@@ -1,0 +1,68 @@
+"""Why a run diverged. Runs on the failure path only, after the loop, never inside it.
+
+The KD-JSD null loop makes the self-motion follow the gradient flow ν_d = κZᵀ∇m. Near
+a maximum of the index that flow relaxes at the rate ρ = spectral radius of
+κ(∂(Zᵀ∇m)/∂q)Z (`Model.null_flow_rate`), which grows with ‖Z‖², so it can grow many
+times over along a path while J_a is still well conditioned. The torque is held for
+one control period, which acts on that mode like one explicit Euler step: its pole per
+period is 1 − ρ·dt, stable only while ρ·dt < 2. Past that the torque flips sign and
+grows each period until the joint-speed guard stops the run. A smaller dt only
+postpones the crossing. tests/test_null_flow_stability.py checks both numbers against
+the Jacobian of the generated one-period map.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .model import Model
+from .scenario import Scenario
+from .simulate import RawRun
+
+HELD_INPUT_STABILITY_LIMIT = 2.0
+"""|λ|·dt bound for a first-order mode driven by a zero-order-hold input."""
+
+STIFF_NULL_FLOW = "null-space gradient flow too stiff for the control period"
+"""Tag that starts the diagnosis message (the sweep report counts runs by it)."""
+
+WINDOW_PERIODS = 300
+"""How far before the divergence to look (s = WINDOW_PERIODS · dt)."""
+
+
+def null_flow_rates(model: Model, raw: RawRun, kappa: float, periods: range) -> np.ndarray:
+    """ρ(t_k) of the gradient flow at the control samples `periods` of a finished run."""
+    n, N = model.n, model.substeps
+    u_a, u_b = model.control_layout.offsets()["u"]
+    return np.array([model.null_flow_rate(raw.sub[k * N, :n], raw.ctrl[k, u_a:u_b], kappa) for k in periods])
+
+
+def initial_null_flow_note(model: Model, sc: Scenario, q0: np.ndarray) -> str | None:
+    """A preflight warning when the flow is already too fast for dt at the start."""
+    kappa = 0.0 if sc.strategy == "none" else sc.gains.kappa
+    if kappa == 0.0:
+        return None
+    rate_dt = model.null_flow_rate(q0, sc.initial_index_direction(), kappa) * sc.timing.dt
+    if rate_dt <= HELD_INPUT_STABILITY_LIMIT:
+        return None
+    return (f"{STIFF_NULL_FLOW} at q0: rate·dt = {rate_dt:.2f} > {HELD_INPUT_STABILITY_LIMIT:g}; the null "
+            f"motion will be unstable from the first periods: lower gains.kappa or timing.dt")
+
+
+def stiff_null_flow(model: Model, raw: RawRun, sc: Scenario) -> str | None:
+    """If the gradient flow outran the control period before a divergence, say when and by how much."""
+    kappa = 0.0 if sc.strategy == "none" else sc.gains.kappa
+    if kappa == 0.0 or not len(raw.t_ctrl):
+        return None
+    dt = sc.timing.dt
+    periods = range(max(0, len(raw.t_ctrl) - WINDOW_PERIODS), len(raw.t_ctrl))
+    rates = null_flow_rates(model, raw, kappa, periods)
+    over = np.flatnonzero(rates * dt > HELD_INPUT_STABILITY_LIMIT)
+    if not over.size:
+        return None
+    k = periods[over[0]]
+    cond_a = model.control_layout.offsets()["cond_ja"][0]
+    return (
+        f"{STIFF_NULL_FLOW}: rate·dt = κ·ρ(∂(Zᵀ∇m)/∂q Z)·dt = {rates[over[0]] * dt:.2f} > "
+        f"{HELD_INPUT_STABILITY_LIMIT:g} from t = {k * dt:.4f} s (cond(J_a) = {raw.ctrl[k, cond_a]:.3g}); "
+        f"lower gains.kappa or timing.dt (the rate grows with ‖Z‖², so either may only delay it)"
+    )

@@ -1,0 +1,100 @@
+"""The divergence diagnosis: the null-space gradient flow against the control period.
+
+The claim in runtime/diagnosis.py: the self-motion follows ν_d = κZᵀ∇m, a mode of rate
+ρ = spectral radius of κ(∂(Zᵀ∇m)/∂q)Z, and under a torque held for dt it stays stable
+only while ρ·dt < 2. The independent check is the sampled-data loop itself: the
+spectral radius of the Jacobian of the generated one-period map x_k → x_{k+1}
+(control law + 5 RK4 substeps), by central differences.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from runtime.diagnosis import HELD_INPUT_STABILITY_LIMIT, STIFF_NULL_FLOW, null_flow_rates
+from runtime.experiment import NullimpactWarning, run_scenario
+from runtime.scenario import Scenario, scenario_from_dict
+from runtime.simulate import scenario_theta
+
+# sample 23 of `nullimpact study unknown-wall` (seed 2026): the velocity strategy diverges at
+# t = 0.219 s while cond(J_a) is below 11; q0 is the IPOPT maximiser, given so no solver runs
+DIVERGING = {
+    "strategy": "velocity",
+    "q0": [1.9463257494531092, 2.5624467577117027, 2.4727205419505474],
+    "wall": {"point": [-0.09805639150543412, 0.30694333046116695], "normal": [0.5298699631776458, -0.84807890088253]},
+    "trajectory": {"alpha_deg": -7.508613391647309},
+}
+
+
+@pytest.fixture(scope="module")
+def diverging():
+    sc = scenario_from_dict(DIVERGING, source="test")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NullimpactWarning)
+        return sc, run_scenario(sc)
+
+
+def _period_map_radius(model, theta: np.ndarray, x: np.ndarray, z: np.ndarray, eps: float = 1e-7) -> float:
+    """ρ(∂x_{k+1}/∂x_k) by central differences (truncation ~eps², round-off ~1e-16/eps)."""
+    cols = []
+    for e in np.eye(x.size):
+        plus = np.asarray(model.period(x + eps * e, z, theta)[0], float)
+        minus = np.asarray(model.period(x - eps * e, z, theta)[0], float)
+        cols.append((plus - minus) / (2 * eps))
+    return float(np.abs(np.linalg.eigvals(np.column_stack(cols))).max())
+
+
+def test_a_stiff_null_flow_divergence_is_diagnosed(diverging):
+    sc, res = diverging
+    assert res.raw.status == "diverged"
+    assert res.diagnosis is not None and res.diagnosis.startswith(STIFF_NULL_FLOW)
+    assert "cause: " + STIFF_NULL_FLOW in res.raw.message
+    summary = res.summary()
+    assert summary["diagnosis"] == res.diagnosis and summary["status"] == "diverged"
+
+
+def test_rate_dt_of_two_is_where_the_sampled_loop_loses_stability(model, diverging):
+    sc, res = diverging
+    raw, n, N, dt = res.raw, model.n, model.substeps, sc.timing.dt
+    theta = scenario_theta(model, sc)
+    z0 = np.concatenate([sc.initial_index_direction(), [0.0, 0.0]])
+    periods = range(0, len(raw.t_ctrl) - 3, 3)  # the last periods are already blowing up
+    rate_dt = null_flow_rates(model, raw, sc.gains.kappa, periods) * dt
+    radius = np.array([
+        _period_map_radius(model, theta, raw.sub[k * N, : 2 * n], raw.z[k - 1] if k else z0) for k in periods
+    ])
+    slow, fast = rate_dt < 0.9 * HELD_INPUT_STABILITY_LIMIT, rate_dt > 1.1 * HELD_INPUT_STABILITY_LIMIT
+    assert slow.sum() >= 10 and fast.sum() >= 2, "the run must cross the limit for this test to mean anything"
+    assert radius[slow].max() < 1.0, f"unstable below the limit: {radius[slow].max():.4f}"
+    assert radius[fast].min() > 1.0, f"stable above the limit: {radius[fast].min():.4f}"
+    # quantitatively: the mode's discrete pole is 1 − ρ·dt (the torque held over the period
+    # acts like one explicit Euler step of dν/dt = −ρ ν); 10% covers the coupling to the task modes
+    assert np.allclose(radius[fast], rate_dt[fast] - 1.0, rtol=0.1), np.c_[rate_dt[fast], radius[fast]]
+
+
+def test_the_paper_run_stays_below_the_limit(model):
+    sc = Scenario()  # α = 45°, velocity+force, the paper's gains
+    res = run_scenario(sc)
+    rate_dt = null_flow_rates(model, res.raw, sc.gains.kappa, range(0, len(res.raw.t_ctrl), 10)) * sc.timing.dt
+    assert res.raw.status == "ok" and res.diagnosis is None
+    assert rate_dt.max() < HELD_INPUT_STABILITY_LIMIT
+
+
+def test_a_kappa_too_high_at_q0_is_warned_and_then_diagnosed(model):
+    base = Scenario()
+    res = run_scenario(base)
+    u = base.initial_index_direction()
+    rate_per_kappa = model.null_flow_rate(res.q0, u, 1.0)
+    assert model.null_flow_rate(res.q0, u, 2.0) == pytest.approx(2 * rate_per_kappa, rel=1e-12)  # ν_d ∝ κ
+    kappa = 1.5 * HELD_INPUT_STABILITY_LIMIT / (rate_per_kappa * base.timing.dt)
+    data = base.to_dict()
+    data["gains"]["kappa"] = kappa
+    data["q0"] = res.q0.tolist()  # the maximiser does not depend on κ
+    stiff = scenario_from_dict(data, source="test")
+    with pytest.warns(NullimpactWarning, match=r"too stiff for the control period at q0: rate·dt = 3\.00 > 2"):
+        res_stiff = run_scenario(stiff)
+    assert res_stiff.raw.status == "diverged"
+    assert res_stiff.diagnosis.startswith(STIFF_NULL_FLOW)
