@@ -28,6 +28,9 @@ STIFF_NULL_FLOW = "null-space gradient flow too stiff for the control period"
 WINDOW_PERIODS = 300
 """How far before the divergence to look (s = WINDOW_PERIODS · dt)."""
 
+COARSE_STRIDE = 10
+"""The rate changes by a few % per period, so scan every 10th sample, then refine."""
+
 
 def null_flow_rates(model: Model, raw: RawRun, kappa: float, periods: range) -> np.ndarray:
     """ρ(t_k) of the gradient flow at the control samples `periods` of a finished run."""
@@ -53,16 +56,26 @@ def stiff_null_flow(model: Model, raw: RawRun, sc: Scenario) -> str | None:
     kappa = 0.0 if sc.strategy == "none" else sc.gains.kappa
     if kappa == 0.0 or not len(raw.t_ctrl):
         return None
-    dt = sc.timing.dt
-    periods = range(max(0, len(raw.t_ctrl) - WINDOW_PERIODS), len(raw.t_ctrl))
-    rates = null_flow_rates(model, raw, kappa, periods)
-    over = np.flatnonzero(rates * dt > HELD_INPUT_STABILITY_LIMIT)
-    if not over.size:
+    dt, end = sc.timing.dt, len(raw.t_ctrl)
+    start = max(0, end - WINDOW_PERIODS)
+
+    def first_over(periods: range) -> tuple[int, float] | None:
+        rate_dt = null_flow_rates(model, raw, kappa, periods) * dt
+        over = np.flatnonzero(rate_dt > HELD_INPUT_STABILITY_LIMIT)
+        return (periods[over[0]], float(rate_dt[over[0]])) if over.size else None
+
+    coarse = range(start, end, COARSE_STRIDE)
+    hit = first_over(coarse)
+    if hit is None:  # only the samples after the last coarse one are left
+        hit = first_over(range(coarse[-1] + 1, end))
+    else:  # the first crossing lies in the stride that ends at the coarse hit
+        hit = first_over(range(max(start, hit[0] - COARSE_STRIDE + 1), hit[0] + 1))
+    if hit is None:
         return None
-    k = periods[over[0]]
+    k, rate_dt = hit
     cond_a = model.control_layout.offsets()["cond_ja"][0]
     return (
-        f"{STIFF_NULL_FLOW}: rate·dt = κ·ρ(∂(Zᵀ∇m)/∂q Z)·dt = {rates[over[0]] * dt:.2f} > "
+        f"{STIFF_NULL_FLOW}: rate·dt = κ·ρ(∂(Zᵀ∇m)/∂q Z)·dt = {rate_dt:.2f} > "
         f"{HELD_INPUT_STABILITY_LIMIT:g} from t = {k * dt:.4f} s (cond(J_a) = {raw.ctrl[k, cond_a]:.3g}); "
         f"lower gains.kappa or timing.dt (the rate grows with ‖Z‖², so either may only delay it)"
     )

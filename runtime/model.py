@@ -100,6 +100,8 @@ class Model:
         Z = np.reshape(self.decomposition(q)["Z"], (self.n, self.n - 2))
         f = self.library["null_terms"]
         slot = f.output_names.index("nu_d_dot")
+        if Z.shape[1] == 1:  # the 3-link arm: a scalar, no eigen-solver call
+            return abs(float(f(q, Z[:, 0], u, kappa)[slot]))
         A = np.column_stack([np.atleast_1d(f(q, Z[:, j], u, kappa)[slot]) for j in range(Z.shape[1])])
         return float(np.abs(np.linalg.eigvals(A)).max())
 
