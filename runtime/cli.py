@@ -11,7 +11,14 @@ from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
-from symbolic.errors import NullimpactError
+from symbolic.errors import ConfigError, NullimpactError
+
+
+def _seconds(option: str, value: float) -> float:
+    """A positive, finite duration given on the command line."""
+    if not 0 < value < math.inf:
+        raise ConfigError(f"{option} = {value:g}: expected a positive, finite number of seconds")
+    return value
 
 
 def _cmd_codegen(args: argparse.Namespace) -> int:
@@ -28,8 +35,6 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
 
 
 def _scenario(args: argparse.Namespace):
-    from symbolic.errors import ConfigError
-
     from .scenario import Scenario, load_scenario, parse_q0
 
     sc = load_scenario(args.config) if args.config else Scenario()
@@ -48,9 +53,7 @@ def _scenario(args: argparse.Namespace):
                 raise ConfigError(f"--q0 = {args.q0!r}: expected optimal, paper or comma-separated angles") from None
         sc = replace(sc, q0=parse_q0(value, sc.robot.n, "command line", "--q0"))
     if getattr(args, "duration", None) is not None:
-        if not 0 < args.duration < math.inf:
-            raise ConfigError(f"--duration = {args.duration:g}: expected a positive, finite number of seconds")
-        sc = replace(sc, timing=replace(sc.timing, duration=args.duration))
+        sc = replace(sc, timing=replace(sc.timing, duration=_seconds("--duration", args.duration)))
     return sc
 
 
@@ -84,15 +87,12 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from symbolic.errors import ConfigError
-
     from .bench import run_bench
     from .outputs import ensure_writable_dir, write_json
 
     if args.rounds < 1:
         raise ConfigError(f"--rounds = {args.rounds}: expected at least 1")
-    if not 0 < args.duration < math.inf:
-        raise ConfigError(f"--duration = {args.duration:g}: expected a positive, finite number of seconds")
+    _seconds("--duration", args.duration)
     if args.json:  # fail now, not after minutes of timing
         ensure_writable_dir(Path(args.json).parent)
     record = run_bench(rounds=args.rounds, duration=args.duration)
@@ -111,8 +111,6 @@ def _sweep_and_report(spec, args: argparse.Namespace) -> int:
     from .sweep import run_sweep
     from .sweep_plots import plot_peak_distributions, plot_peak_vs_misalignment
     from .sweep_report import stats_table, strategy_stats, summary_markdown
-
-    from symbolic.errors import ConfigError
 
     if args.workers is not None and args.workers < 1:
         raise ConfigError(f"--workers = {args.workers}: expected at least 1")
@@ -146,8 +144,6 @@ def _cmd_study(args: argparse.Namespace) -> int:
     from .sweep_spec import unknown_wall_spec
 
     if args.samples < 2:
-        from symbolic.errors import ConfigError
-
         raise ConfigError(f"--samples = {args.samples}: expected at least 2")
     return _sweep_and_report(unknown_wall_spec(args.samples, args.seed), args)
 

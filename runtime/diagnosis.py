@@ -41,7 +41,7 @@ def null_flow_rates(model: Model, raw: RawRun, kappa: float, periods: range) -> 
 
 def initial_null_flow_note(model: Model, sc: Scenario, q0: np.ndarray) -> str | None:
     """A preflight warning when the flow is already too fast for dt at the start."""
-    kappa = 0.0 if sc.strategy == "none" else sc.gains.kappa
+    kappa = sc.kappa_applied
     if kappa == 0.0:
         return None
     rate_dt = model.null_flow_rate(q0, sc.initial_index_direction(), kappa) * sc.timing.dt
@@ -53,7 +53,7 @@ def initial_null_flow_note(model: Model, sc: Scenario, q0: np.ndarray) -> str | 
 
 def stiff_null_flow(model: Model, raw: RawRun, sc: Scenario) -> str | None:
     """If the gradient flow outran the control period before a divergence, say when and by how much."""
-    kappa = 0.0 if sc.strategy == "none" else sc.gains.kappa
+    kappa = sc.kappa_applied
     if kappa == 0.0 or not len(raw.t_ctrl):
         return None
     dt, end = sc.timing.dt, len(raw.t_ctrl)

@@ -94,6 +94,11 @@ class Scenario:
         c, s = math.cos(-a), math.sin(-a)
         return np.array([c * inward[0] - s * inward[1], s * inward[0] + c * inward[1]])
 
+    @property
+    def kappa_applied(self) -> float:
+        """The gradient-projection rate the controller uses: 0 for strategy "none"."""
+        return 0.0 if self.strategy == "none" else self.gains.kappa
+
     def initial_index_direction(self) -> np.ndarray:
         """u at t = 0: the wall normal for the oracle, else the commanded direction."""
         return np.asarray(self.wall.normal, float) if self.strategy == "normal" else self.direction

@@ -24,7 +24,6 @@ STATUS_SINGULAR = "singular"
 
 def scenario_theta(model: Model, sc: Scenario) -> np.ndarray:
     """Pack a scenario into the generated code's parameter vector."""
-    kappa = 0.0 if sc.strategy == "none" else sc.gains.kappa
     return model.theta(
         start=sc.trajectory.start,
         direction=sc.direction,
@@ -33,7 +32,7 @@ def scenario_theta(model: Model, sc: Scenario) -> np.ndarray:
         kp=sc.gains.kp,
         kd=sc.gains.kd,
         kn=sc.gains.kn,
-        kappa=kappa,
+        kappa=sc.kappa_applied,
         wall_point=sc.wall.point,
         wall_normal=sc.wall.normal,
         wall_stiffness=sc.wall.stiffness,
