@@ -5,7 +5,7 @@ build-time jobs: building a missing library, and the IPOPT search for the
 initial configuration.
 """
 
-from .loader import StaleLibraryError, load_model
-from .model import Model
+from runtime.loader import StaleLibraryError, load_model
+from runtime.model import Model
 
 __all__ = ["Model", "StaleLibraryError", "load_model"]

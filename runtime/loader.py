@@ -15,7 +15,7 @@ from symbolic.errors import NullimpactError
 from symbolic.manifest import BuildOptions, CorruptBuild, build_key, default_root, key_hash, prefix_for, verify_build
 from symbolic.robot import RobotSpec, resolve_robot
 
-from .model import Model
+from runtime.model import Model
 
 log = logging.getLogger("nullimpact")
 

@@ -15,7 +15,7 @@ import numpy as np
 from symbolic.params import Layout
 from symbolic.robot import RobotSpec, robot_from_dict
 
-from .library import Library
+from runtime.library import Library
 
 
 class Model:

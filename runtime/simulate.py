@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .model import Model
-from .scenario import Scenario
+from runtime.model import Model
+from runtime.experiment.scenario import Scenario
 
 STATUS_OK = "ok"
 STATUS_DIVERGED = "diverged"

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from runtime.bench import TARGETS, format_bench, run_bench
+from runtime.commands.bench import TARGETS, format_bench, run_bench
 
 KEYS = ("project_ms", "c_floor_ms", "numpy_ms", "casadi_call_ms", "ratio_c_floor", "speedup_numpy",
         "speedup_casadi_call", "codegen_clean_s", "codegen_noop_s")

@@ -65,7 +65,7 @@ def built_root(tmp_path_factory) -> Path:
 
 
 def _reference_M() -> np.ndarray:
-    from runtime.numpy_reference import NumpyArm
+    from runtime.oracle.numpy_reference import NumpyArm
 
     return NumpyArm(ROBOT).mass_matrix(Q)
 

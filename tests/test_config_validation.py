@@ -8,7 +8,7 @@ import textwrap
 
 import pytest
 
-from runtime.scenario import Scenario, load_scenario, scenario_from_dict
+from runtime.experiment.scenario import Scenario, load_scenario, scenario_from_dict
 from symbolic.errors import ConfigError
 from symbolic.robot import DDARM_II, load_robot, robot_from_dict
 
@@ -117,7 +117,7 @@ def test_scenario_file_names_the_file_and_reads_robot_relative(tmp_path):
 
 
 def test_defaults_roundtrip_through_print_config():
-    from runtime.scenario import default_toml
+    from runtime.experiment.scenario import default_toml
     from symbolic._toml import tomllib
 
     assert scenario_from_dict(tomllib.loads(default_toml())) == Scenario()

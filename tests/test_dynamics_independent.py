@@ -1,4 +1,4 @@
-"""The generated library agrees with an independent NumPy implementation (runtime/numpy_reference.py).
+"""The generated library agrees with an independent NumPy implementation (runtime/oracle/numpy_reference.py).
 
 The two sides share no formula code. The library evaluates CasADi's symbolic
 differentiation of the textbook definitions: M from COM Jacobians, h in Christoffel form
@@ -38,7 +38,7 @@ import numpy as np
 import pytest
 
 from runtime import load_model
-from runtime.numpy_reference import NumpyArm, SingularityError, pack_params
+from runtime.oracle.numpy_reference import NumpyArm, SingularityError, pack_params
 from symbolic.errors import NullimpactError
 from symbolic.robot import DDARM_II, Link, RobotSpec
 
@@ -334,5 +334,5 @@ def test_singular_ja_is_reported(model, arm):
 
 def test_reference_is_casadi_free():
     """The oracle must not lean on the symbolic layer: importing it loads no CasADi."""
-    code = "import sys, runtime.numpy_reference; assert 'casadi' not in sys.modules, 'casadi imported'"
+    code = "import sys, runtime.oracle.numpy_reference; assert 'casadi' not in sys.modules, 'casadi imported'"
     subprocess.run([sys.executable, "-c", code], check=True, cwd=Path(__file__).resolve().parent.parent)

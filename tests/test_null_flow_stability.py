@@ -1,6 +1,6 @@
 """The divergence diagnosis: the null-space gradient flow against the control period.
 
-The claim in runtime/diagnosis.py: the self-motion follows ν_d = κZᵀ∇m, a mode of rate
+The claim in runtime/experiment/diagnosis.py: the self-motion follows ν_d = κZᵀ∇m, a mode of rate
 ρ = spectral radius of κ(∂(Zᵀ∇m)/∂q)Z, and under a torque held for dt it stays stable
 only while ρ·dt < 2. The independent check is the sampled-data loop itself: the
 spectral radius of the Jacobian of the generated one-period map x_k → x_{k+1}
@@ -14,9 +14,9 @@ import warnings
 import numpy as np
 import pytest
 
-from runtime.diagnosis import HELD_INPUT_STABILITY_LIMIT, STIFF_NULL_FLOW, null_flow_rates
-from runtime.experiment import NullimpactWarning, run_scenario
-from runtime.scenario import Scenario, scenario_from_dict
+from runtime.experiment.diagnosis import HELD_INPUT_STABILITY_LIMIT, STIFF_NULL_FLOW, null_flow_rates
+from runtime.experiment.run import NullimpactWarning, run_scenario
+from runtime.experiment.scenario import Scenario, scenario_from_dict
 from runtime.simulate import scenario_theta
 
 # sample 23 of `nullimpact study unknown-wall` (seed 2026): the velocity strategy diverges at

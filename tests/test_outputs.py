@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from runtime.outputs import OutputDirError, OutputWriteError, atomic_write, prepare_out_dir, write_json
+from runtime.reports.outputs import OutputDirError, OutputWriteError, atomic_write, prepare_out_dir, write_json
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -76,7 +76,7 @@ def test_output_dir_with_other_files_needs_force(tmp_path):
 
 def test_cli_refuses_foreign_output_dir(tmp_path):
     (tmp_path / "thesis.tex").write_text("precious")
-    proc = subprocess.run([sys.executable, "-m", "runtime.cli", "run", "--out", str(tmp_path), "--no-plot"],
+    proc = subprocess.run([sys.executable, "-m", "runtime.commands.cli", "run", "--out", str(tmp_path), "--no-plot"],
                           capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 2 and "already holds other files (thesis.tex)" in proc.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["thesis.tex"]
@@ -86,7 +86,7 @@ def test_ctrl_c_during_reproduce_keeps_finished_runs(tmp_path):
     cfg = tmp_path / "long.toml"
     cfg.write_text("[timing]\nduration = 30.0\n[limits]\nmax_condition = 1e12\nmax_joint_speed = 1e6\n")
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "runtime.cli", "reproduce", "--config", str(cfg), "--out", str(out)],
+    proc = subprocess.Popen([sys.executable, "-m", "runtime.commands.cli", "reproduce", "--config", str(cfg), "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
     deadline = time.time() + 120
     while not (out / "summary.json").exists() and time.time() < deadline and proc.poll() is None:

@@ -15,8 +15,8 @@ import pytest
 from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
-from runtime.scenario import scenario_from_dict
-from runtime.sweep_spec import sweep_from_dict
+from runtime.experiment.scenario import scenario_from_dict
+from runtime.sweeps.spec import sweep_from_dict
 from symbolic import kdjsd
 from symbolic.arm import build_arm, impact_index
 from symbolic.errors import ConfigError

@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from runtime.experiment import NullimpactWarning, run_scenario
-from runtime.initial import InitialConfigError
-from runtime.scenario import Scenario
+from runtime.experiment.run import NullimpactWarning, run_scenario
+from runtime.experiment.initial import InitialConfigError
+from runtime.experiment.scenario import Scenario
 from symbolic.errors import ConfigError
 
 BASE = Scenario()
@@ -88,7 +88,7 @@ def test_cli_run_writes_partial_log_of_a_diverged_run(tmp_path):
     cfg.write_text("[gains]\nkp = [1e8, 1e8]\n")
     out = tmp_path / "out"
     proc = subprocess.run(
-        [sys.executable, "-m", "runtime.cli", "run", "--config", str(cfg), "--out", str(out), "--no-plot"],
+        [sys.executable, "-m", "runtime.commands.cli", "run", "--config", str(cfg), "--out", str(out), "--no-plot"],
         capture_output=True, text=True, cwd=ROOT,
     )
     assert proc.returncode == 1, proc.stderr
@@ -111,7 +111,7 @@ def test_cli_run_writes_partial_log_of_a_diverged_run(tmp_path):
 )
 def test_cli_bad_arguments_give_one_line(tmp_path, args, match):
     proc = subprocess.run(
-        [sys.executable, "-m", "runtime.cli", "run", "--out", str(tmp_path / "o"), "--no-plot", *args],
+        [sys.executable, "-m", "runtime.commands.cli", "run", "--out", str(tmp_path / "o"), "--no-plot", *args],
         capture_output=True, text=True, cwd=ROOT,
     )
     assert proc.returncode == 2
@@ -136,7 +136,7 @@ def test_cli_unusable_outputs_and_addresses_fail_before_any_work(tmp_path, comma
     blocker = tmp_path / "blocker"
     blocker.write_text("a file where a directory is expected")  # works as root too, unlike chmod
     args = [a.format(blocker=blocker, tmp=tmp_path) for a in command]
-    proc = subprocess.run([sys.executable, "-m", "runtime.cli", *args], capture_output=True, text=True, cwd=ROOT,
+    proc = subprocess.run([sys.executable, "-m", "runtime.commands.cli", *args], capture_output=True, text=True, cwd=ROOT,
                           timeout=120)
     assert proc.returncode == 2, proc.stderr
     assert "Traceback" not in proc.stderr

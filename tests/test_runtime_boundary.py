@@ -10,8 +10,8 @@ from pathlib import Path
 CODE = """
 import sys
 from runtime import load_model
-from runtime.experiment import run_scenario
-from runtime.scenario import Scenario
+from runtime.experiment.run import run_scenario
+from runtime.experiment.scenario import Scenario
 load_model()
 res = run_scenario(Scenario(q0="paper"))
 assert res.summary()["status"] == "ok" and res.episodes

@@ -9,8 +9,8 @@ import sys
 import numpy as np
 import pytest
 
-from runtime.sweep import run_sweep
-from runtime.sweep_spec import load_sweep, sample_parameters, sweep_from_dict
+from runtime.sweeps.runner import run_sweep
+from runtime.sweeps.spec import load_sweep, sample_parameters, sweep_from_dict
 from symbolic.errors import ConfigError, NullimpactError
 
 

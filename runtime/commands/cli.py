@@ -35,7 +35,7 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
 
 
 def _scenario(args: argparse.Namespace):
-    from .scenario import Scenario, load_scenario, parse_q0
+    from runtime.experiment.scenario import Scenario, load_scenario, parse_q0
 
     sc = load_scenario(args.config) if args.config else Scenario()
     if getattr(args, "alpha", None) is not None:
@@ -58,10 +58,10 @@ def _scenario(args: argparse.Namespace):
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from .experiment import run_scenario
-    from .outputs import prepare_out_dir
-    from .run_files import RUN_FILES, format_summary, write_run
-    from .scenario import default_toml
+    from runtime.experiment.run import run_scenario
+    from runtime.reports.outputs import prepare_out_dir
+    from runtime.reports.run_files import RUN_FILES, format_summary, write_run
+    from runtime.experiment.scenario import default_toml
 
     if args.print_config:
         print(default_toml())
@@ -80,15 +80,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from .reproduce import reproduce
+    from runtime.experiment.reproduce import reproduce
 
     reproduce(Path(args.out), _scenario(args), force=args.force)
     return 0
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from .bench import run_bench
-    from .outputs import ensure_writable_dir, write_json
+    from runtime.commands.bench import run_bench
+    from runtime.reports.outputs import ensure_writable_dir, write_json
 
     if args.rounds < 1:
         raise ConfigError(f"--rounds = {args.rounds}: expected at least 1")
@@ -107,10 +107,10 @@ SCHEDULER_ADDRESS = re.compile(r"^([a-z]+://)?(\[[0-9a-fA-F:.]+\]|[^\s/:\[\]]+):
 
 
 def _sweep_and_report(spec, args: argparse.Namespace) -> int:
-    from .outputs import prepare_out_dir, save_figure, write_text
-    from .sweep import run_sweep
-    from .sweep_plots import plot_peak_distributions, plot_peak_vs_misalignment
-    from .sweep_report import stats_table, strategy_stats, summary_markdown
+    from runtime.reports.outputs import prepare_out_dir, save_figure, write_text
+    from runtime.sweeps.runner import run_sweep
+    from runtime.reports.sweep_plots import plot_peak_distributions, plot_peak_vs_misalignment
+    from runtime.reports.sweep_summary import stats_table, strategy_stats, summary_markdown
 
     if args.workers is not None and args.workers < 1:
         raise ConfigError(f"--workers = {args.workers}: expected at least 1")
@@ -135,13 +135,13 @@ def _sweep_and_report(spec, args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep_spec import load_sweep
+    from runtime.sweeps.spec import load_sweep
 
     return _sweep_and_report(load_sweep(args.config), args)
 
 
 def _cmd_study(args: argparse.Namespace) -> int:
-    from .sweep_spec import unknown_wall_spec
+    from runtime.sweeps.spec import unknown_wall_spec
 
     if args.samples < 2:
         raise ConfigError(f"--samples = {args.samples}: expected at least 2")
@@ -159,7 +159,7 @@ def _add_execution_args(p: argparse.ArgumentParser, default_out: str) -> None:
 
 
 def _add_scenario_args(p: argparse.ArgumentParser, single: bool) -> None:
-    from .scenario import STRATEGIES
+    from runtime.experiment.scenario import STRATEGIES
 
     p.add_argument("--config", metavar="FILE.toml", help="scenario TOML (see --print-config); default: the paper's")
     if single:

@@ -8,10 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .experiment import RunResult, model_for, run_scenario
-from .outputs import prepare_out_dir, save_figure, write_json, write_text
-from .scenario import PAPER_ALPHAS_DEG, STRATEGIES, Scenario
-from .simulate import Simulator
+from runtime.experiment.run import RunResult, model_for, run_scenario
+from runtime.reports.outputs import prepare_out_dir, save_figure, write_json, write_text
+from runtime.experiment.scenario import PAPER_ALPHAS_DEG, STRATEGIES, Scenario
+from runtime.simulate import Simulator
 
 FIGURES = ("fig1_ellipsoid.png", "fig3_setup.png", "fig4_alpha45.png", "fig5_forces.png")
 REPRODUCE_FILES = {"summary.json", "table.md", "report.md", *FIGURES}
@@ -177,7 +177,7 @@ def report_markdown(results: dict, claims: list[Claim], wall_s: float) -> str:
 
 def reproduce(out: Path, base: Scenario | None = None, force: bool = False, echo=print) -> tuple[dict, list[Claim]]:
     """Run the study, write every file into `out`, and return (results, claims)."""
-    from . import plots
+    from runtime.reports import plots
 
     base = base or Scenario()
     out = prepare_out_dir(Path(out), REPRODUCE_FILES, force)

@@ -22,8 +22,8 @@ from typing import Any
 
 from symbolic.errors import NullimpactError
 
-from .outputs import atomic_write
-from .sweep_spec import SweepSpec, apply_parameters, sample_parameters
+from runtime.reports.outputs import atomic_write
+from runtime.sweeps.spec import SweepSpec, apply_parameters, sample_parameters
 
 COLUMNS = (
     "sample", "strategy", "run_hash", "status", "message",
@@ -91,9 +91,9 @@ def _row(run: dict, sc, summary: dict | None, status: str, message: str) -> dict
 
 def run_chunk(runs: list[dict]) -> list[dict[str, Any]]:
     """Worker entry point: simulate a chunk; a failing run becomes a row, never an exception."""
-    from .experiment import model_for, resolve_q0, run_scenario
-    from .scenario import scenario_from_dict
-    from .simulate import Simulator
+    from runtime.experiment.run import model_for, resolve_q0, run_scenario
+    from runtime.experiment.scenario import scenario_from_dict
+    from runtime.simulate import Simulator
 
     sims = _WORKER.setdefault("simulators", {})
     q0_cache = _WORKER.setdefault("q0", {})

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .experiment import RunResult, model_for
-from .outputs import atomic_write, save_figure, write_json
+from runtime.experiment.run import RunResult, model_for
+from runtime.reports.outputs import atomic_write, save_figure, write_json
 
 RUN_FILES = {"summary.json", "trajectory.csv", "run.png"}
 
@@ -42,7 +42,7 @@ def write_run(result: RunResult, out: Path, figure: bool = True) -> dict:
     summary = result.summary()
     write_trajectory_csv(out / "trajectory.csv", result)
     if figure:
-        from . import plots
+        from runtime.reports import plots
 
         save_figure(plots.plot_run(result, model_for(result.scenario)), out / "run.png")
     write_json(out / "summary.json", summary)

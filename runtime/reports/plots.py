@@ -4,7 +4,7 @@ Every function draws into a given `ax=` (or `axes=` / `fig=` for multi-panel
 figures) or, if none is given, into a new `matplotlib.figure.Figure` that is
 not registered with pyplot; it returns the Axes or Figure. Nothing here opens
 a window, imports pyplot or selects a backend: save with `fig.savefig(...)` or
-`runtime.outputs.save_figure`.
+`runtime.reports.outputs.save_figure`.
 """
 
 from __future__ import annotations
@@ -21,12 +21,12 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Polygon
 
-from .experiment import force_norm
+from runtime.experiment.run import force_norm
 
 if TYPE_CHECKING:
-    from .experiment import RunResult
-    from .model import Model
-    from .scenario import Scenario, Wall
+    from runtime.experiment.run import RunResult
+    from runtime.model import Model
+    from runtime.experiment.scenario import Scenario, Wall
 
 Extent = tuple[float, float, float, float]  # xmin, xmax, ymin, ymax
 
@@ -513,7 +513,7 @@ def plot_forces(
 
     Each panel is zoomed from `before` s ahead of the first impact to the end of the run.
     """
-    from .experiment import model_for
+    from runtime.experiment.run import model_for
 
     alphas = sorted(results_by_alpha)
     if axes is None:

@@ -12,13 +12,13 @@ import numpy as np
 from symbolic.errors import ConfigError
 from symbolic.manifest import BuildOptions
 
-from .episodes import Episode, find_episodes
-from .initial import check_reachable, optimal_q0, paper_q0
-from .loader import load_model
-from .model import Model
-from .scenario import Scenario
-from .diagnosis import initial_null_flow_note, stiff_null_flow
-from .simulate import STATUS_DIVERGED, RawRun, Simulator, scenario_theta
+from runtime.experiment.episodes import Episode, find_episodes
+from runtime.experiment.initial import check_reachable, optimal_q0, paper_q0
+from runtime.loader import load_model
+from runtime.model import Model
+from runtime.experiment.scenario import Scenario
+from runtime.experiment.diagnosis import initial_null_flow_note, stiff_null_flow
+from runtime.simulate import STATUS_DIVERGED, RawRun, Simulator, scenario_theta
 
 RK4_STABILITY_LIMIT = 2.785  # |hω| bound of classical RK4 on the imaginary axis
 MIN_SUBSTEPS_PER_CONTACT = 10
@@ -36,7 +36,7 @@ class RunResult:
     episodes: list[Episode]
     warnings: list[str] = field(default_factory=list)
     setup_s: float = 0.0
-    diagnosis: str | None = None  # why a diverged run diverged, when known (runtime.diagnosis)
+    diagnosis: str | None = None  # why a diverged run diverged, when known (runtime.experiment.diagnosis)
 
     @property
     def first_impact_time(self) -> float | None:

@@ -6,7 +6,7 @@ Implementations, interleaved A B C D A B C D … in one process after a warm-up:
 - c_floor: the same generated `period` driven by C alone, as one whole-trajectory
   call (`chunk` with K = all periods), timed around the bare call;
 - casadi_call: a Python loop calling the CasADi `period` Function with numpy arrays;
-- numpy: the independent NumPy implementation (`runtime.numpy_reference`).
+- numpy: the independent NumPy implementation (`runtime.oracle.numpy_reference`).
 
 Also measured: `nullimpact codegen` from clean and as a no-op, and the peak RSS of
 `nullimpact run`, each in a subprocess.
@@ -28,10 +28,10 @@ import numpy as np
 
 from symbolic.manifest import BuildOptions
 
-from .experiment import model_for, resolve_q0
-from .loader import load_model
-from .scenario import Scenario
-from .simulate import Simulator, scenario_theta
+from runtime.experiment.run import model_for, resolve_q0
+from runtime.loader import load_model
+from runtime.experiment.scenario import Scenario
+from runtime.simulate import Simulator, scenario_theta
 
 TARGETS = {
     "project_ms": ("<=", 5.0),
@@ -116,7 +116,7 @@ def _casadi_call(case: _Case):
 
 
 def _numpy(case: _Case):
-    from . import numpy_reference as ref
+    from runtime.oracle import numpy_reference as ref
 
     arm = ref.NumpyArm(case.sc.robot)
 
@@ -141,7 +141,7 @@ def _timed_subprocess(cmd: list[str]) -> tuple[float, float, int]:
 
 
 def _cli() -> list[str]:
-    return [sys.executable, "-m", "runtime.cli"]
+    return [sys.executable, "-m", "runtime.commands.cli"]
 
 
 def run_bench(rounds: int = 7, duration: float = 1.5, numpy_duration: float | None = None, echo=print) -> dict:

@@ -6,7 +6,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .model import Model
+from runtime.model import Model
 
 
 @dataclass(frozen=True)

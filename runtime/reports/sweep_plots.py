@@ -8,7 +8,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from .sweep_report import bootstrap_mean_ci
+from runtime.reports.sweep_summary import bootstrap_mean_ci
 
 
 def _ok_rows(rows: list[dict], strategy: str) -> list[dict]:

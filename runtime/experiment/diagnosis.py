@@ -15,9 +15,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .model import Model
-from .scenario import Scenario
-from .simulate import RawRun
+from runtime.model import Model
+from runtime.experiment.scenario import Scenario
+from runtime.simulate import RawRun
 
 HELD_INPUT_STABILITY_LIMIT = 2.0
 """|λ|·dt bound for a first-order mode driven by a zero-order-hold input."""

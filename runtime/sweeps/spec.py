@@ -33,7 +33,7 @@ import numpy as np
 from symbolic import validation as v
 from symbolic.errors import ConfigError
 
-from .scenario import STRATEGIES, Scenario, load_scenario, scenario_from_dict
+from runtime.experiment.scenario import STRATEGIES, Scenario, load_scenario, scenario_from_dict
 
 SAMPLINGS = ("grid", "uniform", "lhs")
 DERIVED = ("wall.angle_deg", "wall.distance")

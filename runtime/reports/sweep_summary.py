@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .diagnosis import HELD_INPUT_STABILITY_LIMIT, STIFF_NULL_FLOW
+from runtime.experiment.diagnosis import HELD_INPUT_STABILITY_LIMIT, STIFF_NULL_FLOW
 
 BOOTSTRAP = 2000
 CONFIDENCE = 0.95

@@ -1,0 +1,1 @@
+"""The command line: `nullimpact` subcommands and the benchmark."""

@@ -1,0 +1,1 @@
+"""Scenarios and single experiments: configuration, initial configuration, runs, contact episodes, diagnosis, the paper's study."""
