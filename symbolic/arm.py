@@ -32,6 +32,15 @@ class ArmExpressions:
     def n(self) -> int:
         return self.spec.n
 
+    @property
+    def task_dim(self) -> int:
+        return TASK_DIM
+
+    @property
+    def g(self) -> ca.SX:
+        """Gravity torque: zero, the planar arm moves in a horizontal plane (formulation.md)."""
+        return ca.SX.zeros(self.spec.n)
+
 
 def _points(spec: RobotSpec, q: ca.SX) -> tuple[list[ca.SX], list[ca.SX], list[ca.SX]]:
     """Absolute link angles, centre-of-mass positions and the tip position."""

@@ -7,11 +7,13 @@ J = [J_a J_b], Z = [−J_a⁻¹ J_b; I], J# = M⁻¹Jᵀ Λ, Ẑ = (ZᵀMZ)⁻¹
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import casadi as ca
 
 from .arm import ArmExpressions, impact_index
+from .models.interface import spd_solve
 from .robot import TASK_DIM
 
 
@@ -30,6 +32,38 @@ def cond2(A: ca.SX) -> ca.SX:
     return s1sq / ca.fabs(det)
 
 
+def inv3(A: ca.SX) -> ca.SX:
+    """Inverse of a 3×3 matrix by the adjugate (J_a is not symmetric; spatial.md)."""
+    adj = ca.SX(3, 3)
+    for i in range(3):
+        for j in range(3):
+            r = [k for k in range(3) if k != j]
+            c = [k for k in range(3) if k != i]
+            minor = A[r[0], c[0]] * A[r[1], c[1]] - A[r[0], c[1]] * A[r[1], c[0]]
+            adj[i, j] = minor if (i + j) % 2 == 0 else -minor
+    det = A[0, 0] * adj[0, 0] + A[0, 1] * adj[1, 0] + A[0, 2] * adj[2, 0]
+    return adj / det
+
+
+def inv_small(A: ca.SX) -> ca.SX:
+    """Closed-form inverse of a 2×2 or 3×3 matrix."""
+    return inv2(A) if A.shape[0] == 2 else inv3(A)
+
+
+def cond_frobenius(A: ca.SX) -> ca.SX:
+    """Condition estimate ‖A‖_F‖A⁻¹‖_F of a 3×3 matrix: cond₂ ≤ it ≤ 3·cond₂ (inf if singular).
+
+    The exact 2-norm condition needs the singular values, which have no short closed form
+    for 3×3; this bound is within a factor 3 and is what the spatial condition guard uses.
+    """
+    return ca.sqrt(ca.sumsqr(A) * ca.sumsqr(inv3(A)))
+
+
+def condition(A: ca.SX) -> ca.SX:
+    """cond₂ in closed form for 2×2, the Frobenius estimate for 3×3."""
+    return cond2(A) if A.shape[0] == 2 else cond_frobenius(A)
+
+
 @dataclass(frozen=True)
 class Decomposition:
     """Z, J#, Ẑ and Λ at the symbolic configuration of `arm`."""
@@ -41,17 +75,39 @@ class Decomposition:
     Zhat: ca.SX
 
 
-def decompose(arm: ArmExpressions) -> Decomposition:
-    """Build the KD-JSD matrices (J_a = first m columns of J)."""
-    m = TASK_DIM
+def decompose(arm: ArmExpressions, task_joints: Sequence[int] | None = None) -> Decomposition:
+    """Build the KD-JSD matrices: J P = [J_a J_b] with J_a the columns `task_joints` (spatial.md).
+
+    Z = P[−J_a⁻¹J_b; I_r]. `task_joints` defaults to the model's own split (spatial models
+    carry one) or else the first m joints (the planar case, whose expressions stay exactly as
+    they were).
+    """
+    m = arm.task_dim
     r = arm.n - m
-    Ja, Jb = arm.J[:, :m], arm.J[:, m:]
-    Z = ca.vertcat(-inv2(Ja) @ Jb, ca.SX.eye(r))
-    Lambda = inv2(arm.Linv)
+    if task_joints is None:
+        task_joints = getattr(arm, "task_joints", None) or tuple(range(m))
+    task = tuple(task_joints)
+    rest = tuple(i for i in range(arm.n) if i not in task)
+    if task == tuple(range(m)):
+        Ja, Jb = arm.J[:, :m], arm.J[:, m:]
+        Z = ca.vertcat(-inv_small(Ja) @ Jb, ca.SX.eye(r))
+    else:
+        Ja, Jb = arm.J[:, list(task)], arm.J[:, list(rest)]
+        Z = _unpermute_rows(ca.vertcat(-inv_small(Ja) @ Jb, ca.SX.eye(r)), task + rest)
+    Lambda = inv_small(arm.Linv)
     Jsharp = arm.Minv_JT @ Lambda
     ZtM = Z.T @ arm.M
-    Zhat = ca.solve(ZtM @ Z, ZtM)
+    solve = ca.solve if m == 2 else spd_solve  # Z^T M Z is SPD; the planar path keeps ca.solve
+    Zhat = solve(ZtM @ Z, ZtM)
     return Decomposition(Ja, Z, Lambda, Jsharp, Zhat)
+
+
+def _unpermute_rows(A: ca.SX, order: tuple[int, ...]) -> ca.SX:
+    """P A: row k of A becomes row order[k]."""
+    rows = [None] * len(order)
+    for k, i in enumerate(order):
+        rows[i] = A[k, :]
+    return ca.vertcat(*rows)
 
 
 @dataclass(frozen=True)

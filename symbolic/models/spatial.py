@@ -45,6 +45,11 @@ class SpatialExpressions:
     def task_dim(self) -> int:
         return self.chain.task_dim
 
+    @property
+    def task_joints(self) -> tuple[int, ...] | None:
+        """The KD-JSD split (0-based) that `kdjsd.decompose` uses by default."""
+        return self.chain.task_joints
+
 
 def _const(a: np.ndarray) -> ca.DM:
     """A constant with round-off zeros (cos(π/2) = 6e-17) made exact, so SX drops their terms."""
@@ -149,6 +154,19 @@ def _rnea_velocity(bodies, S, qd, tool: ca.SX):
     return ca.vertcat(*tau), tool_acc
 
 
+def tool_jacobian(chain: SpatialChain) -> tuple[ca.SX, ca.SX]:
+    """(q, J) only: the kinematics the split measurement needs, without the dynamics."""
+    q = ca.SX.sym("q", chain.n)
+    bodies = _bodies(chain, q)
+    return q, _tool_point_jacobian(chain, bodies)[1]
+
+
+def _tool_point_jacobian(chain: SpatialChain, bodies: list[_Body]) -> tuple[ca.SX, ca.SX]:
+    last = bodies[-1]
+    p = last.o + last.R @ _const(np.array(chain.tool_point))
+    return p, ca.horzcat(*[ca.cross(b.w, p - b.o) for b in bodies])
+
+
 def build_spatial(chain: SpatialChain) -> SpatialExpressions:
     """Build p, J, J̇q̇, M, h, g, M⁻¹Jᵀ and Λ⁻¹ for `chain`."""
     n = chain.n
@@ -156,9 +174,7 @@ def build_spatial(chain: SpatialChain) -> SpatialExpressions:
     qd = ca.SX.sym("qd", n)
     bodies = _bodies(chain, q)
     S = [(b.w, ca.cross(b.o, b.w)) for b in bodies]
-    last = bodies[-1]
-    p = last.o + last.R @ _const(np.array(chain.tool_point))
-    J = ca.horzcat(*[ca.cross(b.w, p - b.o) for b in bodies])
+    p, J = _tool_point_jacobian(chain, bodies)
     M, composites = _mass_matrix(bodies, S)
     g = _gravity(S, composites, np.array(chain.gravity))
     h, Jdot_qd = _rnea_velocity(bodies, S, qd, p)

@@ -1,0 +1,58 @@
+"""Choose the KD-JSD split of a spatial arm by measurement (spatial.md, "Which split").
+
+For every choice of m = 3 joints whose Jacobian columns form J_a, sample q uniformly within
+the joint limits (continuous joints over [−π, π]) and take the median of 1/cond₂(J_a); the
+split with the largest median wins. A split with a structurally singular J_a (Panda's and
+iiwa's spherical shoulder, joints 1–3) scores 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from itertools import combinations
+
+import casadi as ca
+import numpy as np
+
+from .spatial import tool_jacobian
+from .urdf_chain import TASK_DIM, SpatialChain
+
+SAMPLES = 2000
+SEED = 0
+
+
+@dataclass(frozen=True)
+class SplitScore:
+    task_joints: tuple[int, ...]  # 0-based
+    median_inverse_cond: float
+
+    def label(self) -> str:
+        """Joints counted from 1, as spatial.md reports them."""
+        return "{" + ", ".join(str(i + 1) for i in self.task_joints) + "}"
+
+
+def sample_configurations(chain: SpatialChain, samples: int = SAMPLES, seed: int = SEED) -> np.ndarray:
+    """(samples, n) configurations uniform within the limits."""
+    lower = np.where(np.isfinite(chain.lower), chain.lower, -np.pi)
+    upper = np.where(np.isfinite(chain.upper), chain.upper, np.pi)
+    return np.random.default_rng(seed).uniform(lower, upper, size=(samples, chain.n))
+
+
+def score_splits(chain: SpatialChain, samples: int = SAMPLES, seed: int = SEED) -> list[SplitScore]:
+    """Every split with its median 1/cond₂(J_a), best first."""
+    q, J = tool_jacobian(chain)
+    Q = sample_configurations(chain, samples, seed)
+    # map() concatenates the samples' 3×n Jacobians horizontally: column j + n·k is (joint j, sample k)
+    Js = np.array(ca.Function("J", [q], [J]).map(samples)(Q.T)).reshape(TASK_DIM, chain.n, samples, order="F")
+    Js = np.transpose(Js, (2, 0, 1))  # (samples, 3, n)
+    scores = []
+    for split in combinations(range(chain.n), TASK_DIM):
+        sv = np.linalg.svd(Js[:, :, list(split)], compute_uv=False)
+        inv_cond = np.where(sv[:, 0] > 0, sv[:, -1] / np.where(sv[:, 0] > 0, sv[:, 0], 1.0), 0.0)
+        scores.append(SplitScore(split, float(np.median(inv_cond))))
+    return sorted(scores, key=lambda s: -s.median_inverse_cond)
+
+
+def choose_task_joints(chain: SpatialChain, samples: int = SAMPLES, seed: int = SEED) -> tuple[int, ...]:
+    """The split with the best median 1/cond₂(J_a) (ties: the first in lexicographic order)."""
+    return score_splits(chain, samples, seed)[0].task_joints
