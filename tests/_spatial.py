@@ -163,7 +163,7 @@ class Robot:
     def __call__(self, name: str, *args) -> list[np.ndarray]:
         out = self.f[name](*args)
         out = out if isinstance(out, (list, tuple)) else [out]
-        return [np.array(o) for o in out]
+        return [float(o) if o.shape == (1, 1) else np.array(o) for o in out]
 
 
 def _build(chain: SpatialChain) -> Robot:
