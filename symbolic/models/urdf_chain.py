@@ -166,12 +166,18 @@ def _check_inertial(link: str, mass: float, inertia: np.ndarray, source: str) ->
 
 
 def _load_urdf(path: Path, source: str):
-    """Parse with yourdfpy; any parse failure is one ConfigError line."""
+    """Parse with yourdfpy; any parse failure is one ConfigError line.
+
+    yourdfpy falls back to lxml's recovering parser on malformed XML (silently dropping what
+    it cannot read), so well-formedness is checked first with lxml's strict parser.
+    """
     import yourdfpy
+    from lxml import etree
 
     if not path.is_file():
         raise ConfigError(f"{source}: urdf = {str(path)!r}: no such file")
     try:
+        etree.parse(str(path))
         urdf = yourdfpy.URDF.load(
             str(path),
             build_scene_graph=False,
