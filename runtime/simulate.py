@@ -40,6 +40,7 @@ def scenario_theta(model: Model, sc: Scenario) -> np.ndarray:
         threshold=sc.impact_threshold,
         force_switch=1.0 if sc.strategy == "velocity+force" else 0.0,
         dt=sc.timing.dt,
+        null_flow=0,  # kdjsd.NULL_FLOWS["paper"]
     )
 
 

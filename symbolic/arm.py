@@ -91,6 +91,96 @@ def bias_torque(spec: RobotSpec, q: ca.SX, qd: ca.SX) -> ca.SX:
     return ca.vertcat(*tau)
 
 
+# Planar spatial algebra, every vector referred to the world origin with world axes:
+# a motion vector is (ω, v_x, v_y) (v: velocity of the body point at the origin), a force
+# vector (n, f_x, f_y) (n: moment about the origin). One frame for all links means no
+# coordinate transforms between links: only the joint axes S_i move with q.
+
+
+def _motion_cross(v: ca.SX, m: ca.SX) -> ca.SX:
+    """v × m for planar motion vectors."""
+    return ca.vertcat(0, m[0] * v[2] - v[0] * m[2], v[0] * m[1] - m[0] * v[1])
+
+
+def _force_cross(v: ca.SX, f: ca.SX) -> ca.SX:
+    """v ×* f for a planar motion vector v and force vector f."""
+    return ca.vertcat(v[1] * f[2] - v[2] * f[1], -v[0] * f[2], v[0] * f[1])
+
+
+def _spatial_inertia(mass: float, inertia: float, com: ca.SX) -> ca.SX:
+    """Planar spatial inertia about the origin of a body with its centre of mass at `com`."""
+    cx, cy = com[0], com[1]
+    return ca.vertcat(
+        ca.horzcat(inertia + mass * (cx**2 + cy**2), -mass * cy, mass * cx),
+        ca.horzcat(-mass * cy, mass, 0),
+        ca.horzcat(mass * cx, 0, mass),
+    )
+
+
+@dataclass(frozen=True)
+class ChainMotion:
+    """Joint axes, link velocities and the tip's position and velocity (an O(n) forward pass)."""
+
+    axes: list[ca.SX]  # S_i = (1, o_iy, -o_ix) for joint i at o_i
+    velocities: list[ca.SX]  # spatial velocity of link i
+    coms: list[ca.SX]  # centre of mass of link i (world)
+    p: ca.SX  # tip position
+    pdot: ca.SX  # tip velocity
+
+
+def chain_motion(spec: RobotSpec, q: ca.SX, qd: ca.SX) -> ChainMotion:
+    """Forward pass of positions and velocities along the chain."""
+    axes, vels, coms = [], [], []
+    theta = 0
+    joint = ca.SX.zeros(TASK_DIM)
+    v = ca.SX.zeros(3)
+    for i, link in enumerate(spec.links):
+        theta = theta + q[i]
+        axis = ca.vertcat(ca.cos(theta), ca.sin(theta))
+        S = ca.vertcat(1, joint[1], -joint[0])
+        v = v + S * qd[i]
+        axes.append(S)
+        vels.append(v)
+        coms.append(joint + link.com * axis)
+        joint = joint + link.length * axis
+    pdot = ca.vertcat(v[1] - v[0] * joint[1], v[2] + v[0] * joint[0])
+    return ChainMotion(axes, vels, coms, joint, pdot)
+
+
+def articulated_body(
+    spec: RobotSpec, motion: ChainMotion, qd: ca.SX, tau: ca.SX, tip_force: ca.SX
+) -> ca.SX:
+    """q̈ = M⁻¹(τ + Jᵀ F − h) by the articulated-body algorithm: O(n), one division per joint.
+
+    Featherstone's three passes in the single world frame above: velocity products
+    c_i = v_i × S_i q̇_i, then articulated inertias and bias forces inward (the force F
+    acts at the tip of the last link), then accelerations outward (no gravity, fixed base).
+    """
+    n = spec.n
+    p = motion.p
+    inertia = [_spatial_inertia(l.mass, l.inertia, c) for l, c in zip(spec.links, motion.coms)]
+    bias = [_force_cross(v, I @ v) for v, I in zip(motion.velocities, inertia)]
+    bias[-1] = bias[-1] - ca.vertcat(_cross(p, tip_force), tip_force)
+    vprod = [_motion_cross(v, S) * qd[i] for i, (v, S) in enumerate(zip(motion.velocities, motion.axes))]
+    U, D, u = [None] * n, [None] * n, [None] * n
+    for i in reversed(range(n)):
+        S = motion.axes[i]
+        U[i] = inertia[i] @ S
+        D[i] = ca.dot(S, U[i])
+        u[i] = tau[i] - ca.dot(S, bias[i])
+        if i > 0:
+            Ia = inertia[i] - (U[i] @ U[i].T) / D[i]
+            inertia[i - 1] = inertia[i - 1] + Ia
+            bias[i - 1] = bias[i - 1] + bias[i] + Ia @ vprod[i] + U[i] * (u[i] / D[i])
+    qdd = [None] * n
+    a = ca.SX.zeros(3)
+    for i in range(n):
+        a = a + vprod[i]
+        qdd[i] = (u[i] - ca.dot(U[i], a)) / D[i]
+        a = a + motion.axes[i] * qdd[i]
+    return ca.vertcat(*qdd)
+
+
 def build_arm(spec: RobotSpec) -> ArmExpressions:
     """Build p, J, J̇q̇, M, h and Λ⁻¹ for `spec`."""
     n = spec.n

@@ -1,9 +1,18 @@
 """The function set that gets generated: every quantity the runtime and tests call.
 
-Each function is a CasADi SX Function named `<prefix>_<name>`, so the C symbols
-of two libraries never clash in one process. `period` is the hot call: control
-at the sample, torque held (zero-order hold), N RK4 substeps with per-substep
-logging; `chunk` runs K periods in one C call.
+Each function is a CasADi Function named `<prefix>_<name>`, so the C symbols of two
+libraries never clash in one process. The hot path is split into small SX kernels,
+each generated once, and thin MX functions that call them (the calls stay calls in C):
+
+- `null_<flow>` (one per `kdjsd.NULL_FLOWS` entry): index, ν, ν_d and the exact ν̇_d, Ẑ̇q̇;
+- `control_law`: task PD + null velocity loop → τ and the control-log row, given the null terms;
+- `contact_force`: the wall force at the sample;
+- `rk4_step`: one RK4 substep with τ held: four articulated-body forward dynamics, the log row;
+- `control` (MX) = selected null kernel + `control_law`; `rk4_period` (MX) = a loop of
+  `rk4_step`; `period` (MX) = sense, switch (eq. 18), control, integrate; `chunk` = K periods.
+
+So the C grows with one copy of each kernel, not with substeps × stages, and gcc's time
+does not depend on the number of substeps.
 """
 
 from __future__ import annotations
@@ -11,30 +20,32 @@ from __future__ import annotations
 import casadi as ca
 
 from . import contact, kdjsd, trajectory
+from .arm import ArmExpressions, articulated_body, build_arm, chain_motion, impact_index, kinetic_energy
 from .manifest import BuildOptions
-from .arm import ArmExpressions, build_arm, impact_index, kinetic_energy
 from .params import MEMORY, THETA, control_layout, substep_layout
 from .robot import RobotSpec
 
-def _wall_and_gains(theta: ca.SX):
-    th = THETA.split(theta)
-    gains = kdjsd.Gains(kp=th["kp"], kd=th["kd"], kn=th["kn"], kappa=th["kappa"])
-    return th, gains
+
+def _gains(th: dict) -> kdjsd.Gains:
+    return kdjsd.Gains(kp=th["kp"], kd=th["kd"], kn=th["kn"], kappa=th["kappa"])
 
 
-def _force(arm: ArmExpressions, th: dict) -> ca.SX:
+def _wall(p: ca.SX, pdot: ca.SX, th: dict) -> ca.SX:
     return contact.wall_force(
-        arm.p,
-        arm.J @ arm.qd,
-        th["wall_point"],
-        th["wall_normal"],
-        th["wall_stiffness"],
-        th["wall_damping"],
+        p, pdot, th["wall_point"], th["wall_normal"], th["wall_stiffness"], th["wall_damping"]
     )
 
 
+def _null_outputs(null: kdjsd.NullTerms) -> list[ca.SX]:
+    return [null.nu, null.nu_d, null.nu_d_dot, null.Zhat_dot_qd, null.index]
+
+
+NULL_OUTPUTS = ["nu", "nu_d", "nu_d_dot", "zhat_dot_qd", "index"]
+"""Outputs of every null-flow kernel, in order (the inputs are q, qd, u, kappa, dt)."""
+
+
 def build_functions(spec: RobotSpec, options: BuildOptions, prefix: str) -> dict[str, ca.Function]:
-    """All generated functions for `spec`, keyed by their short name."""
+    """All generated functions for `spec`, keyed by their short name (kernels first)."""
     n = spec.n
     arm = build_arm(spec)
     dec = kdjsd.decompose(arm)
@@ -44,7 +55,8 @@ def build_functions(spec: RobotSpec, options: BuildOptions, prefix: str) -> dict
     tau = ca.SX.sym("tau", n)
     theta = ca.SX.sym("theta", THETA.size)
     kappa = ca.SX.sym("kappa")
-    th, gains = _wall_and_gains(theta)
+    dt = ca.SX.sym("dt")
+    th = THETA.split(theta)
 
     def fn(name, ins, outs, in_names, out_names):
         return _function(f"{prefix}_{name}", ins, outs, in_names, out_names)
@@ -69,43 +81,36 @@ def build_functions(spec: RobotSpec, options: BuildOptions, prefix: str) -> dict
         ["q"],
         ["Z", "Jsharp", "Zhat", "cond_ja", "cond_linv"],
     )
-    null = kdjsd.null_terms(arm, dec, u, kappa)
-    out["null_terms"] = fn(
-        "null_terms",
-        [q, qd, u, kappa],
-        [null.nu, null.nu_d, null.nu_d_dot, null.Zhat_dot_qd],
-        ["q", "qd", "u", "kappa"],
-        ["nu", "nu_d", "nu_d_dot", "zhat_dot_qd"],
-    )
+    flows = []
+    for name, flow in kdjsd.NULL_FLOWS.items():
+        kernel = fn(
+            f"null_{name}",
+            [q, qd, u, kappa, dt],
+            _null_outputs(flow(arm, dec, u, kappa, dt)),
+            ["q", "qd", "u", "kappa", "dt"],
+            NULL_OUTPUTS,
+        )
+        out[f"null_{name}"] = kernel
+        flows.append(kernel)
+    out["null_terms"] = _null_terms(out["null_paper"], n, prefix)
     p_d, pd_dot, pd_ddot = trajectory.desired(
         t, th["start"], th["direction"], th["speed"], th["ramp_time"]
     )
     out["desired"] = fn(
         "desired", [t, theta], [p_d, pd_dot, pd_ddot], ["t", "theta"], ["p_d", "pd_dot", "pd_ddot"]
     )
-    force = _force(arm, th)
+    motion = chain_motion(spec, q, qd)
+    force = _wall(motion.p, motion.pdot, th)
     out["contact_force"] = fn("contact_force", [q, qd, theta], [force], ["q", "qd", "theta"], ["F"])
-    qdd = ca.solve(arm.M, tau + arm.J.T @ force - arm.h)
+    qdd = articulated_body(spec, motion, qd, tau, force)
     out["forward_dynamics"] = fn(
         "forward_dynamics", [q, qd, tau, theta], [qdd], ["q", "qd", "tau", "theta"], ["qdd"]
     )
-    law = kdjsd.control_law(arm, dec, gains, u, p_d, pd_dot, pd_ddot)
-    ctrl_row = ca.vertcat(
-        law.tau,
-        u,
-        law.null.index,
-        law.null.nu,
-        law.null.nu_d,
-        kdjsd.cond2(dec.Ja),
-        kdjsd.cond2(arm.Linv),
-    )
-    assert ctrl_row.shape[0] == control_layout(n).size
-    out["control"] = fn(
-        "control", [q, qd, t, u, theta], [law.tau, ctrl_row], ["q", "qd", "t", "u", "theta"],
-        ["tau", "log_ctrl"],
-    )
-    out["rk4_period"] = _rk4_period(out, n, options.substeps, prefix)
-    out["period"] = _period(out, n, options.substeps, prefix)
+    out["control_law"] = _control_law(arm, dec, th, theta, u, t, n, prefix)
+    out["rk4_step"] = _rk4_step(spec, n, options.substeps, prefix)
+    out["control"] = _control(out["control_law"], flows, n, prefix)
+    out["rk4_period"] = _rk4_period(out["rk4_step"], n, options.substeps, prefix)
+    out["period"] = _period(out, n, prefix)
     out["chunk"] = _chunk(out["period"], n, options.chunk, prefix)
     return out
 
@@ -119,46 +124,107 @@ def _function(name, ins, outs, in_names, out_names) -> ca.Function:
     return ca.Function(name, ins, [ca.densify(o) for o in ca.cse(list(outs))], in_names, out_names)
 
 
-def _substep_row(f: dict[str, ca.Function], q, qd, t, theta) -> ca.SX:
-    p_d = f["desired"](t, theta)[0]
-    return ca.vertcat(q, qd, f["fk"](q), p_d, f["contact_force"](q, qd, theta))
+def _null_terms(kernel: ca.Function, n: int, prefix: str) -> ca.Function:
+    """The paper flow's null terms with the analysis API's inputs (q, qd, u, kappa)."""
+    q, qd, u, kappa = ca.MX.sym("q", n), ca.MX.sym("qd", n), ca.MX.sym("u", 2), ca.MX.sym("kappa")
+    res = kernel(q, qd, u, kappa, 0)
+    return ca.Function(
+        f"{prefix}_null_terms", [q, qd, u, kappa], res[:4], ["q", "qd", "u", "kappa"], NULL_OUTPUTS[:4]
+    )
 
 
-def _rk4_period(f: dict[str, ca.Function], n: int, substeps: int, prefix: str) -> ca.Function:
-    """One control period: `substeps` RK4 steps with the torque held (x = [q; qd])."""
+def _control_law(arm: ArmExpressions, dec, th: dict, theta, u, t, n: int, prefix: str) -> ca.Function:
+    """Kernel: τ and the control-log row from the state, the path and a flow's null terms."""
+    r = n - 2
+    null_in = [ca.SX.sym(name, size) for name, size in zip(NULL_OUTPUTS, (r, r, r, r, 1))]
+    nu, nu_d, nu_d_dot, zhat_dot_qd, index = null_in
+    null = kdjsd.NullTerms(nu=nu, nu_d=nu_d, nu_d_dot=nu_d_dot, Zhat_dot_qd=zhat_dot_qd, index=index, grad=None)
+    p_d, pd_dot, pd_ddot = trajectory.desired(t, th["start"], th["direction"], th["speed"], th["ramp_time"])
+    law = kdjsd.control_law(arm, dec, _gains(th), u, p_d, pd_dot, pd_ddot, null)
+    ctrl_row = ca.vertcat(law.tau, u, index, nu, nu_d, kdjsd.cond2(dec.Ja), kdjsd.cond2(arm.Linv))
+    assert ctrl_row.shape[0] == control_layout(n).size
+    return _function(
+        f"{prefix}_control_law",
+        [arm.q, arm.qd, t, u, theta, *null_in],
+        [law.tau, ctrl_row],
+        ["q", "qd", "t", "u", "theta", *NULL_OUTPUTS],
+        ["tau", "log_ctrl"],
+    )
+
+
+def _control(law: ca.Function, flows: list[ca.Function], n: int, prefix: str) -> ca.Function:
+    """MX: the null kernel that theta's `null_flow` selects (only that one runs), then the law."""
+    q, qd, t, u = ca.MX.sym("q", n), ca.MX.sym("qd", n), ca.MX.sym("t"), ca.MX.sym("u", 2)
+    theta = ca.MX.sym("theta", THETA.size)
+    th = THETA.split(theta)
+    if len(flows) == 1:
+        select = flows[0]
+    else:  # a C switch on the code; codes past the last select the last flow
+        select = ca.Function.conditional(f"{prefix}_null_flow", flows[:-1], flows[-1])
+    args = [q, qd, u, th["kappa"], th["dt"]]
+    null = select(th["null_flow"], *args) if len(flows) > 1 else select(*args)
+    tau, row = law(q, qd, t, u, theta, *null)
+    return ca.Function(
+        f"{prefix}_control", [q, qd, t, u, theta], [tau, row], ["q", "qd", "t", "u", "theta"], ["tau", "log_ctrl"]
+    )
+
+
+def _rk4_step(spec: RobotSpec, n: int, substeps: int, prefix: str) -> ca.Function:
+    """Kernel: one RK4 substep with τ held (x = [q; qd]) and the log row at its start.
+
+    The four stages inline the articulated-body forward dynamics (O(n) each); the log
+    row's tip position and wall force share the first stage's kinematics.
+    """
     x0 = ca.SX.sym("x", 2 * n)
     tau = ca.SX.sym("tau", n)
-    t0 = ca.SX.sym("t")
+    t = ca.SX.sym("t")
     theta = ca.SX.sym("theta", THETA.size)
-    h = THETA.split(theta)["dt"] / substeps
-    fd = f["forward_dynamics"]
+    th = THETA.split(theta)
+    h = th["dt"] / substeps
 
     def rhs(x):
-        return ca.vertcat(x[n:], fd(x[:n], x[n:], tau, theta))
+        q, qd = x[:n], x[n:]
+        motion = chain_motion(spec, q, qd)
+        force = _wall(motion.p, motion.pdot, th)
+        return ca.vertcat(qd, articulated_body(spec, motion, qd, tau, force)), motion.p, force
 
-    x, rows = x0, []
-    for j in range(substeps):
-        rows.append(_substep_row(f, x[:n], x[n:], t0 + j * h, theta))
-        k1 = rhs(x)
-        k2 = rhs(x + 0.5 * h * k1)
-        k3 = rhs(x + 0.5 * h * k2)
-        k4 = rhs(x + h * k3)
-        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    assert rows[0].shape[0] == substep_layout(n).size
+    k1, p, force = rhs(x0)
+    k2 = rhs(x0 + 0.5 * h * k1)[0]
+    k3 = rhs(x0 + 0.5 * h * k2)[0]
+    k4 = rhs(x0 + h * k3)[0]
+    x = x0 + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    p_d = trajectory.desired(t, th["start"], th["direction"], th["speed"], th["ramp_time"])[0]
+    row = ca.vertcat(x0, p, p_d, force)
+    assert row.shape[0] == substep_layout(n).size
     return _function(
+        f"{prefix}_rk4_step", [x0, tau, t, theta], [x, row], ["x", "tau", "t", "theta"], ["x_next", "log_sub"]
+    )
+
+
+def _rk4_period(step: ca.Function, n: int, substeps: int, prefix: str) -> ca.Function:
+    """MX: `substeps` calls of `rk4_step` in a C loop; substep j starts at t + j·dt/substeps."""
+    x0 = ca.MX.sym("x", 2 * n)
+    tau = ca.MX.sym("tau", n)
+    t0 = ca.MX.sym("t")
+    theta = ca.MX.sym("theta", THETA.size)
+    h = THETA.split(theta)["dt"] / substeps
+    times = t0 + ca.DM(range(substeps)).T * h
+    loop = step.mapaccum(f"{prefix}_rk4_loop", substeps, [0], [0])
+    xs, rows = loop(x0, ca.repmat(tau, 1, substeps), times, ca.repmat(theta, 1, substeps))
+    return ca.Function(
         f"{prefix}_rk4_period",
         [x0, tau, t0, theta],
-        [x, ca.horzcat(*rows)],
+        [xs[:, -1], rows],
         ["x", "tau", "t", "theta"],
         ["x_next", "log_sub"],
     )
 
 
-def _period(f: dict[str, ca.Function], n: int, substeps: int, prefix: str) -> ca.Function:
-    """Sense, switch the index direction (eq. 18), control, integrate one period."""
-    x = ca.SX.sym("x", 2 * n)
-    z = ca.SX.sym("z", MEMORY.size)
-    theta = ca.SX.sym("theta", THETA.size)
+def _period(f: dict[str, ca.Function], n: int, prefix: str) -> ca.Function:
+    """MX: sense, switch the index direction (eq. 18), control, integrate one period."""
+    x = ca.MX.sym("x", 2 * n)
+    z = ca.MX.sym("z", MEMORY.size)
+    theta = ca.MX.sym("theta", THETA.size)
     th = THETA.split(theta)
     mem = MEMORY.split(z)
     q, qd, t = x[:n], x[n:], mem["t"]
@@ -171,7 +237,7 @@ def _period(f: dict[str, ca.Function], n: int, substeps: int, prefix: str) -> ca
     tau, ctrl_row = f["control"](q, qd, t, u, theta)
     x_next, log_sub = f["rk4_period"](x, tau, t, theta)
     z_next = ca.vertcat(u, impacted, t + th["dt"])
-    return _function(
+    return ca.Function(
         f"{prefix}_period",
         [x, z, theta],
         [x_next, z_next, log_sub, ctrl_row],

@@ -7,6 +7,7 @@ J = [J_a J_b], Z = [−J_a⁻¹ J_b; I], J# = M⁻¹Jᵀ Λ, Ẑ = (ZᵀMZ)⁻¹
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import casadi as ca
@@ -66,8 +67,10 @@ class NullTerms:
     grad: ca.SX
 
 
-def null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX) -> NullTerms:
-    """ν, ν_d = κ Zᵀ∇m and the exact time derivatives ν̇_d (u held) and Ẑ̇q̇."""
+def null_terms(
+    arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX, dt: ca.SX
+) -> NullTerms:
+    """ν, ν_d = κ Zᵀ∇m and the exact time derivatives ν̇_d (u held) and Ẑ̇q̇ (dt unused)."""
     q, qd = arm.q, arm.qd
     index = impact_index(arm, u)
     grad = ca.gradient(index, q)
@@ -80,6 +83,12 @@ def null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX) 
         index=index,
         grad=grad,
     )
+
+
+NULL_FLOWS: dict[str, Callable[..., NullTerms]] = {"paper": null_terms}
+"""The null-space flows, in the order of theta's `null_flow` code (0 = "paper").
+
+Each gets its own generated kernel `null_<name>`; `period` runs only the selected one."""
 
 
 @dataclass(frozen=True)
@@ -107,9 +116,12 @@ def control_law(
     p_d: ca.SX,
     pd_dot: ca.SX,
     pd_ddot: ca.SX,
+    null: NullTerms,
 ) -> ControlLaw:
-    """Task PD + null velocity loop, mapped to torque by the inverse dynamics."""
-    null = null_terms(arm, dec, u, gains.kappa)
+    """Task PD + null velocity loop, mapped to torque by the inverse dynamics.
+
+    `null` comes from one of NULL_FLOWS (in the generated code: that flow's kernel's outputs).
+    """
     pdot = arm.J @ arm.qd
     a_p = pd_ddot + gains.kd * (pd_dot - pdot) + gains.kp * (p_d - arm.p)
     a_nu = null.nu_d_dot + gains.kn * (null.nu_d - null.nu)

@@ -36,6 +36,8 @@ DEFAULT_FLAGS = (
     "-O3",
     "-march=native",
     "-fPIC",
+    "-fno-semantic-interposition",
+    "-fno-math-errno",
     "-shared",
     "-Wall",
     "-Wextra",

@@ -50,10 +50,13 @@ FUNCTIONS = [
     "index_gradient",
     "kdjsd",
     "null_terms",
+    "null_paper",
     "desired",
     "contact_force",
     "forward_dynamics",
+    "control_law",
     "control",
+    "rk4_step",
     "rk4_period",
     "period",
     "chunk",
@@ -125,19 +128,22 @@ def samples(model):
         u = unit(rng.normal(size=2))
         t = rng.uniform(0.0, 0.5)  # covers the speed ramp (0.2 s) and the cruise phase
         theta = _theta(model, rng, q, qd, u)
-        out.append(
-            dict(
-                q=q,
-                qd=qd,
-                u=u,
-                kappa=float(rng.uniform(0, 50)),
-                t=t,
-                theta=theta,
-                tau=rng.uniform(-20.0, 20.0, n),
-                x=np.concatenate([q, qd]),
-                z=np.array([u[0], u[1], float(rng.integers(2)), t]),
-            )
+        sample = dict(
+            q=q,
+            qd=qd,
+            u=u,
+            kappa=float(rng.uniform(0, 50)),
+            dt=DT,
+            t=t,
+            theta=theta,
+            tau=rng.uniform(-20.0, 20.0, n),
+            x=np.concatenate([q, qd]),
+            z=np.array([u[0], u[1], float(rng.integers(2)), t]),
         )
+        # control_law's null-term inputs: what the paper flow's kernel gives at this sample
+        null = model.function("null_paper")
+        sample.update(zip(null.output_names, null(q, qd, u, sample["kappa"], DT)))
+        out.append(sample)
     return out
 
 

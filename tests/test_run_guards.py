@@ -70,8 +70,12 @@ def test_divergence_stops_with_step_time_joint_value():
 
 
 def test_singularity_stops_with_condition_and_q():
-    # the target runs out of the workspace: the arm stretches into the J_a / J singularity
-    sc = replace(BASE, wall=replace(BASE.wall, point=(-5.0, 0.0)), timing=replace(BASE.timing, duration=3.0))
+    # the target runs out of the workspace: the arm stretches into the J singularity. Without
+    # null motion (strategy none) cond(J M^-1 J^T) grows steadily to the limit; with the index
+    # flow on, the stretched arm's flow rate crosses rho*dt = 2 at nearly the same moment, so
+    # which guard fires first would be decided by rounding.
+    sc = replace(BASE, strategy="none", wall=replace(BASE.wall, point=(-5.0, 0.0)),
+                 timing=replace(BASE.timing, duration=3.0))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", NullimpactWarning)
         res = run_scenario(sc)

@@ -71,6 +71,10 @@ class SingularityError(NullimpactError, ArithmeticError):
 # ----------------------------------------------------------------------------- parameters
 
 
+_DEFAULTS = {"null_flow": 0.0}
+"""Fields a parameter mapping may omit (0 = the paper's null-space flow)."""
+
+
 def unpack_params(params: Mapping[str, Any] | np.ndarray) -> dict[str, Any]:
     """Scenario parameters as a dict: vectors as arrays, scalars as floats.
 
@@ -79,6 +83,7 @@ def unpack_params(params: Mapping[str, Any] | np.ndarray) -> dict[str, Any]:
     """
     offsets = THETA.offsets()
     if isinstance(params, Mapping):
+        params = {**_DEFAULTS, **params}
         unknown = set(params) - set(offsets)
         missing = set(offsets) - set(params)
         if unknown or missing:
