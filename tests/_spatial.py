@@ -177,7 +177,8 @@ def _build(chain: SpatialChain) -> Robot:
     p_d, pd_dot, pd_ddot = ca.SX.sym("p_d", 3), ca.SX.sym("pd_dot", 3), ca.SX.sym("pd_ddot", 3)
     dec = kdjsd.decompose(model)
     gains = kdjsd.Gains(kp=kp, kd=kd, kn=kn, kappa=kappa)
-    law = kdjsd.control_law(model, dec, gains, u, p_d, pd_dot, pd_ddot)
+    null = kdjsd.null_terms(model, dec, u, kappa, ca.SX.sym("dt"))
+    law = kdjsd.control_law(model, dec, gains, u, p_d, pd_dot, pd_ddot, null)
     tau_law = model.M @ law.qdd_star + model.h + model.g  # spatial.md: gravity compensated
     opts = {"cse": True}
 
