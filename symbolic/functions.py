@@ -17,12 +17,18 @@ does not depend on the number of substeps.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
+
 import casadi as ca
 
 from . import contact, kdjsd, trajectory
-from .arm import ArmExpressions, articulated_body, build_arm, chain_motion, impact_index, kinetic_energy
+from .arm import articulated_body, build_arm, chain_motion
 from .manifest import BuildOptions
-from .params import MEMORY, THETA, control_layout, substep_layout
+from .models.interface import ModelExpressions, forward_dynamics, impact_index, kinetic_energy
+from .models.spatial import build_spatial
+from .models.urdf_chain import SpatialChain
+from .params import Layout, control_layout, memory_layout, substep_layout, theta_layout
 from .robot import RobotSpec
 
 
@@ -43,20 +49,86 @@ def _null_outputs(null: kdjsd.NullTerms) -> list[ca.SX]:
 NULL_OUTPUTS = ["nu", "nu_d", "nu_d_dot", "zhat_dot_qd", "index"]
 """Outputs of every null-flow kernel, in order (the inputs are q, qd, u, kappa, dt)."""
 
+Robot = RobotSpec | SpatialChain
 
-def build_functions(spec: RobotSpec, options: BuildOptions, prefix: str) -> dict[str, ca.Function]:
-    """All generated functions for `spec`, keyed by their short name (kernels first)."""
-    n = spec.n
+
+@dataclass(frozen=True)
+class ModelKit:
+    """What the function set needs from a model family (planar arm or spatial chain)."""
+
+    model: ModelExpressions
+    dec: kdjsd.Decomposition
+    theta: Layout
+    memory: Layout
+    dynamics: Callable  # (q, qd, tau, th) -> (q̈, p, F) at any SX arguments (the plant)
+    gravity: bool  # the plant has g, so the law adds it (τ = M q̈* + h + g)
+
+    @property
+    def n(self) -> int:
+        return self.model.n
+
+    @property
+    def m(self) -> int:
+        return self.model.task_dim
+
+
+def _planar_kit(spec: RobotSpec) -> ModelKit:
     arm = build_arm(spec)
-    dec = kdjsd.decompose(arm)
+
+    def dynamics(q, qd, tau, th):
+        motion = chain_motion(spec, q, qd)
+        force = _wall(motion.p, motion.pdot, th)
+        return articulated_body(spec, motion, qd, tau, force), motion.p, force
+
+    return ModelKit(arm, kdjsd.decompose(arm), theta_layout(2), memory_layout(2), dynamics, False)
+
+
+def _spatial_kit(chain: SpatialChain) -> ModelKit:
+    """Plant q̈ = M⁻¹(τ + JᵀF − h − g) by CRBA and the unrolled LDLᵀ (interface.py)."""
+    model = build_spatial(chain)
+    tau_s, force_s = ca.SX.sym("tau", chain.n), ca.SX.sym("F", 3)
+    kin = ca.Function("kin", [model.q, model.qd], [model.p, model.J @ model.qd])
+    plant = ca.Function(
+        "plant", [model.q, model.qd, tau_s, force_s], [forward_dynamics(model, tau_s, force_s)]
+    )
+
+    def dynamics(q, qd, tau, th):
+        p, pdot = kin(q, qd)
+        force = _wall(p, pdot, th)
+        return plant(q, qd, tau, force), p, force
+
+    gravity = any(chain.gravity)
+    return ModelKit(model, kdjsd.decompose(model), theta_layout(3), memory_layout(3), dynamics, gravity)
+
+
+def model_kit(robot: Robot) -> ModelKit:
+    """The kit of a planar `RobotSpec` or a spatial `SpatialChain`."""
+    return _spatial_kit(robot) if isinstance(robot, SpatialChain) else _planar_kit(robot)
+
+
+def layouts(robot: Robot) -> dict[str, Layout]:
+    """The vector layouts of `robot`'s library (written to its manifest)."""
+    m = 3 if isinstance(robot, SpatialChain) else 2
+    return {
+        "theta": theta_layout(m),
+        "memory": memory_layout(m),
+        "substep": substep_layout(robot.n, m),
+        "control": control_layout(robot.n, m),
+    }
+
+
+def build_functions(spec: Robot, options: BuildOptions, prefix: str) -> dict[str, ca.Function]:
+    """All generated functions for `spec`, keyed by their short name (kernels first)."""
+    kit = model_kit(spec)
+    arm, dec, n, m = kit.model, kit.dec, kit.n, kit.m
     q, qd = arm.q, arm.qd
-    u = ca.SX.sym("u", 2)
+    u = ca.SX.sym("u", m)
     t = ca.SX.sym("t")
     tau = ca.SX.sym("tau", n)
-    theta = ca.SX.sym("theta", THETA.size)
+    theta = ca.SX.sym("theta", kit.theta.size)
     kappa = ca.SX.sym("kappa")
     dt = ca.SX.sym("dt")
-    th = THETA.split(theta)
+    th = kit.theta.split(theta)
 
     def fn(name, ins, outs, in_names, out_names):
         return _function(f"{prefix}_{name}", ins, outs, in_names, out_names)
@@ -67,6 +139,8 @@ def build_functions(spec: RobotSpec, options: BuildOptions, prefix: str) -> dict
     out["jdot_qd"] = fn("jdot_qd", [q, qd], [arm.Jdot_qd], ["q", "qd"], ["jdot_qd"])
     out["mass_matrix"] = fn("mass_matrix", [q], [arm.M], ["q"], ["M"])
     out["bias"] = fn("bias", [q, qd], [arm.h], ["q", "qd"], ["h"])
+    if kit.gravity:
+        out["gravity"] = fn("gravity", [q], [arm.g], ["q"], ["g"])
     out["kinetic_energy"] = fn("kinetic_energy", [q, qd], [kinetic_energy(arm)], ["q", "qd"], ["T"])
     out["inverse_task_inertia"] = fn("inverse_task_inertia", [q], [arm.Linv], ["q"], ["Linv"])
     index = impact_index(arm, u)
@@ -77,7 +151,7 @@ def build_functions(spec: RobotSpec, options: BuildOptions, prefix: str) -> dict
     out["kdjsd"] = fn(
         "kdjsd",
         [q],
-        [dec.Z, dec.Jsharp, dec.Zhat, kdjsd.cond2(dec.Ja), kdjsd.cond2(arm.Linv)],
+        [dec.Z, dec.Jsharp, dec.Zhat, kdjsd.condition(dec.Ja), kdjsd.condition(arm.Linv)],
         ["q"],
         ["Z", "Jsharp", "Zhat", "cond_ja", "cond_linv"],
     )
@@ -92,26 +166,24 @@ def build_functions(spec: RobotSpec, options: BuildOptions, prefix: str) -> dict
         )
         out[f"null_{name}"] = kernel
         flows.append(kernel)
-    out["null_terms"] = _null_terms(out["null_paper"], n, prefix)
+    out["null_terms"] = _null_terms(out["null_paper"], n, m, prefix)
     p_d, pd_dot, pd_ddot = trajectory.desired(
         t, th["start"], th["direction"], th["speed"], th["ramp_time"]
     )
     out["desired"] = fn(
         "desired", [t, theta], [p_d, pd_dot, pd_ddot], ["t", "theta"], ["p_d", "pd_dot", "pd_ddot"]
     )
-    motion = chain_motion(spec, q, qd)
-    force = _wall(motion.p, motion.pdot, th)
+    qdd, _, force = kit.dynamics(q, qd, tau, th)
     out["contact_force"] = fn("contact_force", [q, qd, theta], [force], ["q", "qd", "theta"], ["F"])
-    qdd = articulated_body(spec, motion, qd, tau, force)
     out["forward_dynamics"] = fn(
         "forward_dynamics", [q, qd, tau, theta], [qdd], ["q", "qd", "tau", "theta"], ["qdd"]
     )
-    out["control_law"] = _control_law(arm, dec, th, theta, u, t, n, prefix)
-    out["rk4_step"] = _rk4_step(spec, n, options.substeps, prefix)
-    out["control"] = _control(out["control_law"], flows, n, prefix)
-    out["rk4_period"] = _rk4_period(out["rk4_step"], n, options.substeps, prefix)
-    out["period"] = _period(out, n, prefix)
-    out["chunk"] = _chunk(out["period"], n, options.chunk, prefix)
+    out["control_law"] = _control_law(kit, th, theta, u, t, prefix)
+    out["rk4_step"] = _rk4_step(kit, options.substeps, prefix)
+    out["control"] = _control(out["control_law"], flows, kit, prefix)
+    out["rk4_period"] = _rk4_period(out["rk4_step"], kit, options.substeps, prefix)
+    out["period"] = _period(out, kit, prefix)
+    out["chunk"] = _chunk(out["period"], kit, options.chunk, prefix)
     return out
 
 
@@ -124,39 +196,45 @@ def _function(name, ins, outs, in_names, out_names) -> ca.Function:
     return ca.Function(name, ins, [ca.densify(o) for o in ca.cse(list(outs))], in_names, out_names)
 
 
-def _null_terms(kernel: ca.Function, n: int, prefix: str) -> ca.Function:
+def _null_terms(kernel: ca.Function, n: int, m: int, prefix: str) -> ca.Function:
     """The paper flow's null terms with the analysis API's inputs (q, qd, u, kappa)."""
-    q, qd, u, kappa = ca.MX.sym("q", n), ca.MX.sym("qd", n), ca.MX.sym("u", 2), ca.MX.sym("kappa")
+    q, qd, u, kappa = ca.MX.sym("q", n), ca.MX.sym("qd", n), ca.MX.sym("u", m), ca.MX.sym("kappa")
     res = kernel(q, qd, u, kappa, 0)
     return ca.Function(
         f"{prefix}_null_terms", [q, qd, u, kappa], res[:4], ["q", "qd", "u", "kappa"], NULL_OUTPUTS[:4]
     )
 
 
-def _control_law(arm: ArmExpressions, dec, th: dict, theta, u, t, n: int, prefix: str) -> ca.Function:
-    """Kernel: τ and the control-log row from the state, the path and a flow's null terms."""
-    r = n - 2
+def _control_law(kit: ModelKit, th: dict, theta, u, t, prefix: str) -> ca.Function:
+    """Kernel: τ and the control-log row from the state, the path and a flow's null terms.
+
+    τ = M q̈* + h, plus the model's own g when the plant has gravity (spatial.md).
+    """
+    arm, dec, n, m = kit.model, kit.dec, kit.n, kit.m
+    r = n - m
     null_in = [ca.SX.sym(name, size) for name, size in zip(NULL_OUTPUTS, (r, r, r, r, 1))]
     nu, nu_d, nu_d_dot, zhat_dot_qd, index = null_in
     null = kdjsd.NullTerms(nu=nu, nu_d=nu_d, nu_d_dot=nu_d_dot, Zhat_dot_qd=zhat_dot_qd, index=index, grad=None)
     p_d, pd_dot, pd_ddot = trajectory.desired(t, th["start"], th["direction"], th["speed"], th["ramp_time"])
     law = kdjsd.control_law(arm, dec, _gains(th), u, p_d, pd_dot, pd_ddot, null)
-    ctrl_row = ca.vertcat(law.tau, u, index, nu, nu_d, kdjsd.cond2(dec.Ja), kdjsd.cond2(arm.Linv))
-    assert ctrl_row.shape[0] == control_layout(n).size
+    tau = law.tau + arm.g if kit.gravity else law.tau
+    ctrl_row = ca.vertcat(tau, u, index, nu, nu_d, kdjsd.condition(dec.Ja), kdjsd.condition(arm.Linv))
+    assert ctrl_row.shape[0] == control_layout(n, m).size
     return _function(
         f"{prefix}_control_law",
         [arm.q, arm.qd, t, u, theta, *null_in],
-        [law.tau, ctrl_row],
+        [tau, ctrl_row],
         ["q", "qd", "t", "u", "theta", *NULL_OUTPUTS],
         ["tau", "log_ctrl"],
     )
 
 
-def _control(law: ca.Function, flows: list[ca.Function], n: int, prefix: str) -> ca.Function:
+def _control(law: ca.Function, flows: list[ca.Function], kit: ModelKit, prefix: str) -> ca.Function:
     """MX: the null kernel that theta's `null_flow` selects (only that one runs), then the law."""
-    q, qd, t, u = ca.MX.sym("q", n), ca.MX.sym("qd", n), ca.MX.sym("t"), ca.MX.sym("u", 2)
-    theta = ca.MX.sym("theta", THETA.size)
-    th = THETA.split(theta)
+    n = kit.n
+    q, qd, t, u = ca.MX.sym("q", n), ca.MX.sym("qd", n), ca.MX.sym("t"), ca.MX.sym("u", kit.m)
+    theta = ca.MX.sym("theta", kit.theta.size)
+    th = kit.theta.split(theta)
     if len(flows) == 1:
         select = flows[0]
     else:  # a C switch on the code; codes past the last select the last flow
@@ -169,24 +247,24 @@ def _control(law: ca.Function, flows: list[ca.Function], n: int, prefix: str) ->
     )
 
 
-def _rk4_step(spec: RobotSpec, n: int, substeps: int, prefix: str) -> ca.Function:
+def _rk4_step(kit: ModelKit, substeps: int, prefix: str) -> ca.Function:
     """Kernel: one RK4 substep with τ held (x = [q; qd]) and the log row at its start.
 
     The four stages inline the articulated-body forward dynamics (O(n) each); the log
     row's tip position and wall force share the first stage's kinematics.
     """
+    n = kit.n
     x0 = ca.SX.sym("x", 2 * n)
     tau = ca.SX.sym("tau", n)
     t = ca.SX.sym("t")
-    theta = ca.SX.sym("theta", THETA.size)
-    th = THETA.split(theta)
+    theta = ca.SX.sym("theta", kit.theta.size)
+    th = kit.theta.split(theta)
     h = th["dt"] / substeps
 
     def rhs(x):
         q, qd = x[:n], x[n:]
-        motion = chain_motion(spec, q, qd)
-        force = _wall(motion.p, motion.pdot, th)
-        return ca.vertcat(qd, articulated_body(spec, motion, qd, tau, force)), motion.p, force
+        qdd, p, force = kit.dynamics(q, qd, tau, th)
+        return ca.vertcat(qd, qdd), p, force
 
     k1, p, force = rhs(x0)
     k2 = rhs(x0 + 0.5 * h * k1)[0]
@@ -195,19 +273,20 @@ def _rk4_step(spec: RobotSpec, n: int, substeps: int, prefix: str) -> ca.Functio
     x = x0 + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     p_d = trajectory.desired(t, th["start"], th["direction"], th["speed"], th["ramp_time"])[0]
     row = ca.vertcat(x0, p, p_d, force)
-    assert row.shape[0] == substep_layout(n).size
+    assert row.shape[0] == substep_layout(n, kit.m).size
     return _function(
         f"{prefix}_rk4_step", [x0, tau, t, theta], [x, row], ["x", "tau", "t", "theta"], ["x_next", "log_sub"]
     )
 
 
-def _rk4_period(step: ca.Function, n: int, substeps: int, prefix: str) -> ca.Function:
+def _rk4_period(step: ca.Function, kit: ModelKit, substeps: int, prefix: str) -> ca.Function:
     """MX: `substeps` calls of `rk4_step` in a C loop; substep j starts at t + j·dt/substeps."""
+    n = kit.n
     x0 = ca.MX.sym("x", 2 * n)
     tau = ca.MX.sym("tau", n)
     t0 = ca.MX.sym("t")
-    theta = ca.MX.sym("theta", THETA.size)
-    h = THETA.split(theta)["dt"] / substeps
+    theta = ca.MX.sym("theta", kit.theta.size)
+    h = kit.theta.split(theta)["dt"] / substeps
     times = t0 + ca.DM(range(substeps)).T * h
     loop = step.mapaccum(f"{prefix}_rk4_loop", substeps, [0], [0])
     xs, rows = loop(x0, ca.repmat(tau, 1, substeps), times, ca.repmat(theta, 1, substeps))
@@ -220,13 +299,14 @@ def _rk4_period(step: ca.Function, n: int, substeps: int, prefix: str) -> ca.Fun
     )
 
 
-def _period(f: dict[str, ca.Function], n: int, prefix: str) -> ca.Function:
+def _period(f: dict[str, ca.Function], kit: ModelKit, prefix: str) -> ca.Function:
     """MX: sense, switch the index direction (eq. 18), control, integrate one period."""
+    n = kit.n
     x = ca.MX.sym("x", 2 * n)
-    z = ca.MX.sym("z", MEMORY.size)
-    theta = ca.MX.sym("theta", THETA.size)
-    th = THETA.split(theta)
-    mem = MEMORY.split(z)
+    z = ca.MX.sym("z", kit.memory.size)
+    theta = ca.MX.sym("theta", kit.theta.size)
+    th = kit.theta.split(theta)
+    mem = kit.memory.split(z)
     q, qd, t = x[:n], x[n:], mem["t"]
     force = f["contact_force"](q, qd, theta)
     fnorm = ca.norm_2(force)
@@ -246,12 +326,12 @@ def _period(f: dict[str, ca.Function], n: int, prefix: str) -> ca.Function:
     )
 
 
-def _chunk(period: ca.Function, n: int, k: int, prefix: str) -> ca.Function:
+def _chunk(period: ca.Function, kit: ModelKit, k: int, prefix: str) -> ca.Function:
     """K periods in one call: states after each period plus the stacked logs."""
     acc = period.mapaccum(f"{prefix}_chunk_acc", k, [0, 1], [0, 1])
-    x = ca.MX.sym("x", 2 * n)
-    z = ca.MX.sym("z", MEMORY.size)
-    theta = ca.MX.sym("theta", THETA.size)
+    x = ca.MX.sym("x", 2 * kit.n)
+    z = ca.MX.sym("z", kit.memory.size)
+    theta = ca.MX.sym("theta", kit.theta.size)
     xs, zs, log_sub, log_ctrl = acc(x, z, ca.repmat(theta, 1, k))
     return ca.Function(
         f"{prefix}_chunk",

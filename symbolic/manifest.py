@@ -80,8 +80,9 @@ def default_root() -> Path:
 def sources_on_disk_digest() -> str:
     """Hash of the symbolic layer's source files as they are on disk now."""
     digest = hashlib.sha256()
-    for path in sorted(Path(__file__).parent.glob("*.py")):
-        digest.update(path.name.encode())
+    root = Path(__file__).parent
+    for path in sorted(root.rglob("*.py")):  # symbolic/models/ too
+        digest.update(path.relative_to(root).as_posix().encode())
         digest.update(path.read_bytes())
     return digest.hexdigest()
 

@@ -44,44 +44,54 @@ class Layout:
         return cls(tuple((str(name), int(size)) for name, size in entries))
 
 
-THETA = Layout(
-    (
-        ("start", 2),  # p(0) of the straight-line path (m)
-        ("direction", 2),  # unit commanded direction v
-        ("speed", 1),  # cruise speed (m/s)
-        ("ramp_time", 1),  # duration of the quintic speed blend (s)
-        ("kp", 2),  # task stiffness diag
-        ("kd", 2),  # task damping diag
-        ("kn", 1),  # null-velocity gain
-        ("kappa", 1),  # gradient-projection rate (0 = strategy "none")
-        ("wall_point", 2),  # a point on the wall line
-        ("wall_normal", 2),  # unit normal into the free side
-        ("wall_stiffness", 1),  # K_s (N/m)
-        ("wall_damping", 1),  # Kelvin-Voigt damping (N s/m), 0 in the paper
-        ("threshold", 1),  # impact detection force (N)
-        ("force_switch", 1),  # 1: index direction follows the measured force (eq. 18)
-        ("dt", 1),  # control period (s)
-        ("null_flow", 1),  # which null-space flow runs: index into kdjsd.NULL_FLOWS (0 = "paper")
+def theta_layout(m: int = 2) -> Layout:
+    """Runtime scenario parameters for an m-dimensional task (2: planar, 3: spatial)."""
+    return Layout(
+        (
+            ("start", m),  # p(0) of the straight-line path (m)
+            ("direction", m),  # unit commanded direction v
+            ("speed", 1),  # cruise speed (m/s)
+            ("ramp_time", 1),  # duration of the quintic speed blend (s)
+            ("kp", m),  # task stiffness diag
+            ("kd", m),  # task damping diag
+            ("kn", 1),  # null-velocity gain
+            ("kappa", 1),  # gradient-projection rate (0 = strategy "none")
+            ("wall_point", m),  # a point on the wall (line or plane)
+            ("wall_normal", m),  # unit normal into the free side
+            ("wall_stiffness", 1),  # K_s (N/m)
+            ("wall_damping", 1),  # Kelvin-Voigt damping (N s/m), 0 in the paper
+            ("threshold", 1),  # impact detection force (N)
+            ("force_switch", 1),  # 1: index direction follows the measured force (eq. 18)
+            ("dt", 1),  # control period (s)
+            ("null_flow", 1),  # which null-space flow runs: index into kdjsd.NULL_FLOWS (0 = "paper")
+        )
     )
-)
-"""Runtime scenario parameters."""
-
-MEMORY = Layout((("u", 2), ("impacted", 1), ("t", 1)))
-"""Controller memory carried between periods: index direction, impact flag, time."""
 
 
-def substep_layout(n: int) -> Layout:
+def memory_layout(m: int = 2) -> Layout:
+    """Controller memory carried between periods: index direction, impact flag, time."""
+    return Layout((("u", m), ("impacted", 1), ("t", 1)))
+
+
+THETA = theta_layout(2)
+"""Runtime scenario parameters of the planar arm."""
+
+MEMORY = memory_layout(2)
+"""Controller memory of the planar arm."""
+
+
+def substep_layout(n: int, m: int = 2) -> Layout:
     """One row of the per-substep log (state at the start of each RK4 substep)."""
-    return Layout((("q", n), ("qd", n), ("p", 2), ("p_d", 2), ("force", 2)))
+    return Layout((("q", n), ("qd", n), ("p", m), ("p_d", m), ("force", m)))
 
 
-def control_layout(n: int) -> Layout:
+def control_layout(n: int, m: int = 2) -> Layout:
     """One row of the per-period log (at the control sample)."""
-    r = n - 2
+    r = n - m
     return Layout(
         (
             ("tau", n),
-            ("u", 2),
+            ("u", m),
             ("index", 1),
             ("nu", r),
             ("nu_d", r),

@@ -24,9 +24,10 @@ def _seconds(option: str, value: float) -> float:
 def _cmd_codegen(args: argparse.Namespace) -> int:
     from symbolic.codegen import ensure_built
     from symbolic.manifest import BuildOptions
+    from symbolic.models.spatial_robot import is_spatial_robot, resolve_chain
     from symbolic.robot import resolve_robot
 
-    spec = resolve_robot(args.robot)
+    spec = resolve_chain(args.robot) if is_spatial_robot(args.robot) else resolve_robot(args.robot)
     options = BuildOptions(substeps=args.substeps, compiler=args.cc)
     result = ensure_built(spec, options, args.root)
     state = "built" if result.built else "up to date (no-op)"
@@ -178,7 +179,11 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("codegen", help="generate and compile the C library (cached by hash)")
-    p.add_argument("--robot", default=None, help="robot TOML file (default: DDArm-II, Table 1)")
+    p.add_argument(
+        "--robot",
+        default=None,
+        help="robot TOML file, a spatial built-in (panda, iiwa14) or a .urdf file (default: DDArm-II, Table 1)",
+    )
     p.add_argument("--substeps", type=int, default=5, help="RK4 substeps per control period")
     p.add_argument("--cc", default=None, help="C compiler (default: $NULLIMPACT_CC or gcc)")
     p.add_argument("--root", default=None, help="build cache directory (default: generated/)")

@@ -110,6 +110,13 @@ def chain_from_mapping(
     return dataclasses.replace(chain, task_joints=split)
 
 
+def is_spatial_robot(robot: Any) -> bool:
+    """A built-in spatial name or a path ending in .urdf (what `--robot` accepts besides TOML)."""
+    if isinstance(robot, SpatialChain):
+        return True
+    return isinstance(robot, (str, Path)) and (str(robot) in BUILTIN_ROBOTS or str(robot).lower().endswith(".urdf"))
+
+
 def resolve_chain(robot: SpatialChain | str | Path | Mapping[str, Any]) -> SpatialChain:
     """A built-in name, a URDF path, a `[robot]` table or a chain."""
     if isinstance(robot, SpatialChain):

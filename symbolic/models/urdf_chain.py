@@ -101,8 +101,13 @@ class SpatialChain:
         return np.array([j.upper for j in self.joints])
 
     def to_dict(self) -> dict[str, Any]:
+        """Plain data (strict JSON: a continuous joint's infinite limits become "inf" strings)."""
         data = asdict(self)
         data.pop("urdf")
+        for joint in data["joints"]:
+            for key in ("lower", "upper", "effort", "velocity"):
+                if not np.isfinite(joint[key]):
+                    joint[key] = str(joint[key])
         return data
 
     def digest(self) -> str:
