@@ -167,3 +167,14 @@ def test_builtin_split_is_the_measured_best(name):
     other = {s.task_joints: s.median_inverse_cond for s in score_splits(chain, samples=2000, seed=1)}
     assert other[chain.task_joints] >= 0.95 * max(other.values())
     print(name, [(s.label(), round(s.median_inverse_cond, 3)) for s in scores[:3]])
+
+
+def test_codegen_command_refuses_a_bad_urdf_in_one_line(tmp_path, capsys):
+    """`nullimpact codegen --robot X.urdf` takes the URDF route; a refusal is exit 2, one line."""
+    from runtime.commands.cli import main
+
+    path = _write(tmp_path, _arm(links={"l4": '<link name="l4"/>'}))
+    assert main(["codegen", "--robot", str(path), "--root", str(tmp_path / "cache")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and err.startswith("nullimpact codegen: error: ") and "'l4'" in err
+    assert not (tmp_path / "cache").exists()  # refused before any build work

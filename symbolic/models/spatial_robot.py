@@ -97,7 +97,7 @@ def chain_from_mapping(
         locked_joints=locked,
         gravity=v.vector(data.get("gravity", list(DEFAULT_GRAVITY)), 3, source, f"{path}.gravity"),
         name=data.get("name", urdf if builtin else None),
-        source=f"{source}: {path}.urdf ({file.name})" if source else str(file),
+        source=f"{source}: {path}.urdf = {urdf!r}" if path else str(file),
     )
     if "task_joints" in data:
         split = _task_joints(data["task_joints"], chain, source, f"{path}.task_joints")
@@ -125,6 +125,6 @@ def resolve_chain(robot: SpatialChain | str | Path | Mapping[str, Any]) -> Spati
         return chain_from_mapping(robot)
     if isinstance(robot, str) and robot in BUILTIN_ROBOTS:
         return chain_from_mapping({"urdf": robot})
-    if isinstance(robot, (str, Path)):
-        return chain_from_mapping({"urdf": str(robot)}, source=str(robot), path="robot")
+    if isinstance(robot, (str, Path)):  # messages name the file itself
+        return chain_from_mapping({"urdf": str(robot)}, source="", path="")
     raise ConfigError(f"robot = {robot!r}: expected a built-in name ({', '.join(BUILTIN_ROBOTS)}), a URDF path or a table")

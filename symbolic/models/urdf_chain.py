@@ -180,7 +180,7 @@ def _load_urdf(path: Path, source: str):
     from lxml import etree
 
     if not path.is_file():
-        raise ConfigError(f"{source}: urdf = {str(path)!r}: no such file")
+        raise ConfigError(f"{source}: no such file")
     try:
         etree.parse(str(path))
         urdf = yourdfpy.URDF.load(
