@@ -131,9 +131,11 @@ def test_closed_loop_error_laws_without_contact(arm):
     ė_ν + K_n e_ν = 0 at every state (spatial.md, "Control law").
 
     q̈ comes from the plant's forward dynamics (its own LDLᵀ solve), the error terms from
-    J, J̇q̇, Ẑ, Ẑ̇q̇ in numpy. The residual is rounding through two solves: ≤ 1e2·n·eps·cond(M)
-    relative to the largest term of each law (cond(M) ≤ 1e5 here); an uncompensated g or a
-    missing Ẑ̇q̇ term leaves O(1).
+    J, J̇q̇, Ẑ, Ẑ̇q̇ in numpy. The residual is rounding through the plant's solve, of size
+    n·eps·cond(M) times the scale of the products it enters (‖J‖‖q̈‖, ‖Ẑ‖‖q̈‖: q̈ carries the
+    null motion, which J annihilates only up to rounding); the bound is n·eps·cond(M)
+    relative to that scale or the largest term of the law (observed: ≤ 5e-3 of it). An uncompensated g or a missing
+    Ẑ̇q̇ term leaves O(1).
     """
     rng = np.random.default_rng(SEED + 3)
     kp, kd, kn = np.array([150.0, 120.0, 180.0]), np.array([30.0, 25.0, 35.0]), 50.0
@@ -151,18 +153,18 @@ def test_closed_loop_error_laws_without_contact(arm):
         (qdd,) = arm("fd", q, qd, tau, np.zeros(3))
         qdd = qdd.ravel()
         M, _, _ = arm("dyn", q, qd)
-        tol = 100 * arm.n * EPS * np.linalg.cond(M)
+        tol = arm.n * EPS * np.linalg.cond(M)
 
         e, e_dot = p_d - p, pd_dot - J @ qd
         e_ddot = pd_ddot - (J @ qdd + Jdot_qd.ravel())
         terms = [e_ddot, kd * e_dot, kp * e]
-        task = norm(sum(terms)) / max(norm(t) for t in terms)
+        task = norm(sum(terms)) / max(norm(J) * norm(qdd), *(norm(t) for t in terms))
 
         nu, nu_d, nu_d_dot, zhat_dot_qd = (x.ravel() for x in arm("null", q, qd, u, kappa))
         e_nu = nu_d - nu
         e_nu_dot = nu_d_dot - (Zhat @ qdd + zhat_dot_qd)
         terms = [e_nu_dot, kn * e_nu]
-        null = norm(sum(terms)) / max(norm(t) for t in terms)
+        null = norm(sum(terms)) / max(norm(Zhat) * norm(qdd), *(norm(t) for t in terms))
         assert task <= tol and null <= tol, f"{arm.chain.name}: task {task:.1e}, null {null:.1e} > {tol:.1e}"
         worst = [max(worst[0], task / tol), max(worst[1], null / tol)]
     print(arm.chain.name, f"error-law residual/tolerance: task {worst[0]:.1e}, null {worst[1]:.1e}")

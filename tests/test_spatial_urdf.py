@@ -157,15 +157,14 @@ def test_table_overrides_and_relative_paths(tmp_path):
 
 @pytest.mark.parametrize("name", BUILTIN_ROBOTS)
 def test_builtin_split_is_the_measured_best(name):
-    """The stored default split is what the measurement picks (2000 seeded samples); a
-    different seed keeps it within 5% of the best (the ranking is not a sampling accident)."""
+    """The stored default split is what the measurement picks (seed 0), and another seed picks
+    it too (the ranking is not a sampling accident at 20000 samples)."""
     chain = resolve_chain(name)
     scores = score_splits(chain)
     assert scores[0].task_joints == chain.task_joints
     # joints 1-3 (spherical shoulder) are singular at every q: rank 2
     assert next(s for s in scores if s.task_joints == (0, 1, 2)).median_inverse_cond < 1e-12
-    other = {s.task_joints: s.median_inverse_cond for s in score_splits(chain, samples=2000, seed=1)}
-    assert other[chain.task_joints] >= 0.95 * max(other.values())
+    assert score_splits(chain, seed=1)[0].task_joints == chain.task_joints
     print(name, [(s.label(), round(s.median_inverse_cond, 3)) for s in scores[:3]])
 
 

@@ -6,7 +6,7 @@
 - a table with `urdf` (a path, relative to the file the table came from, or a built-in name),
   `base_link`, `tool_link`, `tool_offset`, `locked_joints`, `task_joints`, `gravity`, `name`.
 
-A robot without `task_joints` gets the split with the best median 1/cond(J_a) over 2000
+A robot without `task_joints` gets the split with the best median 1/cond(J_a) over 20000
 seeded samples (task_split.py); `task_joints` (joint names, or indices counted from 1)
 overrides it.
 """
@@ -37,11 +37,11 @@ class BuiltinRobot:
 
 
 BUILTIN_ROBOTS = {
-    # Splits measured by `choose_task_joints` (2000 samples, seed 0); test_spatial_split checks
-    # that they are still the measured best. Panda {3,4,6}: median 1/cond(J_a) 0.191.
+    # Splits measured by `choose_task_joints` (20000 samples, seed 0); test_spatial_urdf checks
+    # that they are still the measured best. Panda {3, 4, 6}: median 1/cond(J_a) 0.188;
+    # iiwa14 {1, 2, 4}: 0.171 (runner-up {3, 4, 6}: 0.166). Both as spatial.md reports.
     "panda": BuiltinRobot("panda.urdf", "panda_link0", "panda_hand_tcp", (2, 3, 5)),
-    # iiwa14 {3,4,6}: 0.173 (spatial.md's {1,2,4} measures 0.167 here; README, departures).
-    "iiwa14": BuiltinRobot("iiwa14.urdf", "iiwa_link_0", "iiwa_link_ee", (2, 3, 5)),
+    "iiwa14": BuiltinRobot("iiwa14.urdf", "iiwa_link_0", "iiwa_link_ee", (0, 1, 3)),
 }
 
 

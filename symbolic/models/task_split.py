@@ -4,6 +4,11 @@ For every choice of m = 3 joints whose Jacobian columns form J_a, sample q unifo
 the joint limits (continuous joints over [−π, π]) and take the median of 1/cond₂(J_a); the
 split with the largest median wins. A split with a structurally singular J_a (Panda's and
 iiwa's spherical shoulder, joints 1–3) scores 0.
+
+20000 samples, not spatial.md's 2000: on the iiwa the two best splits ({1, 2, 4} and
+{3, 4, 6}) differ by 0.004 in the median, and with 2000 samples the winner changes with the
+seed (seeds 0–4: three to two); with 20000 it is {1, 2, 4} for every seed tried. It costs
+about a second, once per build of a user's robot.
 """
 
 from __future__ import annotations
@@ -17,7 +22,7 @@ import numpy as np
 from .spatial import tool_jacobian
 from .urdf_chain import TASK_DIM, SpatialChain
 
-SAMPLES = 2000
+SAMPLES = 20000
 SEED = 0
 
 
