@@ -14,7 +14,6 @@ import casadi as ca
 
 from .arm import ArmExpressions, impact_index
 from .models.interface import spd_solve
-from .robot import TASK_DIM
 
 
 def inv2(A: ca.SX) -> ca.SX:
