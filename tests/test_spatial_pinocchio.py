@@ -71,6 +71,8 @@ def test_model_matches_pinocchio(pair):
         acc_ref = pin.getFrameClassicalAcceleration(model, data, ref.tool, pin.LOCAL_WORLD_ALIGNED).linear
         p_ref = data.oMf[ref.tool].translation
         qdd_ref = pin.aba(model, data, qp, qd, tau)
+        (Linv,) = arm("linv", q)
+        Linv_ref = J_ref @ np.linalg.solve(M_ref, J_ref.T)
         checks = {
             "p": (p, p_ref),
             "M": (M, M_ref),
@@ -79,6 +81,7 @@ def test_model_matches_pinocchio(pair):
             "J": (J, J_ref),
             "Jdot_qd": (Jdot_qd, acc_ref),
             "qdd (aba)": (qdd, qdd_ref),
+            "Linv = J M^-1 J^T": (Linv, Linv_ref),
         }
         for name, (ours, theirs) in checks.items():
             err = _rel(ours.ravel(), np.asarray(theirs).ravel())
