@@ -177,3 +177,27 @@ def test_codegen_command_refuses_a_bad_urdf_in_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and err.startswith("nullimpact codegen: error: ") and "'l4'" in err
     assert not (tmp_path / "cache").exists()  # refused before any build work
+
+
+@pytest.mark.parametrize("name", BUILTIN_ROBOTS)
+def test_chain_round_trips_through_its_manifest_form(name):
+    """to_dict is strict JSON and from_dict restores the same chain (what a manifest stores)."""
+    import json
+
+    from symbolic.models.urdf_chain import SpatialChain
+
+    chain = resolve_chain(name)
+    text = json.dumps(chain.to_dict(), allow_nan=False)
+    back = SpatialChain.from_dict(json.loads(text))
+    assert back.to_dict() == chain.to_dict() and back.digest() == chain.digest()
+
+
+def test_continuous_joint_limits_survive_strict_json(tmp_path):
+    import json
+
+    from symbolic.models.urdf_chain import SpatialChain
+
+    text = _arm(joints={"j5": _joint("j5", "l4", "l5", kind="continuous", axis="1 0 0", limit=False)})
+    chain = build_chain(_write(tmp_path, text), tool_link="tip")
+    back = SpatialChain.from_dict(json.loads(json.dumps(chain.to_dict(), allow_nan=False)))
+    assert back.joints[4].lower == -np.inf and back.joints[4].continuous

@@ -110,6 +110,42 @@ class SpatialChain:
                     joint[key] = str(joint[key])
         return data
 
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> SpatialChain:
+        """Inverse of `to_dict` (e.g. from a manifest): the runtime rebuilds a chain without the URDF."""
+
+        def num(x):
+            return float(x)  # "inf"/"-inf" strings included
+
+        def body(b):
+            return BodyInertia(float(b["mass"]), tuple(map(float, b["com"])), tuple(tuple(map(float, r)) for r in b["inertia"]))
+
+        joints = tuple(
+            ChainJoint(
+                name=j["name"],
+                origin=tuple(tuple(map(float, r)) for r in j["origin"]),
+                axis=tuple(map(float, j["axis"])),
+                lower=num(j["lower"]),
+                upper=num(j["upper"]),
+                effort=num(j["effort"]),
+                velocity=num(j["velocity"]),
+                body=body(j["body"]),
+                continuous=bool(j["continuous"]),
+            )
+            for j in data["joints"]
+        )
+        split = data.get("task_joints")
+        return cls(
+            name=data["name"],
+            base_link=data["base_link"],
+            tool_link=data["tool_link"],
+            joints=joints,
+            tool_point=tuple(map(float, data["tool_point"])),
+            gravity=tuple(map(float, data["gravity"])),
+            locked=tuple((str(k), float(v)) for k, v in data.get("locked", ())),
+            task_joints=None if split is None else tuple(int(i) for i in split),
+        )
+
     def digest(self) -> str:
         """A stable hash of the numeric description (the file path is not part of it)."""
         return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()
