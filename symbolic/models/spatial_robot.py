@@ -89,11 +89,12 @@ def chain_from_mapping(
     if not isinstance(locked, Mapping):
         raise v.fail(source, f"{path}.locked_joints", locked, "a table joint name = value")
     locked = {k: v.number(val, source, f"{path}.locked_joints.{k}") for k, val in locked.items()}
+    tool_offset = v.vector(data.get("tool_offset", [0.0, 0.0, 0.0]), 3, source, f"{path}.tool_offset")
     chain = build_chain(
         file,
         tool_link=data.get("tool_link", builtin.tool_link if builtin else None),
         base_link=data.get("base_link", builtin.base_link if builtin else None),
-        tool_offset=v.vector(data.get("tool_offset", [0.0, 0.0, 0.0]), 3, source, f"{path}.tool_offset"),
+        tool_offset=tool_offset,
         locked_joints=locked,
         gravity=v.vector(data.get("gravity", list(DEFAULT_GRAVITY)), 3, source, f"{path}.gravity"),
         name=data.get("name", urdf if builtin else None),
@@ -101,8 +102,8 @@ def chain_from_mapping(
     )
     if "task_joints" in data:
         split = _task_joints(data["task_joints"], chain, source, f"{path}.task_joints")
-    elif builtin is not None and set(data) <= {"urdf", "name", "tool_offset", "gravity"}:
-        split = builtin.task_joints  # same chain as measured (tool_offset/gravity barely move it)
+    elif builtin is not None and set(data) <= {"urdf", "name", "tool_offset", "gravity"} and not any(tool_offset):
+        split = builtin.task_joints  # the kinematics it was measured on (gravity does not enter J)
     else:
         from .task_split import choose_task_joints  # build time only (CasADi)
 
