@@ -75,6 +75,7 @@ def test_resume_runs_only_what_is_missing(local_rows, tmp_path):
     kept = sorted((src / "chunks").glob("chunk-*.csv"))[:2]  # as if interrupted after two chunks
     for path in kept:
         shutil.copy(path, out / "chunks" / path.name)
+    shutil.copy(src / "sweep.json", out / "sweep.json")
     with pytest.raises(NullimpactError, match="--resume"):
         run_sweep(small_spec(), out, workers=1, progress=False, echo=lambda *_: None)
     again = run_sweep(small_spec(), out, workers=1, resume=True, progress=False, echo=lambda *_: None)
@@ -114,7 +115,7 @@ def test_sampling_is_deterministic_and_lhs_is_stratified():
 @pytest.mark.parametrize("data, match", [
     ({"sweep": {"parameters": {"wall.stifness": {"min": 1, "max": 2}}}}, r"unknown sweep parameter 'wall\.stifness'"),
     ({"sweep": {"parameters": {"nonsense": [1]}}}, r"unknown sweep parameter 'nonsense'"),
-    ({"sweep": {"sampling": "sobol"}}, r"sweep\.sampling = 'sobol'"),
+    ({"sweep": {"sampling": "halton"}}, r"sweep\.sampling = 'halton'"),
     ({"sweep": {"sampling": "grid", "parameters": {"gains.kn": {"min": 1.0, "max": 2.0}}}}, r"for grid sampling"),
     ({"sweep": {"parameters": {"gains.kn": {"min": 2.0, "max": 1.0}}}}, r"max = 1\.0: expected a number > min"),
     ({"sweep": {"parameters": {"gains.kn": [-5.0]}}}, r"gains\.kn = -5\.0: expected a finite number > 0"),

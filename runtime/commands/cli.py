@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 import re
+import signal
 import sys
 import warnings
 from collections.abc import Sequence
@@ -225,6 +226,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"nullimpact {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # later Ctrl-Cs: as quiet as the first
         detail = f": {exc}" if str(exc) else ""
         print(f"nullimpact {args.command}: interrupted{detail}", file=sys.stderr)
         return 130

@@ -1,14 +1,22 @@
 """Atomic result files: write to a temporary sibling, fsync, then rename.
 
 An interrupted write leaves the previous complete file or none, never half a file.
+A set of files that belong together (one run's summary, trajectory and figure) is
+written into a staging directory first and committed by `commit_file_set`, so a
+killed process never leaves a new file beside an old one that the next start does
+not repair. Temporary names carry the writer's PID: `clean_leftovers` removes the
+ones whose writer is gone.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import re
+import shutil
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
 
@@ -23,6 +31,39 @@ class OutputWriteError(NullimpactError):
     """A result file could not be written (disk full, permissions); the previous file is intact."""
 
 
+STAGING_PREFIX = ".staging-"
+COMPLETE = ".complete"
+"""Marker written last into a staging directory: its file set is whole and may be committed."""
+
+PROBE_PREFIX = ".write-probe-"
+_LEFTOVER = re.compile(r"^\.(?:.+\.(?P<pid>\d+)\.[^.]+\.tmp|(?:staging|write-probe)-(?P<pid2>\d+)-.+)$")
+
+
+def _umask() -> int:
+    """The process umask, read without changing it where /proc allows."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
 def ensure_writable_dir(path: Path) -> Path:
     """Create `path` if needed and prove that files can be created in it."""
     path = Path(path)
@@ -30,7 +71,7 @@ def ensure_writable_dir(path: Path) -> Path:
         raise OutputDirError(f"output path {path} exists and is not a directory")
     try:
         path.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(dir=path, prefix=".write-probe-")
+        fd, probe = tempfile.mkstemp(dir=path, prefix=f"{PROBE_PREFIX}{os.getpid()}-")
         os.close(fd)
         os.unlink(probe)
     except OSError as exc:
@@ -39,11 +80,16 @@ def ensure_writable_dir(path: Path) -> Path:
 
 
 def atomic_write(path: Path, write: Callable[[IO], None], mode: str = "w") -> None:
-    """Call `write(fh)` on a temporary file next to `path`, then rename it over `path`."""
+    """Call `write(fh)` on a temporary file next to `path`, then rename it over `path`.
+
+    The file gets the permissions of a normally created file (0666 minus the umask),
+    not mkstemp's 0600.
+    """
     path = Path(path)
     ensure_writable_dir(path.parent)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp")
     try:
+        os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, mode) as fh:
             write(fh)
             fh.flush()
@@ -72,9 +118,92 @@ def save_figure(fig: Any, path: Path, dpi: int = 110) -> None:
     atomic_write(path, lambda fh: fig.savefig(fh, format="png", dpi=dpi), mode="wb")
 
 
+# ---- file sets -----------------------------------------------------------------
+
+
+@contextmanager
+def file_set(out: Path, names: Iterable[str], marker: str) -> Iterator[Path]:
+    """Write one set of files into the yielded staging directory; on success the set
+    replaces the files `names` in `out` as a whole (`commit_file_set`).
+
+    Interrupted while writing: the staging directory goes and `out` is untouched.
+    Interrupted while committing: the journal stays for `clean_leftovers` to finish.
+    """
+    out = ensure_writable_dir(out)
+    staging = Path(tempfile.mkdtemp(dir=out, prefix=f"{STAGING_PREFIX}{os.getpid()}-"))
+    try:
+        yield staging
+        commit_file_set(staging, out, names, marker)
+    except BaseException:
+        if not (staging / COMPLETE).exists():
+            shutil.rmtree(staging, ignore_errors=True)
+        raise
+
+
+def commit_file_set(staging: Path, out: Path, names: Iterable[str], marker: str) -> None:
+    """Move the files staged in `staging` into `out`, replacing the set `names` as a whole.
+
+    `marker` (e.g. summary.json) is the file readers trust: it is removed first and
+    moved in last, so whenever it is present the files of `names` beside it are of one
+    run. A journal is written into `staging` before any file in `out` is touched, so a
+    commit cut short is finished by the next `clean_leftovers`.
+    """
+    files = sorted(p.name for p in staging.iterdir())
+    if marker not in files:
+        raise ValueError(f"the staged set lacks its marker {marker}")
+    journal = {"marker": marker, "files": files, "remove": sorted(set(names) - set(files))}
+    path = staging / COMPLETE
+    path.write_text(json.dumps(journal))
+    _roll_forward(staging, out)
+
+
+def _roll_forward(staging: Path, out: Path) -> None:
+    journal = json.loads((staging / COMPLETE).read_text())
+    marker = journal["marker"]
+    if (staging / marker).exists():  # else the marker is in: the commit had finished
+        (out / marker).unlink(missing_ok=True)
+        for name in journal["remove"]:  # files of the old set the new one lacks
+            (out / name).unlink(missing_ok=True)
+        for name in journal["files"]:
+            if name != marker and (staging / name).exists():
+                os.replace(staging / name, out / name)
+        os.replace(staging / marker, out / marker)
+    shutil.rmtree(staging, ignore_errors=True)
+
+
+def clean_leftovers(out: Path) -> list[str]:
+    """Finish or drop what a killed writer left in `out`; returns what was done.
+
+    A staging directory with its journal is committed (its writer died mid-commit),
+    one without is removed (the old set was never touched), and temporary files of
+    dead writers are deleted. Files of a live writer are left alone.
+    """
+    out = Path(out)
+    done: list[str] = []
+    if not out.is_dir():
+        return done
+    for p in sorted(out.iterdir()):
+        m = _LEFTOVER.match(p.name)
+        if not m or _pid_alive(int(m["pid"] or m["pid2"])):
+            continue
+        if p.is_dir():
+            if (p / COMPLETE).exists():
+                _roll_forward(p, out)
+                done.append(f"completed the interrupted write of {p.name}")
+            else:
+                shutil.rmtree(p, ignore_errors=True)
+                done.append(f"removed the incomplete {p.name}")
+        else:
+            p.unlink(missing_ok=True)
+            done.append(f"removed {p.name}")
+    return done
+
+
 def prepare_out_dir(path: Path, expected: set[str], force: bool) -> Path:
-    """Create `path`; refuse a non-empty one holding files we would not write, unless forced."""
+    """Create `path` and clean a killed writer's leftovers; refuse a non-empty one
+    holding files we would not write, unless forced."""
     path = ensure_writable_dir(path)
+    clean_leftovers(path)
     if not force:
         others = sorted(p.name for p in path.iterdir() if p.name not in expected and not p.name.startswith("."))
         if others:

@@ -1,4 +1,8 @@
-"""The files of one run: summary.json, trajectory.csv, run.png (all written atomically)."""
+"""The files of one run: summary.json, trajectory.csv, run.png.
+
+They are replaced as a set (`outputs.file_set`): summary.json, written last, is
+present only beside the trajectory and figure of the same run.
+"""
 
 from __future__ import annotations
 
@@ -8,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from runtime.experiment.run import RunResult, model_for
-from runtime.reports.outputs import atomic_write, save_figure, write_json
+from runtime.reports.outputs import atomic_write, file_set, save_figure, write_json
 
 RUN_FILES = {"summary.json", "trajectory.csv", "run.png"}
 
@@ -38,14 +42,15 @@ def write_trajectory_csv(path: Path, result: RunResult) -> None:
 
 
 def write_run(result: RunResult, out: Path, figure: bool = True) -> dict:
-    """Write the three files of a run into `out`; returns the summary."""
+    """Write the files of a run into `out`, replacing a previous run's as a set; returns the summary."""
     summary = result.summary()
-    write_trajectory_csv(out / "trajectory.csv", result)
-    if figure:
-        from runtime.reports import plots
+    with file_set(Path(out), RUN_FILES, marker="summary.json") as staging:
+        write_trajectory_csv(staging / "trajectory.csv", result)
+        if figure:
+            from runtime.reports import plots
 
-        save_figure(plots.plot_run(result, model_for(result.scenario)), out / "run.png")
-    write_json(out / "summary.json", summary)
+            save_figure(plots.plot_run(result, model_for(result.scenario)), staging / "run.png")
+        write_json(staging / "summary.json", summary)
     return summary
 
 

@@ -1,28 +1,34 @@
 """Run a sweep: local process pool by default, Dask when given a scheduler.
 
 Work goes out in chunks of paired samples (every strategy on the same sample).
-Each finished chunk is written atomically to `DIR/chunks/`; `--resume` skips runs
-whose scenario hash is already there. At the end the chunks are merged, sorted by
-(sample, strategy), into `DIR/runs.parquet` (pyarrow) or `DIR/runs.csv`.
+Each finished chunk is written atomically to `DIR/chunks/`. A run is known by its
+key (sample, strategy) and its run hash, which covers the sample index as well as
+the scenario: two samples that draw the same scenario are still two runs.
+`DIR/sweep.json` records the sweep's identity; `--resume` refuses a directory of
+another sweep and skips the runs whose key and hash are already in a chunk. At the
+end the chunks are merged, sorted by (sample, strategy), into the runs table; a
+table with a duplicate or unplanned key is never written.
 """
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import math
-import multiprocessing as mp
 import os
 import time
 import warnings
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any
 
+from filelock import FileLock, Timeout
+
 from symbolic.errors import NullimpactError
 
-from runtime.reports.outputs import atomic_write
+from runtime.reports.outputs import atomic_write, clean_leftovers
+from runtime.sweeps.identity import check_identity, record_identity, sweep_identity
 from runtime.sweeps.spec import SweepSpec, apply_parameters, sample_parameters
 
 COLUMNS = (
@@ -34,17 +40,26 @@ COLUMNS = (
 )
 """Columns of the result table (swept parameters not listed here are added as `param:<path>`)."""
 
-THREAD_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+class SweepTableError(NullimpactError):
+    """The merged chunks do not form the planned table (a duplicate or unplanned run)."""
+
+
+def run_hash(sample: int, scenario_digest: str) -> str:
+    """A run's identity: its sample index and its scenario (repeated draws stay distinct)."""
+    return hashlib.sha256(f"{sample}:{scenario_digest}".encode()).hexdigest()
 
 
 def plan_runs(spec: SweepSpec) -> list[dict[str, Any]]:
-    """Every run of the sweep: sample index, strategy, scenario (dict) and its hash."""
+    """Every run of the sweep: sample index, strategy, scenario (dict) and its run hash."""
     base = spec.base.to_dict()
     runs = []
     for i, params in enumerate(sample_parameters(spec)):
         for strategy in spec.strategies:
             sc = apply_parameters(base, {**params, "strategy": strategy}, source=f"{spec.name} sample {i}")
-            runs.append({"sample": i, "strategy": strategy, "params": params, "scenario": sc.to_dict(), "run_hash": sc.digest()})
+            runs.append({"sample": i, "strategy": strategy, "params": params, "scenario": sc.to_dict(),
+                         "run_hash": run_hash(i, sc.digest())})
     return runs
 
 
@@ -169,13 +184,37 @@ def existing_rows(out: Path) -> list[dict[str, Any]]:
     return [row for path in sorted((out / "chunks").glob("chunk-*.csv")) for row in read_rows_csv(path)]
 
 
-def sort_rows(rows: list[dict], strategies: tuple[str, ...]) -> list[dict]:
-    order = {s: i for i, s in enumerate(strategies)}
-    return sorted(rows, key=lambda r: (r["sample"], order.get(r["strategy"], 99)))
+def merge_rows(rows: list[dict], runs: list[dict]) -> list[dict]:
+    """The chunk rows as the planned table: one row per planned key, in plan order.
+
+    A row whose key is not planned, or whose run hash differs from the plan's, is
+    another sweep's and is refused. A key written twice (two processes resuming the
+    same directory) holds the same deterministic run; the first copy is kept.
+    """
+    planned = {(r["sample"], r["strategy"]): r["run_hash"] for r in runs}
+    by_key: dict[tuple, dict] = {}
+    for row in rows:
+        key = (row["sample"], row["strategy"])
+        if planned.get(key) != row["run_hash"]:
+            raise SweepTableError(f"a chunk holds a run that is not in this sweep (sample {key[0]}, "
+                                  f"strategy {key[1]}, run hash {str(row['run_hash'])[:12]}…)")
+        by_key.setdefault(key, row)
+    return [by_key[k] for k in planned if k in by_key]
+
+
+def check_unique_keys(rows: list[dict]) -> None:
+    """The table's key (sample, strategy) is unique."""
+    seen: set[tuple] = set()
+    for r in rows:
+        key = (r["sample"], r["strategy"])
+        if key in seen:
+            raise SweepTableError(f"duplicate run (sample {key[0]}, strategy {key[1]}) in the runs table")
+        seen.add(key)
 
 
 def write_table(out: Path, rows: list[dict]) -> Path:
     """runs.parquet when pyarrow is installed, else runs.csv (atomic either way)."""
+    check_unique_keys(rows)
     try:
         import pyarrow as pa
         import pyarrow.parquet as pq
@@ -194,28 +233,9 @@ def write_table(out: Path, rows: list[dict]) -> Path:
 
 
 def _execute_local(tasks: list[list[dict]], workers: int, on_done: Callable[[list[dict]], None]) -> None:
-    saved = {k: os.environ.get(k) for k in THREAD_ENV}
-    for k in THREAD_ENV:  # spawned workers import numpy with one BLAS thread
-        os.environ[k] = "1"
-    try:
-        ctx = mp.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            pending = {pool.submit(run_chunk, t) for t in tasks}
-            try:
-                while pending:
-                    done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                    for fut in done:
-                        on_done(fut.result())
-            except BaseException:
-                for fut in pending:
-                    fut.cancel()
-                raise
-    finally:
-        for k, val in saved.items():
-            if val is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = val
+    from runtime.sweeps.pool import run_local
+
+    run_local(run_chunk, tasks, workers, on_done)
 
 
 def _execute_dask(tasks: list[list[dict]], address: str, on_done: Callable[[list[dict]], None]) -> None:
@@ -249,16 +269,38 @@ def run_sweep(
     """Run (or continue) a sweep into `out`; returns counts, timing and the table path."""
     out = Path(out)
     chunks_dir = out / "chunks"
-    if chunks_dir.exists() and any(chunks_dir.iterdir()) and not resume:
-        raise NullimpactError(f"{out} already holds sweep results; pass --resume to continue it or choose another --out")
     chunks_dir.mkdir(parents=True, exist_ok=True)
+    lock = FileLock(str(out / ".sweep.lock"))
+    try:
+        lock.acquire(timeout=0)
+    except Timeout:
+        raise NullimpactError(f"another sweep is writing to {out}; wait for it or choose another --out") from None
+    try:
+        return _run_locked(spec, out, workers, scheduler, resume, progress, echo)
+    finally:
+        lock.release()
+
+
+def _run_locked(spec: SweepSpec, out: Path, workers: int | None, scheduler: str | None, resume: bool,
+                progress: bool, echo) -> dict[str, Any]:
+    chunks_dir = out / "chunks"
+    clean_leftovers(chunks_dir)
     start = time.perf_counter()
     runs = plan_runs(spec)
-    done_hashes = {r["run_hash"] for r in existing_rows(out)} if resume else set()
-    todo = [r for r in runs if r["run_hash"] not in done_hashes]
+    identity = sweep_identity(spec, len(runs) // len(spec.strategies))
+    chunk_files = sorted(chunks_dir.glob("chunk-*.csv"))
+    if chunk_files and not resume:
+        raise NullimpactError(f"{out} already holds sweep results; pass --resume to continue it or choose another --out")
+    if chunk_files:
+        check_identity(out, identity)
+    else:
+        record_identity(out, identity)
+    done = merge_rows(existing_rows(out), runs) if chunk_files else []
+    done_keys = {(r["sample"], r["strategy"]) for r in done}
+    todo = [r for r in runs if (r["sample"], r["strategy"]) not in done_keys]
     per_task = spec.chunk * len(spec.strategies)
     tasks = list(chunked(todo, per_task))
-    next_id = len(list(chunks_dir.glob("chunk-*.csv")))
+    next_id = 1 + max((int(p.stem.split("-")[1]) for p in chunk_files), default=-1)
     counts = {"ok": 0}
     bar = _progress_bar(len(todo), progress)
     written = [next_id]
@@ -287,14 +329,16 @@ def run_sweep(
         if bar is not None:
             bar.close()
     elapsed = time.perf_counter() - start
-    rows = sort_rows(existing_rows(out), spec.strategies)
+    rows = merge_rows(existing_rows(out), runs)
+    if len(rows) != len(runs):
+        raise SweepTableError(f"{len(runs) - len(rows)} planned runs have no row in {chunks_dir}")
     table = write_table(out, rows)
     bad = {k: v for k, v in counts.items() if k != "ok" and v}
     echo(
         f"{len(todo)} runs in {elapsed:.1f} s ({len(todo) / elapsed if elapsed > 0 else 0:.0f} runs/s, "
         f"{'scheduler ' + scheduler if scheduler else f'{workers} worker' + 's' * (workers != 1)}): {counts['ok']} ok"
         + "".join(f", {v} {k}" for k, v in sorted(bad.items()))
-        + (f"; {len(done_hashes)} already done" if done_hashes else "")
+        + (f"; {len(done)} already done" if done else "")
         + f"; table {table}"
     )
     return {"runs": len(todo), "skipped": len(runs) - len(todo), "seconds": elapsed, "counts": counts,
