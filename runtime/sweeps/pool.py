@@ -1,9 +1,10 @@
 """The local process pool of a sweep: workers that never outlive their parent, and a
 Ctrl-C that stays quiet however often it is pressed.
 
-- Workers are spawned with SIGINT blocked (the mask is inherited through exec), so a
-  Ctrl-C sent to the whole process group reaches only the parent, even while a
-  worker is still importing; the parent stops them.
+- Workers are spawned with SIGINT ignored (a disposition kept through exec, and
+  Python then installs no KeyboardInterrupt handler), so a Ctrl-C sent to the whole
+  process group reaches only the parent, even while a worker is still importing;
+  the parent stops them.
 - Each worker asks the kernel for SIGKILL when its parent dies (Linux
   prctl(PR_SET_PDEATHSIG)); elsewhere a watchdog thread polls the parent PID. So a
   `kill -9` of the parent takes the workers with it, and the resource tracker,
@@ -52,14 +53,23 @@ def _die_with_parent(parent: int) -> None:
 
 
 @contextmanager
-def _sigint_blocked() -> Iterator[None]:
-    """Block SIGINT in this thread (children spawned meanwhile inherit the block); a
-    Ctrl-C pressed meanwhile is delivered when it ends."""
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+def _children_ignore_sigint() -> Iterator[None]:
+    """Processes spawned in this block start with SIGINT ignored.
+
+    SIGINT is blocked as well while it is ignored: Linux keeps a blocked signal
+    pending even when its action is SIG_IGN, so a Ctrl-C pressed meanwhile is
+    delivered to the restored handler when the block ends, not lost.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        signal.signal(signal.SIGINT, handler)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
 
 
 @contextmanager
@@ -99,7 +109,7 @@ def _stop(pool: ProcessPoolExecutor) -> None:
 def run_local(fn: Callable[[Any], Any], tasks: list[Any], workers: int, on_done: Callable[[Any], None]) -> None:
     """`on_done(fn(task))` for every task, in completion order, on `workers` processes."""
     ctx = mp.get_context("spawn")
-    with _single_thread_blas(), _sigint_blocked():
+    with _single_thread_blas(), _children_ignore_sigint():
         pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_die_with_parent,
                                    initargs=(os.getpid(),))
         pending = {pool.submit(fn, t) for t in tasks}  # all workers are spawned here
