@@ -118,10 +118,11 @@ def _sweep_and_report(spec, args: argparse.Namespace) -> int:
     if args.scheduler is not None and not SCHEDULER_ADDRESS.match(args.scheduler):
         raise ConfigError(f"--scheduler = {args.scheduler!r}: expected an address like tcp://host:8786")
     out = Path(args.out)
-    expected = {"chunks", "runs.csv", "runs.parquet", "summary.md", "peaks.png", "misalignment.png"}
+    expected = {"chunks", "sweep.json", "runs.csv", "runs.meta.json", "runs.parquet", "summary.md", "peaks.png",
+                "misalignment.png"}
     prepare_out_dir(out, expected, args.force)
     info = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                     progress=not args.no_progress)
+                     progress=not args.no_progress, table_format=args.format)
     rows = info["rows"]
     stats = strategy_stats(rows, spec.strategies, seed=spec.seed)
     figures = {"peaks.png": plot_peak_distributions(rows, spec.strategies),
@@ -157,6 +158,8 @@ def _add_execution_args(p: argparse.ArgumentParser, default_out: str) -> None:
     p.add_argument("--resume", action="store_true", help="continue an interrupted sweep in DIR, skipping finished runs")
     p.add_argument("--force", action="store_true", help="write into a directory that holds other files")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--format", choices=("parquet", "csv"), default="parquet",
+                   help="runs table: runs.parquet (typed, with metadata; default) or runs.csv")
 
 
 def _add_scenario_args(p: argparse.ArgumentParser, single: bool) -> None:

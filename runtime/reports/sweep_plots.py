@@ -8,7 +8,12 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from runtime.reports.sweep_summary import bootstrap_mean_ci
+from runtime.reports.sweep_summary import INTERVAL_METHOD, mean_ci
+
+
+BAND_RESAMPLES = 999
+"""Per-bin bands of a figure: 999 resamples put the band edges within a few percent of
+their converged value, finer than the figure shows."""
 
 
 def _ok_rows(rows: list[dict], strategy: str) -> list[dict]:
@@ -34,7 +39,7 @@ def plot_peak_distributions(rows: list[dict], strategies: Sequence[str], ax: Axe
 
 def plot_peak_vs_misalignment(rows: list[dict], strategies: Sequence[str], ax: Axes | None = None,
                               bins: int = 9, seed: int = 0) -> Axes:
-    """Mean first peak against |α| in bins, with bootstrap 95% bands per strategy."""
+    """Mean first peak against |α| in bins, with BCa bootstrap 95% bands per strategy."""
     ax = _axes(ax)
     rng = np.random.default_rng(seed)
     all_alpha = np.array([abs(float(r["alpha_deg"])) for r in rows]) if rows else np.zeros(1)
@@ -52,12 +57,12 @@ def plot_peak_vs_misalignment(rows: list[dict], strategies: Sequence[str], ax: A
             sel = p[which == b]
             if sel.size >= 3:
                 mean[b] = sel.mean()
-                lo[b], hi[b] = bootstrap_mean_ci(sel, rng, n=500)
+                lo[b], hi[b] = mean_ci(sel, rng, n_resamples=BAND_RESAMPLES)
         (line,) = ax.plot(centres, mean, marker="o", ms=3, label=s)
         ax.fill_between(centres, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
     ax.set_xlabel("misalignment |α| between commanded direction and wall normal (deg)")
     ax.set_ylabel("first-impact peak force (N)")
-    ax.set_title("peak force against misalignment (mean, bootstrap 95% band)")
+    ax.set_title(f"peak force against misalignment (mean, {INTERVAL_METHOD} bootstrap 95% band)")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
     return ax

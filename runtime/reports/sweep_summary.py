@@ -8,8 +8,14 @@ import numpy as np
 
 from runtime.experiment.diagnosis import HELD_INPUT_STABILITY_LIMIT, STIFF_NULL_FLOW
 
-BOOTSTRAP = 2000
+BOOTSTRAP = 9999
 CONFIDENCE = 0.95
+INTERVAL_METHOD = "BCa"
+"""Bias-corrected and accelerated bootstrap (scipy.stats.bootstrap): second-order
+accurate, where the percentile interval is first-order, which matters for skewed
+statistics such as a mean of peak ratios."""
+BOOTSTRAP_BATCH_ELEMENTS = 4_000_000
+"""Resampled values held in memory at once (32 MB of float64)."""
 
 
 @dataclass(frozen=True)
@@ -32,12 +38,43 @@ def _peaks_by_sample(rows: list[dict], strategy: str) -> dict[int, float]:
             if r["strategy"] == strategy and r["status"] == "ok" and r.get("peak1") is not None}
 
 
-def bootstrap_mean_ci(values: np.ndarray, rng: np.random.Generator, n: int = BOOTSTRAP,
-                      level: float = CONFIDENCE) -> tuple[float, float]:
-    """Percentile bootstrap interval of the mean."""
-    idx = rng.integers(0, values.size, size=(n, values.size))
-    means = values[idx].mean(axis=1)
-    lo, hi = np.quantile(means, [(1 - level) / 2, (1 + level) / 2])
+def _interval(data: tuple[np.ndarray, ...], statistic, rng: np.random.Generator, n_resamples: int,
+              level: float, paired: bool) -> tuple[np.ndarray, np.ndarray]:
+    """scipy.stats.bootstrap's BCa interval along the last axis (leading axes: independent problems)."""
+    from scipy.stats import bootstrap
+
+    n = data[0].shape[-1]
+    res = bootstrap(data, statistic, paired=paired, vectorized=True, axis=-1, method=INTERVAL_METHOD,
+                    n_resamples=n_resamples, confidence_level=level, rng=rng,
+                    batch=max(1, BOOTSTRAP_BATCH_ELEMENTS // (n * int(np.prod(data[0].shape[:-1])))))
+    return np.asarray(res.confidence_interval.low), np.asarray(res.confidence_interval.high)
+
+
+def _mean_reduction(peak: np.ndarray, base: np.ndarray, axis: int = -1) -> np.ndarray:
+    return np.mean(1.0 - peak / base, axis=axis)
+
+
+def paired_reduction_ci(peak: np.ndarray, base: np.ndarray, rng: np.random.Generator, n_resamples: int = BOOTSTRAP,
+                        level: float = CONFIDENCE) -> tuple[float, float] | tuple[np.ndarray, np.ndarray]:
+    """Interval of the mean paired reduction 1 − peak/base: BCa, resampling whole samples
+    (both strategies' peaks on one wall stay together). 2-D inputs: one interval per row."""
+    peak, base = np.asarray(peak, float), np.asarray(base, float)
+    red = 1.0 - peak / base
+    if np.ptp(red, axis=-1).max() == 0.0:  # no spread: BCa is undefined, the interval is the point
+        m = red.mean(axis=-1)
+        lo, hi = m, m
+    else:
+        lo, hi = _interval((peak, base), _mean_reduction, rng, n_resamples, level, paired=True)
+    return (float(lo), float(hi)) if peak.ndim == 1 else (lo, hi)
+
+
+def mean_ci(values: np.ndarray, rng: np.random.Generator, n_resamples: int = BOOTSTRAP,
+            level: float = CONFIDENCE) -> tuple[float, float]:
+    """BCa interval of a mean (the bands of the misalignment figure)."""
+    values = np.asarray(values, float)
+    if np.ptp(values) == 0.0:
+        return float(values[0]), float(values[0])
+    lo, hi = _interval((values,), np.mean, rng, n_resamples, level, paired=False)
     return float(lo), float(hi)
 
 
@@ -51,7 +88,9 @@ def strategy_stats(rows: list[dict], strategies: tuple[str, ...], seed: int = 0)
         peaks = np.array(list(mine.values()))
         runs = [r for r in rows if r["strategy"] == s]
         keys = sorted(set(mine) & set(base))
-        red = np.array([1 - mine[k] / base[k] for k in keys])
+        mine_paired = np.array([mine[k] for k in keys])
+        base_paired = np.array([base[k] for k in keys])
+        red = 1 - mine_paired / base_paired
         gap_keys = sorted(set(mine) & set(oracle))
         gap = np.array([mine[k] / oracle[k] - 1 for k in gap_keys])
         paired = s != "none" and red.size > 1
@@ -64,11 +103,20 @@ def strategy_stats(rows: list[dict], strategies: tuple[str, ...], seed: int = 0)
             p90_peak=float(np.quantile(peaks, 0.9)) if peaks.size else None,
             paired=len(keys) if s != "none" else 0,
             mean_reduction=float(red.mean()) if paired else None,
-            reduction_ci=bootstrap_mean_ci(red, rng) if paired else None,
+            reduction_ci=paired_reduction_ci(mine_paired, base_paired, rng) if paired else None,
             share_beats_none=float((red > 0).mean()) if paired else None,
             median_gap_to_oracle=float(np.median(gap)) if s != "normal" and gap.size else None,
         ))
     return out
+
+
+def sampling_line(run_info: dict) -> str:
+    """Which sampler drew the samples, with its seed (the study states it)."""
+    sampler = {"grid": "a full grid", "uniform": "independent uniform draws",
+               "lhs": "a Latin hypercube (scipy.stats.qmc.LatinHypercube)",
+               "sobol": "a scrambled Sobol sequence (scipy.stats.qmc.Sobol)"}.get(run_info.get("sampling", ""), "")
+    seed = f", seed {run_info['seed']}" if run_info.get("sampling") != "grid" and "seed" in run_info else ""
+    return f"Samples: {sampler}{seed}." if sampler else ""
 
 
 def _f(x, spec: str, scale: float = 1.0, suffix: str = "") -> str:
@@ -106,9 +154,11 @@ def summary_markdown(name: str, rows: list[dict], stats: list[StrategyStats], ru
         f"Ran {run_info.get('runs', len(rows))} runs in {run_info.get('seconds', 0):.1f} s "
         f"({run_info.get('backend', '')}); {run_info.get('skipped', 0)} were already done.",
         "",
+        sampling_line(run_info),
+        "",
         "First-impact peak force per strategy. *Reduction vs none* is the mean over samples of "
-        "1 − peak/peak(none) on the same sample (paired), with a percentile bootstrap 95% interval "
-        f"({BOOTSTRAP} resamples); *beats none* is the share of those samples where the strategy's "
+        f"1 − peak/peak(none) on the same sample (paired), with a {INTERVAL_METHOD} bootstrap 95% interval "
+        f"(scipy.stats.bootstrap, paired resampling of samples, {BOOTSTRAP} resamples); *beats none* is the share of those samples where the strategy's "
         "peak is lower; *gap to oracle* is the median of peak/peak(normal) − 1, the price of not "
         "knowing the wall. Only runs that ended `ok` and hit the wall count.",
         "",

@@ -15,6 +15,7 @@ from __future__ import annotations
 import csv
 import hashlib
 import io
+import json
 import math
 import os
 import time
@@ -23,11 +24,13 @@ from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from filelock import FileLock, Timeout
 
 from symbolic.errors import NullimpactError
 
-from runtime.reports.outputs import atomic_write, clean_leftovers
+from runtime.reports.outputs import atomic_write, clean_leftovers, write_json
+from runtime.reports.schema import METADATA_KEY, SCHEMA_VERSION, column_type
 from runtime.sweeps.identity import check_identity, record_identity, sweep_identity
 from runtime.sweeps.spec import SweepSpec, apply_parameters, sample_parameters
 
@@ -212,21 +215,69 @@ def check_unique_keys(rows: list[dict]) -> None:
         seen.add(key)
 
 
-def write_table(out: Path, rows: list[dict]) -> Path:
-    """runs.parquet when pyarrow is installed, else runs.csv (atomic either way)."""
+TABLE_FORMATS = ("parquet", "csv")
+
+
+def _typed_table(rows: list[dict], metadata: dict[str, Any] | None):
+    import pyarrow as pa
+
+    cols = _columns(rows) + ["schema_version"]
+    data = {c: [r.get(c) for r in rows] for c in cols[:-1]}
+    data["schema_version"] = [SCHEMA_VERSION] * len(rows)
+    fields = [pa.field(c, pa.from_numpy_dtype(np.dtype(column_type(c, data[c])))
+                       if column_type(c, data[c]) != "string" else pa.string()) for c in cols]
+    arrays = [pa.array([None if x is None else (str(x) if f.type == pa.string() else x) for x in data[f.name]],
+                       type=f.type) for f in fields]
+    meta = {METADATA_KEY: json.dumps(metadata or {}, sort_keys=True).encode()}
+    return pa.Table.from_arrays(arrays, schema=pa.schema(fields, metadata=meta))
+
+
+def write_table(out: Path, rows: list[dict], fmt: str = "parquet", metadata: dict[str, Any] | None = None) -> Path:
+    """The runs table, typed: runs.parquet (metadata inside) or runs.csv (metadata in
+    runs.meta.json); written atomically, the other format's file removed."""
+    import pyarrow.parquet as pq
+
     check_unique_keys(rows)
-    try:
-        import pyarrow as pa
-        import pyarrow.parquet as pq
-    except ImportError:
+    out = Path(out)
+    if fmt == "csv":
         path = out / "runs.csv"
-        write_rows_csv(path, rows)
-        return path
-    cols = _columns(rows)
-    table = pa.table({c: [r.get(c) for r in rows] for c in cols})
-    path = out / "runs.parquet"
-    atomic_write(path, lambda fh: pq.write_table(table, fh), mode="wb")
+        write_rows_csv(path, [{**r, "schema_version": SCHEMA_VERSION} for r in rows])
+        write_json(out / "runs.meta.json", metadata or {})
+        (out / "runs.parquet").unlink(missing_ok=True)
+    else:
+        path = out / "runs.parquet"
+        table = _typed_table(rows, metadata)
+        atomic_write(path, lambda fh: pq.write_table(table, fh), mode="wb")
+        for name in ("runs.csv", "runs.meta.json"):
+            (out / name).unlink(missing_ok=True)
     return path
+
+
+def build_keys(runs: list[dict]) -> list[str]:
+    """The build hashes of the libraries the runs use (one per robot and substep count)."""
+    from symbolic.manifest import BuildOptions, build_key, key_hash
+    from symbolic.robot import robot_from_dict
+
+    seen: dict[str, str] = {}
+    for r in runs:
+        robot, substeps = r["scenario"]["robot"], r["scenario"]["timing"]["substeps"]
+        k = json.dumps([robot, substeps], sort_keys=True)
+        if k not in seen:
+            seen[k] = key_hash(build_key(robot_from_dict(robot, "sweep"), BuildOptions(substeps=substeps)))
+    return list(seen.values())
+
+
+def table_metadata(spec: SweepSpec, identity: dict[str, Any], runs: list[dict]) -> dict[str, Any]:
+    """What the runs table says about itself: enough to cite and to rerun the study."""
+    return {
+        "schema_version": SCHEMA_VERSION,
+        "code_version": identity["code version"],
+        "seed": spec.seed,
+        "sampling": spec.sampling,
+        "sweep": identity,
+        "sweep_file": {"path": spec.source, "text": spec.source_text},
+        "build_keys": build_keys(runs),
+    }
 
 
 # ---- driver ----------------------------------------------------------------------
@@ -265,6 +316,7 @@ def run_sweep(
     resume: bool = False,
     progress: bool = True,
     echo=print,
+    table_format: str = "parquet",
 ) -> dict[str, Any]:
     """Run (or continue) a sweep into `out`; returns counts, timing and the table path."""
     out = Path(out)
@@ -276,13 +328,13 @@ def run_sweep(
     except Timeout:
         raise NullimpactError(f"another sweep is writing to {out}; wait for it or choose another --out") from None
     try:
-        return _run_locked(spec, out, workers, scheduler, resume, progress, echo)
+        return _run_locked(spec, out, workers, scheduler, resume, progress, echo, table_format)
     finally:
         lock.release()
 
 
 def _run_locked(spec: SweepSpec, out: Path, workers: int | None, scheduler: str | None, resume: bool,
-                progress: bool, echo) -> dict[str, Any]:
+                progress: bool, echo, table_format: str) -> dict[str, Any]:
     chunks_dir = out / "chunks"
     clean_leftovers(chunks_dir)
     start = time.perf_counter()
@@ -332,7 +384,7 @@ def _run_locked(spec: SweepSpec, out: Path, workers: int | None, scheduler: str 
     rows = merge_rows(existing_rows(out), runs)
     if len(rows) != len(runs):
         raise SweepTableError(f"{len(runs) - len(rows)} planned runs have no row in {chunks_dir}")
-    table = write_table(out, rows)
+    table = write_table(out, rows, table_format, table_metadata(spec, identity, runs))
     bad = {k: v for k, v in counts.items() if k != "ok" and v}
     echo(
         f"{len(todo)} runs in {elapsed:.1f} s ({len(todo) / elapsed if elapsed > 0 else 0:.0f} runs/s, "
@@ -342,7 +394,7 @@ def _run_locked(spec: SweepSpec, out: Path, workers: int | None, scheduler: str 
         + f"; table {table}"
     )
     return {"runs": len(todo), "skipped": len(runs) - len(todo), "seconds": elapsed, "counts": counts,
-            "table": str(table), "rows": rows}
+            "table": str(table), "rows": rows, "sampling": spec.sampling, "seed": spec.seed}
 
 
 def _progress_bar(total: int, enabled: bool):

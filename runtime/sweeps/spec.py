@@ -3,8 +3,8 @@
 ```toml
 base = "scenario.toml"            # optional; or a [base] table in the scenario layout
 [sweep]
-sampling = "uniform"              # grid | uniform | lhs
-samples = 1000                    # uniform and lhs
+sampling = "uniform"              # grid | uniform | lhs | sobol
+samples = 1000                    # uniform, lhs and sobol (sobol is balanced at powers of 2)
 seed = 0
 strategies = ["none", "normal", "velocity", "velocity+force"]   # each sample runs all (paired)
 chunk = 25                        # samples per task sent to a worker
@@ -23,6 +23,7 @@ from __future__ import annotations
 import itertools
 import math
 import re
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -35,7 +36,7 @@ from symbolic.errors import ConfigError
 
 from runtime.experiment.scenario import STRATEGIES, Scenario, load_scenario, scenario_from_dict
 
-SAMPLINGS = ("grid", "uniform", "lhs")
+SAMPLINGS = ("grid", "uniform", "lhs", "sobol")
 DERIVED = ("wall.angle_deg", "wall.distance")
 """Wall placement relative to the start point: normal (cos φ, sin φ), start − d·normal on it."""
 
@@ -63,6 +64,8 @@ class SweepSpec:
     strategies: tuple[str, ...] = STRATEGIES
     chunk: int = 25
     name: str = "sweep"
+    source: str = ""  # the sweep file's path, or what built the spec
+    source_text: str | None = None  # the sweep file as written (kept in the runs table's metadata)
 
 
 def apply_parameters(base: dict, params: Mapping[str, Any], source: str = "sweep") -> Scenario:
@@ -166,7 +169,7 @@ def sweep_from_dict(data: Mapping[str, Any], source: str = "sweep", base_dir: Pa
             if d.values is None:
                 raise v.fail(source, f"sweep.parameters.{d.path!r}", {"min": d.low, "max": d.high},
                              "a list of values or {min, max, num} for grid sampling")
-    spec = SweepSpec(base, dims, sampling, samples, seed, strategies, chunk, str(data.get("name", "sweep")))
+    spec = SweepSpec(base, dims, sampling, samples, seed, strategies, chunk, str(data.get("name", "sweep")), source)
     for params in sample_parameters(replace(spec, samples=1)):  # fail early on a bad path or value
         apply_parameters(base.to_dict(), params, source)
     return spec
@@ -175,7 +178,8 @@ def sweep_from_dict(data: Mapping[str, Any], source: str = "sweep", base_dir: Pa
 def load_sweep(path: str | Path) -> SweepSpec:
     path = Path(path)
     data = v.read_toml(path, "sweep")
-    return sweep_from_dict(data, source=str(path), base_dir=path.parent)
+    spec = sweep_from_dict(data, source=str(path), base_dir=path.parent)
+    return replace(spec, source_text=path.read_text(encoding="utf-8", errors="replace"))
 
 
 def sample_parameters(spec: SweepSpec) -> list[dict[str, Any]]:
@@ -185,12 +189,7 @@ def sample_parameters(spec: SweepSpec) -> list[dict[str, Any]]:
         return [{}]
     if spec.sampling == "grid":
         return [dict(zip((d.path for d in dims), combo)) for combo in itertools.product(*(d.values for d in dims))]
-    rng = np.random.default_rng(spec.seed)
-    n = spec.samples
-    if spec.sampling == "lhs":  # one stratum per sample in every dimension, strata shuffled
-        unit = (rng.permuted(np.tile(np.arange(n), (len(dims), 1)), axis=1).T + rng.random((n, len(dims)))) / n
-    else:
-        unit = rng.random((n, len(dims)))
+    unit = unit_samples(spec.sampling, spec.samples, len(dims), spec.seed)
     out = []
     for row in unit:
         params = {}
@@ -201,6 +200,25 @@ def sample_parameters(spec: SweepSpec) -> list[dict[str, Any]]:
                 params[d.path] = float(d.low + x * (d.high - d.low))
         out.append(params)
     return out
+
+
+def unit_samples(sampling: str, n: int, d: int, seed: int) -> np.ndarray:
+    """`n` points in the unit cube [0, 1)^d, a function of the seed only (never of the workers).
+
+    uniform: independent draws; lhs: scipy's Latin hypercube (one sample per stratum
+    in every dimension); sobol: scipy's scrambled Sobol sequence, which fills the cube
+    more evenly, exactly balanced when `n` is a power of 2.
+    """
+    from scipy.stats import qmc
+
+    rng = np.random.default_rng(seed)
+    if sampling == "lhs":
+        return qmc.LatinHypercube(d, rng=rng).random(n)
+    if sampling == "sobol":
+        with warnings.catch_warnings():  # scipy warns when n is not a power of 2 (documented above)
+            warnings.simplefilter("ignore", UserWarning)
+            return qmc.Sobol(d, scramble=True, rng=rng).random(n)
+    return rng.random((n, d))
 
 
 UNKNOWN_WALL = {
