@@ -7,5 +7,6 @@ initial configuration.
 
 from runtime.loader import StaleLibraryError, load_model
 from runtime.model import Model
+from runtime.reports.study_loader import load_study  # pandas is imported when it is called
 
-__all__ = ["Model", "StaleLibraryError", "load_model"]
+__all__ = ["Model", "StaleLibraryError", "load_model", "load_study"]

@@ -17,6 +17,7 @@ from runtime.experiment.initial import check_reachable, optimal_q0, paper_q0
 from runtime.loader import load_model
 from runtime.model import Model
 from runtime.experiment.scenario import Scenario
+from runtime.reports.schema import SCHEMA_VERSION
 from runtime.experiment.diagnosis import initial_null_flow_note, stiff_null_flow
 from runtime.simulate import STATUS_DIVERGED, RawRun, Simulator, scenario_theta
 
@@ -49,6 +50,7 @@ class RunResult:
         fnorm = force_norm(self)
         ep = [e.to_dict() for e in self.episodes]
         return {
+            "schema_version": SCHEMA_VERSION,  # runtime/reports/schemas/summary.schema.json
             "alpha_deg": sc.trajectory.alpha_deg,
             "strategy": sc.strategy,
             "q0": self.q0.tolist(),

@@ -30,7 +30,7 @@ from filelock import FileLock, Timeout
 from symbolic.errors import NullimpactError
 
 from runtime.reports.outputs import atomic_write, clean_leftovers, write_json
-from runtime.reports.schema import METADATA_KEY, SCHEMA_VERSION, column_type
+from runtime.reports.schema import METADATA_KEY, SCHEMA_VERSION, TEXT_COLUMNS, column_type
 from runtime.sweeps.identity import check_identity, record_identity, sweep_identity
 from runtime.sweeps.spec import SweepSpec, apply_parameters, sample_parameters
 
@@ -176,10 +176,10 @@ def _parse(value: str) -> Any:
 def read_rows_csv(path: Path) -> list[dict[str, Any]]:
     with open(path, newline="") as fh:
         rows = [{k: _parse(v) for k, v in r.items()} for r in csv.DictReader(fh)]
-    for r in rows:  # strings that only look numeric stay strings where the schema says so
-        for key in ("strategy", "run_hash", "status", "message"):
-            if key in r and r[key] is not None:
-                r[key] = str(r[key])
+    for r in rows:  # text columns stay text: "" is an empty message, "12" a string
+        for key in TEXT_COLUMNS:
+            if key in r:
+                r[key] = "" if r[key] is None else str(r[key])
     return rows
 
 
