@@ -172,6 +172,28 @@ def test_kill_9_of_a_sweep_takes_its_workers_and_resource_tracker_with_it(tmp_pa
     assert not alive, f"outlived the parent: {[(p.pid, p.cmdline()[-2:]) for p in alive]}"
 
 
+ORPHAN = textwrap.dedent("""
+    import os, subprocess, sys, time
+    child = subprocess.Popen([sys.executable, "-c",
+        "import os, time; from runtime.sweeps.pool import _die_with_parent; "
+        "_die_with_parent(os.getppid(), use_prctl=False); print(os.getpid(), flush=True); time.sleep(600)"],
+        stdout=subprocess.PIPE, text=True)
+    print(child.stdout.readline().strip(), flush=True)
+    time.sleep(600)
+""")
+
+
+def test_without_prctl_the_watchdog_ends_an_orphaned_worker():
+    parent = subprocess.Popen([sys.executable, "-c", ORPHAN], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    worker = psutil.Process(int(parent.stdout.readline()))
+    parent.kill()
+    parent.wait()
+    alive = _gone([worker], timeout=10)  # the watchdog polls every 0.5 s
+    for p in alive:
+        p.kill()
+    assert not alive
+
+
 @pytest.mark.parametrize("when", ["starting", "running"])
 def test_three_ctrl_c_are_as_quiet_as_one(tmp_path, when):
     proc = _sweep(tmp_path)

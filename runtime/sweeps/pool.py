@@ -31,11 +31,11 @@ THREAD_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 PR_SET_PDEATHSIG = 1
 
 
-def _die_with_parent(parent: int) -> None:
-    """Worker initializer: exit when `parent` is gone."""
+def _die_with_parent(parent: int, use_prctl: bool = True) -> None:
+    """Worker initializer: exit when `parent` is gone (`use_prctl=False`: the watchdog only)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     armed = False
-    if sys.platform.startswith("linux"):
+    if use_prctl and sys.platform.startswith("linux"):
         try:
             libc = ctypes.CDLL(None, use_errno=True)
             armed = libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) == 0

@@ -31,6 +31,7 @@ from symbolic.errors import NullimpactError
 
 from runtime.reports.outputs import atomic_write, clean_leftovers, write_json
 from runtime.reports.schema import METADATA_KEY, SCHEMA_VERSION, TEXT_COLUMNS, column_type
+from runtime.sweeps.pool import ignore_further_interrupts, run_local
 from runtime.sweeps.identity import check_identity, record_identity, sweep_identity
 from runtime.sweeps.spec import SweepSpec, apply_parameters, sample_parameters
 
@@ -284,8 +285,6 @@ def table_metadata(spec: SweepSpec, identity: dict[str, Any], runs: list[dict]) 
 
 
 def _execute_local(tasks: list[list[dict]], workers: int, on_done: Callable[[list[dict]], None]) -> None:
-    from runtime.sweeps.pool import run_local
-
     run_local(run_chunk, tasks, workers, on_done)
 
 
@@ -304,6 +303,9 @@ def _execute_dask(tasks: list[list[dict]], address: str, on_done: Callable[[list
         futures = client.map(run_chunk, tasks, pure=False)
         for fut in as_completed(futures):
             on_done(fut.result())
+    except BaseException:
+        ignore_further_interrupts()  # closing the client must not be cut by a second Ctrl-C
+        raise
     finally:
         client.close()
 
