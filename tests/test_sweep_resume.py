@@ -101,7 +101,7 @@ def test_resume_of_another_sweep_is_refused_naming_the_difference(tmp_path, seri
 
 
 @pytest.mark.parametrize("base, match", [
-    ({**BASE, "timing": {"duration": 0.5}}, r"base scenario\.timing\.duration: 0\.6 -> 0\.5"),
+    ({**BASE, "timing": {"duration": 0.5}}, r"base\.timing\.duration: 0\.6 -> 0\.5"),
     ({**BASE, "robot": heavier_first_link()}, r"robot\.links.*mass"),
 ])
 def test_resume_with_another_base_or_robot_is_refused(tmp_path, serial, base, match):
@@ -147,7 +147,7 @@ def test_sweep_json_records_the_identity(tmp_path, serial):
     ident = json.loads((tmp_path / "sweep.json").read_text())
     assert (ident["seed"], ident["samples"], ident["sampling"]) == (5, 3, "uniform")
     assert ident["parameters"] == [{"path": "gains.kappa", "values": [10.0, 30.0], "low": None, "high": None}]
-    assert ident["base scenario"]["timing"]["duration"] == 0.6 and ident["robot"]["name"] == "DDArm-II"
+    assert ident["base"]["timing"]["duration"] == 0.6 and ident["robot"]["name"] == "DDArm-II"
 
 
 # ---- the property -------------------------------------------------------------

@@ -47,9 +47,9 @@ def sweep_identity(spec: SweepSpec, n_samples: int) -> dict[str, Any]:
         "strategies": list(spec.strategies),
         "parameters": [{k: (list(x) if isinstance(x, tuple) else x) for k, x in asdict(d).items()}
                        for d in spec.dimensions],
-        "base scenario": base,
+        "base": base,
         "robot": robot,
-        "code version": code_version(),
+        "code_version": code_version(),
     }
 
 

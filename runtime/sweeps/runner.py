@@ -272,7 +272,7 @@ def table_metadata(spec: SweepSpec, identity: dict[str, Any], runs: list[dict]) 
     """What the runs table says about itself: enough to cite and to rerun the study."""
     return {
         "schema_version": SCHEMA_VERSION,
-        "code_version": identity["code version"],
+        "code_version": identity["code_version"],
         "seed": spec.seed,
         "sampling": spec.sampling,
         "sweep": identity,
