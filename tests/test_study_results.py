@@ -212,3 +212,17 @@ def test_bca_interval_covers_the_known_mean_95_percent_of_the_time():
 def test_paired_interval_of_an_exact_ratio_is_a_point():
     base = np.array([100.0, 300.0, 500.0, 250.0])
     assert paired_reduction_ci(0.8 * base, base, np.random.default_rng(0)) == pytest.approx((0.2, 0.2))
+
+
+def test_table_and_report_are_replaced_as_one_set(studies, tmp_path):
+    import shutil
+
+    out = tmp_path / "again"
+    shutil.copytree(studies["a"], out)
+    (out / "summary.md").write_text("stale report")
+    code = cli_main(["study", "unknown-wall", "--samples", "6", "--seed", "4", "--workers", "1", "--out", str(out),
+                     "--no-progress", "--format", "csv", "--resume"])
+    assert code == 0
+    names = {p.name for p in out.iterdir() if p.name != ".sweep.lock"}  # the lock file stays, as filelock's do
+    assert names == {"chunks", "sweep.json", "runs.csv", "runs.meta.json", "summary.md", "peaks.png", "misalignment.png"}
+    assert "0 were already done" not in (out / "summary.md").read_text() and "stale" not in (out / "summary.md").read_text()

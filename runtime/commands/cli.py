@@ -107,8 +107,12 @@ SCHEDULER_ADDRESS = re.compile(r"^([a-z]+://)?(\[[0-9a-fA-F:.]+\]|[^\s/:\[\]]+):
 """A Dask scheduler address: [protocol://]host:port."""
 
 
+SWEEP_REPORT = ("runs.csv", "runs.meta.json", "runs.parquet", "summary.md", "peaks.png", "misalignment.png")
+"""Replaced as one set (summary.md last): never a new table beside an old report."""
+
+
 def _sweep_and_report(spec, args: argparse.Namespace) -> int:
-    from runtime.reports.outputs import prepare_out_dir, save_figure, write_text
+    from runtime.reports.outputs import file_set, prepare_out_dir, save_figure, write_text
     from runtime.sweeps.runner import run_sweep
     from runtime.reports.sweep_plots import plot_peak_distributions, plot_peak_vs_misalignment
     from runtime.reports.sweep_summary import stats_table, strategy_stats, summary_markdown
@@ -118,19 +122,18 @@ def _sweep_and_report(spec, args: argparse.Namespace) -> int:
     if args.scheduler is not None and not SCHEDULER_ADDRESS.match(args.scheduler):
         raise ConfigError(f"--scheduler = {args.scheduler!r}: expected an address like tcp://host:8786")
     out = Path(args.out)
-    expected = {"chunks", "sweep.json", "runs.csv", "runs.meta.json", "runs.parquet", "summary.md", "peaks.png",
-                "misalignment.png"}
-    prepare_out_dir(out, expected, args.force)
-    info = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                     progress=not args.no_progress, table_format=args.format)
-    rows = info["rows"]
-    stats = strategy_stats(rows, spec.strategies, seed=spec.seed)
-    figures = {"peaks.png": plot_peak_distributions(rows, spec.strategies),
-               "misalignment.png": plot_peak_vs_misalignment(rows, spec.strategies, seed=spec.seed)}
-    for name, ax in figures.items():
-        save_figure(ax.figure, out / name)
-    info["backend"] = f"scheduler {args.scheduler}" if args.scheduler else f"{args.workers or 'all'} local workers"
-    write_text(out / "summary.md", summary_markdown(spec.name, rows, stats, info, list(figures)))
+    prepare_out_dir(out, {"chunks", "sweep.json", *SWEEP_REPORT}, args.force)
+    with file_set(out, SWEEP_REPORT, marker="summary.md") as staging:
+        info = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+                         progress=not args.no_progress, table_format=args.format, table_dir=staging)
+        rows = info["rows"]
+        stats = strategy_stats(rows, spec.strategies, seed=spec.seed)
+        figures = {"peaks.png": plot_peak_distributions(rows, spec.strategies),
+                   "misalignment.png": plot_peak_vs_misalignment(rows, spec.strategies, seed=spec.seed)}
+        for name, ax in figures.items():
+            save_figure(ax.figure, staging / name)
+        info["backend"] = f"scheduler {args.scheduler}" if args.scheduler else f"{args.workers or 'all'} local workers"
+        write_text(staging / "summary.md", summary_markdown(spec.name, rows, stats, info, list(figures)))
     print(stats_table(stats))
     print(f"wrote {Path(info['table']).name}, summary.md, {', '.join(figures)} to {out}/")
     return 0

@@ -319,8 +319,13 @@ def run_sweep(
     progress: bool = True,
     echo=print,
     table_format: str = "parquet",
+    table_dir: Path | None = None,
 ) -> dict[str, Any]:
-    """Run (or continue) a sweep into `out`; returns counts, timing and the table path."""
+    """Run (or continue) a sweep into `out`; returns counts, timing and the table path.
+
+    The runs table goes to `table_dir` (default `out`): the CLI stages it with the
+    report so that table, summary.md and figures are replaced as one set.
+    """
     out = Path(out)
     chunks_dir = out / "chunks"
     chunks_dir.mkdir(parents=True, exist_ok=True)
@@ -330,13 +335,13 @@ def run_sweep(
     except Timeout:
         raise NullimpactError(f"another sweep is writing to {out}; wait for it or choose another --out") from None
     try:
-        return _run_locked(spec, out, workers, scheduler, resume, progress, echo, table_format)
+        return _run_locked(spec, out, workers, scheduler, resume, progress, echo, table_format, table_dir or out)
     finally:
         lock.release()
 
 
 def _run_locked(spec: SweepSpec, out: Path, workers: int | None, scheduler: str | None, resume: bool,
-                progress: bool, echo, table_format: str) -> dict[str, Any]:
+                progress: bool, echo, table_format: str, table_dir: Path) -> dict[str, Any]:
     chunks_dir = out / "chunks"
     clean_leftovers(chunks_dir)
     start = time.perf_counter()
@@ -386,7 +391,7 @@ def _run_locked(spec: SweepSpec, out: Path, workers: int | None, scheduler: str 
     rows = merge_rows(existing_rows(out), runs)
     if len(rows) != len(runs):
         raise SweepTableError(f"{len(runs) - len(rows)} planned runs have no row in {chunks_dir}")
-    table = write_table(out, rows, table_format, table_metadata(spec, identity, runs))
+    table = write_table(table_dir, rows, table_format, table_metadata(spec, identity, runs))
     bad = {k: v for k, v in counts.items() if k != "ok" and v}
     echo(
         f"{len(todo)} runs in {elapsed:.1f} s ({len(todo) / elapsed if elapsed > 0 else 0:.0f} runs/s, "
