@@ -216,19 +216,20 @@ def check_unique_keys(rows: list[dict]) -> None:
         seen.add(key)
 
 
-TABLE_FORMATS = ("parquet", "csv")
-
-
 def _typed_table(rows: list[dict], metadata: dict[str, Any] | None):
+    """A pyarrow table with the schema's column types and the metadata under METADATA_KEY."""
     import pyarrow as pa
 
-    cols = _columns(rows) + ["schema_version"]
-    data = {c: [r.get(c) for r in rows] for c in cols[:-1]}
+    data = {c: [r.get(c) for r in rows] for c in _columns(rows)}
     data["schema_version"] = [SCHEMA_VERSION] * len(rows)
-    fields = [pa.field(c, pa.from_numpy_dtype(np.dtype(column_type(c, data[c])))
-                       if column_type(c, data[c]) != "string" else pa.string()) for c in cols]
-    arrays = [pa.array([None if x is None else (str(x) if f.type == pa.string() else x) for x in data[f.name]],
-                       type=f.type) for f in fields]
+    arrays, fields = [], []
+    for name, values in data.items():
+        kind = column_type(name, values)
+        if kind == "string":
+            values = [None if x is None else str(x) for x in values]
+        typ = pa.string() if kind == "string" else pa.from_numpy_dtype(np.dtype(kind))
+        arrays.append(pa.array(values, type=typ))
+        fields.append(pa.field(name, typ))
     meta = {METADATA_KEY: json.dumps(metadata or {}, sort_keys=True).encode()}
     return pa.Table.from_arrays(arrays, schema=pa.schema(fields, metadata=meta))
 
@@ -264,7 +265,10 @@ def build_keys(runs: list[dict]) -> list[str]:
         robot, substeps = r["scenario"]["robot"], r["scenario"]["timing"]["substeps"]
         k = json.dumps([robot, substeps], sort_keys=True)
         if k not in seen:
-            seen[k] = key_hash(build_key(robot_from_dict(robot, "sweep"), BuildOptions(substeps=substeps)))
+            try:
+                seen[k] = key_hash(build_key(robot_from_dict(robot, "sweep"), BuildOptions(substeps=substeps)))
+            except NullimpactError as exc:  # e.g. the compiler is gone: the table is still worth writing
+                seen[k] = f"unknown ({exc})"
     return list(seen.values())
 
 
