@@ -121,52 +121,63 @@ class Simulator:
         return self._finish(min(done * self._k, n_periods), sc, wall)
 
     def _finish(self, periods: int, sc: Scenario, wall: float) -> RawRun:
-        m = self.model
-        N = m.substeps
-        dt = sc.timing.dt
-        sub = self._sub[: periods * N]
-        ctrl = self._ctrl[:periods]
-        status, message, cut = STATUS_OK, "", periods
-        # first substep with a non-finite value or a joint speed over the limit
-        qd_a, qd_b = m.substep_layout.offsets()["qd"]
-        speed_limit = sc.limits.max_joint_speed
-        too_fast = np.zeros(sub.shape, dtype=bool)
-        too_fast[:, qd_a:qd_b] = np.abs(sub[:, qd_a:qd_b]) > speed_limit
-        bad_cells = ~np.isfinite(sub) | too_fast
-        bad_rows = bad_cells.any(axis=1)
-        first_state = int(np.argmax(bad_rows)) if bad_rows.any() else None
-        # first control period whose decomposition is too ill-conditioned
-        offs = m.control_layout.offsets()
-        conds = ctrl[:, [offs["cond_ja"][0], offs["cond_linv"][0]]]
-        bad_cond = ~(conds.max(axis=1) <= sc.limits.max_condition)
-        first_cond = int(np.argmax(bad_cond)) if bad_cond.any() else None
-        if first_cond is not None and (first_state is None or first_cond <= first_state // N):
-            cut = first_cond
-            q = sub[first_cond * N, : m.n]
-            which = "J_a" if conds[first_cond, 0] > sc.limits.max_condition else "J M^-1 J^T"
-            status = STATUS_SINGULAR
-            message = (
-                f"stopped at t = {first_cond * dt:.4f} s: cond({which}) = {conds[first_cond].max():.3e} "
-                f"exceeds limits.max_condition = {sc.limits.max_condition:g} at q = {np.round(q, 6).tolist()}"
-            )
-        elif first_state is not None:
-            cut = first_state // N
-            col = int(np.argmax(bad_cells[first_state]))
-            names = [f"{name}[{i}]" for name, size in m.substep_layout.fields for i in range(size)]
-            status = STATUS_DIVERGED
-            message = (
-                f"diverged at substep {first_state} (t = {first_state * dt / N:.5f} s): "
-                f"{names[col]} = {float(sub[first_state, col]):.6g} (must be finite, |qd| <= {speed_limit:g} rad/s)"
-            )
-        n_sub = cut * N
-        return RawRun(
-            t_sub=np.arange(n_sub) * (dt / N),
-            sub=self._sub[:n_sub].copy(),
-            t_ctrl=np.arange(cut) * dt,
-            ctrl=self._ctrl[:cut].copy(),
-            z=self._zs[:cut].copy(),
-            x_final=self._xs[cut - 1].copy() if cut > 0 else self._x0.copy(),
-            status=status,
-            message=message,
-            wall_time_s=wall,
+        return finish_run(self.model, sc, periods, self._sub, self._ctrl, self._zs, self._xs, self._x0, wall)
+
+
+def finish_run(
+    m: Model, sc: Scenario, periods: int, sub_log: np.ndarray, ctrl_log: np.ndarray,
+    zs: np.ndarray, xs: np.ndarray, x0: np.ndarray, wall: float,
+) -> RawRun:
+    """Cut logs of `periods` finished periods at the first bad step and copy them out.
+
+    Shared by every plant: `sub_log` has one row per substep, `ctrl_log`, `zs` and `xs`
+    (the state after each period) one row per period; they may be longer than needed.
+    """
+    N = m.substeps
+    dt = sc.timing.dt
+    sub = sub_log[: periods * N]
+    ctrl = ctrl_log[:periods]
+    status, message, cut = STATUS_OK, "", periods
+    # first substep with a non-finite value or a joint speed over the limit
+    qd_a, qd_b = m.substep_layout.offsets()["qd"]
+    speed_limit = sc.limits.max_joint_speed
+    too_fast = np.zeros(sub.shape, dtype=bool)
+    too_fast[:, qd_a:qd_b] = np.abs(sub[:, qd_a:qd_b]) > speed_limit
+    bad_cells = ~np.isfinite(sub) | too_fast
+    bad_rows = bad_cells.any(axis=1)
+    first_state = int(np.argmax(bad_rows)) if bad_rows.any() else None
+    # first control period whose decomposition is too ill-conditioned
+    offs = m.control_layout.offsets()
+    conds = ctrl[:, [offs["cond_ja"][0], offs["cond_linv"][0]]]
+    bad_cond = ~(conds.max(axis=1) <= sc.limits.max_condition)
+    first_cond = int(np.argmax(bad_cond)) if bad_cond.any() else None
+    if first_cond is not None and (first_state is None or first_cond <= first_state // N):
+        cut = first_cond
+        q = sub[first_cond * N, : m.n]
+        which = "J_a" if conds[first_cond, 0] > sc.limits.max_condition else "J M^-1 J^T"
+        status = STATUS_SINGULAR
+        message = (
+            f"stopped at t = {first_cond * dt:.4f} s: cond({which}) = {conds[first_cond].max():.3e} "
+            f"exceeds limits.max_condition = {sc.limits.max_condition:g} at q = {np.round(q, 6).tolist()}"
         )
+    elif first_state is not None:
+        cut = first_state // N
+        col = int(np.argmax(bad_cells[first_state]))
+        names = [f"{name}[{i}]" for name, size in m.substep_layout.fields for i in range(size)]
+        status = STATUS_DIVERGED
+        message = (
+            f"diverged at substep {first_state} (t = {first_state * dt / N:.5f} s): "
+            f"{names[col]} = {float(sub[first_state, col]):.6g} (must be finite, |qd| <= {speed_limit:g} rad/s)"
+        )
+    n_sub = cut * N
+    return RawRun(
+        t_sub=np.arange(n_sub) * (dt / N),
+        sub=sub_log[:n_sub].copy(),
+        t_ctrl=np.arange(cut) * dt,
+        ctrl=ctrl_log[:cut].copy(),
+        z=zs[:cut].copy(),
+        x_final=xs[cut - 1].copy() if cut > 0 else np.array(x0, dtype=float),
+        status=status,
+        message=message,
+        wall_time_s=wall,
+    )

@@ -11,7 +11,7 @@ import numpy as np
 from runtime.experiment.run import RunResult, model_for, run_scenario
 from runtime.reports.outputs import prepare_out_dir, save_figure, write_json, write_text
 from runtime.experiment.scenario import PAPER_ALPHAS_DEG, STRATEGIES, Scenario
-from runtime.simulate import Simulator
+from runtime.plants import plant_name, simulator_for
 
 FIGURES = ("fig1_ellipsoid.png", "fig3_setup.png", "fig4_alpha45.png", "fig5_forces.png")
 REPRODUCE_FILES = {"summary.json", "table.md", "report.md", *FIGURES}
@@ -31,7 +31,7 @@ class Claim:
 
 def run_grid(base: Scenario, alphas=PAPER_ALPHAS_DEG, strategies=STRATEGIES, progress=None) -> dict:
     """{(alpha, strategy): RunResult}; `progress(result)` is called after each run."""
-    sim = Simulator(model_for(base))
+    sim = simulator_for(model_for(base), base)
     out = {}
     for alpha in alphas:
         for strategy in strategies:
@@ -150,6 +150,15 @@ def check_claims(results: dict) -> list[Claim]:
     return claims
 
 
+def plant_description(sc: Scenario) -> str:
+    """One line on who integrated the arm (README: "Plants")."""
+    if sc.plant == "embedded":
+        return "embedded (the generated RK4 chunk loop)"
+    wall = ("the project's spring wall at the tool site (penalty)" if sc.wall.model == "penalty"
+            else "MuJoCo's native soft contact, k = K_s/m_eff set at each contact's onset")
+    return f"MuJoCo ({plant_name(sc)}): MuJoCo's RK4 at the same substep, {wall}"
+
+
 def report_markdown(results: dict, claims: list[Claim], wall_s: float) -> str:
     passed = sum(c.passed for c in claims)
     lines = [
@@ -158,6 +167,8 @@ def report_markdown(results: dict, claims: list[Claim], wall_s: float) -> str:
         f"{len(results)} runs (α ∈ {{{', '.join(f'{a:g}' for a in sorted({a for a, _ in results}))}}}° × "
         f"{len({s for _, s in results})} strategies), 1 kHz control, RK4 at 5 substeps, "
         f"K_s = 2·10⁵ N/m; total wall time {wall_s:.2f} s.",
+        "",
+        f"Plant: {plant_description(next(iter(results.values())).scenario)}.",
         "",
         f"## Claims: {passed} of {len(claims)} pass",
         "",

@@ -18,6 +18,7 @@ from runtime.loader import load_model
 from runtime.model import Model
 from runtime.experiment.scenario import Scenario
 from runtime.experiment.diagnosis import initial_null_flow_note, stiff_null_flow
+from runtime.plants import simulator_for
 from runtime.simulate import STATUS_DIVERGED, RawRun, Simulator, scenario_theta
 
 RK4_STABILITY_LIMIT = 2.785  # |hω| bound of classical RK4 on the imaginary axis
@@ -155,7 +156,7 @@ def preflight(model: Model, sc: Scenario, q0: np.ndarray) -> list[str]:
 
 
 def run_scenario(sc: Scenario, simulator: Simulator | None = None, q0: np.ndarray | None = None) -> RunResult:
-    """Simulate one scenario and measure its contact episodes."""
+    """Simulate one scenario on its plant (`sc.plant`, unless a simulator is given) and measure its contact episodes."""
     t0 = time.perf_counter()
     model = simulator.model if simulator is not None else model_for(sc)
     if q0 is None:
@@ -163,7 +164,7 @@ def run_scenario(sc: Scenario, simulator: Simulator | None = None, q0: np.ndarra
     notes = preflight(model, sc, q0)
     for note in notes:
         warnings.warn(note, NullimpactWarning, stacklevel=2)
-    sim = simulator or Simulator(model)
+    sim = simulator or simulator_for(model, sc)
     theta = scenario_theta(model, sc)
     x0 = np.concatenate([q0, np.zeros(model.n)])
     z0 = np.concatenate([sc.initial_index_direction(), [0.0, 0.0]])

@@ -25,6 +25,10 @@ STRATEGIES = ("none", "normal", "velocity", "velocity+force")
 
 DEFAULT_STRATEGY = "velocity+force"
 PAPER_ALPHAS_DEG = (0.0, 30.0, 45.0, 60.0)
+PLANTS = ("embedded", "mujoco")
+"""Who integrates the arm: the generated chunk loop, or MuJoCo (runtime/plants/, extra [mujoco])."""
+WALL_MODELS = ("penalty", "mujoco")
+"""The wall: the project's spring(-damper) law, or MuJoCo's native soft contact (plant "mujoco" only)."""
 
 
 @dataclass(frozen=True)
@@ -35,6 +39,7 @@ class Wall:
     normal: tuple[float, float] = (1 / math.sqrt(2), -1 / math.sqrt(2))
     stiffness: float = 2.0e5
     damping: float = 0.0
+    model: str = "penalty"  # WALL_MODELS
 
 
 @dataclass(frozen=True)
@@ -85,6 +90,7 @@ class Scenario:
     strategy: str = DEFAULT_STRATEGY
     impact_threshold: float = 1.0  # N: the first sample above it is the first impact
     q0: str | tuple[float, ...] = "optimal"  # "optimal", "paper" or explicit angles
+    plant: str = "embedded"  # PLANTS
 
     @property
     def direction(self) -> np.ndarray:
@@ -105,6 +111,7 @@ class Scenario:
 
     def to_dict(self) -> dict[str, Any]:
         d = {
+            "plant": self.plant,
             "strategy": self.strategy,
             "q0": self.q0 if isinstance(self.q0, str) else list(self.q0),
             "impact": {"threshold": self.impact_threshold},
@@ -130,7 +137,7 @@ def _section(data: Mapping[str, Any], key: str, source: str) -> Mapping[str, Any
 def scenario_from_dict(data: Mapping[str, Any], source: str = "scenario", base_dir: Path | None = None) -> Scenario:
     """Validate a scenario table (TOML layout) on top of the defaults."""
     base = Scenario()
-    top = ("strategy", "q0", "robot", "wall", "trajectory", "gains", "timing", "impact", "limits")
+    top = ("plant", "strategy", "q0", "robot", "wall", "trajectory", "gains", "timing", "impact", "limits")
     v.check_keys(data, top, source, "")
     robot = base.robot
     if "robot" in data:
@@ -146,13 +153,16 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "scenario", base_d
             raise v.fail(source, "robot", raw, "a robot TOML path or a [robot] table")
 
     w = _section(data, "wall", source)
-    v.check_keys(w, ("point", "normal", "stiffness", "damping"), source, "wall")
+    v.check_keys(w, ("point", "normal", "stiffness", "damping", "model"), source, "wall")
     wall = Wall(
         point=v.vector(w.get("point", base.wall.point), 2, source, "wall.point"),
         normal=v.unit_vector(w.get("normal", base.wall.normal), source, "wall.normal"),
         stiffness=v.number(w.get("stiffness", base.wall.stiffness), source, "wall.stiffness", gt=0),
         damping=v.number(w.get("damping", base.wall.damping), source, "wall.damping", ge=0),
+        model=v.choice(w.get("model", base.wall.model), WALL_MODELS, source, "wall.model"),
     )
+    plant = v.choice(data.get("plant", base.plant), PLANTS, source, "plant")
+    check_plant(plant, wall.model, source)
 
     t = _section(data, "trajectory", source)
     v.check_keys(t, ("start", "alpha_deg", "speed", "ramp_time"), source, "trajectory")
@@ -195,7 +205,13 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "scenario", base_d
 
     strategy = v.choice(data.get("strategy", base.strategy), STRATEGIES, source, "strategy")
     q0 = parse_q0(data.get("q0", base.q0), robot.n, source, "q0")
-    return Scenario(robot, wall, traj, gains, timing, limits, strategy, threshold, q0)
+    return Scenario(robot, wall, traj, gains, timing, limits, strategy, threshold, q0, plant)
+
+
+def check_plant(plant: str, wall_model: str, source: str) -> None:
+    """MuJoCo's native contact exists only in the MuJoCo plant."""
+    if wall_model == "mujoco" and plant != "mujoco":
+        raise v.fail(source, "wall.model", wall_model, f'"penalty" with plant = "{plant}" (MuJoCo contact needs plant = "mujoco")')
 
 
 def parse_q0(value: Any, n: int, source: str, path: str) -> str | tuple[float, ...]:
@@ -226,6 +242,7 @@ def default_toml() -> str:
 
     lines = [
         "# nullimpact scenario (defaults: the paper's section 5, formulation.md)",
+        f'plant = {fmt(s.plant)}   # one of: {", ".join(PLANTS)} (mujoco: pip install \'nullimpact[mujoco]\')',
         f'strategy = {fmt(s.strategy)}   # one of: {", ".join(STRATEGIES)}',
         'q0 = "optimal"   # "optimal" (IPOPT maximiser of the index), "paper", or a list of angles',
         '# robot = "my_robot.toml"   # default: DDArm-II (Table 1); or a [robot] table with [[robot.links]]',

@@ -1,0 +1,307 @@
+"""MuJoCo as the plant: the project's controller against an engine nobody here wrote.
+
+The arm comes from the same robot description (runtime/plants/mjcf.py); MuJoCo's
+RK4 integrates it at the scenario's substep (timestep = dt / substeps). Once per
+control period the generated `control` function runs on MuJoCo's own state with
+the force sensed at the sample, after the eq. 18 index switch; its torque goes
+straight into `qfrc_applied` and is held over the period, as in the embedded plant.
+
+Per substep Python does one step and one log write: `mj_forward` then
+`mj_RungeKutta` (together what `mj_step` does with the RK4 integrator, minus its
+checks), so the log row is taken at the substep's start like the embedded log.
+
+Two walls (`wall.model`):
+
+- "penalty": MuJoCo contact off; the project's spring(-damper) law at the tool
+  site, from MuJoCo's kinematics, added as Jᵀ F to `qfrc_passive` by a passive
+  callback. MuJoCo calls it inside every RK4 stage, so the wall is evaluated where
+  the embedded plant evaluates it (a force held over a step would be first order).
+- "mujoco": MuJoCo's native soft contact, a sphere at the tool point against a
+  plane, frictionless (condim 1), impedance 0.9999 (MuJoCo's maximum). A negative
+  solref stiffness k acts on the acceleration (the penetration obeys δ̈ = −k δ), so
+  a peak is m_eff·v·√k. k = K_s / m_eff makes the wall K_s at the configuration of
+  the impact: m_eff = 1/(nᵀ Λ⁻¹ n) from the project's Λ⁻¹ at the first substep
+  the contact is listed (within DETECTION_BAND of the wall, before it touches),
+  again at every new contact. The force comes from `mj_contactForce`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from runtime.model import Model
+from runtime.experiment.scenario import Scenario
+from runtime.plants import require_mujoco
+from runtime.plants.mjcf import robot_spec
+from runtime.simulate import RawRun, finish_run
+
+TOOL_SITE = "tool"
+TOOL_SPHERE = "tool_sphere"
+WALL_PLANE = "wall"
+SPHERE_RADIUS = 0.005  # m; the plane sits this far behind the wall line, so the sphere touches it when the tool point reaches the wall
+DETECTION_BAND = 1e-3  # m: MuJoCo lists the contact (inactive) this far out; used to set k before touching
+CONTACT_IMPEDANCE = 0.9999  # MuJoCo's upper limit: the constraint follows its reference acceleration
+SOLVER_TOLERANCE = 1e-12
+
+
+def _vec3(v: Any) -> np.ndarray:
+    """A planar vector padded to 3-D (z = 0); a 3-vector unchanged."""
+    out = np.zeros(3)
+    out[: len(v)] = v
+    return out
+
+
+def build_mj_model(mujoco, sc: Scenario):
+    """Compile the MuJoCo model of a scenario: arm, tool site, options and its wall model."""
+    mr = robot_spec(mujoco, sc.robot)
+    spec = mr.spec
+    spec.option.timestep = sc.timing.dt / sc.timing.substeps
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_RK4
+    spec.option.gravity = list(mr.gravity)
+    spec.option.tolerance = SOLVER_TOLERANCE
+    tool = spec.body(mr.tool_body)
+    tool.add_site(name=TOOL_SITE, pos=list(mr.tool_offset))
+    if sc.wall.model == "penalty":
+        spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
+    else:
+        normal = _vec3(sc.wall.normal)
+        quat = np.zeros(4)
+        mujoco.mju_quatZ2Vec(quat, normal)  # the plane's z axis is its normal
+        tool.add_geom(name=TOOL_SPHERE, type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[SPHERE_RADIUS, 0, 0],
+                      pos=list(mr.tool_offset), contype=0, conaffinity=0)
+        spec.worldbody.add_geom(name=WALL_PLANE, type=mujoco.mjtGeom.mjGEOM_PLANE, size=[1, 1, 0.01],
+                                pos=list(_vec3(sc.wall.point) - SPHERE_RADIUS * normal), quat=list(quat),
+                                contype=0, conaffinity=0)
+        d = CONTACT_IMPEDANCE
+        spec.add_pair(geomname1=WALL_PLANE, geomname2=TOOL_SPHERE, condim=1, margin=0.0, gap=DETECTION_BAND,
+                      solref=[-1.0, 0.0], solimp=[d, d, 0.001, 0.5, 2.0])
+    return spec.compile(), spec
+
+
+def index_switch(force: np.ndarray, u: np.ndarray, impacted: float, threshold: float, follow: bool) -> tuple[np.ndarray, float]:
+    """Eq. 18 at one sample, as `_period` in symbolic/functions.py does it in the generated code.
+
+    From the first sample whose sensed |F| exceeds the threshold on, u = F/|F| while in
+    contact and held otherwise (only for strategy velocity+force); `impacted` latches.
+    """
+    fnorm = math.sqrt(float(force @ force))
+    hit = fnorm > threshold
+    if hit and follow:
+        u = force / fnorm
+    return u, max(impacted, 1.0 if hit else 0.0)
+
+
+class _PenaltyWall:
+    """The project's spring(-damper) wall as a MuJoCo passive-force callback (every RK4 stage)."""
+
+    def __init__(self, mujoco, m, d, sc: Scenario, site: int) -> None:
+        self._set_cb = mujoco.set_mjcb_passive
+        self.force = np.zeros(3)
+        self._callback = _penalty_callback(mujoco, m, d, sc, site, self.force)
+
+    def install(self) -> None:
+        self._set_cb(self._callback)
+
+    def remove(self) -> None:
+        self._set_cb(None)
+
+    def after_forward(self, t: float) -> None:
+        """Nothing to do: the callback already set `force` at this state."""
+
+
+def _penalty_callback(mujoco, m, d, sc: Scenario, site: int, force: np.ndarray):
+    """mjcb_passive: F = max(0, K_s δ − D ṗ·n) n while the tool site is in the wall, Jᵀ F into qfrc_passive.
+
+    The same law as symbolic/contact.py, on MuJoCo's site position and Jacobian. The
+    free-space path is one dot product: it runs four times per substep.
+    """
+    jac_site = mujoco.mj_jacSite
+    xpos, qvel, qfrc = d.site_xpos[site], d.qvel, d.qfrc_passive
+    normal = _vec3(sc.wall.normal)
+    offset = float(_vec3(sc.wall.point) @ normal)
+    stiffness, damping = sc.wall.stiffness, sc.wall.damping
+    jacp = np.zeros((3, m.nv))
+    touching = [False]
+
+    def callback(m, d) -> None:
+        gap = xpos.dot(normal) - offset
+        if gap < 0:
+            jac_site(m, d, jacp, None, site)
+            magnitude = -stiffness * gap - damping * normal.dot(jacp @ qvel)
+            if magnitude > 0:
+                np.multiply(normal, magnitude, out=force)
+                np.add(qfrc, jacp.T @ force, out=qfrc)
+                touching[0] = True
+                return
+        if touching[0]:
+            force[:] = 0.0
+            touching[0] = False
+
+    return callback
+
+
+class _NativeWall:
+    """MuJoCo's own contact; k = K_s/m_eff set when a contact appears, force from mj_contactForce."""
+
+    def __init__(self, mujoco, m, d, sc: Scenario, model: Model, log: list) -> None:
+        self._mj, self._m, self._d = mujoco, m, d
+        self._model = model
+        self._q = d.qpos
+        self._normal_task = np.asarray(sc.wall.normal, float)
+        self._k, self._c = sc.wall.stiffness, sc.wall.damping
+        self._f6 = np.zeros(6)
+        self.force = np.zeros(3)
+        self._armed = False
+        self._log = log
+        self._calibrate(0.0, record=False)
+
+    def _calibrate(self, t: float, record: bool = True) -> None:
+        m_eff = 1.0 / float(self._model.index(np.array(self._q), self._normal_task))
+        self._m.pair_solref[0] = (-self._k / m_eff, -self._c / m_eff)
+        if record:
+            self._log.append({"t": t, "m_eff": m_eff, "k": self._k / m_eff})
+
+    def install(self) -> None:
+        pass
+
+    def remove(self) -> None:
+        pass
+
+    def after_forward(self, t: float) -> None:
+        d = self._d
+        if d.ncon:
+            if not self._armed:
+                self._armed = True
+                self._calibrate(t)
+                if d.nefc:  # already touching (a very fast approach): redo this state with the new k
+                    self._mj.mj_forward(self._m, d)
+        else:
+            self._armed = False
+        if d.nefc:
+            self._mj.mj_contactForce(self._m, d, 0, self._f6)
+            np.multiply(d.contact.frame[0, :3], self._f6[0], out=self.force)  # normal from the plane to the sphere
+        elif self.force.any():
+            self.force[:] = 0.0
+
+
+@dataclass
+class _Compiled:
+    key: tuple
+    m: Any
+    spec: Any
+    d: Any = field(default=None)
+
+
+class MujocoSimulator:
+    """Runs scenarios on MuJoCo with the generated controller of `model` (same `run` as `Simulator`)."""
+
+    def __init__(self, model: Model) -> None:
+        self.mujoco = require_mujoco()
+        self.model = model
+        self._compiled: _Compiled | None = None
+        self.calibrations: list[dict] = []  # native wall: (t, m_eff, k) of the last run's contacts
+
+    def mj_model(self, sc: Scenario):
+        """The compiled MjModel and MjData for a scenario (rebuilt only when the wall or timing change)."""
+        key = (sc.robot, sc.wall, sc.timing.dt, sc.timing.substeps)
+        if self._compiled is None or self._compiled.key != key:
+            m, spec = build_mj_model(self.mujoco, sc)
+            self._compiled = _Compiled(key, m, spec, self.mujoco.MjData(m))
+        return self._compiled.m, self._compiled.d
+
+    def mjcf(self, sc: Scenario) -> str:
+        """The MJCF of the scenario's MuJoCo model (for inspection)."""
+        self.mj_model(sc)
+        return self._compiled.spec.to_xml()
+
+    def run(self, theta: np.ndarray, x0: np.ndarray, z0: np.ndarray, n_periods: int, sc: Scenario) -> RawRun:
+        """Simulate `n_periods` control periods from (x0, z0) in MuJoCo."""
+        mj, model = self.mujoco, self.model
+        m, d = self.mj_model(sc)
+        n, N, dim = model.n, model.substeps, len(sc.wall.normal)
+        mj.mj_resetData(m, d)
+        d.qpos[:] = x0[:n]
+        d.qvel[:] = x0[n:]
+        sub = np.zeros((n_periods * N, model.substep_layout.size))
+        ctrl = np.zeros((n_periods, model.control_layout.size))
+        zs = np.zeros((n_periods, model.memory_layout.size))
+        xs = np.zeros((n_periods, 2 * n))
+        offs = model.substep_layout.offsets()
+        qs, ps, fs = slice(*offs["q"]), slice(*offs["p"]), slice(*offs["force"])
+        vs = slice(*offs["qd"])
+        th = {k: theta[a:b] for k, (a, b) in model.theta_layout.offsets().items()}
+        threshold, follow = float(th["threshold"][0]), bool(th["force_switch"][0] > 0.5)
+        dt = sc.timing.dt
+        limit_sq = sc.limits.max_joint_speed**2
+        self.calibrations = []
+        site = m.site(TOOL_SITE).id
+        wall = _PenaltyWall(mj, m, d, sc, site) if sc.wall.model == "penalty" else _NativeWall(mj, m, d, sc, model, self.calibrations)
+        force = wall.force[:dim]
+        xpos = d.site_xpos[site][:dim]
+        qpos, qvel = d.qpos, d.qvel
+        ctl, t_in, u_in = self._bind_control(d, theta)
+        u, impacted = np.array(z0[:dim], float), float(z0[dim])
+        forward, forward_skip, rk4 = mj.mj_forward, mj.mj_forwardSkip, mj.mj_RungeKutta
+        vel_stage = int(mj.mjtStage.mjSTAGE_VEL)
+        res, call = ctl.res_table, ctl.call
+        start = time.perf_counter()
+        wall.install()
+        try:
+            done, i = 0, 0
+            for k in range(n_periods):
+                t = k * dt
+                forward(m, d)
+                wall.after_forward(t)
+                u, impacted = index_switch(force, u, impacted, threshold, follow)
+                t_in[0, 0], u_in[:, 0] = t, u
+                res[1] = ctrl[k].ctypes.data
+                call()  # τ straight into qfrc_applied, the control row into the log
+                forward_skip(m, d, vel_stage, 1)  # accelerations (and contact force) with the new torque
+                wall.after_forward(t)
+                for j in range(N):
+                    if j:
+                        forward(m, d)
+                        wall.after_forward(t + j * dt / N)
+                    row = sub[i]
+                    row[qs], row[vs], row[ps], row[fs] = qpos, qvel, xpos, force
+                    rk4(m, d, 4)
+                    i += 1
+                xs[k, :n], xs[k, n:] = qpos, qvel
+                zs[k, :dim], zs[k, dim], zs[k, dim + 1] = u, impacted, t + dt
+                done = k + 1
+                if not qvel.dot(qvel) < limit_sq:  # early stop; NaN fails this too
+                    break
+        finally:
+            wall.remove()
+        self._fill_desired(sub[: done * N], theta, dt / N, offs["p_d"][0])
+        elapsed = time.perf_counter() - start
+        return finish_run(model, sc, done, sub, ctrl, zs, xs, x0, elapsed)
+
+    def _bind_control(self, d, theta: np.ndarray):
+        """The generated `control` reading q, q̇ from MuJoCo and writing τ into qfrc_applied."""
+        ctl = self.model.library["control"]
+        names = ctl.input_names
+        ctl.inputs[names.index("theta")][:, 0] = theta
+        ctl.bind_input(names.index("q"), d.qpos.ctypes.data)
+        ctl.bind_input(names.index("qd"), d.qvel.ctypes.data)
+        ctl.bind_output(0, d.qfrc_applied.ctypes.data)
+        for name in ("t", "u", "theta"):
+            ctl.bind_input(names.index(name), ctl.inputs[names.index(name)].ctypes.data)
+        return ctl, ctl.inputs[names.index("t")], ctl.inputs[names.index("u")]
+
+    def _fill_desired(self, sub: np.ndarray, theta: np.ndarray, h: float, col: int) -> None:
+        """p_d at every substep, by the generated `desired` writing straight into the log rows."""
+        fn = self.model.library["desired"]
+        fn.inputs[1][:, 0] = theta
+        fn.bind_input(1, fn.inputs[1].ctypes.data)
+        t_in, res = fn.inputs[0], fn.res_table
+        base, stride = sub.ctypes.data + 8 * col, sub.strides[0]
+        for i in range(sub.shape[0]):
+            t_in[0, 0] = i * h
+            res[0] = base + i * stride
+            fn.call()
