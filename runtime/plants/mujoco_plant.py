@@ -117,25 +117,30 @@ class _PenaltyWall:
 def _penalty_callback(mujoco, m, d, sc: Scenario, site: int, force: np.ndarray):
     """mjcb_passive: F = max(0, K_s δ − D ṗ·n) n while the tool site is in the wall, Jᵀ F into qfrc_passive.
 
-    The same law as symbolic/contact.py, on MuJoCo's site position and Jacobian. The
-    free-space path is one dot product: it runs four times per substep.
+    The same law as symbolic/contact.py, on MuJoCo's site position and velocity;
+    `mj_applyFT` maps F at the site to joint torques (Jᵀ F) in C. The free-space path
+    is one dot product: the callback runs four times per substep.
     """
-    jac_site = mujoco.mj_jacSite
-    xpos, qvel, qfrc = d.site_xpos[site], d.qvel, d.qfrc_passive
+    apply_ft, object_velocity = mujoco.mj_applyFT, mujoco.mj_objectVelocity
+    site_type = int(mujoco.mjtObj.mjOBJ_SITE)
+    body = int(m.site_bodyid[site])
+    xpos, qfrc = d.site_xpos[site], d.qfrc_passive
     normal = _vec3(sc.wall.normal)
     offset = float(_vec3(sc.wall.point) @ normal)
     stiffness, damping = sc.wall.stiffness, sc.wall.damping
-    jacp = np.zeros((3, m.nv))
+    velocity, no_torque = np.zeros(6), np.zeros(3)
     touching = [False]
 
     def callback(m, d) -> None:
         gap = xpos.dot(normal) - offset
         if gap < 0:
-            jac_site(m, d, jacp, None, site)
-            magnitude = -stiffness * gap - damping * normal.dot(jacp @ qvel)
+            magnitude = -stiffness * gap
+            if damping:
+                object_velocity(m, d, site_type, site, velocity, 0)  # [angular; linear], world frame
+                magnitude -= damping * velocity[3:].dot(normal)
             if magnitude > 0:
                 np.multiply(normal, magnitude, out=force)
-                np.add(qfrc, jacp.T @ force, out=qfrc)
+                apply_ft(m, d, force, no_torque, xpos, body, qfrc)
                 touching[0] = True
                 return
         if touching[0]:
