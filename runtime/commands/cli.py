@@ -1,4 +1,4 @@
-"""`nullimpact` command line: codegen, run, reproduce, bench, sweep, study."""
+"""`nullimpact` command line: codegen, run, reproduce, compare-plants, bench, sweep, study."""
 
 from __future__ import annotations
 
@@ -54,6 +54,21 @@ def _scenario(args: argparse.Namespace):
         sc = replace(sc, q0=parse_q0(value, sc.robot.n, "command line", "--q0"))
     if getattr(args, "duration", None) is not None:
         sc = replace(sc, timing=replace(sc.timing, duration=_seconds("--duration", args.duration)))
+    return _plant_options(sc, args)
+
+
+def _plant_options(sc, args: argparse.Namespace):
+    """--plant and --wall-model on top of the scenario; MuJoCo refused up front if it is missing."""
+    from runtime.experiment.scenario import check_plant
+    from runtime.plants import require_mujoco
+
+    if getattr(args, "plant", None) is not None:
+        sc = replace(sc, plant=args.plant)
+    if getattr(args, "wall_model", None) is not None:
+        sc = replace(sc, wall=replace(sc.wall, model=args.wall_model))
+    check_plant(sc.plant, sc.wall.model, "command line")
+    if sc.plant == "mujoco":
+        require_mujoco()
     return sc
 
 
@@ -83,6 +98,16 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     from runtime.experiment.reproduce import reproduce
 
     reproduce(Path(args.out), _scenario(args), force=args.force)
+    return 0
+
+
+def _cmd_compare_plants(args: argparse.Namespace) -> int:
+    from runtime.plants import require_mujoco
+    from runtime.plants.compare import compare_plants
+
+    require_mujoco()
+    models = ("penalty", "mujoco") if args.walls == "both" else (args.walls,)
+    compare_plants(Path(args.out), _scenario(args), wall_models=models, force=args.force)
     return 0
 
 
@@ -159,9 +184,11 @@ def _add_execution_args(p: argparse.ArgumentParser, default_out: str) -> None:
 
 
 def _add_scenario_args(p: argparse.ArgumentParser, single: bool) -> None:
-    from runtime.experiment.scenario import STRATEGIES
+    from runtime.experiment.scenario import PLANTS, STRATEGIES, WALL_MODELS
 
     p.add_argument("--config", metavar="FILE.toml", help="scenario TOML (see --print-config); default: the paper's")
+    p.add_argument("--plant", choices=PLANTS, help="who integrates the arm (default embedded; mujoco needs the [mujoco] extra)")
+    p.add_argument("--wall-model", choices=WALL_MODELS, help="MuJoCo plant: the project's spring wall (penalty) or MuJoCo contact")
     if single:
         p.add_argument("--alpha", type=float, metavar="DEG", help="misalignment α in degrees, in (-90, 90)")
         p.add_argument("--strategy", choices=STRATEGIES, help="null-motion strategy (default velocity+force)")
@@ -195,6 +222,13 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scenario_args(p, single=False)
     p.add_argument("--out", default="results", metavar="DIR", help="output directory (default results)")
     p.set_defaults(func=_cmd_reproduce)
+
+    p = sub.add_parser("compare-plants", help="the paper's study on the embedded plant and on MuJoCo, side by side")
+    p.add_argument("--config", metavar="FILE.toml", help="scenario TOML (see --print-config); default: the paper's")
+    p.add_argument("--wall-model", dest="walls", choices=("penalty", "mujoco", "both"), default="both", help="MuJoCo wall model(s) to compare (default both)")
+    p.add_argument("--out", default="results/compare", metavar="DIR", help="output directory (default results/compare)")
+    p.add_argument("--force", action="store_true", help="write into an output directory that holds other files")
+    p.set_defaults(func=_cmd_compare_plants)
 
     p = sub.add_parser("bench", help="time the simulation against a C floor, CasADi calls and NumPy")
     p.add_argument("--json", metavar="FILE", help="write the measurements as JSON (e.g. bench.json)")

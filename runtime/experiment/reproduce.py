@@ -29,9 +29,9 @@ class Claim:
         return "PASS" if self.passed else "FAIL"
 
 
-def run_grid(base: Scenario, alphas=PAPER_ALPHAS_DEG, strategies=STRATEGIES, progress=None) -> dict:
+def run_grid(base: Scenario, alphas=PAPER_ALPHAS_DEG, strategies=STRATEGIES, progress=None, simulator=None) -> dict:
     """{(alpha, strategy): RunResult}; `progress(result)` is called after each run."""
-    sim = simulator_for(model_for(base), base)
+    sim = simulator or simulator_for(model_for(base), base)
     out = {}
     for alpha in alphas:
         for strategy in strategies:

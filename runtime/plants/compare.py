@@ -1,0 +1,158 @@
+"""`nullimpact compare-plants`: the paper's study on the embedded plant and on MuJoCo, side by side.
+
+For every run (α × strategy) and every MuJoCo wall model: first and second peaks,
+first impulse and pre-impact speed on both plants, and the largest joint-angle
+difference before the first impact. The paper's claims are evaluated on each
+MuJoCo variant too, whatever the outcome.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from runtime.experiment.reproduce import check_claims, plant_description, run_grid
+from runtime.experiment.run import RunResult, model_for
+from runtime.experiment.scenario import Scenario
+from runtime.plants import require_mujoco
+from runtime.plants.mujoco_plant import MujocoSimulator
+from runtime.reports.outputs import prepare_out_dir, write_json, write_text
+
+COMPARE_FILES = {"compare.md", "compare.json"}
+
+
+@dataclass(frozen=True)
+class RunPair:
+    """One run on both plants and what differs."""
+
+    alpha: float
+    strategy: str
+    embedded: RunResult
+    mujoco: RunResult
+    m_eff_first: float | None  # native wall: m_eff used for k at the first contact
+
+    def peak(self, res: RunResult, i: int) -> float | None:
+        return res.episodes[i].peak_force if len(res.episodes) > i else None
+
+    def pre_impact_dq(self) -> float:
+        """max |q_mujoco − q_embedded| (rad) over substeps before either plant's first contact."""
+        onsets = [r.episodes[0].t_onset for r in (self.embedded, self.mujoco) if r.episodes]
+        n = model_for(self.embedded.scenario).n
+        a, b = self.embedded.raw, self.mujoco.raw
+        stop = min(len(a.t_sub), len(b.t_sub))
+        if onsets:
+            stop = min(stop, int(np.searchsorted(a.t_sub, min(onsets))))
+        return float(np.abs(a.sub[:stop, :n] - b.sub[:stop, :n]).max()) if stop else 0.0
+
+    def row(self) -> dict:
+        e, m = self.embedded, self.mujoco
+        out = {"alpha_deg": self.alpha, "strategy": self.strategy, "max_dq_pre_impact_rad": self.pre_impact_dq(),
+               "m_eff_first_contact": self.m_eff_first}
+        for i in (0, 1):
+            pe, pm = self.peak(e, i), self.peak(m, i)
+            out[f"peak{i + 1}_embedded"], out[f"peak{i + 1}_mujoco"] = pe, pm
+            out[f"peak{i + 1}_rel"] = pm / pe - 1 if pe and pm else None
+        for key in ("impulse", "pre_impact_speed"):
+            out[f"{key}_embedded"] = getattr(e.episodes[0], key) if e.episodes else None
+            out[f"{key}_mujoco"] = getattr(m.episodes[0], key) if m.episodes else None
+        out["wall_time_s_embedded"], out["wall_time_s_mujoco"] = e.raw.wall_time_s, m.raw.wall_time_s
+        return out
+
+
+def _grid_on_mujoco(base: Scenario, wall_model: str, embedded: dict) -> list[RunPair]:
+    sc = replace(base, plant="mujoco", wall=replace(base.wall, model=wall_model))
+    sim = MujocoSimulator(model_for(sc))
+    m_eff: dict = {}
+
+    def note(res: RunResult) -> None:
+        key = (res.scenario.trajectory.alpha_deg, res.scenario.strategy)
+        m_eff[key] = sim.calibrations[0]["m_eff"] if sim.calibrations else None
+
+    results = run_grid(sc, progress=note, simulator=sim)
+    return [RunPair(a, s, embedded[(a, s)], res, m_eff[(a, s)]) for (a, s), res in results.items()]
+
+
+def _fmt(x: float | None, spec: str) -> str:
+    return "—" if x is None else format(x, spec)
+
+
+TABLE_HEAD = ("α", "strategy", "peak 1 E / M (N)", "Δ1", "peak 2 E / M (N)", "Δ2", "impulse 1 E / M (N s)",
+              "v pre E / M (m/s)", "max |Δq| pre (rad)")
+
+
+def markdown_table(pairs: list[RunPair]) -> str:
+    lines = ["| " + " | ".join(TABLE_HEAD) + " |", "|" + "---|" * len(TABLE_HEAD)]
+    for p in pairs:
+        r = p.row()
+        lines.append("| " + " | ".join([
+            f"{p.alpha:g}", p.strategy,
+            f"{_fmt(r['peak1_embedded'], '.1f')} / {_fmt(r['peak1_mujoco'], '.1f')}", _fmt(r["peak1_rel"], "+.2%"),
+            f"{_fmt(r['peak2_embedded'], '.1f')} / {_fmt(r['peak2_mujoco'], '.1f')}", _fmt(r["peak2_rel"], "+.2%"),
+            f"{_fmt(r['impulse_embedded'], '.4f')} / {_fmt(r['impulse_mujoco'], '.4f')}",
+            f"{_fmt(r['pre_impact_speed_embedded'], '.4f')} / {_fmt(r['pre_impact_speed_mujoco'], '.4f')}",
+            f"{r['max_dq_pre_impact_rad']:.1e}",
+        ]) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def agreement(pairs: list[RunPair]) -> dict:
+    """The worst differences over all runs of one wall model."""
+    rows = [p.row() for p in pairs]
+
+    def worst(key: str) -> float | None:
+        vals = [abs(r[key]) for r in rows if r[key] is not None]
+        return max(vals) if vals else None
+
+    return {"max_abs_peak1_rel": worst("peak1_rel"), "max_abs_peak2_rel": worst("peak2_rel"),
+            "max_dq_pre_impact_rad": worst("max_dq_pre_impact_rad"),
+            "median_wall_time_s_embedded": float(np.median([r["wall_time_s_embedded"] for r in rows])),
+            "median_wall_time_s_mujoco": float(np.median([r["wall_time_s_mujoco"] for r in rows]))}
+
+
+def compare_markdown(base: Scenario, by_model: dict[str, list[RunPair]], claims: dict, wall_s: float) -> str:
+    lines = ["# nullimpact: the embedded plant against MuJoCo", "",
+             f"MuJoCo {require_mujoco().__version__}; the paper's study ({len(next(iter(by_model.values())))} runs) on each plant, "
+             f"the same generated controller; total wall time {wall_s:.1f} s. E = embedded, M = MuJoCo, "
+             "Δ = M/E − 1; |Δq| pre = largest joint-angle difference before the first contact.", ""]
+    for model, pairs in by_model.items():
+        sc = replace(base, plant="mujoco", wall=replace(base.wall, model=model))
+        ag = agreement(pairs)
+        passed = sum(c.passed for c in claims[model])
+        lines += [f"## Wall model `{model}`", "", f"Plant: {plant_description(sc)}.", "",
+                  f"Worst over all runs: |Δ peak 1| = {_fmt(ag['max_abs_peak1_rel'], '.2%')}, "
+                  f"|Δ peak 2| = {_fmt(ag['max_abs_peak2_rel'], '.2%')}, "
+                  f"max |Δq| before the first impact = {ag['max_dq_pre_impact_rad']:.1e} rad; median run "
+                  f"{ag['median_wall_time_s_embedded'] * 1e3:.1f} ms embedded, {ag['median_wall_time_s_mujoco'] * 1e3:.0f} ms MuJoCo.", "",
+                  markdown_table(pairs), f"Claims on MuJoCo/{model}: {passed} of {len(claims[model])} pass", ""]
+        lines += [f"- **{c.verdict}**: {c.text}  \n  Measured: {c.evidence}" for c in claims[model]]
+        if model == "mujoco":
+            m_effs = [p.m_eff_first for p in pairs if p.m_eff_first]
+            lines += ["", f"Native contact stiffness: k = K_s/m_eff with m_eff = 1/(nᵀΛ⁻¹n) at the first substep the "
+                      f"contact is listed (within 1 mm of the wall), again at each new contact; at the first contacts "
+                      f"m_eff ranged {min(m_effs):.3f} to {max(m_effs):.3f} kg."]
+        lines.append("")
+    return "\n".join(lines)
+
+
+def compare_plants(out: Path, base: Scenario | None = None, wall_models=("penalty", "mujoco"), force: bool = False,
+                   echo=print) -> dict[str, list[RunPair]]:
+    """Run the study on both plants, write compare.md and compare.json into `out`."""
+    base = base or Scenario()
+    out = prepare_out_dir(Path(out), COMPARE_FILES, force)
+    start = time.perf_counter()
+    embedded = run_grid(replace(base, plant="embedded", wall=replace(base.wall, model="penalty")))
+    by_model = {model: _grid_on_mujoco(base, model, embedded) for model in wall_models}
+    claims = {model: check_claims({(p.alpha, p.strategy): p.mujoco for p in pairs}) for model, pairs in by_model.items()}
+    wall = time.perf_counter() - start
+    text = compare_markdown(base, by_model, claims, wall)
+    write_text(out / "compare.md", text)
+    write_json(out / "compare.json", {
+        model: {"agreement": agreement(pairs), "runs": [p.row() for p in pairs],
+                "claims": [{"text": c.text, "passed": c.passed, "evidence": c.evidence} for c in claims[model]]}
+        for model, pairs in by_model.items()})
+    echo(text)
+    echo(f"wrote {', '.join(sorted(COMPARE_FILES))} to {out}/")
+    return by_model
