@@ -1,0 +1,130 @@
+"""MuJoCo as a second, independent plant (runtime/plants/): the same arm, the same controller.
+
+MuJoCo's mass matrix (its own CRBA on the generated MJCF) against the project's M;
+the penalty wall (the project's spring law inside MuJoCo's RK4) against the embedded
+plant on the paper's α = 45° run; MuJoCo's native contact at the wall line with the
+stiffness K_s; and the refusal, with a one-line install hint, when MuJoCo is missing.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from symbolic.errors import ConfigError
+
+from runtime.experiment.run import run_scenario
+from runtime.experiment.scenario import Scenario, scenario_from_dict
+
+mujoco = pytest.importorskip("mujoco")
+
+from runtime.plants.mujoco_plant import MujocoSimulator, _NativeWall, build_mj_model  # noqa: E402
+
+PAPER = Scenario(q0="paper")
+PENALTY = replace(PAPER, plant="mujoco")
+NATIVE = replace(PENALTY, wall=replace(PAPER.wall, model="mujoco"))
+
+
+@pytest.fixture(scope="module")
+def embedded_run():
+    return run_scenario(PAPER)
+
+
+@pytest.mark.parametrize("sc", [PENALTY, NATIVE], ids=["penalty", "native"])
+def test_mass_matrix_matches_the_project(model, sc):
+    """mj_fullM against M(q) at 200 random q: both are exact rigid-body inertia, so only
+    rounding differs (~1e-16 relative); 1e-10 is the issue's target. The native model also
+    carries the tool sphere, whose geometry must add no mass (inertia comes from <inertial>)."""
+    m, _ = build_mj_model(mujoco, sc)
+    d = mujoco.MjData(m)
+    full = np.zeros((m.nv, m.nv))
+    rng = np.random.default_rng(13)
+    worst = 0.0
+    for q in rng.uniform(-np.pi, np.pi, size=(200, model.n)):
+        d.qpos[:] = q
+        mujoco.mj_forward(m, d)
+        mujoco.mj_fullM(m, d, full)
+        ref = model.mass_matrix(q)
+        worst = max(worst, float(np.abs(full - ref).max() / np.abs(ref).max()))
+    assert worst <= 1e-10, worst
+
+
+def test_penalty_wall_agrees_with_the_embedded_plant(model, embedded_run):
+    """α = 45°, the paper's method. Before the first impact both integrate the same ODE with
+    the same RK4 tableau and step, so the joint paths agree to rounding (~1e-15 measured);
+    the issue's targets are 1e-6 rad and 1% on the peaks (~1e-13 measured)."""
+    mj = run_scenario(PENALTY)
+    ref = embedded_run
+    assert mj.raw.status == "ok" and len(mj.episodes) >= 2
+    n = model.n
+    stop = int(np.searchsorted(ref.raw.t_sub, ref.episodes[0].t_onset))
+    assert stop > 1000  # the comparison covers the whole approach (0.7 s)
+    assert np.abs(mj.raw.sub[:stop, :n] - ref.raw.sub[:stop, :n]).max() <= 1e-6
+    assert mj.first_impact_time == ref.first_impact_time
+    for i in (0, 1):
+        assert mj.episodes[i].peak_force == pytest.approx(ref.episodes[i].peak_force, rel=0.01)
+
+
+def test_penalty_damping_is_evaluated_like_the_embedded_wall(model):
+    """With Kelvin-Voigt damping the callback also needs the site velocity; the first episode
+    (onset 0.726 s) must match the embedded plant as closely as without damping."""
+    sc = replace(PAPER, wall=replace(PAPER.wall, damping=300.0), timing=replace(PAPER.timing, duration=0.8))
+    ref, mj = run_scenario(sc), run_scenario(replace(sc, plant="mujoco"))
+    assert ref.episodes and mj.episodes
+    assert mj.episodes[0].peak_force == pytest.approx(ref.episodes[0].peak_force, rel=0.01)
+    assert mj.episodes[0].impulse == pytest.approx(ref.episodes[0].impulse, rel=0.01)
+
+
+@pytest.mark.parametrize("depth", [1e-4, -1e-4])
+def test_native_contact_starts_at_the_wall_line_with_stiffness_ks(model, q0, depth):
+    """Tool point 0.1 mm inside (outside) the wall, at rest, no torque: the unconstrained
+    acceleration is zero, so MuJoCo's contact force is m_eff·k·δ = K_s δ along the normal
+    (to MuJoCo's impedance 0.9999 and regularisation, ~1e-4), and zero outside although the
+    contact is listed (it is within the detection band)."""
+    q = q0
+    p = model.fk(q)
+    normal = np.asarray(PAPER.wall.normal)
+    sc = replace(NATIVE, wall=replace(NATIVE.wall, point=tuple(p + depth * normal)))
+    sim = MujocoSimulator(model)
+    m, d = sim.mj_model(sc)
+    d.qpos[:] = q
+    d.qvel[:] = 0.0
+    wall = _NativeWall(mujoco, m, d, sc, model, [])
+    mujoco.mj_forward(m, d)
+    wall.after_forward(0.0)
+    assert d.ncon == 1
+    if depth > 0:
+        assert wall.force[:2] == pytest.approx(sc.wall.stiffness * depth * normal, rel=1e-3)
+    else:
+        assert not wall.force.any()
+
+
+def test_missing_mujoco_is_refused_with_an_install_hint(monkeypatch, capsys, tmp_path):
+    """Simulate the missing extra: `import mujoco` raises ImportError (sys.modules entry None)."""
+    monkeypatch.setitem(sys.modules, "mujoco", None)
+    with pytest.raises(ConfigError, match=r"pip install 'nullimpact\[mujoco\]'"):
+        run_scenario(scenario_from_dict({"plant": "mujoco", "q0": "paper"}))
+    from runtime.commands.cli import main
+
+    assert main(["run", "--plant", "mujoco", "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "nullimpact[mujoco]" in err
+    assert not (tmp_path / "run").exists()  # refused before any work
+
+
+def test_embedded_runs_do_not_import_mujoco(model):
+    code = ("import sys\nfrom runtime.experiment.run import run_scenario\nfrom runtime.experiment.scenario import Scenario\n"
+            "run_scenario(Scenario(q0='paper'))\nprint('mujoco' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         cwd=Path(__file__).resolve().parents[1])
+    assert out.stdout.strip() == "False"
+
+
+def test_native_wall_needs_the_mujoco_plant():
+    with pytest.raises(ConfigError, match="wall.model"):
+        scenario_from_dict({"wall": {"model": "mujoco"}})
