@@ -9,7 +9,8 @@ Implementations, interleaved A B C D A B C D … in one process after a warm-up:
 - numpy: the independent NumPy implementation (`runtime.oracle.numpy_reference`).
 
 Also measured: `nullimpact codegen` from clean and as a no-op, and the peak RSS of
-`nullimpact run`, each in a subprocess.
+`nullimpact run`, each in a subprocess; and the same run on the MuJoCo plant, both
+wall models (runtime/plants/, when the [mujoco] extra is installed).
 """
 
 from __future__ import annotations
@@ -128,6 +129,36 @@ def _numpy(case: _Case):
     return once
 
 
+PLANT_TARGET_MS = 500.0
+"""One planar run on MuJoCo (a validation path, not the hot path): at most 0.5 s."""
+
+
+def _mujoco_runs(case: _Case, rounds: int) -> dict:
+    """Per-run ms of the same scenario on MuJoCo, each wall model (skipped without the extra)."""
+    from runtime.experiment.scenario import WALL_MODELS
+    from runtime.plants import require_mujoco
+    from symbolic.errors import ConfigError
+
+    try:
+        require_mujoco()
+    except ConfigError as exc:
+        return {"skipped": str(exc)}
+    from runtime.plants.mujoco_plant import MujocoSimulator
+
+    out = {}
+    for wall in WALL_MODELS:
+        sc = replace(case.sc, plant="mujoco", wall=replace(case.sc.wall, model=wall))
+        sim = MujocoSimulator(case.model)
+        times = []
+        for r in range(rounds + 1):  # round 0 is the warm-up
+            t = time.perf_counter()
+            sim.run(case.theta, case.x0, case.z0, case.periods, sc)
+            if r:
+                times.append((time.perf_counter() - t) * 1e3)
+        out[f"mujoco_{'native' if wall == 'mujoco' else wall}_ms"] = statistics.median(times)
+    return out
+
+
 def _timed_subprocess(cmd: list[str]) -> tuple[float, float, int]:
     """(seconds, peak RSS in MB, exit code) of one child process."""
     t = time.perf_counter()
@@ -191,9 +222,12 @@ def run_bench(rounds: int = 7, duration: float = 1.5, numpy_duration: float | No
         "codegen_noop_s": noop_s,
         "run_peak_rss_mb": rss_mb,
         "agreement": agree,
+        "plants_ms": {"embedded": med["project"], **_mujoco_runs(case, min(rounds, 3))},
     }
     record["targets"] = {k: {"target": f"{op} {lim:g}", "value": record[k],
                              "met": record[k] <= lim if op == "<=" else record[k] >= lim} for k, (op, lim) in TARGETS.items()}
+    record["plant_targets"] = {k: {"target": f"<= {PLANT_TARGET_MS:g}", "value": v, "met": v <= PLANT_TARGET_MS}
+                               for k, v in record["plants_ms"].items() if k.startswith("mujoco_")}
     echo(format_bench(record))
     return record
 
@@ -210,8 +244,11 @@ def format_bench(rec: dict) -> str:
         lines.append(f"{name:<14} {statistics.median(v):>10.3f} {min(v):>9.3f} {max(v):>9.3f} {statistics.median(v) / rec['project_ms']:>10.2f}")
     if rec["numpy_extrapolated_from_s"] != rec["scenario"]["duration_s"]:
         lines.append(f"(numpy timed on {rec['numpy_extrapolated_from_s']:g} s and scaled to the full duration)")
+    plants = rec.get("plants_ms", {})
+    lines.append("per-run time by plant: " + ", ".join(
+        f"{k.removesuffix('_ms').replace('_', '/')} {v:.1f} ms" if isinstance(v, float) else f"{k}: {v}" for k, v in plants.items()))
     lines.append("")
-    for k, t in rec["targets"].items():
+    for k, t in {**rec["targets"], **rec.get("plant_targets", {})}.items():
         lines.append(f"{'PASS' if t['met'] else 'FAIL'}  {k:<20} {t['value']:>10.3f}   target {t['target']}")
     a = rec["agreement"]
     lines.append(f"\nagreement with project log: c_floor max |Δ| = {a['c_floor_max_abs_diff']:.1e}, "
