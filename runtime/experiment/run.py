@@ -18,7 +18,7 @@ from runtime.loader import load_model
 from runtime.model import Model
 from runtime.experiment.scenario import Scenario
 from runtime.experiment.diagnosis import initial_null_flow_note, stiff_null_flow
-from runtime.plants import simulator_for
+from runtime.plants import plant_name, simulator_for
 from runtime.simulate import STATUS_DIVERGED, RawRun, Simulator, scenario_theta
 
 RK4_STABILITY_LIMIT = 2.785  # |hω| bound of classical RK4 on the imaginary axis
@@ -52,6 +52,7 @@ class RunResult:
         return {
             "alpha_deg": sc.trajectory.alpha_deg,
             "strategy": sc.strategy,
+            "plant": plant_name(sc),
             "q0": self.q0.tolist(),
             "q0_mode": sc.q0 if isinstance(sc.q0, str) else "given",
             "duration_s": sc.timing.duration,
