@@ -28,6 +28,7 @@ Two walls (`wall.model`):
 from __future__ import annotations
 
 import math
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -47,6 +48,8 @@ SPHERE_RADIUS = 0.005  # m; the plane sits this far behind the wall line, so the
 DETECTION_BAND = 1e-3  # m: MuJoCo lists the contact (inactive) this far out; used to set k before touching
 CONTACT_IMPEDANCE = 0.9999  # MuJoCo's upper limit: the constraint follows its reference acceleration
 SOLVER_TOLERANCE = 1e-12
+_PASSIVE_CALLBACK = threading.Lock()
+"""mjcb_passive is one global per process: penalty runs in threads take turns."""
 
 
 def _vec3(v: Any) -> np.ndarray:
@@ -105,10 +108,12 @@ class _PenaltyWall:
         self._callback = _penalty_callback(mujoco, m, d, sc, site, self.force)
 
     def install(self) -> None:
+        _PASSIVE_CALLBACK.acquire()
         self._set_cb(self._callback)
 
     def remove(self) -> None:
         self._set_cb(None)
+        _PASSIVE_CALLBACK.release()
 
     def after_forward(self, t: float) -> None:
         """Nothing to do: the callback already set `force` at this state."""

@@ -93,7 +93,7 @@ def run_chunk(runs: list[dict]) -> list[dict[str, Any]]:
     """Worker entry point: simulate a chunk; a failing run becomes a row, never an exception."""
     from runtime.experiment.run import model_for, resolve_q0, run_scenario
     from runtime.experiment.scenario import scenario_from_dict
-    from runtime.simulate import Simulator
+    from runtime.plants import simulator_for
 
     sims = _WORKER.setdefault("simulators", {})
     q0_cache = _WORKER.setdefault("q0", {})
@@ -102,7 +102,7 @@ def run_chunk(runs: list[dict]) -> list[dict[str, Any]]:
         sc = scenario_from_dict(run["scenario"], source=f"run {run['run_hash'][:12]}")
         try:
             model = model_for(sc)
-            sim = sims.get(id(model)) or sims.setdefault(id(model), Simulator(model))
+            sim = sims.get((id(model), sc.plant)) or sims.setdefault((id(model), sc.plant), simulator_for(model, sc))
             key = (sc.robot, sc.trajectory.start, tuple(sc.initial_index_direction()), sc.q0)
             if key not in q0_cache:  # none / velocity / velocity+force share their start
                 q0_cache[key] = resolve_q0(model, sc)
