@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -201,10 +201,12 @@ class _NativeWall:
 
 @dataclass
 class _Compiled:
+    """One compiled MuJoCo model with its data, and the scenario parts it was built for."""
+
     key: tuple
     m: Any
     spec: Any
-    d: Any = field(default=None)
+    d: Any
 
 
 class MujocoSimulator:
