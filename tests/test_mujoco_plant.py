@@ -18,8 +18,10 @@ import pytest
 
 from symbolic.errors import ConfigError
 
-from runtime.experiment.run import run_scenario
+from runtime.experiment.run import model_for, run_scenario
 from runtime.experiment.scenario import Scenario, scenario_from_dict
+
+from test_dynamics_independent import FOUR_LINK
 
 mujoco = pytest.importorskip("mujoco")
 
@@ -35,11 +37,13 @@ def embedded_run():
     return run_scenario(PAPER)
 
 
-@pytest.mark.parametrize("sc", [PENALTY, NATIVE], ids=["penalty", "native"])
-def test_mass_matrix_matches_the_project(model, sc):
+@pytest.mark.parametrize("sc", [PENALTY, NATIVE, replace(PENALTY, robot=FOUR_LINK)], ids=["penalty", "native", "n4"])
+def test_mass_matrix_matches_the_project(sc):
     """mj_fullM against M(q) at 200 random q: both are exact rigid-body inertia, so only
     rounding differs (~1e-16 relative); 1e-10 is the issue's target. The native model also
-    carries the tool sphere, whose geometry must add no mass (inertia comes from <inertial>)."""
+    carries the tool sphere, whose geometry must add no mass (inertia comes from <inertial>);
+    the 4-link arm (built by test_dynamics_independent too) checks the chain for n > 3."""
+    model = model_for(sc)
     m, _ = build_mj_model(mujoco, sc)
     d = mujoco.MjData(m)
     full = np.zeros((m.nv, m.nv))
