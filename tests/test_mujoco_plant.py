@@ -132,3 +132,22 @@ def test_embedded_runs_do_not_import_mujoco(model):
 def test_native_wall_needs_the_mujoco_plant():
     with pytest.raises(ConfigError, match="wall.model"):
         scenario_from_dict({"wall": {"model": "mujoco"}})
+
+
+def test_compare_plants_side_by_side(tmp_path):
+    """One run (α = 45°, the paper's method) through compare-plants with both wall models: the
+    files are written, the penalty row agrees to the 1e-6 rad / 1% targets, and the native
+    first peak is within the issue's 10% (measured +8.5%: MuJoCo's contact also cancels the
+    controller's push, see README "Plants")."""
+    from runtime.plants.compare import compare_plants
+
+    by_model = compare_plants(tmp_path / "cmp", PAPER, echo=lambda _: None, alphas=(45.0,), strategies=("velocity+force",))
+    assert {p.name for p in (tmp_path / "cmp").iterdir()} == {"compare.md", "compare.json"}
+    penalty, native = by_model["penalty"][0].row(), by_model["mujoco"][0].row()
+    assert penalty["max_dq_pre_impact_rad"] <= 1e-6 and abs(penalty["peak1_rel"]) <= 0.01 and abs(penalty["peak2_rel"]) <= 0.01
+    assert native["max_dq_pre_impact_rad"] <= 1e-6 and 0 < native["peak1_rel"] <= 0.10
+    # k was set from m_eff 1 mm before contact: within ~1% of m_eff = 1/(nᵀΛ⁻¹n) just before the
+    # embedded plant's impact (eq. 10: J = 2 v_n m_eff), the configuration moves little in 3.5 ms
+    first = by_model["mujoco"][0].embedded.episodes[0]
+    m_eff_impact = first.predicted_impulse / (2 * first.pre_impact_normal_speed)
+    assert native["m_eff_first_contact"] == pytest.approx(m_eff_impact, rel=0.02)

@@ -16,7 +16,7 @@ import numpy as np
 
 from runtime.experiment.reproduce import check_claims, plant_description, run_grid
 from runtime.experiment.run import RunResult, model_for
-from runtime.experiment.scenario import Scenario
+from runtime.experiment.scenario import PAPER_ALPHAS_DEG, STRATEGIES, Scenario
 from runtime.plants import require_mujoco
 from runtime.plants.mujoco_plant import MujocoSimulator
 from runtime.reports.outputs import prepare_out_dir, write_json, write_text
@@ -62,7 +62,7 @@ class RunPair:
         return out
 
 
-def _grid_on_mujoco(base: Scenario, wall_model: str, embedded: dict) -> list[RunPair]:
+def _grid_on_mujoco(base: Scenario, wall_model: str, embedded: dict, **grid) -> list[RunPair]:
     sc = replace(base, plant="mujoco", wall=replace(base.wall, model=wall_model))
     sim = MujocoSimulator(model_for(sc))
     m_eff: dict = {}
@@ -71,7 +71,7 @@ def _grid_on_mujoco(base: Scenario, wall_model: str, embedded: dict) -> list[Run
         key = (res.scenario.trajectory.alpha_deg, res.scenario.strategy)
         m_eff[key] = sim.calibrations[0]["m_eff"] if sim.calibrations else None
 
-    results = run_grid(sc, progress=note, simulator=sim)
+    results = run_grid(sc, progress=note, simulator=sim, **grid)
     return [RunPair(a, s, embedded[(a, s)], res, m_eff[(a, s)]) for (a, s), res in results.items()]
 
 
@@ -138,13 +138,14 @@ def compare_markdown(base: Scenario, by_model: dict[str, list[RunPair]], claims:
 
 
 def compare_plants(out: Path, base: Scenario | None = None, wall_models=("penalty", "mujoco"), force: bool = False,
-                   echo=print) -> dict[str, list[RunPair]]:
-    """Run the study on both plants, write compare.md and compare.json into `out`."""
+                   echo=print, alphas=PAPER_ALPHAS_DEG, strategies=STRATEGIES) -> dict[str, list[RunPair]]:
+    """Run the study (α × strategies) on both plants, write compare.md and compare.json into `out`."""
     base = base or Scenario()
     out = prepare_out_dir(Path(out), COMPARE_FILES, force)
     start = time.perf_counter()
-    embedded = run_grid(replace(base, plant="embedded", wall=replace(base.wall, model="penalty")))
-    by_model = {model: _grid_on_mujoco(base, model, embedded) for model in wall_models}
+    grid = {"alphas": alphas, "strategies": strategies}
+    embedded = run_grid(replace(base, plant="embedded", wall=replace(base.wall, model="penalty")), **grid)
+    by_model = {model: _grid_on_mujoco(base, model, embedded, **grid) for model in wall_models}
     claims = {model: check_claims({(p.alpha, p.strategy): p.mujoco for p in pairs}) for model, pairs in by_model.items()}
     wall = time.perf_counter() - start
     text = compare_markdown(base, by_model, claims, wall)
