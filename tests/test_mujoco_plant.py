@@ -8,6 +8,7 @@ stiffness K_s; and the refusal, with a one-line install hint, when MuJoCo is mis
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from dataclasses import replace
@@ -151,3 +152,12 @@ def test_compare_plants_side_by_side(tmp_path):
     first = by_model["mujoco"][0].embedded.episodes[0]
     m_eff_impact = first.predicted_impulse / (2 * first.pre_impact_normal_speed)
     assert native["m_eff_first_contact"] == pytest.approx(m_eff_impact, rel=0.02)
+
+
+def test_cli_runs_on_mujoco(tmp_path, capsys):
+    from runtime.commands.cli import main
+
+    out = tmp_path / "run"
+    assert main(["run", "--plant", "mujoco", "--q0", "paper", "--duration", "0.8", "--no-plot", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["plant"] == "mujoco/penalty" and summary["status"] == "ok" and summary["n_episodes"] >= 1
