@@ -143,7 +143,7 @@ def test_compare_plants_side_by_side(tmp_path):
     from runtime.plants.compare import compare_plants
 
     by_model = compare_plants(tmp_path / "cmp", PAPER, echo=lambda _: None, alphas=(45.0,), strategies=("velocity+force",))
-    assert {p.name for p in (tmp_path / "cmp").iterdir()} == {"compare.md", "compare.json"}
+    assert {p.name for p in (tmp_path / "cmp").iterdir()} == {"compare.md", "compare.json", "forces.png"}
     penalty, native = by_model["penalty"][0].row(), by_model["mujoco"][0].row()
     assert penalty["max_dq_pre_impact_rad"] <= 1e-6 and abs(penalty["peak1_rel"]) <= 0.01 and abs(penalty["peak2_rel"]) <= 0.01
     assert native["max_dq_pre_impact_rad"] <= 1e-6 and 0 < native["peak1_rel"] <= 0.10

@@ -15,13 +15,15 @@ from pathlib import Path
 import numpy as np
 
 from runtime.experiment.reproduce import check_claims, plant_description, run_grid
-from runtime.experiment.run import RunResult, model_for
+from runtime.experiment.run import RunResult, force_norm, model_for
 from runtime.experiment.scenario import PAPER_ALPHAS_DEG, STRATEGIES, Scenario
 from runtime.plants import require_mujoco
 from runtime.plants.mujoco_plant import MujocoSimulator
-from runtime.reports.outputs import prepare_out_dir, write_json, write_text
+from runtime.reports.outputs import prepare_out_dir, save_figure, write_json, write_text
+from runtime.reports.plots import _new_axes, _time_axes
 
-COMPARE_FILES = {"compare.md", "compare.json"}
+COMPARE_FILES = {"compare.md", "compare.json", "forces.png"}
+FIGURE_RUN = (45.0, "velocity+force")  # the paper's Fig. 4 run
 
 
 @dataclass(frozen=True)
@@ -112,6 +114,21 @@ def agreement(pairs: list[RunPair]) -> dict:
             "median_wall_time_s_mujoco": float(np.median([r["wall_time_s_mujoco"] for r in rows]))}
 
 
+def plot_plant_forces(runs: dict[str, RunResult], ax=None, span: float = 0.25):
+    """|F| against time on each plant for one scenario, from just before the first impact."""
+    ax = _new_axes(ax, (7.0, 3.8))
+    onsets = [r.episodes[0].t_onset for r in runs.values() if r.episodes]
+    t0 = min(onsets) - 0.005 if onsets else 0.0
+    styles = {"embedded": dict(color="k", lw=1.6), "mujoco/penalty": dict(color="tab:blue", lw=1.0, ls="--"),
+              "mujoco/mujoco": dict(color="tab:red", lw=1.0)}
+    for label, res in runs.items():
+        keep = (res.raw.t_sub >= t0) & (res.raw.t_sub <= t0 + span)
+        ax.plot(res.raw.t_sub[keep], force_norm(res)[keep], label=label, **styles.get(label, {}))
+    sc = next(iter(runs.values())).scenario
+    _time_axes(ax, "|F| (N)", f"contact force, α = {sc.trajectory.alpha_deg:g}°, {sc.strategy}", legend_loc="upper right")
+    return ax
+
+
 def compare_markdown(base: Scenario, by_model: dict[str, list[RunPair]], claims: dict, wall_s: float) -> str:
     lines = ["# nullimpact: the embedded plant against MuJoCo", "",
              f"MuJoCo {require_mujoco().__version__}; the paper's study ({len(next(iter(by_model.values())))} runs) on each plant, "
@@ -134,6 +151,8 @@ def compare_markdown(base: Scenario, by_model: dict[str, list[RunPair]], claims:
                       f"contact is listed (within 1 mm of the wall), again at each new contact; at the first contacts "
                       f"m_eff ranged {min(m_effs):.3f} to {max(m_effs):.3f} kg."]
         lines.append("")
+    lines += ["![Contact force on each plant](forces.png)", "",
+              "Contact force on each plant, α = 45°, the paper's method (or the first run compared).", ""]
     return "\n".join(lines)
 
 
@@ -148,6 +167,11 @@ def compare_plants(out: Path, base: Scenario | None = None, wall_models=("penalt
     by_model = {model: _grid_on_mujoco(base, model, embedded, **grid) for model in wall_models}
     claims = {model: check_claims({(p.alpha, p.strategy): p.mujoco for p in pairs}) for model, pairs in by_model.items()}
     wall = time.perf_counter() - start
+    key = FIGURE_RUN if FIGURE_RUN in embedded else next(iter(embedded))
+    figure_runs = {"embedded": embedded[key]}
+    figure_runs.update({f"mujoco/{model}": next(p.mujoco for p in pairs if (p.alpha, p.strategy) == key)
+                        for model, pairs in by_model.items()})
+    save_figure(plot_plant_forces(figure_runs).figure, out / "forces.png")
     text = compare_markdown(base, by_model, claims, wall)
     write_text(out / "compare.md", text)
     write_json(out / "compare.json", {
