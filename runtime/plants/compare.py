@@ -81,6 +81,11 @@ def _fmt(x: float | None, spec: str) -> str:
     return "—" if x is None else format(x, spec)
 
 
+def _rel(x: float | None) -> str:
+    """A relative difference: percent, or scientific below 0.01% (penalty agrees to ~1e-13)."""
+    return "—" if x is None else f"{x:+.2%}" if abs(x) >= 1e-4 else f"{x:+.1e}"
+
+
 TABLE_HEAD = ("α", "strategy", "peak 1 E / M (N)", "Δ1", "peak 2 E / M (N)", "Δ2", "impulse 1 E / M (N s)",
               "v pre E / M (m/s)", "max |Δq| pre (rad)")
 
@@ -91,8 +96,8 @@ def markdown_table(pairs: list[RunPair]) -> str:
         r = p.row()
         lines.append("| " + " | ".join([
             f"{p.alpha:g}", p.strategy,
-            f"{_fmt(r['peak1_embedded'], '.1f')} / {_fmt(r['peak1_mujoco'], '.1f')}", _fmt(r["peak1_rel"], "+.2%"),
-            f"{_fmt(r['peak2_embedded'], '.1f')} / {_fmt(r['peak2_mujoco'], '.1f')}", _fmt(r["peak2_rel"], "+.2%"),
+            f"{_fmt(r['peak1_embedded'], '.1f')} / {_fmt(r['peak1_mujoco'], '.1f')}", _rel(r["peak1_rel"]),
+            f"{_fmt(r['peak2_embedded'], '.1f')} / {_fmt(r['peak2_mujoco'], '.1f')}", _rel(r["peak2_rel"]),
             f"{_fmt(r['impulse_embedded'], '.4f')} / {_fmt(r['impulse_mujoco'], '.4f')}",
             f"{_fmt(r['pre_impact_speed_embedded'], '.4f')} / {_fmt(r['pre_impact_speed_mujoco'], '.4f')}",
             f"{r['max_dq_pre_impact_rad']:.1e}",
@@ -139,8 +144,8 @@ def compare_markdown(base: Scenario, by_model: dict[str, list[RunPair]], claims:
         ag = agreement(pairs)
         passed = sum(c.passed for c in claims[model])
         lines += [f"## Wall model `{model}`", "", f"Plant: {plant_description(sc)}.", "",
-                  f"Worst over all runs: |Δ peak 1| = {_fmt(ag['max_abs_peak1_rel'], '.2%')}, "
-                  f"|Δ peak 2| = {_fmt(ag['max_abs_peak2_rel'], '.2%')}, "
+                  f"Worst over all runs: |Δ peak 1| = {_rel(ag['max_abs_peak1_rel'])}, "
+                  f"|Δ peak 2| = {_rel(ag['max_abs_peak2_rel'])}, "
                   f"max |Δq| before the first impact = {ag['max_dq_pre_impact_rad']:.1e} rad; median run "
                   f"{ag['median_wall_time_s_embedded'] * 1e3:.1f} ms embedded, {ag['median_wall_time_s_mujoco'] * 1e3:.0f} ms MuJoCo.", "",
                   markdown_table(pairs), f"Claims on MuJoCo/{model}: {passed} of {len(claims[model])} pass", ""]
