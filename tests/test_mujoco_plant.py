@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from symbolic.errors import ConfigError
+from symbolic.robot import DDARM_II
 
 from runtime.experiment.run import model_for, run_scenario
 from runtime.experiment.scenario import Scenario, scenario_from_dict
@@ -161,3 +162,45 @@ def test_cli_runs_on_mujoco(tmp_path, capsys):
     assert main(["run", "--plant", "mujoco", "--q0", "paper", "--duration", "0.8", "--no-plot", "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["plant"] == "mujoco/penalty" and summary["status"] == "ok" and summary["n_episodes"] >= 1
+
+
+def _ddarm_urdf(wrist_type: str = "revolute") -> str:
+    """DDArm-II as URDF, plus a tool link behind a wrist joint that is to be locked, with meshes
+    that do not exist (the import must strip them)."""
+    links, joints, parent, x = [], [], "base", 0.0
+    links.append('<link name="base"><visual><geometry><mesh filename="package://absent/base.stl"/></geometry></visual></link>')
+    for i, L in enumerate(DDARM_II.links):
+        links.append(
+            f'<link name="l{i}"><inertial><origin xyz="{L.com} 0 0"/><mass value="{L.mass}"/>'
+            f'<inertia ixx="{L.inertia}" iyy="{L.inertia}" izz="{L.inertia}" ixy="0" ixz="0" iyz="0"/></inertial>'
+            f'<collision><geometry><mesh filename="package://absent/l{i}.stl"/></geometry></collision></link>')
+        joints.append(f'<joint name="j{i}" type="revolute"><parent link="{parent}"/><child link="l{i}"/>'
+                      f'<origin xyz="{x} 0 0"/><axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="50" velocity="2"/>'
+                      '<dynamics damping="0.7" friction="0.2"/></joint>')
+        parent, x = f"l{i}", L.length
+    links.append('<link name="tool"/>')
+    joints.append(f'<joint name="wrist" type="{wrist_type}"><parent link="{parent}"/><child link="tool"/>'
+                  f'<origin xyz="{x} 0 0" rpy="0 0 0.1"/><axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="5" velocity="1"/></joint>')
+    return f'<robot name="ddarm_urdf">{"".join(links)}{"".join(joints)}</robot>'
+
+
+def test_urdf_import_strips_meshes_fixes_locked_joints_and_keeps_the_inertia(model):
+    """The URDF path a spatial robot will take: MuJoCo's import of DDArm-II written as URDF has the
+    project's M (to rounding), no damping or friction, and the wrist locked at 0.4 rad is fixed
+    with its angle folded into the tool frame (tool point = tip + R(Σq + 0.1 + 0.4)·offset)."""
+    from runtime.plants.mjcf import urdf_spec
+
+    robot = urdf_spec(mujoco, _ddarm_urdf(), "tool", (0.05, 0.0, 0.0), {"wrist": 0.4}, (0.0, 0.0, 0.0))
+    robot.spec.body(robot.tool_body).add_site(name="tool", pos=list(robot.tool_offset))
+    m = robot.spec.compile()
+    d = mujoco.MjData(m)
+    assert m.nv == DDARM_II.n and not m.dof_damping.any() and not m.dof_frictionloss.any()
+    full = np.zeros((m.nv, m.nv))
+    for q in np.random.default_rng(5).uniform(-np.pi, np.pi, size=(50, m.nv)):
+        d.qpos[:] = q
+        mujoco.mj_forward(m, d)
+        mujoco.mj_fullM(m, d, full)
+        assert np.abs(full - model.mass_matrix(q)).max() <= 1e-10 * np.abs(full).max()
+        angle = q.sum() + 0.1 + 0.4
+        expected = model.fk(q) + 0.05 * np.array([np.cos(angle), np.sin(angle)])
+        assert d.site_xpos[m.site("tool").id][:2] == pytest.approx(expected, abs=1e-12)

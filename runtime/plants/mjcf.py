@@ -7,15 +7,22 @@ inequality; x and y never enter planar motion (every hinge is about z and ω sta
 along z), so they are set to max(I_z, m l²/12), which satisfies it (2·I_x >= I_z).
 No joint limits, damping, armature or friction: the project's arm has none.
 
-A URDF robot plugs in at `robot_spec` through MuJoCo's own URDF import (MjSpec):
-meshes stripped, locked joints made fixed, the tool point given as body + offset.
+A URDF robot goes through MuJoCo's own URDF import (`urdf_spec`): meshes stripped
+(the arm's inertia is in <inertial>, contact is the plant's), locked joints made fixed
+at their locked values, static links kept as bodies so the tool link can carry the
+tool site. It plugs into `robot_spec` once the spatial robot descriptions exist.
 """
 
 from __future__ import annotations
 
+import math
+import xml.etree.ElementTree as ET
+from collections.abc import Mapping
 from dataclasses import dataclass
 from types import ModuleType
 from typing import Any
+
+import numpy as np
 
 from symbolic.robot import RobotSpec
 
@@ -62,3 +69,67 @@ def robot_spec(mujoco: ModuleType, robot: RobotSpec) -> MjRobot:
     """The arm as an MjSpec, with its tool body and offset (planar: the tip of the last link)."""
     spec = mujoco.MjSpec.from_string(planar_mjcf(robot))
     return MjRobot(spec, f"link{robot.n}", (robot.links[-1].length, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+
+def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rotation by `angle` about the unit `axis` (Rodrigues)."""
+    k = axis / np.linalg.norm(axis)
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + math.sin(angle) * K + (1 - math.cos(angle)) * K @ K
+
+
+def _rpy_matrix(rpy: np.ndarray) -> np.ndarray:
+    """URDF's fixed-axis roll-pitch-yaw: R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    r, p, y = rpy
+    e = np.eye(3)
+    return _rotation(e[2], y) @ _rotation(e[1], p) @ _rotation(e[0], r)
+
+
+def _matrix_rpy(R: np.ndarray) -> np.ndarray:
+    pitch = math.asin(max(-1.0, min(1.0, -R[2, 0])))
+    if abs(R[2, 0]) < 1 - 1e-12:
+        return np.array([math.atan2(R[2, 1], R[2, 2]), pitch, math.atan2(R[1, 0], R[0, 0])])
+    return np.array([0.0, pitch, math.atan2(-R[0, 1], R[1, 1])])  # gimbal lock: roll folded into yaw
+
+
+def _lock(joint: ET.Element, value: float) -> None:
+    """Make a joint fixed at `value`, folding the joint motion into its <origin>."""
+    origin = joint.find("origin")
+    if origin is None:
+        origin = ET.SubElement(joint, "origin")
+    xyz = np.array([float(x) for x in origin.get("xyz", "0 0 0").split()])
+    R = _rpy_matrix(np.array([float(x) for x in origin.get("rpy", "0 0 0").split()]))
+    axis_el = joint.find("axis")
+    axis = np.array([float(x) for x in axis_el.get("xyz", "1 0 0").split()]) if axis_el is not None else np.array([1.0, 0, 0])
+    if joint.get("type") == "prismatic":
+        xyz = xyz + R @ (axis / np.linalg.norm(axis)) * value
+    else:
+        R = R @ _rotation(axis, value)
+    origin.set("xyz", " ".join(repr(float(x)) for x in xyz))
+    origin.set("rpy", " ".join(repr(float(x)) for x in _matrix_rpy(R)))
+    joint.set("type", "fixed")
+
+
+def urdf_spec(mujoco: ModuleType, urdf: str, tool_link: str, tool_offset: tuple[float, float, float],
+              locked: Mapping[str, float], gravity: tuple[float, float, float]) -> MjRobot:
+    """A URDF arm through MuJoCo's URDF import: meshes stripped, `locked` joints fixed at their values.
+
+    Fixed links stay bodies (fusestatic off), so `tool_link` exists to carry the tool site;
+    joint damping, friction and armature are zeroed (the project's arm has none).
+    """
+    root = ET.fromstring(urdf)
+    for link in root.iter("link"):
+        for tag in ("visual", "collision"):
+            for el in link.findall(tag):
+                link.remove(el)
+    joints = {j.get("name"): j for j in root.iter("joint")}
+    for name, value in locked.items():
+        _lock(joints[name], float(value))
+    ext = ET.Element("mujoco")
+    ET.SubElement(ext, "compiler", fusestatic="false", discardvisual="true")
+    root.insert(0, ext)
+    spec = mujoco.MjSpec.from_string(ET.tostring(root, encoding="unicode"))
+    for joint in spec.joints:
+        for attr in ("damping", "frictionloss", "armature"):  # scalars or (MuJoCo 4 damping) vectors
+            setattr(joint, attr, np.zeros_like(getattr(joint, attr)) if np.ndim(getattr(joint, attr)) else 0.0)
+    return MjRobot(spec, tool_link, tuple(float(x) for x in tool_offset), tuple(float(g) for g in gravity))

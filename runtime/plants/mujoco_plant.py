@@ -69,6 +69,7 @@ def build_mj_model(mujoco, sc: Scenario):
     spec.option.tolerance = SOLVER_TOLERANCE
     tool = spec.body(mr.tool_body)
     tool.add_site(name=TOOL_SITE, pos=list(mr.tool_offset))
+    spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_LIMIT  # a joint limit ends a run with a status, it is no constraint
     if sc.wall.model == "penalty":
         spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
     else:
