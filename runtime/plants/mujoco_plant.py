@@ -5,6 +5,9 @@ RK4 integrates it at the scenario's substep (timestep = dt / substeps). Once per
 control period the generated `control` function runs on MuJoCo's own state with
 the force sensed at the sample, after the eq. 18 index switch; its torque goes
 straight into `qfrc_applied` and is held over the period, as in the embedded plant.
+(With MuJoCo's contact the force also depends on the torque; the sample reads it
+with the torque that acted up to that instant, then the accelerations are redone
+with the new one.)
 
 Per substep Python does one step and one log write: `mj_forward` then
 `mj_RungeKutta` (together what `mj_step` does with the RK4 integrator, minus its
@@ -13,8 +16,8 @@ checks), so the log row is taken at the substep's start like the embedded log.
 Two walls (`wall.model`):
 
 - "penalty": MuJoCo contact off; the project's spring(-damper) law at the tool
-  site, from MuJoCo's kinematics, added as Jᵀ F to `qfrc_passive` by a passive
-  callback. MuJoCo calls it inside every RK4 stage, so the wall is evaluated where
+  site, from MuJoCo's kinematics, added as Jᵀ F to `qfrc_passive` (`mj_applyFT`)
+  by a passive callback. MuJoCo calls it inside every RK4 stage, so the wall is evaluated where
   the embedded plant evaluates it (a force held over a step would be first order).
 - "mujoco": MuJoCo's native soft contact, a sphere at the tool point against a
   plane, frictionless (condim 1), impedance 0.9999 (MuJoCo's maximum). A negative
