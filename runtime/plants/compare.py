@@ -87,7 +87,7 @@ def _rel(x: float | None) -> str:
 
 
 TABLE_HEAD = ("α", "strategy", "peak 1 E / M (N)", "Δ1", "peak 2 E / M (N)", "Δ2", "impulse 1 E / M (N s)",
-              "v pre E / M (m/s)", "max |Δq| pre (rad)")
+              "v pre E / M (m/s)", "max abs Δq pre (rad)")
 
 
 def markdown_table(pairs: list[RunPair]) -> str:
@@ -138,7 +138,7 @@ def compare_markdown(base: Scenario, by_model: dict[str, list[RunPair]], claims:
     lines = ["# nullimpact: the embedded plant against MuJoCo", "",
              f"MuJoCo {require_mujoco().__version__}; the paper's study ({len(next(iter(by_model.values())))} runs) on each plant, "
              f"the same generated controller; total wall time {wall_s:.1f} s. E = embedded, M = MuJoCo, "
-             "Δ = M/E − 1; |Δq| pre = largest joint-angle difference before the first contact.", ""]
+             "Δ = M/E − 1; Δq pre = largest joint-angle difference before the first contact.", ""]
     for model, pairs in by_model.items():
         sc = replace(base, plant="mujoco", wall=replace(base.wall, model=model))
         ag = agreement(pairs)
