@@ -44,6 +44,15 @@ def scenario_theta(model: Model, sc: Scenario) -> np.ndarray:
     )
 
 
+def over_speed(qd: np.ndarray, limit: float, limit_sq: float) -> bool:
+    """Some |q̇_i| over the limit, or a non-finite q̇: the verdict `finish_run` gives.
+
+    The norm test is the cheap pre-filter (‖q̇‖ < limit means every joint is under it);
+    only past it are the joints looked at, so a fast but legal run is not cut short.
+    """
+    return not qd.dot(qd) < limit_sq and not bool((np.abs(qd) <= limit).all())
+
+
 @dataclass
 class RawRun:
     """Logs of one run, truncated at the first bad step if any.
@@ -116,7 +125,7 @@ class Simulator:
             call()
             done = c + 1
             qd = last_qd[c]
-            if not qd.dot(qd) < limit_sq:  # early stop; NaN fails this too
+            if over_speed(qd, sc.limits.max_joint_speed, limit_sq):  # early stop
                 break
         wall = time.perf_counter() - start
         return self._finish(min(done * self._k, n_periods), sc, wall)

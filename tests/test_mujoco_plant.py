@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import warnings
 from dataclasses import replace
 from pathlib import Path
 
@@ -204,3 +205,38 @@ def test_urdf_import_strips_meshes_fixes_locked_joints_and_keeps_the_inertia(mod
         angle = q.sum() + 0.1 + 0.4
         expected = model.fk(q) + 0.05 * np.array([np.cos(angle), np.sin(angle)])
         assert d.site_xpos[m.site("tool").id][:2] == pytest.approx(expected, abs=1e-12)
+
+
+@pytest.mark.parametrize("change", [
+    {"gains": {"kp": [1e8, 1e8]}},  # far beyond the sampled loop's stability: diverges
+    {"strategy": "none", "wall": {"point": [-5.0, 0.0]}, "timing": {"duration": 3.0}},  # stretches into J's singularity
+], ids=["diverged", "singular"])
+def test_guards_stop_both_plants_alike(change):
+    """The run guards are shared (finish_run): a blow-up or a singularity stops the MuJoCo plant
+    with the same status at the same step, naming the same joint or condition."""
+    sc = scenario_from_dict({"q0": "paper", **change})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ref, mj = run_scenario(sc), run_scenario(replace(sc, plant="mujoco"))
+    assert ref.raw.status in ("diverged", "singular") and mj.raw.status == ref.raw.status
+    assert mj.raw.t_sub.size == ref.raw.t_sub.size
+    assert mj.raw.message.split(":")[0] == ref.raw.message.split(":")[0]  # same step or time
+
+
+def test_speed_guard_tripping_on_a_period_boundary_is_reported(model, embedded_run):
+    """Both loops check the state after each period (chunk); when that state is the first over
+    limits.max_joint_speed it must still be logged, so the run ends `diverged` there (and a
+    norm ‖q̇‖ over the limit with every joint under it must not stop the run). The limit is
+    placed between the running maximum of max|q̇_i| and its value at a period start during the
+    speed ramp, so both plants must stop at exactly that substep."""
+    n, N = model.n, model.substeps
+    speed = np.abs(embedded_run.raw.sub[:, n:2 * n]).max(axis=1)
+    before = np.maximum.accumulate(speed)
+    k = next(k for k in range(20, 200) if speed[k * N] > before[k * N - 1] * (1 + 1e-6))
+    limit = 0.5 * (before[k * N - 1] + speed[k * N])
+    sc = replace(PAPER, limits=replace(PAPER.limits, max_joint_speed=limit), timing=replace(PAPER.timing, duration=0.3))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # 0.3 s never reach the wall
+        ref, mj = run_scenario(sc), run_scenario(replace(sc, plant="mujoco"))
+    assert ref.raw.message.startswith(f"diverged at substep {k * N} ")
+    assert mj.raw.status == "diverged" and mj.raw.message == ref.raw.message

@@ -42,7 +42,7 @@ from runtime.model import Model
 from runtime.experiment.scenario import Scenario
 from runtime.plants import require_mujoco
 from runtime.plants.mjcf import robot_spec
-from runtime.simulate import RawRun, finish_run
+from runtime.simulate import RawRun, finish_run, over_speed
 
 TOOL_SITE = "tool"
 TOOL_SPHERE = "tool_sphere"
@@ -253,7 +253,8 @@ class MujocoSimulator:
         th = {k: theta[a:b] for k, (a, b) in model.theta_layout.offsets().items()}
         threshold, follow = float(th["threshold"][0]), bool(th["force_switch"][0] > 0.5)
         dt = sc.timing.dt
-        limit_sq = sc.limits.max_joint_speed**2
+        limit = sc.limits.max_joint_speed
+        limit_sq = limit**2
         self.calibrations = []
         site = m.site(TOOL_SITE).id
         wall = _PenaltyWall(mj, m, d, sc, site) if sc.wall.model == "penalty" else _NativeWall(mj, m, d, sc, model, self.calibrations)
@@ -290,10 +291,13 @@ class MujocoSimulator:
                 xs[k, :n], xs[k, n:] = qpos, qvel
                 zs[k, :dim], zs[k, dim], zs[k, dim + 1] = u, impacted, t + dt
                 done = k + 1
-                if not qvel.dot(qvel) < limit_sq:  # early stop; NaN fails this too
+                if over_speed(qvel, limit, limit_sq):  # early stop
                     break
         finally:
             wall.remove()
+        if done < n_periods:  # stopped early: log the state that tripped the guard, so finish_run names it
+            sub[i, qs], sub[i, vs] = qpos, qvel
+            done += 1
         self._fill_desired(sub[: done * N], theta, dt / N, offs["p_d"][0])
         elapsed = time.perf_counter() - start
         return finish_run(model, sc, done, sub, ctrl, zs, xs, x0, elapsed)
