@@ -13,6 +13,9 @@ from typing import Any
 
 from symbolic.errors import NullimpactError
 from symbolic.manifest import BuildOptions, CorruptBuild, build_key, default_root, key_hash, prefix_for, verify_build
+from symbolic.models.chain_store import resolve_spatial
+from symbolic.models.spatial_robot import is_spatial_robot
+from symbolic.models.urdf_chain import SpatialChain
 from symbolic.robot import RobotSpec, resolve_robot
 
 from runtime.model import Model
@@ -26,19 +29,30 @@ class StaleLibraryError(NullimpactError):
     """No valid library for these inputs, and building was not allowed."""
 
 
+Robot = RobotSpec | SpatialChain
+
+
+def resolve_any_robot(robot: Robot | str | Path | Mapping[str, Any] | None, base_dir: Path | None = None) -> Robot:
+    """One dispatch for every `--robot`/`robot =`: planar (None, a spec, a TOML path, a [robot]
+    table with links) or spatial (a chain, panda, iiwa14, a .urdf path, a table with `urdf`)."""
+    if is_spatial_robot(robot) or (isinstance(robot, Mapping) and "urdf" in robot):
+        return resolve_spatial(robot, base_dir)
+    return resolve_robot(robot)
+
+
 def load_model(
-    robot: RobotSpec | str | Path | Mapping[str, Any] | None = None,
+    robot: Robot | str | Path | Mapping[str, Any] | None = None,
     *,
     options: BuildOptions | None = None,
     root: str | Path | None = None,
     build: bool = True,
 ) -> Model:
-    """The `Model` for `robot` (default DDArm-II; a spec, a table or a TOML path).
+    """The `Model` for `robot` (default DDArm-II; see `resolve_any_robot`).
 
     The library is looked up by the hash of its inputs. A missing, truncated or
     corrupt one is rebuilt when `build` is true and refused otherwise.
     """
-    spec = resolve_robot(robot)
+    spec = resolve_any_robot(robot)
     options = options or BuildOptions()
     root = Path(root) if root is not None else default_root()
     digest = key_hash(build_key(spec, options))

@@ -12,6 +12,8 @@ from typing import Any
 
 import numpy as np
 
+from symbolic.manifest import CorruptBuild
+from symbolic.models.urdf_chain import SpatialChain
 from symbolic.params import Layout
 from symbolic.robot import RobotSpec, robot_from_dict
 
@@ -25,8 +27,9 @@ class Model:
         self.library = Library(directory, manifest)
         self.manifest = manifest
         self.hash: str = manifest["hash"]
-        self.robot: RobotSpec = robot_from_dict(manifest["robot"], source=str(directory))
+        self.robot: RobotSpec | SpatialChain = robot_from_manifest(manifest["robot"], str(directory))
         self.n: int = int(manifest["n"])
+        self.task_dim: int = self.robot.task_dim if self.spatial else 2
         self.substeps: int = int(manifest["substeps"])
         self.chunk_periods: int = int(manifest["chunk"])
         layouts = manifest["layouts"]
@@ -38,6 +41,11 @@ class Model:
         self._fk, self._jac, self._jdot = f["fk"], f["jacobian"], f["jdot_qd"]
         self._mass, self._bias, self._ke = f["mass_matrix"], f["bias"], f["kinetic_energy"]
         self._linv, self._index, self._grad = f["inverse_task_inertia"], f["index"], f["index_gradient"]
+
+    @property
+    def spatial(self) -> bool:
+        """A 3-D arm from a URDF (the task is the tool point's 3-D position, gravity in the plant)."""
+        return isinstance(self.robot, SpatialChain)
 
     def __repr__(self) -> str:
         return f"Model({self.robot.name!r}, n={self.n}, hash={self.hash[:12]})"
@@ -52,7 +60,7 @@ class Model:
         return self._fk(q)
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
-        """J(q) = ∂p/∂q (2 × n)."""
+        """J(q) = ∂p/∂q (m × n)."""
         return self._jac(q)
 
     def jdot_qd(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
@@ -67,11 +75,19 @@ class Model:
         """h(q, q̇) = C(q, q̇) q̇ (no gravity)."""
         return self._bias(q, qd)
 
+    def gravity(self, q: np.ndarray) -> np.ndarray:
+        """g(q), the gravity torque (zero for a planar arm, which has no gravity)."""
+        return self.library["gravity"](q) if "gravity" in self.library.functions else np.zeros(self.n)
+
+    def body_points(self, q: np.ndarray) -> np.ndarray:
+        """Points to draw the arm: 3×(n+2) for a spatial arm (base, joint origins, tool point)."""
+        return self.library["body_points"](q)
+
     def kinetic_energy(self, q: np.ndarray, qd: np.ndarray) -> float:
         return self._ke(q, qd)
 
     def inverse_task_inertia(self, q: np.ndarray) -> np.ndarray:
-        """Λ⁻¹(q) = J M⁻¹ Jᵀ (2 × 2)."""
+        """Λ⁻¹(q) = J M⁻¹ Jᵀ (m × m)."""
         return self._linv(q)
 
     def index(self, q: np.ndarray, u: np.ndarray) -> float:
@@ -97,7 +113,7 @@ class Model:
         dν/dt ≈ (∂ν_d/∂q)Z ν. A torque held for dt keeps that mode stable only while
         rate·dt < 2. ν̇_d is (∂ν_d/∂q)q̇ exactly, so column j comes from q̇ = Z e_j.
         """
-        Z = np.reshape(self.decomposition(q)["Z"], (self.n, self.n - 2))
+        Z = np.reshape(self.decomposition(q)["Z"], (self.n, self.n - self.task_dim))
         f = self.library["null_terms"]
         slot = f.output_names.index("nu_d_dot")
         if Z.shape[1] == 1:  # the 3-link arm: a scalar, no eigen-solver call
@@ -140,3 +156,13 @@ class Model:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Sense, switch, control and integrate one period: (x_next, z_next, log_sub, log_ctrl)."""
         return self.library["period"](x, z, theta)
+
+
+def robot_from_manifest(data: dict[str, Any], source: str) -> RobotSpec | SpatialChain:
+    """The robot a manifest was built for: a spatial chain (it has joints) or a planar spec."""
+    if "joints" in data:
+        try:
+            return SpatialChain.from_dict(data)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise CorruptBuild(f"{source}: the manifest's spatial robot is unreadable: {exc!r}") from None
+    return robot_from_dict(data, source=source)

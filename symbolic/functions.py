@@ -26,7 +26,7 @@ from . import contact, kdjsd, trajectory
 from .arm import articulated_body, build_arm, chain_motion
 from .manifest import BuildOptions
 from .models.interface import ModelExpressions, forward_dynamics, impact_index, kinetic_energy
-from .models.spatial import build_spatial
+from .models.spatial import body_points, build_spatial
 from .models.urdf_chain import SpatialChain
 from .params import Layout, control_layout, memory_layout, substep_layout, theta_layout
 from .robot import RobotSpec
@@ -62,6 +62,8 @@ class ModelKit:
     memory: Layout
     dynamics: Callable  # (q, qd, tau, th) -> (q̈, p, F) at any SX arguments (the plant)
     gravity: bool  # the plant has g, so the law adds it (τ = M q̈* + h + g)
+    tau_max: tuple[float, ...] | None = None  # drive limits (spatial: URDF efforts), for `torque_clip`
+    points: Callable | None = None  # q -> 3×k points to draw the arm (spatial only)
 
     @property
     def n(self) -> int:
@@ -98,7 +100,9 @@ def _spatial_kit(chain: SpatialChain) -> ModelKit:
         return plant(q, qd, tau, force), p, force
 
     gravity = any(chain.gravity)
-    return ModelKit(model, kdjsd.decompose(model), theta_layout(3), memory_layout(3), dynamics, gravity)
+    efforts = tuple(float(j.effort) for j in chain.joints)
+    return ModelKit(model, kdjsd.decompose(model), theta_layout(3), memory_layout(3), dynamics, gravity,
+                    efforts, lambda q: body_points(chain, q))
 
 
 def model_kit(robot: Robot) -> ModelKit:
@@ -141,6 +145,8 @@ def build_functions(spec: Robot, options: BuildOptions, prefix: str) -> dict[str
     out["bias"] = fn("bias", [q, qd], [arm.h], ["q", "qd"], ["h"])
     if kit.gravity:
         out["gravity"] = fn("gravity", [q], [arm.g], ["q"], ["g"])
+    if kit.points is not None:
+        out["body_points"] = fn("body_points", [q], [kit.points(q)], ["q"], ["points"])
     out["kinetic_energy"] = fn("kinetic_energy", [q, qd], [kinetic_energy(arm)], ["q", "qd"], ["T"])
     out["inverse_task_inertia"] = fn("inverse_task_inertia", [q], [arm.Linv], ["q"], ["Linv"])
     index = impact_index(arm, u)
@@ -314,7 +320,10 @@ def _period(f: dict[str, ca.Function], kit: ModelKit, prefix: str) -> ca.Functio
     switch = ca.logic_and(hit, th["force_switch"] > 0.5)
     u = ca.if_else(switch, force / ca.fmax(fnorm, 1e-300), mem["u"])
     impacted = ca.fmax(mem["impacted"], hit)
-    tau, ctrl_row = f["control"](q, qd, t, u, theta)
+    tau, ctrl_row = f["control"](q, qd, t, u, theta)  # the log keeps the demanded τ
+    if kit.tau_max is not None:  # a drive saturates: the plant gets τ clipped to ±τ_max
+        limit = ca.DM(kit.tau_max)
+        tau = ca.if_else(th["torque_clip"] > 0.5, ca.fmin(ca.fmax(tau, -limit), limit), tau)
     x_next, log_sub = f["rk4_period"](x, tau, t, theta)
     z_next = ca.vertcat(u, impacted, t + th["dt"])
     return ca.Function(

@@ -45,7 +45,12 @@ class Layout:
 
 
 def theta_layout(m: int = 2) -> Layout:
-    """Runtime scenario parameters for an m-dimensional task (2: planar, 3: spatial)."""
+    """Runtime scenario parameters for an m-dimensional task (2: planar, 3: spatial).
+
+    A spatial arm has one more field, `torque_clip` (1: the plant gets τ clipped to the URDF
+    efforts, as a drive does); the planar layout is unchanged.
+    """
+    spatial = (("torque_clip", 1),) if m == 3 else ()
     return Layout(
         (
             ("start", m),  # p(0) of the straight-line path (m)
@@ -64,6 +69,7 @@ def theta_layout(m: int = 2) -> Layout:
             ("force_switch", 1),  # 1: index direction follows the measured force (eq. 18)
             ("dt", 1),  # control period (s)
             ("null_flow", 1),  # which null-space flow runs: index into kdjsd.NULL_FLOWS (0 = "paper")
+            *spatial,
         )
     )
 

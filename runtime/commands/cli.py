@@ -23,16 +23,25 @@ def _seconds(option: str, value: float) -> float:
 
 
 def _cmd_codegen(args: argparse.Namespace) -> int:
-    from symbolic.codegen import ensure_built
-    from symbolic.manifest import BuildOptions
-    from symbolic.models.spatial_robot import is_spatial_robot, resolve_chain
-    from symbolic.robot import resolve_robot
+    import time
 
-    spec = resolve_chain(args.robot) if is_spatial_robot(args.robot) else resolve_robot(args.robot)
+    from symbolic.manifest import BuildOptions, CorruptBuild, build_key, default_root, key_hash, prefix_for, verify_build
+    from runtime.loader import resolve_any_robot
+
+    start = time.perf_counter()
+    spec = resolve_any_robot(args.robot)
     options = BuildOptions(substeps=args.substeps, compiler=args.cc)
-    result = ensure_built(spec, options, args.root)
-    state = "built" if result.built else "up to date (no-op)"
-    print(f"{spec.name} (n={spec.n}): {result.directory} {state} in {result.seconds:.2f} s")
+    root = Path(args.root) if args.root else default_root()
+    digest = key_hash(build_key(spec, options))
+    try:  # a no-op never imports CasADi (the build-time world)
+        verify_build(root / prefix_for(digest), digest)
+        directory, state = root / prefix_for(digest), "up to date (no-op)"
+    except CorruptBuild:
+        from symbolic.codegen import ensure_built
+
+        result = ensure_built(spec, options, root)
+        directory, state = result.directory, "built" if result.built else "up to date (no-op)"
+    print(f"{spec.name} (n={spec.n}): {directory} {state} in {time.perf_counter() - start:.2f} s")
     return 0
 
 

@@ -167,6 +167,13 @@ def _tool_point_jacobian(chain: SpatialChain, bodies: list[_Body]) -> tuple[ca.S
     return p, ca.horzcat(*[ca.cross(b.w, p - b.o) for b in bodies])
 
 
+def body_points(chain: SpatialChain, q: ca.SX) -> ca.SX:
+    """3×(n+2): the base origin, each moving joint's origin and the tool point (for drawing the arm)."""
+    bodies = _bodies(chain, q)
+    tool = _tool_point_jacobian(chain, bodies)[0]
+    return ca.horzcat(ca.SX.zeros(3), *[b.o for b in bodies], tool)
+
+
 def build_spatial(chain: SpatialChain) -> SpatialExpressions:
     """Build p, J, J̇q̇, M, h, g, M⁻¹Jᵀ and Λ⁻¹ for `chain`."""
     n = chain.n
