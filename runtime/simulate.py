@@ -20,11 +20,14 @@ from runtime.experiment.scenario import Scenario
 STATUS_OK = "ok"
 STATUS_DIVERGED = "diverged"
 STATUS_SINGULAR = "singular"
+STATUS_JOINT_LIMIT = "joint_limit"
 
 
 def scenario_theta(model: Model, sc: Scenario) -> np.ndarray:
     """Pack a scenario into the generated code's parameter vector."""
+    extra = {"torque_clip": 1.0 if sc.limits.clip_torques else 0.0} if model.spatial else {}
     return model.theta(
+        **extra,
         start=sc.trajectory.start,
         direction=sc.direction,
         speed=sc.trajectory.speed,
@@ -134,6 +137,19 @@ class Simulator:
         return finish_run(self.model, sc, periods, self._sub, self._ctrl, self._zs, self._xs, self._x0, wall)
 
 
+def first_outside_limits(m: Model, sub: np.ndarray) -> tuple[int, int] | None:
+    """(substep, joint) of the first joint angle outside its URDF range; None for a planar arm."""
+    if not m.spatial:
+        return None
+    q = sub[:, : m.n]
+    outside = (q < m.robot.lower) | (q > m.robot.upper)
+    rows = outside.any(axis=1)
+    if not rows.any():
+        return None
+    row = int(np.argmax(rows))
+    return row, int(np.argmax(outside[row]))
+
+
 def finish_run(
     m: Model, sc: Scenario, periods: int, sub_log: np.ndarray, ctrl_log: np.ndarray,
     zs: np.ndarray, xs: np.ndarray, x0: np.ndarray, wall: float,
@@ -156,12 +172,18 @@ def finish_run(
     bad_cells = ~np.isfinite(sub) | too_fast
     bad_rows = bad_cells.any(axis=1)
     first_state = int(np.argmax(bad_rows)) if bad_rows.any() else None
+    limit_hit = first_outside_limits(m, sub)
+    if limit_hit is not None and (first_state is None or limit_hit[0] < first_state):
+        first_state = None  # the joint left its range first: that is the verdict
+    else:
+        limit_hit = None
     # first control period whose decomposition is too ill-conditioned
     offs = m.control_layout.offsets()
     conds = ctrl[:, [offs["cond_ja"][0], offs["cond_linv"][0]]]
     bad_cond = ~(conds.max(axis=1) <= sc.limits.max_condition)
     first_cond = int(np.argmax(bad_cond)) if bad_cond.any() else None
-    if first_cond is not None and (first_state is None or first_cond <= first_state // N):
+    first_bad = first_state if limit_hit is None else limit_hit[0]
+    if first_cond is not None and (first_bad is None or first_cond <= first_bad // N):
         cut = first_cond
         q = sub[first_cond * N, : m.n]
         which = "J_a" if conds[first_cond, 0] > sc.limits.max_condition else "J M^-1 J^T"
@@ -169,6 +191,15 @@ def finish_run(
         message = (
             f"stopped at t = {first_cond * dt:.4f} s: cond({which}) = {conds[first_cond].max():.3e} "
             f"exceeds limits.max_condition = {sc.limits.max_condition:g} at q = {np.round(q, 6).tolist()}"
+        )
+    elif limit_hit is not None:
+        row, j = limit_hit
+        cut = row // N
+        joint = m.robot.joints[j]
+        status = STATUS_JOINT_LIMIT
+        message = (
+            f"joint {joint.name} left its range [{joint.lower:.4f}, {joint.upper:.4f}] rad at "
+            f"t = {row * dt / N:.5f} s: q = {float(sub[row, j]):.4f} rad"
         )
     elif first_state is not None:
         cut = first_state // N

@@ -94,15 +94,15 @@ def vector(
     return tuple(out)
 
 
-def unit_vector(value: Any, source: str, path: str) -> tuple[float, float]:
-    """Return a normalised 2-vector; reject zero, NaN or infinite entries."""
-    x, y = vector(value, 2, source, path)
-    norm = math.hypot(x, y)
+def unit_vector(value: Any, source: str, path: str, size: int = 2) -> tuple[float, ...]:
+    """Return a normalised `size`-vector (2: planar, 3: spatial); reject zero, NaN or infinite entries."""
+    xs = vector(value, size, source, path)
+    norm = math.sqrt(math.fsum(x * x for x in xs))
     if not norm > 1e-12:
-        raise fail(source, path, value, "a non-zero 2-vector")
+        raise fail(source, path, value, f"a non-zero {size}-vector")
     if abs(norm - 1.0) <= 4e-16:  # already unit: keep the exact values (round-trips)
-        return (x, y)
-    return (x / norm, y / norm)
+        return tuple(xs)
+    return tuple(x / norm for x in xs)
 
 
 def choice(value: Any, options: Iterable[str], source: str, path: str) -> str:

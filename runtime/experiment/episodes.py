@@ -28,6 +28,11 @@ class Episode:
         return asdict(self)
 
 
+def row_norm(a: np.ndarray) -> np.ndarray:
+    """Euclidean norm of each row (2 or 3 columns; the planar case keeps np.hypot's exact values)."""
+    return np.hypot(a[:, 0], a[:, 1]) if a.shape[1] == 2 else np.sqrt(np.einsum("ij,ij->i", a, a))
+
+
 def contact_runs(force_norm: np.ndarray, threshold: float) -> list[tuple[int, int]]:
     """[start, stop) index ranges where |F| > 0, keeping those whose peak reaches `threshold`."""
     inside = force_norm > 0
@@ -49,7 +54,7 @@ def find_episodes(
     offs = model.substep_layout.offsets()
     n = model.n
     force = sub[:, slice(*offs["force"])]
-    fnorm = np.hypot(force[:, 0], force[:, 1])
+    fnorm = row_norm(force)
     h = t[1] - t[0] if t.size > 1 else 0.0
     inward = -np.asarray(wall_normal, float)
     out = []
@@ -68,7 +73,7 @@ def find_episodes(
                 peak_force=float(fnorm[a:b].max()),
                 impulse=float(np.trapezoid(seg, dx=h)) if hasattr(np, "trapezoid") else float(np.trapz(seg, dx=h)),
                 duration=float((b - a) * h),
-                pre_impact_speed=float(np.hypot(*pdot)),
+                pre_impact_speed=float(row_norm(pdot[None, :])[0]),
                 pre_impact_normal_speed=vn,
                 index_normal_at_onset=float(mn),
                 index_velocity_at_onset=float(model.index(q_on, direction)),

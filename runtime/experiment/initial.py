@@ -121,3 +121,55 @@ def optimal_q0(
             f"index: status {stats.get('return_status')!r}, residual |p(q) - p0| = {residual:.3e} m"
         )
     return (q + np.pi) % (2 * np.pi) - np.pi
+
+
+LIMIT_MARGIN = 0.05  # rad kept from each joint limit by IPOPT's bounds (a run starts inside its range)
+
+
+@lru_cache(maxsize=8)
+def _spatial_solver(chain):
+    import casadi as ca
+
+    from symbolic.models.interface import impact_index
+    from symbolic.models.spatial import build_spatial
+
+    model = build_spatial(chain)
+    par = ca.SX.sym("par", 6)  # p0 (3), u (3)
+    u = par[3:] / ca.norm_2(par[3:])
+    nlp = {"x": model.q, "p": par, "f": -impact_index(model, u), "g": model.p - par[:3]}
+    opts = {
+        "ipopt.print_level": 0,
+        "ipopt.tol": 1e-10,
+        "ipopt.constr_viol_tol": 1e-12,
+        "ipopt.max_iter": 500,
+        "ipopt.sb": "yes",
+        "print_time": False,
+    }
+    return ca.nlpsol("q0_index_max_spatial", "ipopt", nlp, opts)
+
+
+def spatial_bounds(chain) -> tuple[np.ndarray, np.ndarray]:
+    """IPOPT's box: each joint's URDF range shrunk by LIMIT_MARGIN (continuous: ±2π)."""
+    lower = np.where(np.isfinite(chain.lower), chain.lower + LIMIT_MARGIN, -2 * np.pi)
+    upper = np.where(np.isfinite(chain.upper), chain.upper - LIMIT_MARGIN, 2 * np.pi)
+    return lower, upper
+
+
+def optimal_q0_spatial(chain, point: np.ndarray, u: np.ndarray, seed: np.ndarray) -> np.ndarray:
+    """Local maximiser of m(q; u) with p(q) = point within the joint limits (less a margin), from `seed`."""
+    point = np.asarray(point, float)
+    lower, upper = spatial_bounds(chain)
+    seed = np.clip(np.asarray(seed, float), lower, upper)
+    solver = _spatial_solver(chain)
+    with _deferred_interrupt():
+        sol = solver(x0=seed, p=np.concatenate([point, u]), lbg=0, ubg=0, lbx=lower, ubx=upper)
+    q = np.array(sol["x"]).ravel()
+    residual = float(np.linalg.norm(np.array(sol["g"]).ravel()))
+    stats = solver.stats()
+    if not stats.get("success", False) or not np.all(np.isfinite(q)) or residual > RESIDUAL_TOL:
+        raise InitialConfigError(
+            f"IPOPT could not place the tool point at {np.round(point, 4).tolist()} within the joint "
+            f"limits from the seed {np.round(seed, 3).tolist()} (q0_seed): status "
+            f"{stats.get('return_status')!r}, residual |p(q) - p0| = {residual:.3e} m"
+        )
+    return q

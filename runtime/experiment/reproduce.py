@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from runtime.experiment.episodes import row_norm
 from runtime.experiment.run import RunResult, model_for, run_scenario
 from runtime.reports.outputs import prepare_out_dir, save_figure, write_json, write_text
 from runtime.experiment.scenario import PAPER_ALPHAS_DEG, STRATEGIES, Scenario
@@ -83,7 +84,7 @@ def tracking_error_before_impact(res: RunResult) -> float:
     sub = res.raw.sub
     stop = int(np.searchsorted(res.raw.t_sub, res.episodes[0].t_onset)) if res.episodes else len(sub)
     err = sub[:stop, slice(*offs["p_d"])] - sub[:stop, slice(*offs["p"])]
-    return float(np.hypot(err[:, 0], err[:, 1]).max()) if stop else 0.0
+    return float(row_norm(err).max()) if stop else 0.0
 
 
 def check_claims(results: dict) -> list[Claim]:

@@ -12,11 +12,11 @@ import numpy as np
 from symbolic.errors import ConfigError
 from symbolic.manifest import BuildOptions
 
-from runtime.experiment.episodes import Episode, find_episodes
-from runtime.experiment.initial import check_reachable, optimal_q0, paper_q0
+from runtime.experiment.episodes import Episode, find_episodes, row_norm
+from runtime.experiment.initial import check_reachable, optimal_q0, optimal_q0_spatial, paper_q0
 from runtime.loader import load_model
 from runtime.model import Model
-from runtime.experiment.scenario import Scenario
+from runtime.experiment.scenario import Scenario, default_scenario
 from runtime.reports.schema import SCHEMA_VERSION
 from runtime.experiment.diagnosis import initial_null_flow_note, stiff_null_flow
 from runtime.plants import plant_name, simulator_for
@@ -72,14 +72,31 @@ class RunResult:
             "setup_time_s": self.setup_s,
             "warnings": self.warnings,
             "scenario_hash": sc.digest(),
+            **self.spatial_summary(),
         }
+
+    def spatial_summary(self) -> dict:
+        """Spatial runs: β, the robot, and per joint the largest |τ_i|/τ_max,i the law demanded."""
+        sc = self.scenario
+        if not sc.spatial:
+            return {}
+        return {"beta_deg": sc.trajectory.beta_deg, "robot": sc.robot.name,
+                "torque_ratio": dict(zip(sc.robot.joint_names, torque_ratios(self).tolist()))}
 
 
 def force_norm(result: RunResult) -> np.ndarray:
     """|F| at every substep of a run."""
     a, b = model_for(result.scenario).substep_layout.offsets()["force"]
     f = result.raw.sub[:, a:b]
-    return np.hypot(f[:, 0], f[:, 1])
+    return row_norm(f)
+
+
+def torque_ratios(result: RunResult) -> np.ndarray:
+    """max_t |τ_i(t)| / τ_max,i per joint (τ as the law demanded it, before any clipping)."""
+    model = model_for(result.scenario)
+    tau = result.raw.ctrl[:, slice(*model.control_layout.offsets()["tau"])]
+    effort = np.array([j.effort for j in result.scenario.robot.joints])
+    return np.abs(tau).max(axis=0) / effort if tau.size else np.zeros(model.n)
 
 
 _MODELS: dict[tuple, Model] = {}
@@ -96,7 +113,12 @@ def model_for(sc: Scenario) -> Model:
 def resolve_q0(model: Model, sc: Scenario) -> np.ndarray:
     """The initial joint angles the scenario asks for; p(q0) must be the start point."""
     start = np.asarray(sc.trajectory.start, float)
-    check_reachable(sc.robot, start)
+    if sc.spatial:
+        if sc.q0 == "optimal":
+            seed = sc.q0_seed if sc.q0_seed is not None else default_scenario(sc.robot).q0_seed
+            return optimal_q0_spatial(sc.robot, start, sc.initial_index_direction(), np.asarray(seed))
+    else:
+        check_reachable(sc.robot, start)
     if sc.q0 == "paper":
         q0 = paper_q0(sc.robot)
     elif sc.q0 == "optimal":
@@ -180,3 +202,8 @@ def run_scenario(sc: Scenario, simulator: Simulator | None = None, q0: np.ndarra
         model, raw.t_sub, raw.sub, np.asarray(sc.wall.normal), sc.wall.stiffness, sc.direction, sc.impact_threshold
     )
     return RunResult(sc, q0, raw, episodes, notes, setup, diagnosis)
+
+
+def use_model(model: Model) -> None:
+    """Make `model_for` answer with `model` for its robot (e.g. a library built elsewhere, as tests do)."""
+    _MODELS[(model.robot, model.substeps)] = model

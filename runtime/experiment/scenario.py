@@ -18,7 +18,12 @@ import numpy as np
 
 from symbolic import validation as v
 from symbolic.errors import ConfigError
+from symbolic.models.chain_store import load_chain, resolve_spatial
+from symbolic.models.spatial_robot import is_spatial_robot
+from symbolic.models.urdf_chain import SpatialChain
 from symbolic.robot import DDARM_II, RobotSpec, load_robot, robot_from_dict
+
+from runtime.experiment import spatial_setup
 
 STRATEGIES = ("none", "normal", "velocity", "velocity+force")
 """Null-motion strategies: baseline, known-wall oracle (eq. 11), eq. 17, eq. 17 then 18."""
@@ -50,6 +55,8 @@ class Trajectory:
     alpha_deg: float = 45.0
     speed: float = 0.4
     ramp_time: float = 0.2
+    beta_deg: float = 0.0  # spatial only: azimuth of v about −n from `azimuth_reference`
+    azimuth_reference: tuple[float, ...] = spatial_setup.AZIMUTH_REFERENCE  # spatial only
 
 
 @dataclass(frozen=True)
@@ -77,11 +84,12 @@ class Limits:
 
     max_joint_speed: float = 1.0e3  # rad/s
     max_condition: float = 1.0e3  # cond(J_a) or cond(J M⁻¹ Jᵀ); the paper runs stay below 20
+    clip_torques: bool = False  # spatial: the plant gets τ clipped to the URDF efforts (a drive)
 
 
 @dataclass(frozen=True)
 class Scenario:
-    robot: RobotSpec = DDARM_II
+    robot: RobotSpec | SpatialChain = DDARM_II
     wall: Wall = field(default_factory=Wall)
     trajectory: Trajectory = field(default_factory=Trajectory)
     gains: Gains = field(default_factory=Gains)
@@ -91,10 +99,20 @@ class Scenario:
     impact_threshold: float = 1.0  # N: the first sample above it is the first impact
     q0: str | tuple[float, ...] = "optimal"  # "optimal", "paper" or explicit angles
     plant: str = "embedded"  # PLANTS
+    q0_seed: tuple[float, ...] | None = None  # spatial: IPOPT's start for q0 = "optimal" (None: the robot's)
+
+    @property
+    def spatial(self) -> bool:
+        return isinstance(self.robot, SpatialChain)
 
     @property
     def direction(self) -> np.ndarray:
-        """Commanded unit direction v: the inward normal −n_w rotated by −α (ψ = 135° − α)."""
+        """Commanded unit direction v: the inward normal −n_w rotated by −α (ψ = 135° − α).
+
+        Spatial: α from −n, β about −n from the scenario's azimuth reference (spatial_setup)."""
+        tr = self.trajectory
+        if self.spatial:
+            return spatial_setup.direction_3d(self.wall.normal, tr.alpha_deg, tr.beta_deg, tr.azimuth_reference)
         a = math.radians(self.trajectory.alpha_deg)
         inward = -np.asarray(self.wall.normal)
         c, s = math.cos(-a), math.sin(-a)
@@ -117,6 +135,8 @@ class Scenario:
             "impact": {"threshold": self.impact_threshold},
             "robot": self.robot.to_dict(),
         }
+        if self.q0_seed is not None:
+            d["q0_seed"] = list(self.q0_seed)
         for name in ("wall", "trajectory", "gains", "timing", "limits"):
             d[name] = {k: list(x) if isinstance(x, tuple) else x for k, x in asdict(getattr(self, name)).items()}
         return d
@@ -136,13 +156,16 @@ def _section(data: Mapping[str, Any], key: str, source: str) -> Mapping[str, Any
 
 def scenario_from_dict(data: Mapping[str, Any], source: str = "scenario", base_dir: Path | None = None) -> Scenario:
     """Validate a scenario table (TOML layout) on top of the defaults."""
-    base = Scenario()
-    top = ("plant", "strategy", "q0", "robot", "wall", "trajectory", "gains", "timing", "impact", "limits")
+    top = ("plant", "strategy", "q0", "q0_seed", "robot", "wall", "trajectory", "gains", "timing", "impact", "limits")
     v.check_keys(data, top, source, "")
-    robot = base.robot
+    robot = DDARM_II
     if "robot" in data:
         raw = data["robot"]
-        if isinstance(raw, str):
+        if isinstance(raw, str) and is_spatial_robot(raw):
+            robot = resolve_spatial(raw, base_dir)
+        elif isinstance(raw, Mapping) and "urdf" in raw:
+            robot = load_chain(raw, source, "robot", base_dir)
+        elif isinstance(raw, str):
             path = Path(raw)
             if base_dir is not None and not path.is_absolute():
                 path = base_dir / path
@@ -152,11 +175,13 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "scenario", base_d
         else:
             raise v.fail(source, "robot", raw, "a robot TOML path or a [robot] table")
 
+    base = default_scenario(robot)
+    m = robot.task_dim if isinstance(robot, SpatialChain) else 2
     w = _section(data, "wall", source)
     v.check_keys(w, ("point", "normal", "stiffness", "damping", "model"), source, "wall")
     wall = Wall(
-        point=v.vector(w.get("point", base.wall.point), 2, source, "wall.point"),
-        normal=v.unit_vector(w.get("normal", base.wall.normal), source, "wall.normal"),
+        point=v.vector(w.get("point", base.wall.point), m, source, "wall.point"),
+        normal=v.unit_vector(w.get("normal", base.wall.normal), source, "wall.normal", m),
         stiffness=v.number(w.get("stiffness", base.wall.stiffness), source, "wall.stiffness", gt=0),
         damping=v.number(w.get("damping", base.wall.damping), source, "wall.damping", ge=0),
         model=v.choice(w.get("model", base.wall.model), WALL_MODELS, source, "wall.model"),
@@ -165,19 +190,28 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "scenario", base_d
     check_plant(plant, wall.model, source)
 
     t = _section(data, "trajectory", source)
-    v.check_keys(t, ("start", "alpha_deg", "speed", "ramp_time"), source, "trajectory")
+    spatial_keys = ("beta_deg", "azimuth_reference") if m == 3 else ()
+    v.check_keys(t, ("start", "alpha_deg", "speed", "ramp_time", *spatial_keys), source, "trajectory")
     traj = Trajectory(
-        start=v.vector(t.get("start", base.trajectory.start), 2, source, "trajectory.start"),
+        start=v.vector(t.get("start", base.trajectory.start), m, source, "trajectory.start"),
         alpha_deg=v.number(t.get("alpha_deg", base.trajectory.alpha_deg), source, "trajectory.alpha_deg", gt=-90, lt=90),
         speed=v.number(t.get("speed", base.trajectory.speed), source, "trajectory.speed", gt=0),
         ramp_time=v.number(t.get("ramp_time", base.trajectory.ramp_time), source, "trajectory.ramp_time", gt=0),
+        beta_deg=v.number(t.get("beta_deg", base.trajectory.beta_deg), source, "trajectory.beta_deg", ge=-360, le=360),
+        azimuth_reference=v.unit_vector(t.get("azimuth_reference", base.trajectory.azimuth_reference), source,
+                                        "trajectory.azimuth_reference", 3) if m == 3 else base.trajectory.azimuth_reference,
     )
+    if m == 3:
+        try:
+            spatial_setup.azimuth_basis(wall.normal, traj.azimuth_reference)
+        except ConfigError as exc:
+            raise ConfigError(f"{source}: {exc}") from None
 
     g = _section(data, "gains", source)
     v.check_keys(g, ("kp", "kd", "kn", "kappa"), source, "gains")
     gains = Gains(
-        kp=v.vector(g.get("kp", base.gains.kp), 2, source, "gains.kp", gt=0),
-        kd=v.vector(g.get("kd", base.gains.kd), 2, source, "gains.kd", gt=0),
+        kp=v.vector(g.get("kp", base.gains.kp), m, source, "gains.kp", gt=0),
+        kd=v.vector(g.get("kd", base.gains.kd), m, source, "gains.kd", gt=0),
         kn=v.number(g.get("kn", base.gains.kn), source, "gains.kn", gt=0),
         kappa=v.number(g.get("kappa", base.gains.kappa), source, "gains.kappa", gt=0),
     )
@@ -193,10 +227,11 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "scenario", base_d
         raise v.fail(source, "timing.duration", timing.duration, f"at least one control period (dt = {timing.dt:g})")
 
     lim = _section(data, "limits", source)
-    v.check_keys(lim, ("max_joint_speed", "max_condition"), source, "limits")
+    v.check_keys(lim, ("max_joint_speed", "max_condition", *(("clip_torques",) if m == 3 else ())), source, "limits")
     limits = Limits(
         max_joint_speed=v.number(lim.get("max_joint_speed", base.limits.max_joint_speed), source, "limits.max_joint_speed", gt=0),
         max_condition=v.number(lim.get("max_condition", base.limits.max_condition), source, "limits.max_condition", gt=1),
+        clip_torques=_flag(lim.get("clip_torques", base.limits.clip_torques), source, "limits.clip_torques"),
     )
 
     imp = _section(data, "impact", source)
@@ -205,7 +240,47 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "scenario", base_d
 
     strategy = v.choice(data.get("strategy", base.strategy), STRATEGIES, source, "strategy")
     q0 = parse_q0(data.get("q0", base.q0), robot.n, source, "q0")
-    return Scenario(robot, wall, traj, gains, timing, limits, strategy, threshold, q0, plant)
+    if m == 3 and q0 == "paper":
+        raise v.fail(source, "q0", q0, '"optimal" or a list of joint angles ("paper" is the planar DDArm-II\'s)')
+    seed = base.q0_seed
+    if "q0_seed" in data:
+        if m != 3:
+            raise v.fail(source, "q0_seed", data["q0_seed"], "absent for a planar robot (it is IPOPT's start for a spatial arm)")
+        seed = v.vector(data["q0_seed"], robot.n, source, "q0_seed")
+        _check_inside(robot, seed, source, "q0_seed")
+    if m == 3 and not isinstance(q0, str):
+        _check_inside(robot, q0, source, "q0")
+    return Scenario(robot, wall, traj, gains, timing, limits, strategy, threshold, q0, plant, seed)
+
+
+def _flag(value: Any, source: str, path: str) -> bool:
+    if not isinstance(value, bool):
+        raise v.fail(source, path, value, "true or false")
+    return value
+
+
+def _check_inside(chain: SpatialChain, q: tuple[float, ...], source: str, path: str) -> None:
+    """A configuration given for a spatial arm lies within its URDF joint limits."""
+    for joint, value in zip(chain.joints, q):
+        if not joint.lower <= value <= joint.upper:
+            raise v.fail(source, path, list(q), f"angles within the joint limits ({joint.name}: "
+                         f"{value:g} outside [{joint.lower:g}, {joint.upper:g}])")
+
+
+def default_scenario(robot: RobotSpec | SpatialChain | None = None) -> Scenario:
+    """The paper's scenario for a planar robot; spatial_setup's default for a spatial one."""
+    if not isinstance(robot, SpatialChain):
+        return Scenario() if robot is None else Scenario(robot=robot)
+    d = spatial_setup.defaults_for(robot)
+    start = spatial_setup.chain_points(robot, d.seed)[:, -1]
+    inward = np.array([1.0, 0.0, 0.0])
+    return Scenario(
+        robot=robot,
+        wall=Wall(point=tuple((start + spatial_setup.WALL_AHEAD * inward).tolist()), normal=tuple((-inward).tolist())),
+        trajectory=Trajectory(start=tuple(start.tolist()), alpha_deg=45.0),
+        gains=Gains(kp=(d.kp,) * 3, kd=(d.kd,) * 3, kn=d.kn, kappa=d.kappa),
+        q0_seed=d.seed,
+    )
 
 
 def check_plant(plant: str, wall_model: str, source: str) -> None:

@@ -12,7 +12,7 @@ import json
 from importlib import resources
 from typing import Any
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: spatial runs (beta_deg, robot, torque_ratio, status joint_limit)
 
 INTEGER_COLUMNS = ("sample", "n_episodes", "schema_version")
 TEXT_COLUMNS = ("strategy", "run_hash", "status", "message")
