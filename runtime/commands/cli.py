@@ -49,6 +49,8 @@ def _scenario(args: argparse.Namespace):
     from runtime.experiment.scenario import Scenario, load_scenario, parse_q0
 
     sc = load_scenario(args.config) if args.config else Scenario()
+    if getattr(args, "robot", None) is not None:
+        sc = _robot_scenario(args)
     if getattr(args, "alpha", None) is not None:
         if not -90 < args.alpha < 90:
             raise ConfigError(f"--alpha = {args.alpha:g}: expected an angle in (-90, 90) degrees")
@@ -66,6 +68,16 @@ def _scenario(args: argparse.Namespace):
     if getattr(args, "duration", None) is not None:
         sc = replace(sc, timing=replace(sc.timing, duration=_seconds("--duration", args.duration)))
     return _plant_options(sc, args)
+
+
+def _robot_scenario(args: argparse.Namespace):
+    """`--robot`: that robot's default scenario (spatial_setup for panda, iiwa14, a .urdf)."""
+    from runtime.experiment.scenario import default_scenario
+    from runtime.loader import resolve_any_robot
+
+    if getattr(args, "config", None):
+        raise ConfigError("--robot and --config: give the robot in the scenario file (robot = ...), not both")
+    return default_scenario(resolve_any_robot(args.robot))
 
 
 def _plant_options(sc, args: argparse.Namespace):
@@ -138,6 +150,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+ROBOT_HELP = "robot TOML file, a spatial built-in (panda, iiwa14) or a .urdf file"
+
 SCHEDULER_ADDRESS = re.compile(r"^([a-z]+://)?(\[[0-9a-fA-F:.]+\]|[^\s/:\[\]]+):\d{1,5}$")
 """A Dask scheduler address: [protocol://]host:port."""
 
@@ -185,7 +199,8 @@ def _cmd_study(args: argparse.Namespace) -> int:
 
     if args.samples < 2:
         raise ConfigError(f"--samples = {args.samples}: expected at least 2")
-    return _sweep_and_report(unknown_wall_spec(args.samples, args.seed), args)
+    base = _robot_scenario(args) if args.robot is not None else None
+    return _sweep_and_report(unknown_wall_spec(args.samples, args.seed, base), args)
 
 
 def _add_execution_args(p: argparse.ArgumentParser, default_out: str) -> None:
@@ -204,6 +219,7 @@ def _add_scenario_args(p: argparse.ArgumentParser, single: bool) -> None:
     from runtime.experiment.scenario import PLANTS, STRATEGIES, WALL_MODELS
 
     p.add_argument("--config", metavar="FILE.toml", help="scenario TOML (see --print-config); default: the paper's")
+    p.add_argument("--robot", metavar="ROBOT", help=ROBOT_HELP + "; its default scenario")
     p.add_argument("--plant", choices=PLANTS, help="who integrates the arm (default embedded; mujoco needs the [mujoco] extra)")
     p.add_argument("--wall-model", choices=WALL_MODELS, help="MuJoCo plant: the project's spring wall (penalty) or MuJoCo contact")
     if single:
@@ -266,6 +282,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("name", choices=["unknown-wall"], help="which study")
     p.add_argument("--samples", type=int, default=2500, help="random walls (each runs all four strategies)")
     p.add_argument("--seed", type=int, default=None, help="sampling seed (default 2026)")
+    p.add_argument("--robot", metavar="ROBOT", help=ROBOT_HELP + " (spatial: random planes and β)")
     _add_execution_args(p, "results/study")
     p.set_defaults(func=_cmd_study)
     return parser

@@ -160,11 +160,17 @@ def plant_description(sc: Scenario) -> str:
     return f"MuJoCo ({plant_name(sc)}): MuJoCo's RK4 at the same substep, {wall}"
 
 
-def report_markdown(results: dict, claims: list[Claim], wall_s: float) -> str:
+def report_markdown(results: dict, claims: list[Claim], wall_s: float, figures: tuple[str, ...] = FIGURES) -> str:
     passed = sum(c.passed for c in claims)
+    sc = next(iter(results.values())).scenario
     lines = [
         "# nullimpact: reproduction of the paper's simulation study (section 5)",
         "",
+        *([f"Robot: {sc.robot.name} (spatial, n = {sc.robot.n}, gravity {list(sc.robot.gravity)} m/s² compensated by "
+           f"the law); wall plane through {[round(x, 4) for x in sc.wall.point]} with normal {list(sc.wall.normal)}; "
+           f"β = {sc.trajectory.beta_deg:g}° from {list(sc.trajectory.azimuth_reference)}; gains kp = {list(sc.gains.kp)}, "
+           f"kd = {list(sc.gains.kd)}, kn = {sc.gains.kn:g}, κ = {sc.gains.kappa:g}; largest |τ_i|/τ_max,i over all "
+           f"runs: {max_torque_ratio(results)}.", ""] if sc.spatial else []),
         f"{len(results)} runs (α ∈ {{{', '.join(f'{a:g}' for a in sorted({a for a, _ in results}))}}}° × "
         f"{len({s for _, s in results})} strategies), 1 kHz control, RK4 at 5 substeps, "
         f"K_s = 2·10⁵ N/m; total wall time {wall_s:.2f} s.",
@@ -182,9 +188,22 @@ def report_markdown(results: dict, claims: list[Claim], wall_s: float) -> str:
         "fig4_alpha45.png": "Fig. 4: α = 45° with the paper's method: snapshots, tracking error, index.",
         "fig5_forces.png": "Fig. 5: contact force for each α, paper's method (solid) against `none` (dashed).",
     }
-    for name in FIGURES:
+    if sc.spatial:
+        captions["fig3_setup.png"] = "Fig. 3: initial configuration, desired paths for each α and the wall plane (3-D)."
+        captions["fig4_alpha45.png"] = "Fig. 4: α = 45° with the paper's method: 3-D snapshots, tracking error, index."
+    for name in figures:
         lines += [f"![{captions[name]}]({name})", "", captions[name], ""]
     return "\n".join(lines)
+
+
+def max_torque_ratio(results: dict) -> str:
+    """The largest demanded |τ_i|/τ_max,i of the study, with its run and joint (spatial arms)."""
+    best = max(((ratio, key, joint) for key, res in results.items()
+                for joint, ratio in res.spatial_summary().get("torque_ratio", {}).items()), default=None)
+    if best is None:
+        return "—"
+    ratio, (alpha, strategy), joint = best
+    return f"{ratio:.2f} ({joint}, α = {alpha:g}°, {strategy})"
 
 
 def reproduce(out: Path, base: Scenario | None = None, force: bool = False, echo=print) -> tuple[dict, list[Claim]]:
@@ -210,12 +229,19 @@ def reproduce(out: Path, base: Scenario | None = None, force: bool = False, echo
     wall = time.perf_counter() - start
     claims = check_claims(results)
     write_text(out / "table.md", markdown_table(results))
-    for name, fig in plots.study_figures(results, model_for(base), PAPER_METHOD).items():
+    model = model_for(base)
+    if model.spatial:
+        from runtime.reports.plots3d import spatial_study_figures as study_figures
+    else:
+        study_figures = plots.study_figures
+    figures = study_figures(results, model, PAPER_METHOD)
+    for name, fig in figures.items():
         save_figure(fig, out / f"{name}.png")
-    write_text(out / "report.md", report_markdown(results, claims, wall))
+    write_text(out / "report.md", report_markdown(results, claims, wall, [f"{name}.png" for name in figures]))
     echo(text_table(results))
     echo("")
     for c in claims:
         echo(f"{c.verdict}  {c.text}\n      {c.evidence}")
-    echo(f"\n{len(results)} runs in {wall:.2f} s; wrote {', '.join(sorted(REPRODUCE_FILES))} to {out}/")
+    written = {"summary.json", "table.md", "report.md", *(f"{name}.png" for name in figures)}
+    echo(f"\n{len(results)} runs in {wall:.2f} s; wrote {', '.join(sorted(written))} to {out}/")
     return results, claims

@@ -165,6 +165,11 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "scenario", base_d
             robot = resolve_spatial(raw, base_dir)
         elif isinstance(raw, Mapping) and "urdf" in raw:
             robot = load_chain(raw, source, "robot", base_dir)
+        elif isinstance(raw, Mapping) and "joints" in raw:  # a resolved chain (Scenario.to_dict, sweeps)
+            try:
+                robot = SpatialChain.from_dict(raw)
+            except (KeyError, TypeError, ValueError) as exc:
+                raise ConfigError(f"{source}: robot: not a resolved spatial chain ({exc!r})") from None
         elif isinstance(raw, str):
             path = Path(raw)
             if base_dir is not None and not path.is_absolute():

@@ -23,7 +23,10 @@ def trajectory_table(result: RunResult) -> tuple[list[str], np.ndarray]:
     raw = result.raw
     n, N = model.n, model.substeps
     names = ["t"] + [f"q{i + 1}" for i in range(n)] + [f"qd{i + 1}" for i in range(n)]
-    names += ["px", "py", "pdx", "pdy", "fx", "fy", "index", "ux", "uy"]
+    axes = "xyz"[: model.task_dim]
+    for prefix in ("p", "pd", "f"):
+        names += [f"{prefix}{a}" for a in axes]
+    names += ["index"] + [f"u{a}" for a in axes]
     coffs = model.control_layout.offsets()
     per_period = raw.ctrl[:, [coffs["index"][0], *range(*coffs["u"])]]
     table = np.column_stack([raw.t_sub, raw.sub, np.repeat(per_period, N, axis=0)])
@@ -49,7 +52,13 @@ def write_run(result: RunResult, out: Path, figure: bool = True) -> dict:
         if figure:
             from runtime.reports import plots
 
-            save_figure(plots.plot_run(result, model_for(result.scenario)), staging / "run.png")
+            model = model_for(result.scenario)
+            if model.spatial:
+                from runtime.reports.plots3d import plot_run_3d
+
+                save_figure(plot_run_3d(result, model), staging / "run.png")
+            else:
+                save_figure(plots.plot_run(result, model), staging / "run.png")
         write_json(staging / "summary.json", summary)
     return summary
 

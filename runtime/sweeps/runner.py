@@ -85,7 +85,7 @@ def _row(run: dict, sc, summary: dict | None, status: str, message: str) -> dict
         "status": status, "message": message,
         "alpha_deg": sc.trajectory.alpha_deg,
         "wall_angle_deg": math.degrees(math.atan2(n[1], n[0])),
-        "wall_distance": (start[0] - sc.wall.point[0]) * n[0] + (start[1] - sc.wall.point[1]) * n[1],
+        "wall_distance": sum((a - b) * c for a, b, c in zip(start, sc.wall.point, sc.wall.normal)),
         "wall_stiffness": sc.wall.stiffness, "kappa": sc.gains.kappa, "kn": sc.gains.kn,
     }
     eps = summary["episodes"] if summary else []
@@ -258,7 +258,7 @@ def write_table(out: Path, rows: list[dict], fmt: str = "parquet", metadata: dic
 def build_keys(runs: list[dict]) -> list[str]:
     """The build hashes of the libraries the runs use (one per robot and substep count)."""
     from symbolic.manifest import BuildOptions, build_key, key_hash
-    from symbolic.robot import robot_from_dict
+    from runtime.model import robot_from_manifest
 
     seen: dict[str, str] = {}
     for r in runs:
@@ -266,7 +266,7 @@ def build_keys(runs: list[dict]) -> list[str]:
         k = json.dumps([robot, substeps], sort_keys=True)
         if k not in seen:
             try:
-                seen[k] = key_hash(build_key(robot_from_dict(robot, "sweep"), BuildOptions(substeps=substeps)))
+                seen[k] = key_hash(build_key(robot_from_manifest(robot, "sweep"), BuildOptions(substeps=substeps)))
             except NullimpactError as exc:  # e.g. the compiler is gone: the table is still worth writing
                 seen[k] = f"unknown ({exc})"
     return list(seen.values())

@@ -37,7 +37,7 @@ from symbolic.errors import ConfigError
 from runtime.experiment.scenario import STRATEGIES, Scenario, load_scenario, scenario_from_dict
 
 SAMPLINGS = ("grid", "uniform", "lhs", "sobol")
-DERIVED = ("wall.angle_deg", "wall.distance")
+DERIVED = ("wall.angle_deg", "wall.distance", "wall.tilt_deg", "wall.azimuth_deg")
 """Wall placement relative to the start point: normal (cos φ, sin φ), start − d·normal on it."""
 
 _PATH = re.compile(r"^(?P<section>[a-z_]+)\.(?P<key>[a-z_]+)(\[(?P<index>\d+)\])?$")
@@ -71,7 +71,8 @@ class SweepSpec:
 def apply_parameters(base: dict, params: Mapping[str, Any], source: str = "sweep") -> Scenario:
     """A validated Scenario: `base` (Scenario.to_dict layout) with `params` applied."""
     data = {k: (dict(x) if isinstance(x, dict) else x) for k, x in base.items()}
-    data["robot"] = {"name": base["robot"]["name"], "links": [dict(link) for link in base["robot"]["links"]]}
+    if "links" in base["robot"]:  # planar: link parameters can be swept
+        data["robot"] = {"name": base["robot"]["name"], "links": [dict(link) for link in base["robot"]["links"]]}
     derived = {}
     for path, value in params.items():
         if path in DERIVED:
@@ -104,7 +105,9 @@ def apply_parameters(base: dict, params: Mapping[str, Any], source: str = "sweep
             section[m["key"]] = vec
         else:
             section[m["key"]] = value
-    if derived:
+    if derived and ("wall.tilt_deg" in derived or "wall.azimuth_deg" in derived):
+        _spatial_wall(data, derived, source)
+    elif derived:
         wall = data["wall"] = dict(data["wall"])
         angle = derived.get("wall.angle_deg")
         if angle is not None:
@@ -117,6 +120,19 @@ def apply_parameters(base: dict, params: Mapping[str, Any], source: str = "sweep
             start = np.asarray(data["trajectory"]["start"], float)
             wall["point"] = (start - d * n).tolist()
     return scenario_from_dict(data, source=source)
+
+
+def _spatial_wall(data: dict, derived: Mapping[str, Any], source: str) -> None:
+    """A plane whose inward normal −n is +x tilted by `wall.tilt_deg` towards the azimuth
+    `wall.azimuth_deg` (from +y about +x), `wall.distance` ahead of the start point along −n."""
+    tilt = math.radians(v.number(derived.get("wall.tilt_deg", 0.0), source, "wall.tilt_deg", ge=0, lt=90))
+    phi = math.radians(v.number(derived.get("wall.azimuth_deg", 0.0), source, "wall.azimuth_deg"))
+    inward = np.array([math.cos(tilt), math.sin(tilt) * math.cos(phi), math.sin(tilt) * math.sin(phi)])
+    start = np.asarray(data["trajectory"]["start"], float)
+    if start.size != 3:
+        raise ConfigError(f"{source}: wall.tilt_deg / wall.azimuth_deg need a spatial robot (3-D start point)")
+    d = v.number(derived.get("wall.distance", 0.15), source, "wall.distance", gt=0)
+    data["wall"] = {**data["wall"], "normal": (-inward).tolist(), "point": (start + d * inward).tolist()}
 
 
 def _dimension(path: str, raw: Any, source: str) -> Dimension:
@@ -238,8 +254,24 @@ UNKNOWN_WALL = {
 """The built-in study: walls the controller does not know, approached from random directions."""
 
 
-def unknown_wall_spec(samples: int, seed: int | None = None) -> SweepSpec:
+SPATIAL_UNKNOWN_WALL_PARAMETERS = {
+    "trajectory.alpha_deg": {"min": 0.0, "max": 45.0},
+    "trajectory.beta_deg": {"min": 0.0, "max": 360.0},
+    "wall.tilt_deg": {"min": 0.0, "max": 30.0},
+    "wall.azimuth_deg": {"min": 0.0, "max": 360.0},
+    "wall.distance": {"min": 0.10, "max": 0.20},
+}
+"""Spatial unknown walls: planes tilted up to 30° from facing the arm, any azimuth, 0.10–0.20 m
+ahead; paths α ≤ 45° from the plane's inward normal at any β."""
+
+
+def unknown_wall_spec(samples: int, seed: int | None = None, base: Scenario | None = None) -> SweepSpec:
+    """The unknown-wall study; a spatial `base` (e.g. `--robot panda`) gets random planes and β."""
     data = {**UNKNOWN_WALL, "sweep": {**UNKNOWN_WALL["sweep"], "samples": samples}}
+    if base is not None:
+        data["base"] = base.to_dict()
+        if base.spatial:
+            data["sweep"]["parameters"] = SPATIAL_UNKNOWN_WALL_PARAMETERS
     if seed is not None:
         data["sweep"]["seed"] = seed
     return sweep_from_dict(data, source="study unknown-wall")
