@@ -18,7 +18,12 @@ settings.register_profile("fuzz", derandomize=False, max_examples=5_000)  # 50x 
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 from runtime import load_model
+from symbolic.manifest import DEFAULT_FLAGS, BuildOptions
 from symbolic.robot import PAPER_Q0
+
+SPATIAL_TEST_FLAGS = tuple("-O0" if f == "-O3" else f for f in DEFAULT_FLAGS if f != "-march=native")
+"""The spatial test library is compiled at -O0 (a few seconds of gcc instead of ~50 s at -O3):
+the optimisation level changes rounding order at most (no -ffast-math), not what the C computes."""
 
 
 @pytest.fixture(scope="session")
@@ -31,3 +36,25 @@ def model():
 def q0() -> np.ndarray:
     """The paper's initial configuration."""
     return np.array(PAPER_Q0, dtype=float)
+
+
+@pytest.fixture(scope="session")
+def panda_build(tmp_path_factory):
+    """(chain, BuildResult): the Panda library, built ONCE per session at -O0 into a temporary cache."""
+    from symbolic.codegen import ensure_built
+    from symbolic.models.spatial_robot import resolve_chain
+
+    chain = resolve_chain("panda")
+    options = BuildOptions(flags=SPATIAL_TEST_FLAGS)
+    return chain, ensure_built(chain, options, tmp_path_factory.mktemp("panda_build"))
+
+
+@pytest.fixture(scope="session")
+def panda_model(panda_build):
+    """That library as a runtime `Model`, registered so `model_for` answers with it."""
+    from runtime.experiment.run import use_model
+
+    chain, result = panda_build
+    model = load_model(chain, options=BuildOptions(flags=SPATIAL_TEST_FLAGS), root=result.directory.parent, build=False)
+    use_model(model)
+    return model

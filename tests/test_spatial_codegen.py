@@ -15,10 +15,9 @@ import pytest
 
 from _spatial import pinocchio_arm
 from runtime.library import Library
-from symbolic.codegen import ensure_built
+from conftest import SPATIAL_TEST_FLAGS
 from symbolic.functions import build_functions, layouts
-from symbolic.manifest import DEFAULT_FLAGS, BuildOptions
-from symbolic.models.spatial_robot import resolve_chain
+from symbolic.manifest import BuildOptions
 
 pin = pytest.importorskip("pinocchio")
 
@@ -26,13 +25,11 @@ RTOL = 1e-12
 
 
 @pytest.fixture(scope="module")
-def built(tmp_path_factory):
-    chain = resolve_chain("panda")
-    flags = tuple("-O0" if f == "-O3" else f for f in DEFAULT_FLAGS if f != "-march=native")
-    options = BuildOptions(flags=flags)
-    result = ensure_built(chain, options, tmp_path_factory.mktemp("spatial_build"))
+def built(panda_build):
+    """The session's Panda library (conftest: built once at -O0) and its CasADi reference."""
+    chain, result = panda_build
     library = Library(result.directory, result.manifest)
-    return chain, library.functions, build_functions(chain, options, "ref")
+    return chain, library.functions, build_functions(chain, BuildOptions(flags=SPATIAL_TEST_FLAGS), "ref")
 
 
 def _theta(chain, f, q, rng):

@@ -181,7 +181,9 @@ def report_markdown(results: dict, claims: list[Claim], wall_s: float, figures: 
         "",
     ]
     lines += [f"- **{c.verdict}**: {c.text}  \n  Measured: {c.evidence}" for c in claims]
-    lines += ["", "## First three impacts per run", "", markdown_table(results), "## Figures", ""]
+    lines += ["", "## First three impacts per run", "", markdown_table(results)]
+    lines += stopped_runs(results)
+    lines += ["## Figures", ""]
     captions = {
         "fig1_ellipsoid.png": "Fig. 1: normalized impact ellipsoid m(q; n) on the arm at the initial configuration (α = 45°).",
         "fig3_setup.png": "Fig. 3: desired paths for each α, the initial configuration and the wall.",
@@ -194,6 +196,17 @@ def report_markdown(results: dict, claims: list[Claim], wall_s: float, figures: 
     for name in figures:
         lines += [f"![{captions[name]}]({name})", "", captions[name], ""]
     return "\n".join(lines)
+
+
+def stopped_runs(results: dict) -> list[str]:
+    """Report lines for the runs a guard stopped (why a claim may lack their numbers)."""
+    bad = [(key, res.raw) for key, res in results.items() if res.raw.status != "ok"]
+    if not bad:
+        return []
+    lines = ["## Runs that stopped early", "",
+             "A guard ended these runs; impacts after the stop are missing from the table and the claims.", ""]
+    lines += [f"- α = {a:g}°, {s}: **{raw.status}**: {raw.message}" for (a, s), raw in bad]
+    return lines + [""]
 
 
 def max_torque_ratio(results: dict) -> str:
@@ -239,6 +252,8 @@ def reproduce(out: Path, base: Scenario | None = None, force: bool = False, echo
         save_figure(fig, out / f"{name}.png")
     write_text(out / "report.md", report_markdown(results, claims, wall, [f"{name}.png" for name in figures]))
     echo(text_table(results))
+    for line in stopped_runs(results)[4:-1]:
+        echo(line)
     echo("")
     for c in claims:
         echo(f"{c.verdict}  {c.text}\n      {c.evidence}")

@@ -78,7 +78,7 @@ class SpatialChain:
     gravity: tuple[float, float, float]
     locked: tuple[tuple[str, float], ...] = ()
     task_joints: tuple[int, ...] | None = None  # 0-based; None: chosen by measurement
-    urdf: str = ""  # the file it came from (for the oracle tests and messages)
+    urdf: str = field(default="", compare=False)  # the file it came from (messages, oracles); not part of identity
 
     @property
     def n(self) -> int:

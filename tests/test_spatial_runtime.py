@@ -1,0 +1,240 @@
+"""The spatial runtime on the session's Panda library (conftest `panda_model`: built once, -O0).
+
+Model against the CasADi expressions and against Pinocchio; a short free-motion run with
+gravity; the joint-limit verdict; demanded torque ratios and the clipping switch, checked by
+re-integrating a period with the clipped torque; the 3-D figure; scenario keys that are refused.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from runtime.experiment.run import run_scenario
+from runtime.experiment.scenario import default_scenario, scenario_from_dict
+from runtime.experiment.spatial_setup import chain_points
+from runtime.simulate import STATUS_JOINT_LIMIT, STATUS_OK, finish_run, scenario_theta
+from symbolic.errors import ConfigError
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.filterwarnings("ignore:the desired path never reaches the wall")
+
+
+@pytest.fixture(scope="module")
+def base(panda_model):
+    return default_scenario(panda_model.robot)
+
+
+def test_model_matches_casadi_expressions_and_numpy_kinematics(panda_model):
+    import casadi as ca
+
+    from symbolic.models.spatial import body_points, build_spatial
+
+    chain = panda_model.robot
+    expr = build_spatial(chain)
+    ref = ca.Function("ref", [expr.q, expr.qd], [expr.p, expr.J, expr.M, expr.h, expr.g, expr.Linv, body_points(chain, expr.q)])
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q = rng.uniform(chain.lower, chain.upper)
+        qd = rng.normal(size=chain.n)
+        p, J, M, h, g, Linv, pts = (np.array(x) for x in ref(q, qd))
+        # both are IEEE double evaluations of the same expression graph: rounding-order differences only
+        for got, want in ((panda_model.fk(q), p), (panda_model.jacobian(q), J), (panda_model.mass_matrix(q), M),
+                          (panda_model.bias(q, qd), h), (panda_model.gravity(q), g),
+                          (panda_model.inverse_task_inertia(q), Linv), (panda_model.body_points(q), pts)):
+            np.testing.assert_allclose(np.reshape(got, np.shape(want)), want, rtol=1e-12, atol=1e-12)
+        # an independent numpy forward kinematics (spatial_setup.chain_points) draws the same arm
+        np.testing.assert_allclose(panda_model.body_points(q), chain_points(chain, q), atol=1e-12)
+        np.testing.assert_allclose(panda_model.body_points(q)[:, -1], panda_model.fk(q), atol=1e-14)
+
+
+def test_gravity_against_pinocchio(panda_build, panda_model):
+    """The library's g(q) (which the law adds) against Pinocchio's own reading of the URDF."""
+    pin = pytest.importorskip("pinocchio")
+    from _spatial import pinocchio_arm
+
+    chain = panda_build[0]
+    arm = pinocchio_arm(chain)
+    rng = np.random.default_rng(5)
+    for _ in range(10):
+        q = rng.uniform(chain.lower, chain.upper)
+        want = pin.computeGeneralizedGravity(arm.model, arm.data, arm.q(q))
+        # 1e-10 relative as the Pinocchio oracle tests (two double evaluations of the same physics)
+        np.testing.assert_allclose(panda_model.gravity(q), want, rtol=1e-10, atol=1e-10 * np.abs(want).max())
+
+
+def test_short_panda_run_tracks_the_line_with_gravity_compensated(panda_model, base):
+    sc = dataclasses.replace(base, timing=dataclasses.replace(base.timing, duration=0.3))
+    res = run_scenario(sc)
+    s = res.summary()
+    assert s["status"] == STATUS_OK and not res.episodes, "0.3 s covers 0.08 m of the 0.15 m gap"
+    q0 = res.q0
+    # q0 from IPOPT: on the start point, inside the limits by the margin, and a maximiser from the seed
+    np.testing.assert_allclose(panda_model.fk(q0), sc.trajectory.start, atol=1e-8)
+    assert np.all(q0 >= panda_model.robot.lower + 0.05 - 1e-9) and np.all(q0 <= panda_model.robot.upper - 0.05 + 1e-9)
+    v = sc.direction
+    assert panda_model.index(q0, v) >= panda_model.index(np.array(sc.q0_seed), v) - 1e-12
+    offs = panda_model.substep_layout.offsets()
+    err = np.linalg.norm(res.raw.sub[:, slice(*offs["p_d"])] - res.raw.sub[:, slice(*offs["p"])], axis=1)
+    # Exact model, τ held for 1 ms: the error comes from the zero-order hold only (~dt²·|p⃛_d| plus
+    # the null motion's coupling), far below 1 mm. Without gravity compensation the arm would sag
+    # by ½·g·t² ≈ 0.4 m in 0.3 s, so this bound checks that g is cancelled.
+    assert err.max() < 1e-4, f"largest tracking error {err.max():.3e} m"  # measured 5.2e-5 m
+    # at rest at t = 0 the law demands exactly the gravity torque (q̈* = 0: the quintic starts at
+    # zero acceleration, and ν_d = κZᵀ∇m vanishes at the index maximiser, to IPOPT's tolerance)
+    tau0 = res.raw.ctrl[0, slice(*panda_model.control_layout.offsets()["tau"])]
+    # (measured 2e-8 N m against |g| = 22 N m)
+    np.testing.assert_allclose(tau0, panda_model.gravity(q0), atol=1e-6 * np.abs(panda_model.gravity(q0)).max())
+    # the path: α = 45° from −n, β = 0 from +y
+    np.testing.assert_allclose(v, [np.sqrt(0.5), np.sqrt(0.5), 0.0], atol=1e-15)
+
+
+def test_joint_leaving_its_range_gets_its_own_status(panda_model, base):
+    m, N = panda_model, panda_model.substeps
+    periods = 20
+    sub = np.zeros((periods * N, m.substep_layout.size))
+    q = np.array(base.q0_seed)
+    sub[:, : m.n] = q
+    j, row = 3, 37  # joint 4 (upper limit −0.0698 rad) steps past its limit at substep 37
+    sub[row:, j] = m.robot.upper[j] + 0.01
+    ctrl = np.zeros((periods, m.control_layout.size))
+    zs, xs = np.zeros((periods, m.memory_layout.size)), np.zeros((periods, 2 * m.n))
+    raw = finish_run(m, base, periods, sub, ctrl, zs, xs, np.zeros(2 * m.n), 0.0)
+    assert raw.status == STATUS_JOINT_LIMIT
+    assert "panda_joint4" in raw.message and f"t = {row * base.timing.dt / N:.5f} s" in raw.message
+    assert f"q = {m.robot.upper[j] + 0.01:.4f}" in raw.message
+    assert raw.sub.shape[0] == (row // N) * N, "the logs end with the last whole period inside the range"
+
+
+def _impact_soon(base, clip: bool):
+    """The wall 0.04 m ahead: the first impact at ~0.2 s, where the law demands more than the efforts."""
+    d = base.to_dict()
+    inward = -np.asarray(base.wall.normal)
+    d["wall"]["point"] = (np.asarray(base.trajectory.start) + 0.04 * inward).tolist()
+    d["timing"]["duration"] = 0.3
+    d["limits"]["clip_torques"] = clip
+    return scenario_from_dict(d, "test")
+
+
+def test_torque_ratio_and_clipping_in_the_plant(panda_model, base):
+    free = run_scenario(_impact_soon(base, clip=False))
+    clipped = run_scenario(_impact_soon(base, clip=True))
+    ratio = free.summary()["torque_ratio"]
+    assert list(ratio) == list(panda_model.robot.joint_names)
+    assert max(ratio.values()) > 1, "the impact demands more than a drive gives"
+    m, N = panda_model, panda_model.substeps
+    tau_slice = slice(*m.control_layout.offsets()["tau"])
+    effort = np.array([j.effort for j in m.robot.joints])
+    theta = scenario_theta(m, clipped.scenario)
+    tau = clipped.raw.ctrl[:, tau_slice]
+    k = int(np.argmax((np.abs(tau) / effort).max(axis=1)))  # the period that saturates most
+    assert (np.abs(tau[k]) > effort).any()
+    x_k = clipped.raw.sub[k * N, : 2 * m.n]
+    x_next = clipped.raw.sub[(k + 1) * N, : 2 * m.n]
+    t_k = k * clipped.scenario.timing.dt
+    # the plant integrated the clipped torque, exactly (same generated RK4), not the demanded one
+    with_clip = m.rk4_period(x_k, np.clip(tau[k], -effort, effort), t_k, theta)[0]
+    without = m.rk4_period(x_k, tau[k], t_k, theta)[0]
+    np.testing.assert_allclose(x_next, with_clip, rtol=0, atol=1e-12)
+    assert np.abs(without - x_next).max() > 1e-6
+    # the ratio in the summary is the demanded |τ|/τ_max (logged before the clip)
+    np.testing.assert_allclose(max(free.summary()["torque_ratio"].values()),
+                               (np.abs(free.raw.ctrl[:, tau_slice]) / effort).max(), rtol=1e-15)
+
+
+def test_arm_figure_3d_artists(panda_model, base):
+    from matplotlib.figure import Figure
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    from runtime.reports.plots import snapshot_rows
+    from runtime.reports.plots3d import plot_arm_3d, plot_run_3d
+
+    sc = dataclasses.replace(base, timing=dataclasses.replace(base.timing, duration=0.2))
+    res = run_scenario(sc)
+    ax = Figure().add_subplot(projection="3d")
+    assert plot_arm_3d(res, panda_model, ax=ax) is ax
+    snapshots = len(snapshot_rows(res, 0.1))
+    assert len(ax.lines) == snapshots + 2, "one line per snapshot, the desired path, the tool path"
+    tool = ax.lines[-1]
+    xs, ys, zs = tool.get_data_3d()
+    np.testing.assert_allclose(xs, res.raw.sub[:, 2 * panda_model.n], atol=0)
+    assert sum(isinstance(c, Poly3DCollection) for c in ax.collections) == 1, "the wall plane"
+    fig = plot_run_3d(res, panda_model)
+    assert len(fig.axes) == 3 and fig.axes[0].name == "3d"
+    with pytest.raises(ValueError, match="3-D axes"):
+        plot_arm_3d(res, panda_model, ax=Figure().add_subplot())
+
+
+@pytest.mark.parametrize(
+    "patch, key",
+    [
+        ({"wall": {"point": [0.4, 0.0]}}, "wall.point"),
+        ({"wall": {"normal": [0.0, 0.0, 0.0]}}, "wall.normal"),
+        ({"trajectory": {"azimuth_reference": [-1.0, 0.0, 0.0]}}, "trajectory.azimuth_reference"),
+        ({"trajectory": {"start": [0.3, 0.0]}}, "trajectory.start"),
+        ({"gains": {"kp": [100.0, 100.0]}}, "gains.kp"),
+        ({"limits": {"clip_torques": "yes"}}, "limits.clip_torques"),
+        ({"q0_seed": [0.0] * 7}, "q0_seed"),  # joint 4's range is [−3.07, −0.07]: 0 is outside
+        ({"q0_seed": [0.0] * 3}, "q0_seed"),
+        ({"q0": "paper"}, "q0"),
+        ({"robot": {"urdf": "panda", "tool_lnk": "x"}}, "robot.tool_lnk"),
+    ],
+)
+def test_spatial_scenario_errors_name_the_key(patch, key):
+    data = {"robot": "panda", **patch}
+    with pytest.raises(ConfigError) as err:
+        scenario_from_dict(data, "s.toml")
+    message = str(err.value)
+    assert key in message and "\n" not in message, message
+
+
+def test_planar_scenario_refuses_spatial_keys():
+    with pytest.raises(ConfigError, match="beta_deg"):
+        scenario_from_dict({"trajectory": {"beta_deg": 10.0}}, "s.toml")
+    with pytest.raises(ConfigError, match="q0_seed"):
+        scenario_from_dict({"q0_seed": [0.0, 1.0, 1.0]}, "s.toml")
+
+
+def test_stored_chain_is_the_parsed_chain_without_reading_the_urdf(tmp_path):
+    """A second resolve comes from the store (no yourdfpy import) and equals a fresh parse."""
+    code = (
+        "import sys, json; from pathlib import Path\n"
+        "from symbolic.models.chain_store import resolve_spatial\n"
+        "chain = resolve_spatial('panda')\n"
+        "print('yourdfpy' in sys.modules); print(chain.digest())\n"
+    )
+    env = {"NULLIMPACT_CACHE": str(tmp_path), "PATH": "/usr/bin:/bin"}
+    first = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT, env=env)
+    second = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT, env=env)
+    assert first.stdout.split()[0] == "True" and second.stdout.split()[0] == "False"
+    from symbolic.models.spatial_robot import resolve_chain
+
+    assert first.stdout.split()[1] == second.stdout.split()[1] == resolve_chain("panda").digest()
+
+
+def test_simulating_a_spatial_library_does_not_import_casadi(panda_build, panda_model, base):
+    chain, result = panda_build
+    q0 = run_scenario(dataclasses.replace(base, timing=dataclasses.replace(base.timing, duration=0.01))).q0
+    code = f"""
+import sys, dataclasses
+from conftest import SPATIAL_TEST_FLAGS
+from runtime import load_model
+from runtime.experiment.run import run_scenario, use_model
+from runtime.experiment.scenario import default_scenario
+from symbolic.manifest import BuildOptions
+from symbolic.models.chain_store import resolve_spatial
+model = load_model(resolve_spatial("panda"), options=BuildOptions(flags=SPATIAL_TEST_FLAGS), root={str(result.directory.parent)!r}, build=False)
+use_model(model)
+sc = default_scenario(model.robot)
+sc = dataclasses.replace(sc, q0={tuple(q0.tolist())!r}, timing=dataclasses.replace(sc.timing, duration=0.05))
+assert run_scenario(sc).summary()["status"] == "ok"
+print("casadi" in sys.modules)
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         cwd=ROOT / "tests")
+    assert out.stdout.strip() == "False"
