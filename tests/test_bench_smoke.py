@@ -10,7 +10,7 @@ KEYS = ("project_ms", "c_floor_ms", "numpy_ms", "casadi_call_ms", "ratio_c_floor
 
 def test_bench_runs_and_its_implementations_agree():
     lines = []
-    rec = run_bench(rounds=1, duration=0.05, numpy_duration=0.02, echo=lines.append)
+    rec = run_bench(rounds=1, duration=0.05, numpy_duration=0.02, echo=lines.append, spatial=())
     for key in KEYS:
         assert key in rec and rec[key] > 0
     assert set(rec["targets"]) == set(TARGETS)
@@ -20,3 +20,14 @@ def test_bench_runs_and_its_implementations_agree():
     assert rec["agreement"]["casadi_call_max_abs_diff"] < 1e-9
     assert rec["agreement"]["numpy_max_rel_diff"] < 1e-9
     assert "project" in lines[0] and format_bench(rec) == lines[0]
+
+
+def test_spatial_bench_row_runs(panda_model):
+    """The spatial row's paths (project, MuJoCo, Pinocchio, control call) on the session's Panda build."""
+    from runtime.commands.spatial_bench import SPATIAL_TARGETS, format_spatial, spatial_row
+
+    row = spatial_row("panda", rounds=1, duration=0.02, codegen=None, model=panda_model)
+    assert row["robot"] == "panda" and row["run_ms"] > 0 and row["control_us"] > 0
+    assert row["mujoco_ms"] > 0 and row["pinocchio_ms"] > 0
+    assert set(row["targets"]) == set(SPATIAL_TARGETS) - {"codegen_clean_s", "codegen_noop_s"}
+    assert "panda" in format_spatial([row])

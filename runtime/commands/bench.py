@@ -22,6 +22,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -32,6 +33,7 @@ from symbolic.manifest import BuildOptions
 from runtime.experiment.run import model_for, resolve_q0
 from runtime.loader import load_model
 from runtime.experiment.scenario import Scenario
+from runtime.commands.spatial_bench import format_spatial, spatial_row
 from runtime.simulate import Simulator, scenario_theta
 
 TARGETS = {
@@ -175,8 +177,22 @@ def _cli() -> list[str]:
     return [sys.executable, "-m", "runtime.commands.cli"]
 
 
-def run_bench(rounds: int = 7, duration: float = 1.5, numpy_duration: float | None = None, echo=print) -> dict:
-    """Measure everything; returns the `bench.json` record."""
+SPATIAL_ROBOTS = ("panda", "iiwa14")
+
+
+def _spatial_codegen(tmp: Path) -> Callable[[str], tuple[float, float]]:
+    def timed(robot: str) -> tuple[float, float]:
+        root = tmp / f"cache-{robot}"
+        clean_s, _, _ = _timed_subprocess(_cli() + ["codegen", "--robot", robot, "--root", str(root)])
+        noop_s, _, _ = _timed_subprocess(_cli() + ["codegen", "--robot", robot, "--root", str(root)])
+        return clean_s, noop_s
+
+    return timed
+
+
+def run_bench(rounds: int = 7, duration: float = 1.5, numpy_duration: float | None = None, echo=print,
+              spatial: tuple[str, ...] = SPATIAL_ROBOTS) -> dict:
+    """Measure everything; returns the `bench.json` record (`spatial`: robots of the spatial rows)."""
     case = _Case(duration)
     impls = {"project": _project(case), "c_floor": _c_floor(case), "casadi_call": _casadi_call(case)}
     np_case = case if numpy_duration is None else _Case(numpy_duration)
@@ -204,6 +220,7 @@ def run_bench(rounds: int = 7, duration: float = 1.5, numpy_duration: float | No
         clean_s, _, _ = _timed_subprocess(_cli() + ["codegen", "--root", str(root)])
         noop_s, _, _ = _timed_subprocess(_cli() + ["codegen", "--root", str(root)])
         _, rss_mb, _ = _timed_subprocess(_cli() + ["run", "--out", str(Path(tmp) / "run"), "--duration", str(duration)])
+        spatial_rows = [spatial_row(robot, rounds, duration, _spatial_codegen(Path(tmp))) for robot in spatial]
     record = {
         "machine": machine(),
         "scenario": {"alpha_deg": case.sc.trajectory.alpha_deg, "strategy": case.sc.strategy, "duration_s": duration,
@@ -223,12 +240,15 @@ def run_bench(rounds: int = 7, duration: float = 1.5, numpy_duration: float | No
         "run_peak_rss_mb": rss_mb,
         "agreement": agree,
         "plants_ms": {"embedded": med["project"], **_mujoco_runs(case, min(rounds, 3))},
+        "spatial": spatial_rows,
     }
     record["targets"] = {k: {"target": f"{op} {lim:g}", "value": record[k],
                              "met": record[k] <= lim if op == "<=" else record[k] >= lim} for k, (op, lim) in TARGETS.items()}
     record["plant_targets"] = {k: {"target": f"<= {PLANT_TARGET_MS:g}", "value": v, "met": v <= PLANT_TARGET_MS}
                                for k, v in record["plants_ms"].items() if k.startswith("mujoco_")}
     echo(format_bench(record))
+    if spatial_rows:
+        echo("\n" + format_spatial(spatial_rows))
     return record
 
 
