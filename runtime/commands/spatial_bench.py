@@ -6,8 +6,8 @@ For each robot (panda, iiwa14), one process, interleaved rounds after a warm-up:
   1 kHz control, 5 RK4 substeps, logged): the full KD-JSD controller with the null terms;
 - control_us: one generated `control` call (null terms + law) on bound buffers;
 - mujoco_ms: MuJoCo stepping the same URDF (MjSpec import, runtime/plants/mjcf.py) with its RK4
-  at the same substep, a joint PD torque computed in Python once per 1 ms period;
-- pinocchio_ms: `pinocchio.aba` in a Python RK4 loop (4 calls per substep), the same PD.
+  at the same substep, a joint PD torque (plus gravity) computed in Python once per 1 ms period;
+- pinocchio_ms: `pinocchio.aba` in a Python RK4 loop (4 calls per substep), the same PD + gravity.
 
 Both alternatives are lower bounds on a user's own loop (a PD is far cheaper than KD-JSD in
 Python). codegen_clean_s / codegen_noop_s: `nullimpact codegen --robot R` into an empty cache,
@@ -39,7 +39,12 @@ SPATIAL_TARGETS = {
     "speedup_mujoco": (">=", 5.0),
     "speedup_pinocchio": (">=", 5.0),
 }
-PD_KP, PD_KD = 100.0, 20.0  # joint PD of the alternatives (N m/rad, N m s/rad): any gains cost the same
+PD_KP, PD_KD = 50.0, 1.0
+"""Joint PD of the alternatives (N m/rad, N m s/rad), plus gravity compensation, held for each 1 ms
+period. A held PD is a discrete controller: it is stable only while kd·dt/I < 2 for the smallest
+joint inertia I (the Panda's wrist with the hand: ~0.01 kg m²), so kd = 20 diverges within 20 ms
+and kd = 1 does not. The gains do not change the cost per step; staying near q0 keeps MuJoCo's
+joint-limit constraints inactive, so its timing is that of free motion, as the project's is."""
 
 
 def _scenario(robot, duration: float) -> Scenario:
@@ -115,7 +120,8 @@ def _mujoco(sc: Scenario, q0: np.ndarray) -> Callable[[], float] | None:
         d.qpos[order] = q0
         t = time.perf_counter()
         for _ in range(steps):
-            d.qfrc_applied[:] = PD_KP * (q0 - d.qpos) - PD_KD * d.qvel
+            # qfrc_bias (gravity + Coriolis) is from the last step's forward pass: free to read
+            d.qfrc_applied[:] = PD_KP * (q0 - d.qpos) - PD_KD * d.qvel + d.qfrc_bias
             for _ in range(substeps):
                 mujoco.mj_step(m, d)
         return time.perf_counter() - t
@@ -144,13 +150,13 @@ def _pinocchio(sc: Scenario, q0: np.ndarray) -> Callable[[], float] | None:
         raise RuntimeError(f"Pinocchio's reduction of {chain.name} has {model.nv} dofs, the chain {chain.n}")
     h = sc.timing.dt / sc.timing.substeps
     steps, substeps = sc.timing.n_periods, sc.timing.substeps
-    aba = pin.aba
+    aba, gravity = pin.aba, pin.computeGeneralizedGravity
 
     def once() -> float:
         q, v = q0.copy(), np.zeros(chain.n)
         t = time.perf_counter()
         for _ in range(steps):
-            tau = PD_KP * (q0 - q) - PD_KD * v
+            tau = PD_KP * (q0 - q) - PD_KD * v + gravity(model, data, q)
             for _ in range(substeps):
                 a1 = aba(model, data, q, v, tau)
                 q2, v2 = q + 0.5 * h * v, v + 0.5 * h * a1
