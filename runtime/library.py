@@ -9,13 +9,14 @@ function. Shapes, density and type widths are checked against the manifest at lo
 from __future__ import annotations
 
 import ctypes
+import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from symbolic.errors import NullimpactError
-from symbolic.manifest import CorruptBuild
+from symbolic.manifest import CorruptBuild, verify_build
 
 _INT = ctypes.c_longlong  # casadi_int in the generated code (checked at load)
 _REAL = ctypes.c_double
@@ -170,6 +171,38 @@ class Library:
         self.functions = {
             name: CompiledFunction(self._lib, name, info) for name, info in manifest["functions"].items()
         }
+        self._check_probe(path)
+
+    def _check_probe(self, path: Path) -> None:
+        """Call the manifest's probe function: the known answer (from CasADi's interpreter at build
+        time) catches a library that loads but computes garbage. Microseconds, so at every load."""
+        probe = self.manifest["probe"]
+        fn = self.functions.get(probe["function"])
+        if fn is None:
+            raise LibraryError(f"{path}: the probe function {probe['function']!r} is not in the manifest")
+        got = fn(*probe["inputs"])
+        got = got if isinstance(got, tuple) else (got,)
+        for name, value, expected in zip(fn.output_names, got, probe["outputs"]):
+            value = np.asarray(value, float).ravel(order="F")
+            expected = np.asarray(expected, float)
+            # the same expression in C and in CasADi's interpreter: equal to a few roundings
+            if value.shape != expected.shape or not np.allclose(value, expected, rtol=1e-9, atol=1e-12):
+                raise LibraryError(
+                    f"{path} computes {probe['function']} {name} = {np.round(value, 6).tolist()[:6]} at the "
+                    f"probe point, expected {np.round(expected, 6).tolist()[:6]}: the compiled code is wrong"
+                )
 
     def __getitem__(self, name: str) -> CompiledFunction:
         return self.functions[name]
+
+
+def check_build(directory: str | Path) -> None:
+    """Verify and load a build, running its probe; exit non-zero with one line on failure.
+
+    Run by `symbolic.codegen` in a child process before a build is installed into the cache.
+    """
+    try:
+        directory = Path(directory)
+        Library(directory, verify_build(directory))
+    except NullimpactError as exc:
+        sys.exit(f"{type(exc).__name__}: {exc}")

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from symbolic.errors import NullimpactError
-from symbolic.manifest import BuildOptions, CorruptBuild, build_key, default_root, key_hash, prefix_for, verify_build
+from symbolic.manifest import BuildOptions, CorruptBuild, MissingBuild, build_key, cache_roots, find_build, key_hash
 from symbolic.robot import RobotSpec, resolve_robot
 
 from runtime.model import Model
@@ -35,33 +35,43 @@ def load_model(
 ) -> Model:
     """The `Model` for `robot` (default DDArm-II; a spec, a table or a TOML path).
 
-    The library is looked up by the hash of its inputs. A missing, truncated or
-    corrupt one is rebuilt when `build` is true and refused otherwise.
+    The library is looked up by the hash of its inputs (in `root`, or the default caches). A
+    missing, truncated, corrupt or unloadable one is rebuilt when `build` is true and refused
+    otherwise.
     """
     spec = resolve_robot(robot)
     options = options or BuildOptions()
-    root = Path(root) if root is not None else default_root()
+    roots = cache_roots(root)
     digest = key_hash(build_key(spec, options))
-    cache_key = (str(root.resolve()), digest)
+    cache_key = (tuple(str(r.path.absolute()) for r in roots), digest)
     if cache_key in _LOADED:
         return _LOADED[cache_key]
-    directory = root / prefix_for(digest)
     try:
-        manifest = verify_build(directory, digest)
+        directory, manifest = find_build(roots, digest)
     except CorruptBuild as exc:
-        if not build:
-            raise StaleLibraryError(
-                f"no valid generated library for robot {spec.name!r}: {exc}. "
-                "Run `make codegen` (or `nullimpact codegen`) to build it."
-            ) from None
-        if directory.exists():
-            log.warning("rebuilding %s: %s", directory.name, exc)
-        from symbolic.codegen import ensure_built  # build-time world, imported on demand
-
-        manifest = ensure_built(spec, options, root).manifest
+        directory, manifest = _build(spec, options, root, build, exc, None)
     try:
         model = Model(directory, manifest)
-    except CorruptBuild as exc:
-        raise StaleLibraryError(f"generated library for {spec.name!r} cannot be loaded: {exc}") from None
+    except NullimpactError as exc:  # verified but unusable: e.g. not a loadable ELF, a wrong probe
+        directory, manifest = _build(spec, options, root, build, exc, manifest["library_sha256"])
+        try:
+            model = Model(directory, manifest)
+        except NullimpactError as again:
+            raise StaleLibraryError(f"generated library for {spec.name!r} cannot be loaded: {again}") from None
     _LOADED[cache_key] = model
     return model
+
+
+def _build(spec, options, root, build: bool, reason: Exception, reject: str | None):
+    """Build (or rebuild) after `reason`, or refuse when building is not allowed."""
+    if not build:
+        raise StaleLibraryError(
+            f"no valid generated library for robot {spec.name!r}: {reason}. "
+            "Run `make codegen` (or `nullimpact codegen`) to build it."
+        ) from None
+    if not isinstance(reason, MissingBuild):
+        log.warning("rebuilding the library for %s: %s", spec.name, reason)
+    from symbolic.codegen import ensure_built  # build-time world, imported on demand
+
+    result = ensure_built(spec, options, root, reject=reject)
+    return result.directory, result.manifest

@@ -12,20 +12,30 @@ from typing import Any
 
 import numpy as np
 
+from symbolic.errors import ConfigError
 from symbolic.params import Layout
 from symbolic.robot import RobotSpec, robot_from_dict
 
-from runtime.library import Library
+from runtime.library import Library, LibraryError
+
+REQUIRED_FUNCTIONS = ("fk", "jacobian", "jdot_qd", "mass_matrix", "bias", "kinetic_energy",
+                      "inverse_task_inertia", "index", "index_gradient", "chunk")
 
 
 class Model:
     """A robot's generated functions plus the layouts that describe their vectors."""
 
     def __init__(self, directory: Path, manifest: dict[str, Any]) -> None:
+        missing = [name for name in REQUIRED_FUNCTIONS if name not in manifest["functions"]]
+        if missing:
+            raise LibraryError(f"{directory}: the manifest lacks the functions {', '.join(missing)}")
         self.library = Library(directory, manifest)
         self.manifest = manifest
         self.hash: str = manifest["hash"]
-        self.robot: RobotSpec = robot_from_dict(manifest["robot"], source=str(directory))
+        try:
+            self.robot: RobotSpec = robot_from_dict(manifest["robot"], source=str(directory))
+        except ConfigError as exc:
+            raise LibraryError(f"the manifest's robot is invalid: {exc}") from None
         self.n: int = int(manifest["n"])
         self.substeps: int = int(manifest["substeps"])
         self.chunk_periods: int = int(manifest["chunk"])

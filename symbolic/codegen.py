@@ -11,6 +11,7 @@ import json
 import os
 import shutil
 import subprocess
+import sys
 import tempfile
 import time
 from dataclasses import dataclass
@@ -19,6 +20,7 @@ from pathlib import Path
 import casadi as ca
 from filelock import FileLock
 
+from .child import run_tied
 from .errors import BuildError
 from .functions import build_functions
 from .manifest import (
@@ -26,13 +28,16 @@ from .manifest import (
     BuildOptions,
     CorruptBuild,
     build_key,
-    default_root,
+    cache_roots,
     file_sha256,
+    find_build,
     key_hash,
     prefix_for,
     sources_on_disk_digest,
     verify_build,
+    writable_root,
 )
+from .validation import clip_text
 from .params import MEMORY, THETA, control_layout, substep_layout
 from .robot import RobotSpec
 
@@ -68,18 +73,64 @@ def _io_spec(f: ca.Function) -> dict:
     }
 
 
+COMPILE_TIMEOUT_S = 1800.0
+"""A compiler that has not finished after 30 min is hung, not slow (the default robot takes ~3 s)."""
+
+PROBE_FUNCTION = "fk"
+"""The function the load check calls: its value at a fixed q, from CasADi's interpreter, goes
+into the manifest; the compiled library must reproduce it before it is cached (and at every load)."""
+
+
+def _run_tool(what: str, cmd: list[str], timeout: float = COMPILE_TIMEOUT_S, env: dict | None = None):
+    """Run a build step tied to this process; any failure to run it is a one-line BuildError."""
+    shown = " ".join(cmd)
+    try:
+        return run_tied(cmd, timeout=timeout, env=env)
+    except FileNotFoundError:
+        raise BuildError(f"{what} {cmd[0]!r} not found; command was: {shown}") from None
+    except subprocess.TimeoutExpired:
+        raise BuildError(f"{what} did not finish in {timeout:g} s (killed); command was: {shown}") from None
+    except OSError as exc:
+        raise BuildError(f"{what} {cmd[0]!r} cannot run ({exc}); command was: {shown}") from None
+
+
 def _compile(cc: str, flags: tuple[str, ...], source: Path, target: Path) -> None:
     cmd = [cc, *flags, "-o", str(target), str(source), "-lm"]
-    try:
-        res = subprocess.run(cmd, capture_output=True, text=True)
-    except FileNotFoundError:
-        raise BuildError(f"C compiler {cc!r} not found; command was: {' '.join(cmd)}") from None
-    except OSError as exc:
-        raise BuildError(f"C compiler {cc!r} cannot run ({exc}); command was: {' '.join(cmd)}") from None
+    res = _run_tool("C compiler", cmd)
     if res.returncode != 0:
         raise BuildError(
             f"compilation failed (exit {res.returncode}) with {cc!r}\n"
-            f"command: {' '.join(cmd)}\nstderr:\n{res.stderr.strip()}"
+            f"command: {' '.join(cmd)}\nstderr:\n{clip_text(res.stderr)}"
+        )
+    if not target.is_file() or target.stat().st_size == 0:
+        raise BuildError(
+            f"C compiler {cc!r} exited 0 but wrote no library to {target}; command was: {' '.join(cmd)}"
+        )
+
+
+def _probe(functions: dict[str, ca.Function]) -> dict:
+    """A known answer for the load check: `fk` at a fixed q, evaluated by CasADi (not by the C)."""
+    f = functions[PROBE_FUNCTION]
+    inputs = [[0.1 * (i + 1) for i in range(f.sparsity_in(k).numel())] for k in range(f.n_in())]
+    outputs = f.call([ca.DM(x) for x in inputs])
+    return {"function": PROBE_FUNCTION, "inputs": inputs,
+            "outputs": [[float(v) for v in ca.DM(o).full().ravel(order="F")] for o in outputs]}
+
+
+def _load_check(directory: Path, cc: str) -> None:
+    """Load the candidate build in a child process and run its probe: a compiler that exits 0 but
+    writes garbage, or code that computes the wrong numbers, is never installed into the cache.
+    A child, so a library that crashes on load takes down the check, not the builder."""
+    code = "import sys; from runtime.library import check_build; check_build(sys.argv[1])"
+    env = dict(os.environ)
+    project = str(Path(__file__).resolve().parent.parent)
+    env["PYTHONPATH"] = project + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    res = _run_tool("load check", [sys.executable, "-c", code, str(directory)], timeout=300, env=env)
+    if res.returncode != 0:
+        lines = res.stderr.strip().splitlines()
+        reason = lines[-1] if lines else f"the check exited with {res.returncode} (a negative value is a signal)"
+        raise BuildError(
+            f"the library compiled by {cc!r} fails its load check, so it was not cached: {reason[:300]}"
         )
 
 
@@ -104,6 +155,7 @@ def _generate(spec: RobotSpec, options: BuildOptions, key: dict, digest: str, wo
         fh.write(ABI_PROBE.format(prefix=prefix))
     lib = workdir / f"lib{prefix}.so"
     _compile(options.resolved_compiler(), options.flags, c_file, lib)
+    probe = _probe(functions)
     n = spec.n
     return {
         "hash": digest,
@@ -126,6 +178,7 @@ def _generate(spec: RobotSpec, options: BuildOptions, key: dict, digest: str, wo
         "functions": {
             name: {"symbol": f.name(), **_io_spec(f)} for name, f in functions.items()
         },
+        "probe": probe,
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
 
@@ -140,24 +193,40 @@ def _write_json_atomic(path: Path, data: dict) -> None:
 
 
 def ensure_built(
-    spec: RobotSpec, options: BuildOptions | None = None, root: Path | None = None
+    spec: RobotSpec,
+    options: BuildOptions | None = None,
+    root: Path | str | None = None,
+    reject: str | None = None,
 ) -> BuildResult:
-    """Return the verified build for (spec, options), generating it if needed."""
+    """Return the verified build for (spec, options), generating it if needed.
+
+    `root` None looks in every default cache (`cache_roots`) and builds into the first writable one.
+    `reject`: the sha256 of a library that verified but failed to load; a build with it is replaced.
+    """
     options = options or BuildOptions()
-    root = Path(root) if root is not None else default_root()
+    roots = cache_roots(root)
     start = time.perf_counter()
     key = build_key(spec, options)
     digest = key_hash(key)
     prefix = prefix_for(digest)
-    final = root / prefix
     try:  # fast path without the lock
-        return BuildResult(final, verify_build(final, digest), False, time.perf_counter() - start)
+        directory, manifest = find_build(roots, digest)
+        if manifest["library_sha256"] != reject:
+            return BuildResult(directory, manifest, False, time.perf_counter() - start)
     except CorruptBuild:
         pass
-    root.mkdir(parents=True, exist_ok=True)
-    with FileLock(str(root / f".{prefix}.lock")):
-        try:  # another process may have finished it while we waited
-            return BuildResult(final, verify_build(final, digest), False, time.perf_counter() - start)
+    target = writable_root(roots)
+    final = target / prefix
+    try:
+        lock = FileLock(str(target / f".{prefix}.lock"))
+        lock.acquire()
+    except OSError as exc:
+        raise BuildError(f"cannot lock the build cache {target}: {exc.strerror or exc}") from None
+    try:
+        try:  # another process may have finished (or replaced) it while we waited
+            manifest = verify_build(final, digest)
+            if manifest["library_sha256"] != reject:
+                return BuildResult(final, manifest, False, time.perf_counter() - start)
         except CorruptBuild:
             pass
         if sources_on_disk_digest() != key["function_set"]["sources"]:
@@ -165,18 +234,36 @@ def ensure_built(
                 "the sources in symbolic/ changed after this process loaded them; the library "
                 "would not match its hash. Restart the process (or rerun the command)."
             )
-        for leftover in root.glob(f".tmp-{prefix}-*"):  # from killed builders
+        for leftover in target.glob(f".tmp-{prefix}-*"):  # from killed builders
             shutil.rmtree(leftover, ignore_errors=True)
-        work = Path(tempfile.mkdtemp(dir=root, prefix=f".tmp-{prefix}-"))
-        try:
-            manifest = _generate(spec, options, key, digest, work)
-            _write_json_atomic(work / MANIFEST_NAME, manifest)
-            if final.exists():  # corrupt or partial: replace it whole
-                trash = root / f".tmp-{prefix}-old-{os.getpid()}"
-                os.rename(final, trash)
-                shutil.rmtree(trash, ignore_errors=True)
-            os.rename(work, final)
-        except BaseException:
-            shutil.rmtree(work, ignore_errors=True)
-            raise
+        _build_into(final, spec, options, key, digest)
+    finally:
+        lock.release()
     return BuildResult(final, verify_build(final, digest), True, time.perf_counter() - start)
+
+
+def _build_into(final: Path, spec: RobotSpec, options: BuildOptions, key: dict, digest: str) -> None:
+    """Generate, compile and check in a private directory, then swap it in as `final` (under the lock)."""
+    root, prefix = final.parent, final.name
+    try:
+        work = Path(tempfile.mkdtemp(dir=root, prefix=f".tmp-{prefix}-"))
+    except OSError as exc:
+        raise BuildError(f"cannot write to the build cache {root}: {exc.strerror or exc}") from None
+    try:
+        manifest = _generate(spec, options, key, digest, work)
+        _write_json_atomic(work / MANIFEST_NAME, manifest)
+        _load_check(work, options.resolved_compiler())
+        discard_build(final)
+        os.rename(work, final)
+    except OSError as exc:  # e.g. the disk filled up mid-build
+        raise BuildError(f"writing the build in {root} failed: {exc}") from None
+    finally:
+        shutil.rmtree(work, ignore_errors=True)  # gone already after a successful rename
+
+
+def discard_build(final: Path) -> None:
+    """Move a corrupt or partial build out of the way whole (call under the prefix lock)."""
+    if final.exists():
+        trash = final.parent / f".tmp-{final.name}-old-{os.getpid()}"
+        os.rename(final, trash)
+        shutil.rmtree(trash, ignore_errors=True)

@@ -13,19 +13,25 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
 import platform
 import shutil
 import subprocess
 import sys
+import tempfile
 from dataclasses import dataclass
 from functools import lru_cache
 from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from .child import run_tied
 from .errors import BuildError, NullimpactError
 from .robot import RobotSpec
+from .validation import clip_text
+
+log = logging.getLogger("nullimpact")
 
 MANIFEST_NAME = "manifest.json"
 FUNCTION_SET_VERSION = 1
@@ -51,6 +57,10 @@ class CorruptBuild(NullimpactError):
     """A build directory is incomplete, tampered with or from other inputs."""
 
 
+class MissingBuild(CorruptBuild):
+    """No build at all where one was looked for (nothing to warn about: just build it)."""
+
+
 @dataclass(frozen=True)
 class BuildOptions:
     """What besides the robot shapes the generated library."""
@@ -64,23 +74,110 @@ class BuildOptions:
         return self.compiler or os.environ.get("NULLIMPACT_CC") or "gcc"
 
 
-def default_root() -> Path:
-    """`generated/` of the source checkout; else $NULLIMPACT_CACHE or ~/.cache/nullimpact."""
+@dataclass(frozen=True)
+class CacheRoot:
+    """A directory builds may live in, how it was chosen, and what to do if it is unusable."""
+
+    path: Path
+    label: str  # how the user named it: "--root", "NULLIMPACT_CACHE", "generated/", "user cache"
+    chosen: bool  # the user asked for it: refuse if unusable (never silently build elsewhere)
+    fix: str
+
+
+USER_CACHE_FIX = "set NULLIMPACT_CACHE (or --root) to a writable directory"
+
+
+def cache_roots(root: str | Path | None = None) -> list[CacheRoot]:
+    """Where builds are looked up, in order: the given root; else $NULLIMPACT_CACHE; else the source
+    checkout's `generated/` (if it is a directory) and then ~/.cache/nullimpact as a fallback."""
+    if root is not None:
+        return [CacheRoot(Path(root), "--root", True, "point --root at a writable directory")]
     env = os.environ.get("NULLIMPACT_CACHE")
     if env:
-        return Path(env)
+        return [CacheRoot(Path(env), "NULLIMPACT_CACHE", True, "unset NULLIMPACT_CACHE or point it at a writable directory")]
+    roots = []
     repo = Path(__file__).resolve().parent.parent
     if (repo / "pyproject.toml").exists() and (repo / "generated").is_dir():
-        return repo / "generated"
-    return Path.home() / ".cache" / "nullimpact"
+        roots.append(CacheRoot(repo / "generated", "generated/", False, "make generated/ writable"))
+    roots.append(CacheRoot(Path.home() / ".cache" / "nullimpact", "user cache", False, USER_CACHE_FIX))
+    return roots
 
 
-def sources_on_disk_digest() -> str:
-    """Hash of the symbolic layer's source files as they are on disk now."""
+def default_root() -> Path:
+    """The first place a build is looked up (see `cache_roots`)."""
+    return cache_roots()[0].path
+
+
+def _write_problem(path: Path) -> str | None:
+    """Why builds cannot be written under `path` (None: they can). Tried for real, so a read-only
+    mount or a path under a regular file is caught (os.access is wrong for root)."""
+    ancestor = path
+    while not ancestor.exists() and ancestor.parent != ancestor:
+        ancestor = ancestor.parent
+    if ancestor.exists() and not ancestor.is_dir():
+        return f"{ancestor} is a file, not a directory"
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=path, prefix=".write-test-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        return f"cannot write there ({exc.strerror or exc})"
+    return None
+
+
+def writable_root(roots: list[CacheRoot]) -> Path:
+    """The first root a build can be written to; a one-line BuildError naming the path if none."""
+    tried = []
+    for r in roots:
+        problem = _write_problem(r.path)
+        if problem is None:
+            if tried:
+                log.warning("build cache %s is unusable (%s); building into %s", *tried[-1], r.path)
+            return r.path
+        if r.chosen:
+            raise BuildError(f"cannot use the build cache {r.label} = {r.path}: {problem}; {r.fix}")
+        tried.append((f"{r.label} {r.path}", problem))
+    listing = "; ".join(f"{where}: {problem}" for where, problem in tried)
+    raise BuildError(f"no usable build cache ({listing}); {USER_CACHE_FIX}")
+
+
+def find_build(roots: list[CacheRoot], digest: str) -> tuple[Path, dict[str, Any]]:
+    """The verified build for `digest` in the first root that holds one, else CorruptBuild
+    (with the reason from the first root, where a build would normally be)."""
+    first = None
+    for r in roots:
+        try:
+            directory = r.path / prefix_for(digest)
+            return directory, verify_build(directory, digest)
+        except CorruptBuild as exc:
+            first = first or exc
+        except OSError as exc:  # e.g. the root is a regular file: nothing can be found there
+            first = first or CorruptBuild(f"{r.path}: {exc.strerror or exc}")
+    raise first
+
+
+SOURCE_SUFFIXES = (".py", ".urdf", ".xacro", ".xml", ".mjcf", ".toml", ".json", ".yaml", ".yml")
+"""What in symbolic/ (recursively) shapes the generated code: Python and robot descriptions."""
+
+
+def source_files(base: Path | None = None) -> list[Path]:
+    """The symbolic layer's source files (under `base`, default symbolic/), subpackages included."""
+    base = base or Path(__file__).parent
+    return sorted(
+        p for p in base.rglob("*")
+        if p.suffix in SOURCE_SUFFIXES and p.is_file()
+        and not any(part.startswith((".", "__pycache__")) for part in p.relative_to(base).parts)
+    )
+
+
+def sources_on_disk_digest(base: Path | None = None) -> str:
+    """Hash of the symbolic layer's source files as they are on disk now (names and contents)."""
+    base = base or Path(__file__).parent
     digest = hashlib.sha256()
-    for path in sorted(Path(__file__).parent.glob("*.py")):
-        digest.update(path.name.encode())
-        digest.update(path.read_bytes())
+    for path in source_files(base):
+        digest.update(path.relative_to(base).as_posix().encode() + b"\0")
+        digest.update(hashlib.sha256(path.read_bytes()).digest())
     return digest.hexdigest()
 
 
@@ -119,15 +216,16 @@ def compiler_identity(compiler: str) -> str:
             f"PATH). Install gcc (apt-get install gcc) or point NULLIMPACT_CC / --cc at a compiler."
         )
     try:
-        res = subprocess.run([exe, "--version"], capture_output=True, text=True, timeout=30)
+        res = run_tied([exe, "--version"], timeout=30)
     except (OSError, subprocess.TimeoutExpired) as exc:
         raise BuildError(f"C compiler {compiler!r} cannot run (command: {cmd}): {exc}") from None
     if res.returncode != 0:
         raise BuildError(
             f"C compiler {compiler!r} failed (command: {cmd}, exit {res.returncode}); "
-            f"stderr:\n{res.stderr.strip()}"
+            f"stderr:\n{clip_text(res.stderr)}"
         )
-    return res.stdout.splitlines()[0].strip() if res.stdout else exe
+    first = res.stdout.strip().splitlines()[0].strip() if res.stdout.strip() else ""
+    return first[:200] if first else exe
 
 
 def casadi_version() -> str:
@@ -173,21 +271,91 @@ def file_sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
+def _is_int(x: Any, low: int = 0) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool) and x >= low
+
+
+def _is_hex(x: Any) -> bool:
+    return isinstance(x, str) and len(x) == 64 and all(c in "0123456789abcdef" for c in x)
+
+
+def _is_numbers(x: Any) -> bool:
+    return isinstance(x, list) and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in x)
+
+
+def _io_problem(entries: Any) -> str | None:
+    if not isinstance(entries, list):
+        return "is not a list"
+    for i, e in enumerate(entries):
+        ok = (isinstance(e, dict) and isinstance(e.get("name"), str) and isinstance(e.get("shape"), list)
+              and len(e["shape"]) == 2 and all(_is_int(d) for d in e["shape"]) and _is_int(e.get("nnz")))
+        if not ok:
+            return f"[{i}] is not {{name, shape = [rows, cols], nnz}}"
+    return None
+
+
+def manifest_problem(m: Any) -> str | None:
+    """What is wrong with the shape of a manifest (None when it has the shape the runtime reads).
+
+    The checksum only proves the library matches the manifest; this proves the manifest is one
+    the loader can use, so a valid-JSON manifest of the wrong shape is a corrupt build, rebuilt.
+    """
+    if not isinstance(m, dict):
+        return "is not a JSON object"
+    if not _is_hex(m.get("hash")):
+        return "hash is not a 64-digit hex string"
+    prefix = prefix_for(m["hash"])
+    checks = [
+        ("prefix", m.get("prefix") == prefix, f"the string {prefix!r}"),
+        ("library", m.get("library") == f"lib{prefix}.so", f"the file name 'lib{prefix}.so'"),
+        ("library_size", _is_int(m.get("library_size"), 1), "a positive integer"),
+        ("library_sha256", _is_hex(m.get("library_sha256")), "a 64-digit hex string"),
+        ("key", isinstance(m.get("key"), dict), "a table"),
+        ("robot", isinstance(m.get("robot"), dict), "a table"),
+        ("n", _is_int(m.get("n"), 1), "a positive integer"),
+        ("substeps", _is_int(m.get("substeps"), 1), "a positive integer"),
+        ("chunk", _is_int(m.get("chunk"), 1), "a positive integer"),
+        ("abi", isinstance(m.get("abi"), dict) and all(_is_int(m["abi"].get(k), 1) for k in ("int_size", "real_size")),
+         "a table with integer int_size and real_size"),
+        ("layouts", isinstance(m.get("layouts"), dict) and all(
+            isinstance(m["layouts"].get(k), list) and all(
+                isinstance(e, list) and len(e) == 2 and isinstance(e[0], str) and _is_int(e[1], 1)
+                for e in m["layouts"][k])
+            for k in ("theta", "memory", "substep", "control")),
+         "a table of theta, memory, substep and control layouts ([[name, size], ...])"),
+        ("functions", isinstance(m.get("functions"), dict) and len(m["functions"]) > 0, "a non-empty table"),
+        ("probe", isinstance(m.get("probe"), dict) and isinstance(m["probe"].get("function"), str)
+         and isinstance(m["probe"].get("inputs"), list) and all(_is_numbers(x) for x in m["probe"]["inputs"])
+         and isinstance(m["probe"].get("outputs"), list) and all(_is_numbers(x) for x in m["probe"]["outputs"]),
+         "a table {function, inputs, outputs} with lists of numbers"),
+    ]
+    for key, ok, expected in checks:
+        if not ok:
+            return f"{key} is {'missing' if key not in m else 'not ' + expected}"
+    for name, info in m["functions"].items():
+        if not isinstance(info, dict) or not isinstance(info.get("symbol"), str) or not info["symbol"].startswith(prefix):
+            return f"functions.{name} has no symbol starting with {prefix!r}"
+        for side in ("inputs", "outputs"):
+            problem = _io_problem(info.get(side))
+            if problem:
+                return f"functions.{name}.{side} {problem}"
+    return None
+
+
 def verify_build(directory: Path, expected_hash: str | None = None) -> dict[str, Any]:
     """Return the manifest of a complete, untampered build, or raise CorruptBuild."""
     path = directory / MANIFEST_NAME
     try:
         manifest = json.loads(path.read_text())
     except FileNotFoundError:
-        raise CorruptBuild(f"{path} is missing (no complete build here)") from None
-    except (OSError, ValueError) as exc:
+        raise MissingBuild(f"{path} is missing (no complete build here)") from None
+    except (OSError, ValueError, RecursionError) as exc:
         raise CorruptBuild(f"{path} is unreadable or not JSON: {exc}") from None
-    try:
-        digest, library = manifest["hash"], manifest["library"]
-        size, sha = manifest["library_size"], manifest["library_sha256"]
-        manifest["functions"]
-    except (KeyError, TypeError) as exc:
-        raise CorruptBuild(f"{path} lacks the entry {exc}") from None
+    problem = manifest_problem(manifest)
+    if problem:
+        raise CorruptBuild(f"{path} has the wrong shape: {problem}")
+    digest, library = manifest["hash"], manifest["library"]
+    size, sha = manifest["library_size"], manifest["library_sha256"]
     if expected_hash is not None and digest != expected_hash:
         raise CorruptBuild(
             f"{path} is from other inputs (hash {digest[:16]}…, expected {expected_hash[:16]}…): "

@@ -15,10 +15,43 @@ from ._toml import tomllib
 from .errors import ConfigError
 
 
+MAX_SHOWN = 80
+"""Characters of a value quoted in a message: a 10-million-element list must not make a 52 MB line."""
+
+
+def show(value: Any, limit: int = MAX_SHOWN) -> str:
+    """A repr for messages: cut to `limit` characters, safe for any nesting depth or int size."""
+    if isinstance(value, (list, tuple)) and len(value) > 8:
+        head = ", ".join(show(x, limit) for x in value[:3])
+        text = f"[{head}, … ({len(value)} items)]"
+    elif isinstance(value, Mapping) and len(value) > 8:
+        text = f"<a table of {len(value)} keys>"
+    elif isinstance(value, str) and len(value) > limit:
+        text = repr(value[:limit])
+    elif isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 200:
+        text = f"<an integer of {value.bit_length()} bits>"
+    else:
+        try:
+            text = repr(value)
+        except (RecursionError, ValueError):  # nested thousands deep, or too many digits
+            text = f"<a {type(value).__name__} nested too deeply to print>"
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
+def clip_text(text: str, lines: int = 30, chars: int = 4000) -> str:
+    """The last `lines` lines (at most `chars` characters) of a tool's output, marked if cut."""
+    kept = text.strip().splitlines()
+    cut = len(kept) > lines
+    body = "\n".join(kept[-lines:])
+    if len(body) > chars:
+        body, cut = body[-chars:], True
+    return ("[… earlier output cut]\n" if cut else "") + body
+
+
 def fail(source: str, path: str, value: Any, expected: str) -> ConfigError:
     """Build the one error message format used everywhere."""
     where = f"{source}: " if source else ""
-    return ConfigError(f"{where}{path} = {value!r}: expected {expected}")
+    return ConfigError(f"{where}{path} = {show(value)}: expected {expected}")
 
 
 def check_keys(table: Mapping[str, Any], allowed: Iterable[str], source: str, path: str) -> None:
@@ -28,9 +61,9 @@ def check_keys(table: Mapping[str, Any], allowed: Iterable[str], source: str, pa
     allowed = list(allowed)
     for key in table:
         if key not in allowed:
-            full = f"{path}.{key}" if path else key
+            full = f"{path}.{key}" if path else str(key)
             raise ConfigError(
-                f"{source + ': ' if source else ''}unknown key {full!r}; "
+                f"{source + ': ' if source else ''}unknown key {show(full)}; "
                 f"allowed here: {', '.join(sorted(allowed))}"
             )
 
