@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from runtime.budget import check_memory
 from runtime.model import Model
 from runtime.experiment.scenario import Scenario
 
@@ -63,6 +64,21 @@ class RawRun:
     wall_time_s: float
 
 
+LOG_OVERHEAD = 6.0
+"""Peak bytes per logged byte: the log buffers, the copies a result keeps, the scan's masks, the CSV
+and the figure. Measured 4.7 for `nullimpact run` (peak RSS of a 200 s run minus a 2 s run's:
+594 MB for 127 MB of logs), rounded up so the estimate is an upper bound."""
+
+
+def log_bytes(model: Model, n_periods: int) -> float:
+    """Estimated peak memory of a run of `n_periods` control periods, before allocating any of it."""
+    k = model.chunk_periods
+    cap = -(-n_periods // k) * k
+    per_period = (2 * model.n + model.memory_layout.size + model.control_layout.size
+                  + model.substeps * model.substep_layout.size)
+    return LOG_OVERHEAD * 8.0 * cap * per_period
+
+
 class Simulator:
     """Runs scenarios on one model, reusing its log buffers between runs."""
 
@@ -98,6 +114,11 @@ class Simulator:
 
     def run(self, theta: np.ndarray, x0: np.ndarray, z0: np.ndarray, n_periods: int, sc: Scenario) -> RawRun:
         """Simulate `n_periods` control periods from (x0, z0)."""
+        check_memory(
+            log_bytes(self.model, n_periods),
+            f"timing.duration = {sc.timing.duration:g} s at timing.dt = {sc.timing.dt:g} s is {n_periods:,} "
+            f"control periods ({n_periods * self.model.substeps:,} RK4 substeps); their logs need",
+        )
         self._allocate(n_periods)
         self._x0[:] = x0
         self._z0[:] = z0

@@ -73,6 +73,10 @@ PAPER_Q0 = (-0.575139, 2.242696, 1.504732)
 """The paper's initial configuration for DDArm-II (rad)."""
 
 _LINK_KEYS = ("length", "com", "mass", "inertia")
+MAX_LENGTH = 100.0  # m
+MAX_MASS = 1e6  # kg
+MAX_INERTIA = 1e6  # kg m^2
+"""Wide physical ranges for link parameters: they keep M(q) (~ m l^2) far from overflow."""
 
 
 def robot_from_dict(data: Mapping[str, Any], source: str = "robot", path: str = "") -> RobotSpec:
@@ -80,8 +84,9 @@ def robot_from_dict(data: Mapping[str, Any], source: str = "robot", path: str = 
     prefix = f"{path}." if path else ""
     v.check_keys(data, ("name", "links"), source, path)
     name = data.get("name", "custom")
-    if not isinstance(name, str) or not name:
-        raise v.fail(source, f"{prefix}name", name, "a non-empty string")
+    if not isinstance(name, str) or not 0 < len(name) <= 200 or not name.isprintable() or "*/" in name:
+        # printable and without "*/": the name is quoted in a comment of the generated C
+        raise v.fail(source, f"{prefix}name", name, "a non-empty printable string of at most 200 characters, without */")
     links_raw = data.get("links")
     if not isinstance(links_raw, list):
         raise v.fail(source, f"{prefix}links", links_raw, "an array of link tables ([[links]])")
@@ -99,10 +104,10 @@ def robot_from_dict(data: Mapping[str, Any], source: str = "robot", path: str = 
         for key in _LINK_KEYS:
             if key not in raw:
                 raise ConfigError(f"{source}: {lp}.{key} is missing")
-        length = v.number(raw["length"], source, f"{lp}.length", gt=0)
-        mass = v.number(raw["mass"], source, f"{lp}.mass", gt=0)
-        inertia = v.number(raw["inertia"], source, f"{lp}.inertia", ge=0)
-        com = v.number(raw["com"], source, f"{lp}.com", ge=0, le=length)
+        length = v.number(raw["length"], source, f"{lp}.length", gt=0, le=MAX_LENGTH, unit="m")
+        mass = v.number(raw["mass"], source, f"{lp}.mass", gt=0, le=MAX_MASS, unit="kg")
+        inertia = v.number(raw["inertia"], source, f"{lp}.inertia", ge=0, le=MAX_INERTIA, unit="kg m^2")
+        com = v.number(raw["com"], source, f"{lp}.com", ge=0, le=length, unit="m")
         links.append(Link(length=length, com=com, mass=mass, inertia=inertia))
     last = links[-1]
     if last.com == 0 and last.inertia == 0:

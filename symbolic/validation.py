@@ -68,6 +68,11 @@ def check_keys(table: Mapping[str, Any], allowed: Iterable[str], source: str, pa
             )
 
 
+def _range_text(gt=None, ge=None, lt=None, le=None, unit: str = "") -> str:
+    bounds = [f"{op} {x:g}" for op, x in ((">", gt), (">=", ge), ("<", lt), ("<=", le)) if x is not None]
+    return (" " + " and ".join(bounds) if bounds else "") + (f" {unit}" if unit and bounds else "")
+
+
 def number(
     value: Any,
     source: str,
@@ -77,21 +82,16 @@ def number(
     ge: float | None = None,
     lt: float | None = None,
     le: float | None = None,
+    unit: str = "",
 ) -> float:
-    """Return `value` as a finite float inside the given bounds, or raise."""
-    bounds = []
-    if gt is not None:
-        bounds.append(f"> {gt:g}")
-    if ge is not None:
-        bounds.append(f">= {ge:g}")
-    if lt is not None:
-        bounds.append(f"< {lt:g}")
-    if le is not None:
-        bounds.append(f"<= {le:g}")
-    expected = "a finite number" + (" " + " and ".join(bounds) if bounds else "")
+    """Return `value` as a finite float inside the given bounds (the message states them), or raise."""
+    expected = "a finite number" + _range_text(gt, ge, lt, le, unit)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise fail(source, path, value, expected)
-    x = float(value)
+    try:
+        x = float(value)
+    except OverflowError:  # an int too large for a float
+        raise fail(source, path, value, expected) from None
     if not math.isfinite(x):
         raise fail(source, path, value, expected)
     if (gt is not None and not x > gt) or (ge is not None and not x >= ge):
@@ -101,38 +101,36 @@ def number(
     return x
 
 
-def integer(value: Any, source: str, path: str, *, ge: int | None = None) -> int:
-    """Return `value` as an int (no bools, no floats), at least `ge`."""
-    expected = "an integer" + (f" >= {ge}" if ge is not None else "")
+def integer(value: Any, source: str, path: str, *, ge: int | None = None, le: int | None = None) -> int:
+    """Return `value` as an int (no bools, no floats) in [ge, le]."""
+    expected = "an integer" + _range_text(ge=ge, le=le)
     if isinstance(value, bool) or not isinstance(value, int):
         raise fail(source, path, value, expected)
-    if ge is not None and value < ge:
+    if (ge is not None and value < ge) or (le is not None and value > le):
         raise fail(source, path, value, expected)
     return value
 
 
-def vector(
-    value: Any, size: int, source: str, path: str, *, gt: float | None = None
-) -> tuple[float, ...]:
-    """Return a finite float tuple of length `size` (each entry > `gt` if given)."""
-    expected = f"a list of {size} finite numbers" + (f" > {gt:g}" if gt is not None else "")
+def vector(value: Any, size: int, source: str, path: str, **bounds: Any) -> tuple[float, ...]:
+    """Return a finite float tuple of length `size`, each entry inside `bounds` (as for `number`)."""
+    expected = f"a list of {size} finite numbers" + _range_text(**bounds)
     if not isinstance(value, (list, tuple)) or len(value) != size:
         raise fail(source, path, value, expected)
     out = []
     for i, item in enumerate(value):
         try:
-            out.append(number(item, source, f"{path}[{i}]", gt=gt))
+            out.append(number(item, source, f"{path}[{i}]", **bounds))
         except ConfigError:
             raise fail(source, path, value, expected) from None
     return tuple(out)
 
 
 def unit_vector(value: Any, source: str, path: str) -> tuple[float, float]:
-    """Return a normalised 2-vector; reject zero, NaN or infinite entries."""
+    """Return a normalised 2-vector; reject zero, NaN or infinite entries (or an infinite norm)."""
     x, y = vector(value, 2, source, path)
     norm = math.hypot(x, y)
-    if not norm > 1e-12:
-        raise fail(source, path, value, "a non-zero 2-vector")
+    if not 1e-12 < norm < math.inf:
+        raise fail(source, path, value, "a non-zero 2-vector of finite length")
     if abs(norm - 1.0) <= 4e-16:  # already unit: keep the exact values (round-trips)
         return (x, y)
     return (x / norm, y / norm)
@@ -159,3 +157,7 @@ def read_toml(path: str | Path, what: str) -> dict[str, Any]:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"{path}: not usable TOML: arrays or tables nested too deeply to read") from None
+    except ValueError as exc:  # e.g. an integer literal with more digits than Python converts
+        raise ConfigError(f"{path}: not usable TOML: {show(str(exc), 200)}") from None

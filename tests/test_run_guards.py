@@ -102,10 +102,10 @@ def test_cli_run_writes_partial_log_of_a_diverged_run(tmp_path):
 @pytest.mark.parametrize(
     "args, match",
     [
-        (["--alpha", "95"], r"--alpha = 95: expected an angle in \(-90, 90\)"),
-        (["--duration", "-1"], r"--duration = -1: expected a positive, finite number"),
-        (["--duration", "inf"], r"--duration = inf: expected a positive, finite number"),
-        (["--q0", "1,2"], r"--q0 = \[1\.0, 2\.0\]: expected a list of 3"),
+        (["--alpha", "95"], r"option --alpha: trajectory\.alpha_deg = 95\.0: expected a finite number > -90 and < 90 degrees"),
+        (["--duration", "-1"], r"option --duration: timing\.duration = -1\.0: expected a finite number > 0 and <= 1e\+06 s"),
+        (["--duration", "inf"], r"option --duration: timing\.duration = inf: expected a finite number"),
+        (["--q0", "1,2"], r"option --q0: q0 = \[1\.0, 2\.0\]: expected a list of 3"),
         (["--config", "/no/such/file.toml"], r"scenario file /no/such/file\.toml does not exist"),
     ],
 )
@@ -126,7 +126,7 @@ def test_cli_bad_arguments_give_one_line(tmp_path, args, match):
     [
         (["run", "--no-plot", "--out", "{blocker}/run"], r"cannot write to output directory .*blocker/run: Not a directory"),
         (["bench", "--rounds", "1", "--json", "{blocker}/b.json"], r"output path .*blocker exists and is not a directory"),
-        (["bench", "--rounds", "0"], r"--rounds = 0: expected at least 1"),
+        (["bench", "--rounds", "0"], r"option --rounds: rounds = 0: expected an integer >= 1 and <= 1000"),
         (["study", "unknown-wall", "--samples", "2", "--scheduler", "bogus", "--out", "{tmp}/s"],
          r"--scheduler = 'bogus': expected an address like tcp://host:8786"),
     ],

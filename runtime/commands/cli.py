@@ -3,57 +3,68 @@
 from __future__ import annotations
 
 import argparse
-import math
 import re
 import sys
 import warnings
 from collections.abc import Sequence
-from dataclasses import replace
 from pathlib import Path
 
+from symbolic import validation as v
 from symbolic.errors import ConfigError, NullimpactError
 
 
-def _seconds(option: str, value: float) -> float:
-    """A positive, finite duration given on the command line."""
-    if not 0 < value < math.inf:
-        raise ConfigError(f"{option} = {value:g}: expected a positive, finite number of seconds")
-    return value
+def _option(option: str) -> str:
+    return f"option {option}"
+
+
+def _count(option: str, value: int, low: int, high: int) -> int:
+    """An integer option without a TOML key (--rounds, --workers)."""
+    return v.integer(value, _option(option), option.lstrip("-"), ge=low, le=high)
+
+
+def _budget(args: argparse.Namespace) -> None:
+    """--max-memory GB: the budget for this command and its workers (runtime.budget)."""
+    if getattr(args, "max_memory", None) is not None:
+        from runtime.budget import set_budget
+
+        set_budget(args.max_memory)
 
 
 def _cmd_codegen(args: argparse.Namespace) -> int:
+    from runtime.experiment.scenario import check_field
     from symbolic.codegen import ensure_built
     from symbolic.manifest import BuildOptions
     from symbolic.robot import resolve_robot
 
+    substeps = check_field("timing.substeps", args.substeps, _option("--substeps"))
     spec = resolve_robot(args.robot)
-    options = BuildOptions(substeps=args.substeps, compiler=args.cc)
+    options = BuildOptions(substeps=substeps, compiler=args.cc or None)
     result = ensure_built(spec, options, args.root)
     state = "built" if result.built else "up to date (no-op)"
     print(f"{spec.name} (n={spec.n}): {result.directory} {state} in {result.seconds:.2f} s")
     return 0
 
 
-def _scenario(args: argparse.Namespace):
-    from runtime.experiment.scenario import Scenario, load_scenario, parse_q0
+SCENARIO_OPTIONS = (("alpha", "--alpha", "trajectory.alpha_deg"), ("strategy", "--strategy", "strategy"),
+                    ("q0", "--q0", "q0"), ("duration", "--duration", "timing.duration"))
+"""Scenario options and the TOML key each one sets: validated by the scenario's own checks."""
 
+
+def _scenario(args: argparse.Namespace):
+    from runtime.experiment.scenario import Scenario, load_scenario, with_values
+
+    _budget(args)
     sc = load_scenario(args.config) if args.config else Scenario()
-    if getattr(args, "alpha", None) is not None:
-        if not -90 < args.alpha < 90:
-            raise ConfigError(f"--alpha = {args.alpha:g}: expected an angle in (-90, 90) degrees")
-        sc = replace(sc, trajectory=replace(sc.trajectory, alpha_deg=args.alpha))
-    if getattr(args, "strategy", None) is not None:
-        sc = replace(sc, strategy=args.strategy)
-    if getattr(args, "q0", None) is not None:
-        value = args.q0
-        if value not in ("optimal", "paper"):
+    for attr, option, path in SCENARIO_OPTIONS:
+        value = getattr(args, attr, None)
+        if value is None:
+            continue
+        if attr == "q0" and value not in ("optimal", "paper"):
             try:
                 value = [float(x) for x in value.split(",")]
             except ValueError:
-                raise ConfigError(f"--q0 = {args.q0!r}: expected optimal, paper or comma-separated angles") from None
-        sc = replace(sc, q0=parse_q0(value, sc.robot.n, "command line", "--q0"))
-    if getattr(args, "duration", None) is not None:
-        sc = replace(sc, timing=replace(sc.timing, duration=_seconds("--duration", args.duration)))
+                raise ConfigError(f"--q0 = {v.show(value)}: expected optimal, paper or comma-separated angles") from None
+        sc = with_values(sc, {path: value}, _option(option))
     return sc
 
 
@@ -90,9 +101,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from runtime.commands.bench import run_bench
     from runtime.reports.outputs import ensure_writable_dir, write_json
 
-    if args.rounds < 1:
-        raise ConfigError(f"--rounds = {args.rounds}: expected at least 1")
-    _seconds("--duration", args.duration)
+    from runtime.experiment.scenario import Scenario, with_values
+
+    _count("--rounds", args.rounds, 1, 1000)
+    with_values(Scenario(), {"timing.duration": args.duration}, _option("--duration"))
+    _budget(args)
     if args.json:  # fail now, not after minutes of timing
         ensure_writable_dir(Path(args.json).parent)
     record = run_bench(rounds=args.rounds, duration=args.duration)
@@ -101,6 +114,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         print(f"wrote {args.json}")
     return 0
 
+
+MAX_WORKERS = 1024
+"""More local worker processes than this is a typo, not a machine."""
 
 SCHEDULER_ADDRESS = re.compile(r"^([a-z]+://)?(\[[0-9a-fA-F:.]+\]|[^\s/:\[\]]+):\d{1,5}$")
 """A Dask scheduler address: [protocol://]host:port."""
@@ -112,8 +128,8 @@ def _sweep_and_report(spec, args: argparse.Namespace) -> int:
     from runtime.reports.sweep_plots import plot_peak_distributions, plot_peak_vs_misalignment
     from runtime.reports.sweep_summary import stats_table, strategy_stats, summary_markdown
 
-    if args.workers is not None and args.workers < 1:
-        raise ConfigError(f"--workers = {args.workers}: expected at least 1")
+    if args.workers is not None:
+        _count("--workers", args.workers, 1, MAX_WORKERS)
     if args.scheduler is not None and not SCHEDULER_ADDRESS.match(args.scheduler):
         raise ConfigError(f"--scheduler = {args.scheduler!r}: expected an address like tcp://host:8786")
     out = Path(args.out)
@@ -137,14 +153,16 @@ def _sweep_and_report(spec, args: argparse.Namespace) -> int:
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from runtime.sweeps.spec import load_sweep
 
+    _budget(args)
     return _sweep_and_report(load_sweep(args.config), args)
 
 
 def _cmd_study(args: argparse.Namespace) -> int:
     from runtime.sweeps.spec import unknown_wall_spec
 
-    if args.samples < 2:
-        raise ConfigError(f"--samples = {args.samples}: expected at least 2")
+    _budget(args)
+    if args.samples < 2:  # the study's statistics need two; the upper bound is sweep.samples's
+        raise ConfigError(f"option --samples: sweep.samples = {v.show(args.samples)}: expected an integer >= 2")
     return _sweep_and_report(unknown_wall_spec(args.samples, args.seed), args)
 
 
@@ -156,6 +174,12 @@ def _add_execution_args(p: argparse.ArgumentParser, default_out: str) -> None:
     p.add_argument("--resume", action="store_true", help="continue an interrupted sweep in DIR, skipping finished runs")
     p.add_argument("--force", action="store_true", help="write into a directory that holds other files")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_budget_arg(p)
+
+
+def _add_budget_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--max-memory", type=float, metavar="GB",
+                   help="memory budget: refuse runs estimated to need more (default 2 GB, or $NULLIMPACT_MAX_MEMORY)")
 
 
 def _add_scenario_args(p: argparse.ArgumentParser, single: bool) -> None:
@@ -168,6 +192,7 @@ def _add_scenario_args(p: argparse.ArgumentParser, single: bool) -> None:
         p.add_argument("--q0", metavar="optimal|paper|a,b,c", help="initial configuration (angles: --q0=-0.6,2.2,1.5)")
         p.add_argument("--duration", type=float, metavar="S", help="simulated time in seconds")
     p.add_argument("--force", action="store_true", help="write into an output directory that holds other files")
+    _add_budget_arg(p)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -200,6 +225,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", metavar="FILE", help="write the measurements as JSON (e.g. bench.json)")
     p.add_argument("--rounds", type=int, default=7, help="interleaved timing rounds after one warm-up")
     p.add_argument("--duration", type=float, default=1.5, help="simulated seconds per run")
+    _add_budget_arg(p)
     p.set_defaults(func=_cmd_bench)
 
     p = sub.add_parser("sweep", help="many runs over a parameter grid or random samples, in parallel")

@@ -9,7 +9,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -120,11 +120,74 @@ class Scenario:
 
 
 
+Check = Callable[[Any, str, str], Any]
+"""(value, source, key path) -> the validated value, or a ConfigError naming them."""
+
+
+def _num(unit: str, **bounds: float) -> Check:
+    return lambda x, source, path: v.number(x, source, path, unit=unit, **bounds)
+
+
+def _vec(unit: str, **bounds: float) -> Check:
+    return lambda x, source, path: v.vector(x, 2, source, path, unit=unit, **bounds)
+
+
+MAX_COORDINATE = 1e3  # m: points far beyond any arm's reach
+MAX_SUBSTEPS = 100  # RK4 substeps are unrolled in the generated code: more would not build in sane time
+MAX_DURATION = 1e6  # s (11.6 days); the memory budget usually refuses long runs first (runtime.budget)
+
+FIELDS: dict[str, dict[str, Check]] = {
+    "wall": {
+        "point": _vec("m", ge=-MAX_COORDINATE, le=MAX_COORDINATE),
+        "normal": v.unit_vector,
+        "stiffness": _num("N/m", gt=0, le=1e12),
+        "damping": _num("N s/m", ge=0, le=1e9),
+    },
+    "trajectory": {
+        "start": _vec("m", ge=-MAX_COORDINATE, le=MAX_COORDINATE),
+        "alpha_deg": _num("degrees", gt=-90, lt=90),
+        "speed": _num("m/s", gt=0, le=100),
+        "ramp_time": _num("s", gt=0, le=1e4),
+    },
+    "gains": {
+        "kp": _vec("1/s^2", gt=0, le=1e12),
+        "kd": _vec("1/s", gt=0, le=1e9),
+        "kn": _num("1/s", gt=0, le=1e9),
+        "kappa": _num("1/s", gt=0, le=1e9),
+    },
+    "timing": {
+        "dt": _num("s", gt=0, le=1),
+        "substeps": lambda x, source, path: v.integer(x, source, path, ge=1, le=MAX_SUBSTEPS),
+        "duration": _num("s", gt=0, le=MAX_DURATION),
+    },
+    "impact": {"threshold": _num("N", gt=0, le=1e9)},
+    "limits": {
+        "max_joint_speed": _num("rad/s", gt=0, le=1e6),
+        "max_condition": _num("", gt=1, le=1e16),  # beyond 1/eps a condition number means nothing
+    },
+}
+"""Every numeric scenario key with its physically meaningful range: the one check for files, sweeps
+and command-line options (`check_field`). Ranges are wide; they exist so arithmetic cannot overflow."""
+
+MAX_ANGLE = 1e3  # rad, for explicit q0 entries
+
+
+def check_field(path: str, value: Any, source: str) -> Any:
+    """Validate one dotted scenario key ("timing.substeps") exactly as a scenario file would."""
+    section, key = path.split(".")
+    return FIELDS[section][key](value, source, path)
+
+
 def _section(data: Mapping[str, Any], key: str, source: str) -> Mapping[str, Any]:
     table = data.get(key, {})
-    if not isinstance(table, Mapping):
-        raise v.fail(source, key, table, "a table")
+    v.check_keys(table, FIELDS[key], source, key)
     return table
+
+
+def _values(data: Mapping[str, Any], name: str, defaults: Mapping[str, Any], source: str) -> dict[str, Any]:
+    """Section `name` checked key by key, on top of `defaults`."""
+    table = _section(data, name, source)
+    return {k: check(table.get(k, defaults[k]), source, f"{name}.{k}") for k, check in FIELDS[name].items()}
 
 
 def scenario_from_dict(data: Mapping[str, Any], source: str = "scenario", base_dir: Path | None = None) -> Scenario:
@@ -144,65 +207,34 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "scenario", base_d
             robot = robot_from_dict(raw, source, "robot")
         else:
             raise v.fail(source, "robot", raw, "a robot TOML path or a [robot] table")
-
-    w = _section(data, "wall", source)
-    v.check_keys(w, ("point", "normal", "stiffness", "damping"), source, "wall")
-    wall = Wall(
-        point=v.vector(w.get("point", base.wall.point), 2, source, "wall.point"),
-        normal=v.unit_vector(w.get("normal", base.wall.normal), source, "wall.normal"),
-        stiffness=v.number(w.get("stiffness", base.wall.stiffness), source, "wall.stiffness", gt=0),
-        damping=v.number(w.get("damping", base.wall.damping), source, "wall.damping", ge=0),
-    )
-
-    t = _section(data, "trajectory", source)
-    v.check_keys(t, ("start", "alpha_deg", "speed", "ramp_time"), source, "trajectory")
-    traj = Trajectory(
-        start=v.vector(t.get("start", base.trajectory.start), 2, source, "trajectory.start"),
-        alpha_deg=v.number(t.get("alpha_deg", base.trajectory.alpha_deg), source, "trajectory.alpha_deg", gt=-90, lt=90),
-        speed=v.number(t.get("speed", base.trajectory.speed), source, "trajectory.speed", gt=0),
-        ramp_time=v.number(t.get("ramp_time", base.trajectory.ramp_time), source, "trajectory.ramp_time", gt=0),
-    )
-
-    g = _section(data, "gains", source)
-    v.check_keys(g, ("kp", "kd", "kn", "kappa"), source, "gains")
-    gains = Gains(
-        kp=v.vector(g.get("kp", base.gains.kp), 2, source, "gains.kp", gt=0),
-        kd=v.vector(g.get("kd", base.gains.kd), 2, source, "gains.kd", gt=0),
-        kn=v.number(g.get("kn", base.gains.kn), source, "gains.kn", gt=0),
-        kappa=v.number(g.get("kappa", base.gains.kappa), source, "gains.kappa", gt=0),
-    )
-
-    tm = _section(data, "timing", source)
-    v.check_keys(tm, ("dt", "substeps", "duration"), source, "timing")
-    timing = Timing(
-        dt=v.number(tm.get("dt", base.timing.dt), source, "timing.dt", gt=0),
-        substeps=v.integer(tm.get("substeps", base.timing.substeps), source, "timing.substeps", ge=1),
-        duration=v.number(tm.get("duration", base.timing.duration), source, "timing.duration", gt=0),
-    )
+    wall = Wall(**_values(data, "wall", asdict(base.wall), source))
+    traj = Trajectory(**_values(data, "trajectory", asdict(base.trajectory), source))
+    gains = Gains(**_values(data, "gains", asdict(base.gains), source))
+    timing = Timing(**_values(data, "timing", asdict(base.timing), source))
     if timing.duration < timing.dt:
         raise v.fail(source, "timing.duration", timing.duration, f"at least one control period (dt = {timing.dt:g})")
-
-    lim = _section(data, "limits", source)
-    v.check_keys(lim, ("max_joint_speed", "max_condition"), source, "limits")
-    limits = Limits(
-        max_joint_speed=v.number(lim.get("max_joint_speed", base.limits.max_joint_speed), source, "limits.max_joint_speed", gt=0),
-        max_condition=v.number(lim.get("max_condition", base.limits.max_condition), source, "limits.max_condition", gt=1),
-    )
-
-    imp = _section(data, "impact", source)
-    v.check_keys(imp, ("threshold",), source, "impact")
-    threshold = v.number(imp.get("threshold", base.impact_threshold), source, "impact.threshold", gt=0)
-
+    limits = Limits(**_values(data, "limits", asdict(base.limits), source))
+    threshold = _values(data, "impact", {"threshold": base.impact_threshold}, source)["threshold"]
     strategy = v.choice(data.get("strategy", base.strategy), STRATEGIES, source, "strategy")
     q0 = parse_q0(data.get("q0", base.q0), robot.n, source, "q0")
     return Scenario(robot, wall, traj, gains, timing, limits, strategy, threshold, q0)
+
+
+def with_values(sc: Scenario, values: Mapping[str, Any], source: str) -> Scenario:
+    """`sc` with dotted keys replaced ("timing.duration", "q0"), validated as a scenario file is:
+    the command line's options go through here, so an option and its TOML key accept the same."""
+    data = sc.to_dict()
+    for path, value in values.items():
+        section, _, key = path.rpartition(".")
+        (data[section] if section else data)[key] = value
+    return scenario_from_dict(data, source)
 
 
 def parse_q0(value: Any, n: int, source: str, path: str) -> str | tuple[float, ...]:
     """'optimal', 'paper' or a list of n joint angles."""
     if isinstance(value, str):
         return v.choice(value, ("optimal", "paper"), source, path)
-    return v.vector(value, n, source, path)
+    return v.vector(value, n, source, path, unit="rad", ge=-MAX_ANGLE, le=MAX_ANGLE)
 
 
 def load_scenario(path: str | Path) -> Scenario:

@@ -33,9 +33,12 @@ import numpy as np
 from symbolic import validation as v
 from symbolic.errors import ConfigError
 
-from runtime.experiment.scenario import STRATEGIES, Scenario, load_scenario, scenario_from_dict
+from runtime.budget import SWEEP_RUN_BYTES, check_memory
+from runtime.experiment.scenario import MAX_COORDINATE, STRATEGIES, Scenario, load_scenario, scenario_from_dict
 
 SAMPLINGS = ("grid", "uniform", "lhs")
+MAX_SAMPLES = 10**9  # samples, grid values or chunk size: the memory budget usually refuses far fewer
+MAX_RANGE = 1e12  # |min|, |max| of a range: keeps max - min finite
 DERIVED = ("wall.angle_deg", "wall.distance")
 """Wall placement relative to the start point: normal (cos φ, sin φ), start − d·normal on it."""
 
@@ -105,11 +108,11 @@ def apply_parameters(base: dict, params: Mapping[str, Any], source: str = "sweep
         wall = data["wall"] = dict(data["wall"])
         angle = derived.get("wall.angle_deg")
         if angle is not None:
-            phi = math.radians(v.number(angle, source, "wall.angle_deg"))
+            phi = math.radians(v.number(angle, source, "wall.angle_deg", ge=-360, le=360, unit="degrees"))
             wall["normal"] = [math.cos(phi), math.sin(phi)]
         dist = derived.get("wall.distance")
         if dist is not None:
-            d = v.number(dist, source, "wall.distance", gt=0)
+            d = v.number(dist, source, "wall.distance", gt=0, le=MAX_COORDINATE, unit="m")
             n = np.asarray(v.unit_vector(wall["normal"], source, "wall.normal"))
             start = np.asarray(data["trajectory"]["start"], float)
             wall["point"] = (start - d * n).tolist()
@@ -124,12 +127,13 @@ def _dimension(path: str, raw: Any, source: str) -> Dimension:
         return Dimension(path, values=tuple(raw))
     if isinstance(raw, Mapping):
         v.check_keys(raw, ("min", "max", "num"), source, where)
-        low = v.number(raw.get("min"), source, f"{where}.min")
-        high = v.number(raw.get("max"), source, f"{where}.max")
+        low = v.number(raw.get("min"), source, f"{where}.min", ge=-MAX_RANGE, le=MAX_RANGE)
+        high = v.number(raw.get("max"), source, f"{where}.max", ge=-MAX_RANGE, le=MAX_RANGE)
         if not high > low:
             raise v.fail(source, f"{where}.max", high, f"a number > min = {low:g}")
         if "num" in raw:
-            num = v.integer(raw["num"], source, f"{where}.num", ge=2)
+            num = v.integer(raw["num"], source, f"{where}.num", ge=2, le=MAX_SAMPLES)
+            check_memory(num * SWEEP_RUN_BYTES, f"{source}: {where}.num = {num:,} grid values need")
             return Dimension(path, values=tuple(np.linspace(low, high, num).tolist()), low=low, high=high)
         return Dimension(path, low=low, high=high)
     raise v.fail(source, where, raw, "a list of values or a {min, max} table")
@@ -147,16 +151,23 @@ def sweep_from_dict(data: Mapping[str, Any], source: str = "sweep", base_dir: Pa
         raise v.fail(source, "base", raw_base, "a scenario TOML path or a [base] table")
     sw = data.get("sweep", {})
     v.check_keys(sw, ("sampling", "samples", "seed", "strategies", "chunk", "parameters"), source, "sweep")
+    name = data.get("name", "sweep")
+    if not isinstance(name, str) or not 0 < len(name) <= 200:
+        raise v.fail(source, "name", name, "a non-empty string of at most 200 characters")
     sampling = v.choice(sw.get("sampling", "uniform"), SAMPLINGS, source, "sweep.sampling")
-    samples = v.integer(sw.get("samples", 100), source, "sweep.samples", ge=1)
-    seed = v.integer(sw.get("seed", 0), source, "sweep.seed", ge=0)
-    chunk = v.integer(sw.get("chunk", 25), source, "sweep.chunk", ge=1)
+    samples = v.integer(sw.get("samples", 100), source, "sweep.samples", ge=1, le=MAX_SAMPLES)
+    seed = v.integer(sw.get("seed", 0), source, "sweep.seed", ge=0, le=2**64 - 1)
+    chunk = v.integer(sw.get("chunk", 25), source, "sweep.chunk", ge=1, le=MAX_SAMPLES)
     strategies = sw.get("strategies", list(STRATEGIES))
     if not isinstance(strategies, list) or not strategies:
         raise v.fail(source, "sweep.strategies", strategies, "a non-empty list of strategies")
     strategies = tuple(v.choice(s, STRATEGIES, source, f"sweep.strategies[{i}]") for i, s in enumerate(strategies))
     params = sw.get("parameters", {})
-    v.check_keys(params, list(params), source, "sweep.parameters")
+    if not isinstance(params, Mapping):
+        raise v.fail(source, "sweep.parameters", params, 'a table of "section.key" = values or {min, max}')
+    for path in params:
+        if not isinstance(path, str):
+            raise v.fail(source, "sweep.parameters", path, 'keys that are strings ("section.key")')
     if "strategy" in params:
         raise v.fail(source, "sweep.parameters.'strategy'", params["strategy"],
                      "no strategy parameter: list them in sweep.strategies (every sample runs each)")
@@ -166,7 +177,10 @@ def sweep_from_dict(data: Mapping[str, Any], source: str = "sweep", base_dir: Pa
             if d.values is None:
                 raise v.fail(source, f"sweep.parameters.{d.path!r}", {"min": d.low, "max": d.high},
                              "a list of values or {min, max, num} for grid sampling")
-    spec = SweepSpec(base, dims, sampling, samples, seed, strategies, chunk, str(data.get("name", "sweep")))
+    count = math.prod(len(d.values) for d in dims) if sampling == "grid" and dims else samples
+    check_memory(count * len(strategies) * SWEEP_RUN_BYTES,
+                 f"{source}: {count:,} samples x {len(strategies)} strategies = {count * len(strategies):,} runs need")
+    spec = SweepSpec(base, dims, sampling, samples, seed, strategies, chunk, name)
     for params in sample_parameters(replace(spec, samples=1)):  # fail early on a bad path or value
         apply_parameters(base.to_dict(), params, source)
     return spec
