@@ -73,10 +73,11 @@ PAPER_Q0 = (-0.575139, 2.242696, 1.504732)
 """The paper's initial configuration for DDArm-II (rad)."""
 
 _LINK_KEYS = ("length", "com", "mass", "inertia")
-MAX_LENGTH = 100.0  # m
-MAX_MASS = 1e6  # kg
+MIN_LENGTH, MAX_LENGTH = 1e-3, 100.0  # m
+MIN_MASS, MAX_MASS = 1e-6, 1e6  # kg
 MAX_INERTIA = 1e6  # kg m^2
-"""Wide physical ranges for link parameters: they keep M(q) (~ m l^2) far from overflow."""
+"""Wide physical ranges for link parameters: they keep M(q) (~ m l^2) far from overflow, and a
+link from being so short or light that J or M is singular in floating point (1e-300 m gives NaN)."""
 
 
 def robot_from_dict(data: Mapping[str, Any], source: str = "robot", path: str = "") -> RobotSpec:
@@ -104,8 +105,8 @@ def robot_from_dict(data: Mapping[str, Any], source: str = "robot", path: str = 
         for key in _LINK_KEYS:
             if key not in raw:
                 raise ConfigError(f"{source}: {lp}.{key} is missing")
-        length = v.number(raw["length"], source, f"{lp}.length", gt=0, le=MAX_LENGTH, unit="m")
-        mass = v.number(raw["mass"], source, f"{lp}.mass", gt=0, le=MAX_MASS, unit="kg")
+        length = v.number(raw["length"], source, f"{lp}.length", ge=MIN_LENGTH, le=MAX_LENGTH, unit="m")
+        mass = v.number(raw["mass"], source, f"{lp}.mass", ge=MIN_MASS, le=MAX_MASS, unit="kg")
         inertia = v.number(raw["inertia"], source, f"{lp}.inertia", ge=0, le=MAX_INERTIA, unit="kg m^2")
         com = v.number(raw["com"], source, f"{lp}.com", ge=0, le=length, unit="m")
         links.append(Link(length=length, com=com, mass=mass, inertia=inertia))

@@ -126,11 +126,11 @@ def vector(value: Any, size: int, source: str, path: str, **bounds: Any) -> tupl
 
 
 def unit_vector(value: Any, source: str, path: str) -> tuple[float, float]:
-    """Return a normalised 2-vector; reject zero, NaN or infinite entries (or an infinite norm)."""
+    """Return a normalised 2-vector; reject zero, NaN or infinite entries (hypot cannot overflow)."""
     x, y = vector(value, 2, source, path)
     norm = math.hypot(x, y)
-    if not 1e-12 < norm < math.inf:
-        raise fail(source, path, value, "a non-zero 2-vector of finite length")
+    if not norm > 1e-12:
+        raise fail(source, path, value, "a non-zero 2-vector")
     if abs(norm - 1.0) <= 4e-16:  # already unit: keep the exact values (round-trips)
         return (x, y)
     return (x / norm, y / norm)

@@ -22,9 +22,9 @@ def _robot(**link_changes):
 @pytest.mark.parametrize(
     "change, match",
     [
-        ({"length": 0.0}, r"links\[1\]\.length = 0\.0: expected a finite number > 0"),
+        ({"length": 0.0}, r"links\[1\]\.length = 0\.0: expected a finite number >= 0\.001 and <= 100 m"),
         ({"length": -0.3}, r"links\[1\]\.length = -0\.3"),
-        ({"mass": 0}, r"links\[1\]\.mass = 0: expected a finite number > 0"),
+        ({"mass": 0}, r"links\[1\]\.mass = 0: expected a finite number >= 1e-06 and <= 1e\+06 kg"),
         ({"inertia": -1e-3}, r"links\[1\]\.inertia = -0\.001: expected a finite number >= 0"),
         ({"com": 0.5}, r"links\[1\]\.com = 0\.5: expected a finite number >= 0 and <= 0\.35"),
         ({"com": -0.01}, r"links\[1\]\.com = -0\.01"),

@@ -8,6 +8,7 @@ library is shown equal to it elsewhere), so each example costs milliseconds, not
 from __future__ import annotations
 
 import math
+import re
 
 import casadi as ca
 import numpy as np
@@ -173,3 +174,62 @@ def test_invalid_sweeps_raise_only_config_error(params, sweep):
         sweep_from_dict({"sweep": {**sweep, "parameters": params}}, source="fuzz_sweep.toml")
     except ConfigError as exc:
         assert "fuzz_sweep.toml" in str(exc)
+
+
+# ---- issue 9: ranges, shapes, option/key equivalence, short messages ------------------------------
+
+from runtime.experiment.scenario import FIELDS, Scenario, with_values  # noqa: E402
+
+MAX_MESSAGE = 600  # characters: a message quotes at most ~80 characters of any value
+
+any_number = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-10**400, 10**400))
+NUMERIC = [(s, k) for s, keys in FIELDS.items() for k in keys if k != "normal"]
+
+
+@settings(max_examples=examples(300), deadline=None)
+@given(where=st.sampled_from(NUMERIC), x=any_number, y=any_number)
+@example(where=("limits", "max_joint_speed"), x=1e200, y=0.0)  # the issue's OverflowError
+@example(where=("timing", "duration"), x=1e-9, y=0.0)
+def test_numeric_keys_accept_only_their_range_and_the_option_agrees(where, x, y):
+    section, key = where
+    value = [x, y] if isinstance(Scenario().to_dict()[section][key], list) else x
+    try:
+        sc = scenario_from_dict({section: {key: value}}, source="fuzz.toml")
+    except ConfigError as exc:
+        msg = str(exc)
+        assert len(msg) < MAX_MESSAGE and "\n" not in msg
+        assert re.search(r"(<|>|at least one control period)", msg), f"the message must state the range: {msg}"
+        with pytest.raises(ConfigError) as again:  # the command line's route: the same verdict
+            with_values(Scenario(), {f"{section}.{key}": value}, "option")
+        assert str(again.value).split(": ", 1)[1] == msg.split(": ", 1)[1]
+        return
+    # accepted: the run-time arithmetic on it cannot overflow
+    assert math.isfinite(sc.limits.max_joint_speed ** 2) and sc.timing.n_periods >= 1
+    assert with_values(Scenario(), {f"{section}.{key}": value}, "option") == sc
+
+
+def _nested(leaves):
+    return st.recursive(leaves, lambda inner: st.one_of(st.lists(inner, max_size=3),
+                                                        st.dictionaries(st.text(max_size=4), inner, max_size=3)),
+                        max_leaves=12)
+
+
+shapes = _nested(st.one_of(junk, st.just(float("inf")), st.integers(-10**30, 10**30)))
+
+
+@settings(max_examples=examples(300), deadline=None)
+@given(section=st.sampled_from(sorted(SECTIONS) + ["robot", "q0", "strategy"]), key=st.sampled_from(
+    sorted({k for keys in SECTIONS.values() for k in keys}) + ["links"]), value=shapes, depth=st.integers(0, 3000))
+@example(section="wall", key="point", value=[1.0], depth=5000)  # nested far past repr's recursion limit
+def test_any_shape_anywhere_is_a_short_config_error(section, key, value, depth):
+    for _ in range(depth):
+        value = [value]
+    data = {section: {key: value}} if section not in ("q0", "strategy") else {section: value}
+    for parse in (lambda: scenario_from_dict(data, source="fuzz.toml"),
+                  lambda: sweep_from_dict({"sweep": {"parameters": {f"{section}.{key}": value}}}, source="fuzz.toml"),
+                  lambda: sweep_from_dict({"sweep": {key: value}}, source="fuzz.toml"),
+                  lambda: robot_from_dict({"name": "r", key: value}, source="fuzz.toml")):
+        try:
+            parse()
+        except ConfigError as exc:
+            assert len(str(exc)) < MAX_MESSAGE and "\n" not in str(exc)

@@ -7,10 +7,12 @@ with p(0) and u as parameters, so sweeps pay only the solve.
 
 from __future__ import annotations
 
+import io
 import math
+import re
 import signal
 import threading
-from contextlib import contextmanager
+from contextlib import contextmanager, redirect_stderr, redirect_stdout
 from functools import lru_cache
 
 import numpy as np
@@ -81,6 +83,12 @@ def _deferred_interrupt():
         raise KeyboardInterrupt
 
 
+def _first_warning(text: str) -> str:
+    """CasADi's first warning, cut to its message ("…: NaN detected for output grad_f_x …")."""
+    match = re.search(r'WARNING\("(.*?)"\)', text)
+    return f" (CasADi: {match[1][:160]})" if match else ""
+
+
 @lru_cache(maxsize=16)
 def _solver(spec: RobotSpec):
     import casadi as ca
@@ -110,7 +118,8 @@ def optimal_q0(
     check_reachable(spec, point)
     seed = seed_configuration(spec, point) if seed is None else np.asarray(seed, float)
     solver = _solver(spec)
-    with _deferred_interrupt():
+    casadi_says = io.StringIO()  # CasADi's warning lines must not precede (or replace) our one line
+    with _deferred_interrupt(), redirect_stdout(casadi_says), redirect_stderr(casadi_says):
         sol = solver(x0=seed, p=np.concatenate([point, u]), lbg=0, ubg=0)
     q = np.array(sol["x"]).ravel()
     residual = float(np.linalg.norm(np.array(sol["g"]).ravel()))
@@ -119,5 +128,6 @@ def optimal_q0(
         raise InitialConfigError(
             f"IPOPT could not place the tip at ({point[0]:g}, {point[1]:g}) while maximising the "
             f"index: status {stats.get('return_status')!r}, residual |p(q) - p0| = {residual:.3e} m"
+            + _first_warning(casadi_says.getvalue())
         )
     return (q + np.pi) % (2 * np.pi) - np.pi
