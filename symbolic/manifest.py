@@ -19,7 +19,6 @@ import platform
 import shutil
 import subprocess
 import sys
-import tempfile
 from dataclasses import dataclass
 from functools import lru_cache
 from importlib import metadata
@@ -28,6 +27,7 @@ from typing import Any
 
 from .child import run_tied
 from .errors import BuildError, NullimpactError
+from .paths import write_error
 from .robot import RobotSpec
 from .validation import clip_text
 
@@ -111,21 +111,14 @@ def default_root() -> Path:
 
 
 def _write_problem(path: Path) -> str | None:
-    """Why builds cannot be written under `path` (None: they can). Tried for real, so a read-only
-    mount or a path under a regular file is caught (os.access is wrong for root)."""
+    """Why builds cannot be written under `path` (None: they can), naming a blocking file."""
     ancestor = path
     while not ancestor.exists() and ancestor.parent != ancestor:
         ancestor = ancestor.parent
     if ancestor.exists() and not ancestor.is_dir():
         return f"{ancestor} is a file, not a directory"
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(dir=path, prefix=".write-test-")
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as exc:
-        return f"cannot write there ({exc.strerror or exc})"
-    return None
+    exc = write_error(path)
+    return f"cannot write there ({exc.strerror or exc})" if exc else None
 
 
 def writable_root(roots: list[CacheRoot]) -> Path:

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from symbolic.errors import NullimpactError
+from symbolic.paths import write_error
 
 
 class OutputDirError(NullimpactError):
@@ -28,13 +29,9 @@ def ensure_writable_dir(path: Path) -> Path:
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise OutputDirError(f"output path {path} exists and is not a directory")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(dir=path, prefix=".write-probe-")
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as exc:
-        raise OutputDirError(f"cannot write to output directory {path}: {exc.strerror or exc}") from None
+    exc = write_error(path)
+    if exc is not None:
+        raise OutputDirError(f"cannot write to output directory {path}: {exc.strerror or exc}")
     return path
 
 
