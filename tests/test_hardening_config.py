@@ -7,10 +7,8 @@ in-process through `main` (stderr captured), so a case costs milliseconds.
 
 from __future__ import annotations
 
-import math
+import os
 import re
-import sys
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -18,16 +16,21 @@ import pytest
 from runtime.budget import ENV
 from runtime.commands.cli import main
 from runtime.experiment.scenario import FIELDS, Scenario, scenario_from_dict, with_values
-from runtime.sweeps.spec import load_sweep, sweep_from_dict
+from runtime.sweeps.spec import sweep_from_dict
 from symbolic import validation as v
 from symbolic.errors import ConfigError
-from symbolic.robot import DDARM_II, load_robot, robot_from_dict
+from symbolic.robot import DDARM_II, robot_from_dict
 
 
 @pytest.fixture(autouse=True)
-def _default_budget(monkeypatch):
-    """Each test starts at the default budget, and --max-memory set in-process is undone after it."""
-    monkeypatch.delenv(ENV, raising=False)
+def _default_budget():
+    """Each test starts at the default budget, and --max-memory set in-process is undone after it
+    (monkeypatch.delenv of an absent variable records nothing, so it would not undo a later set)."""
+    saved = os.environ.pop(ENV, None)
+    yield
+    os.environ.pop(ENV, None)
+    if saved is not None:
+        os.environ[ENV] = saved
 
 
 def _cli(capsys, *args: str) -> tuple[int, str]:
