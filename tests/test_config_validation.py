@@ -66,7 +66,7 @@ def test_default_robot_roundtrips():
         ({"wall": {"stiffness": 0}}, r"wall\.stiffness = 0: expected a finite number > 0"),
         ({"wall": {"damping": -1}}, r"wall\.damping = -1"),
         ({"wall": {"stifness": 1e5}}, r"unknown key 'wall\.stifness'"),
-        ({"timing": {"dt": 0}}, r"timing\.dt = 0: expected a finite number > 0"),
+        ({"timing": {"dt": 0}}, r"timing\.dt = 0: expected a finite number >= 1e-07 and <= 1 s"),
         ({"timing": {"dt": -1e-3}}, r"timing\.dt = -0\.001"),
         ({"timing": {"duration": 0.0}}, r"timing\.duration = 0\.0"),
         ({"timing": {"substeps": 0}}, r"timing\.substeps = 0: expected an integer >= 1"),

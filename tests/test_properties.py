@@ -190,6 +190,7 @@ NUMERIC = [(s, k) for s, keys in FIELDS.items() for k in keys if k != "normal"]
 @given(where=st.sampled_from(NUMERIC), x=any_number, y=any_number)
 @example(where=("limits", "max_joint_speed"), x=1e200, y=0.0)  # the issue's OverflowError
 @example(where=("timing", "duration"), x=1e-9, y=0.0)
+@example(where=("timing", "dt"), x=5e-324, y=0.0)  # found by `make fuzz`: duration / dt overflowed int()
 def test_numeric_keys_accept_only_their_range_and_the_option_agrees(where, x, y):
     section, key = where
     value = [x, y] if isinstance(Scenario().to_dict()[section][key], list) else x
@@ -233,3 +234,34 @@ def test_any_shape_anywhere_is_a_short_config_error(section, key, value, depth):
             parse()
         except ConfigError as exc:
             assert len(str(exc)) < MAX_MESSAGE and "\n" not in str(exc)
+
+
+EXTREMES = [s * x for x in (5e-324, 1e-300, 1e-7, 1e-6, 1e-3, 0.5, 1.0, 89.9, 1e3, 1e4, 1e6, 1e9, 1e12, 1e16)
+            for s in (1.0, -1.0)]
+
+
+@settings(max_examples=examples(60), deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(changes=st.lists(st.tuples(st.sampled_from(NUMERIC), st.sampled_from(EXTREMES)), min_size=1, max_size=3))
+def test_any_accepted_extreme_runs_without_a_foreign_exception(changes):
+    """Every value a range accepts is safe downstream: the run ends with a status or a
+    NullimpactError (preflight, budget, IPOPT), never OverflowError, ZeroDivisionError or NaN."""
+    import warnings
+
+    from runtime.experiment.run import run_scenario
+    from symbolic.errors import NullimpactError
+
+    values = {"timing.duration": 0.02}  # short runs: the property is about arithmetic, not length
+    for (section, key), x in changes:
+        values[f"{section}.{key}"] = [x, abs(x)] if isinstance(Scenario().to_dict()[section][key], list) else x
+    try:
+        sc = with_values(Scenario(), values, "fuzz")
+    except ConfigError:
+        assume(False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            res = run_scenario(sc)
+        except NullimpactError:
+            return
+    assert res.raw.status in ("ok", "diverged", "singular")
+    assert np.all(np.isfinite(res.raw.sub)), "the kept log is finite"

@@ -147,7 +147,7 @@ FIELDS: dict[str, dict[str, Check]] = {
         "start": _vec("m", ge=-MAX_COORDINATE, le=MAX_COORDINATE),
         "alpha_deg": _num("degrees", gt=-90, lt=90),
         "speed": _num("m/s", gt=0, le=100),
-        "ramp_time": _num("s", gt=0, le=1e4),
+        "ramp_time": _num("s", ge=1e-6, le=1e4),  # divides t in the speed blend
     },
     "gains": {
         "kp": _vec("1/s^2", gt=0, le=1e12),
@@ -156,13 +156,13 @@ FIELDS: dict[str, dict[str, Check]] = {
         "kappa": _num("1/s", gt=0, le=1e9),
     },
     "timing": {
-        "dt": _num("s", gt=0, le=1),
+        "dt": _num("s", ge=1e-7, le=1),  # 10 MHz control; smaller underflows duration / dt
         "substeps": lambda x, source, path: v.integer(x, source, path, ge=1, le=MAX_SUBSTEPS),
         "duration": _num("s", gt=0, le=MAX_DURATION),
     },
     "impact": {"threshold": _num("N", gt=0, le=1e9)},
     "limits": {
-        "max_joint_speed": _num("rad/s", gt=0, le=1e6),
+        "max_joint_speed": _num("rad/s", ge=1e-3, le=1e6),
         "max_condition": _num("", gt=1, le=1e16),  # beyond 1/eps a condition number means nothing
     },
 }
