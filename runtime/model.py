@@ -44,10 +44,32 @@ class Model:
         self.memory_layout = Layout.from_manifest(layouts["memory"])
         self.substep_layout = Layout.from_manifest(layouts["substep"])
         self.control_layout = Layout.from_manifest(layouts["control"])
+        self._check_chunk_shapes(directory)
         f = self.library.functions
         self._fk, self._jac, self._jdot = f["fk"], f["jacobian"], f["jdot_qd"]
         self._mass, self._bias, self._ke = f["mass_matrix"], f["bias"], f["kinetic_energy"]
         self._linv, self._index, self._grad = f["inverse_task_inertia"], f["index"], f["index_gradient"]
+
+    def _check_chunk_shapes(self, directory: Path) -> None:
+        """The simulator sizes its logs from n, the layouts, `chunk` and `substeps`; the C writes
+        what the `chunk` function's shapes say (checked against the library at load). They must
+        agree, or a tampered manifest would let the C write past the buffers."""
+        n, k, mem = self.n, self.chunk_periods, self.memory_layout.size
+        expected = {
+            "inputs": [(2 * n, 1), (mem, 1), (self.theta_layout.size, 1)],
+            "outputs": [(2 * n, k), (mem, k), (self.substep_layout.size, k * self.substeps),
+                        (self.control_layout.size, k)],
+        }
+        chunk = self.manifest["functions"]["chunk"]
+        for side, shapes in expected.items():
+            actual = [tuple(e["shape"]) for e in chunk[side]]
+            if actual != shapes:
+                raise LibraryError(
+                    f"{directory}: chunk {side} have shapes {actual}, but n = {n}, chunk = {k}, substeps = "
+                    f"{self.substeps} and the layouts give {shapes}: the manifest is inconsistent"
+                )
+        if n != self.robot.n:
+            raise LibraryError(f"{directory}: the manifest says n = {n} for a robot of {self.robot.n} links")
 
     def __repr__(self) -> str:
         return f"Model({self.robot.name!r}, n={self.n}, hash={self.hash[:12]})"

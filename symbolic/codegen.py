@@ -257,6 +257,11 @@ def _build_into(final: Path, spec: RobotSpec, options: BuildOptions, key: dict, 
         os.rename(work, final)
     except OSError as exc:  # e.g. the disk filled up mid-build
         raise BuildError(f"writing the build in {root} failed: {exc}") from None
+    except RuntimeError as exc:  # CasADi reports its own I/O failures (a full disk) as RuntimeError
+        if isinstance(exc, BuildError):
+            raise
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise BuildError(f"code generation in {root} failed: {first[:300]}") from None
     finally:
         shutil.rmtree(work, ignore_errors=True)  # gone already after a successful rename
 

@@ -150,6 +150,25 @@ def test_manifest_of_the_wrong_shape_is_corrupt(built, tmp_path, name):
         verify_build(d, manifest["hash"])
 
 
+INCONSISTENT = {  # each of the right shape, but the C would write past buffers sized from it
+    "substep-layout-too-small": lambda m: m["layouts"].update(substep=[["q", 1]]),
+    "n-of-another-robot": lambda m: m.update(n=4),
+    "chunk-smaller-than-built": lambda m: m.update(chunk=m["chunk"] // 2),
+    "substeps-fewer-than-built": lambda m: m.update(substeps=m["substeps"] - 1),
+}
+
+
+@pytest.mark.parametrize("name", sorted(INCONSISTENT))
+def test_manifest_inconsistent_with_its_library_is_refused(built, tmp_path, name):
+    root, d = _copy(built, tmp_path)
+    manifest = json.loads((d / MANIFEST_NAME).read_text())
+    INCONSISTENT[name](manifest)
+    (d / MANIFEST_NAME).write_text(json.dumps(manifest))
+    verify_build(d, manifest["hash"])  # passes: only loading can tell
+    with pytest.raises(StaleLibraryError, match=r"no valid generated library for robot 'hardening': .*(inconsistent|n = 4 for a robot of 3)"):
+        load_model(ROBOT, root=root, build=False)
+
+
 def test_manifest_of_the_wrong_shape_is_rebuilt_not_up_to_date(built, tmp_path):
     root, d = _copy(built, tmp_path)
     manifest = json.loads((d / MANIFEST_NAME).read_text())
