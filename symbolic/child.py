@@ -38,11 +38,20 @@ class Finished:
     stderr: str
 
 
+def arm_parent_death_signal() -> bool:
+    """Ask the kernel to SIGKILL this process when its parent dies (Linux); False elsewhere."""
+    if _LIBC is None:
+        return False
+    try:
+        return _LIBC.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
 def _die_with_parent(parent: int) -> None:
     """Runs in the child between fork and exec."""
     os.setpgid(0, 0)  # lead a new group, so the watchdog can kill gcc's children too
-    if _LIBC is not None:
-        _LIBC.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    arm_parent_death_signal()
     if os.getppid() != parent:  # the parent died before prctl took effect
         os.kill(os.getpid(), signal.SIGKILL)
 

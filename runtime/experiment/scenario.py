@@ -25,6 +25,10 @@ STRATEGIES = ("none", "normal", "velocity", "velocity+force")
 
 DEFAULT_STRATEGY = "velocity+force"
 PAPER_ALPHAS_DEG = (0.0, 30.0, 45.0, 60.0)
+PLANTS = ("embedded", "mujoco")
+"""Who integrates the arm: the generated chunk loop, or MuJoCo (runtime/plants/, extra [mujoco])."""
+WALL_MODELS = ("penalty", "mujoco")
+"""The wall: the project's spring(-damper) law, or MuJoCo's native soft contact (plant "mujoco" only)."""
 
 
 @dataclass(frozen=True)
@@ -35,6 +39,7 @@ class Wall:
     normal: tuple[float, float] = (1 / math.sqrt(2), -1 / math.sqrt(2))
     stiffness: float = 2.0e5
     damping: float = 0.0
+    model: str = "penalty"  # WALL_MODELS
 
 
 @dataclass(frozen=True)
@@ -85,6 +90,7 @@ class Scenario:
     strategy: str = DEFAULT_STRATEGY
     impact_threshold: float = 1.0  # N: the first sample above it is the first impact
     q0: str | tuple[float, ...] = "optimal"  # "optimal", "paper" or explicit angles
+    plant: str = "embedded"  # PLANTS
 
     @property
     def direction(self) -> np.ndarray:
@@ -105,6 +111,7 @@ class Scenario:
 
     def to_dict(self) -> dict[str, Any]:
         d = {
+            "plant": self.plant,
             "strategy": self.strategy,
             "q0": self.q0 if isinstance(self.q0, str) else list(self.q0),
             "impact": {"threshold": self.impact_threshold},
@@ -142,6 +149,7 @@ FIELDS: dict[str, dict[str, Check]] = {
         "normal": v.unit_vector,
         "stiffness": _num("N/m", gt=0, le=1e12),
         "damping": _num("N s/m", ge=0, le=1e9),
+        "model": lambda x, source, path: v.choice(x, WALL_MODELS, source, path),
     },
     "trajectory": {
         "start": _vec("m", ge=-MAX_COORDINATE, le=MAX_COORDINATE),
@@ -166,8 +174,9 @@ FIELDS: dict[str, dict[str, Check]] = {
         "max_condition": _num("", gt=1, le=1e16),  # beyond 1/eps a condition number means nothing
     },
 }
-"""Every numeric scenario key with its physically meaningful range: the one check for files, sweeps
-and command-line options (`check_field`). Ranges are wide; they exist so arithmetic cannot overflow."""
+"""Every scenario key in a section, numeric ones with their physically meaningful range: the one
+check for files, sweeps and command-line options (`check_field`). Ranges are wide; they exist so
+arithmetic cannot overflow."""
 
 MAX_ANGLE = 1e3  # rad, for explicit q0 entries
 
@@ -193,7 +202,7 @@ def _values(data: Mapping[str, Any], name: str, defaults: Mapping[str, Any], sou
 def scenario_from_dict(data: Mapping[str, Any], source: str = "scenario", base_dir: Path | None = None) -> Scenario:
     """Validate a scenario table (TOML layout) on top of the defaults."""
     base = Scenario()
-    top = ("strategy", "q0", "robot", "wall", "trajectory", "gains", "timing", "impact", "limits")
+    top = ("plant", "strategy", "q0", "robot", "wall", "trajectory", "gains", "timing", "impact", "limits")
     v.check_keys(data, top, source, "")
     robot = base.robot
     if "robot" in data:
@@ -208,6 +217,8 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "scenario", base_d
         else:
             raise v.fail(source, "robot", raw, "a robot TOML path or a [robot] table")
     wall = Wall(**_values(data, "wall", asdict(base.wall), source))
+    plant = v.choice(data.get("plant", base.plant), PLANTS, source, "plant")
+    check_plant(plant, wall.model, source)
     traj = Trajectory(**_values(data, "trajectory", asdict(base.trajectory), source))
     gains = Gains(**_values(data, "gains", asdict(base.gains), source))
     timing = Timing(**_values(data, "timing", asdict(base.timing), source))
@@ -217,7 +228,13 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "scenario", base_d
     threshold = _values(data, "impact", {"threshold": base.impact_threshold}, source)["threshold"]
     strategy = v.choice(data.get("strategy", base.strategy), STRATEGIES, source, "strategy")
     q0 = parse_q0(data.get("q0", base.q0), robot.n, source, "q0")
-    return Scenario(robot, wall, traj, gains, timing, limits, strategy, threshold, q0)
+    return Scenario(robot, wall, traj, gains, timing, limits, strategy, threshold, q0, plant)
+
+
+def check_plant(plant: str, wall_model: str, source: str) -> None:
+    """MuJoCo's native contact exists only in the MuJoCo plant."""
+    if wall_model == "mujoco" and plant != "mujoco":
+        raise v.fail(source, "wall.model", wall_model, f'"penalty" with plant = "{plant}" (MuJoCo contact needs plant = "mujoco")')
 
 
 def with_values(sc: Scenario, values: Mapping[str, Any], source: str) -> Scenario:
@@ -258,6 +275,7 @@ def default_toml() -> str:
 
     lines = [
         "# nullimpact scenario (defaults: the paper's section 5, formulation.md)",
+        f'plant = {fmt(s.plant)}   # one of: {", ".join(PLANTS)} (mujoco: pip install \'nullimpact[mujoco]\')',
         f'strategy = {fmt(s.strategy)}   # one of: {", ".join(STRATEGIES)}',
         'q0 = "optimal"   # "optimal" (IPOPT maximiser of the index), "paper", or a list of angles',
         '# robot = "my_robot.toml"   # default: DDArm-II (Table 1); or a [robot] table with [[robot.links]]',

@@ -3,8 +3,8 @@
 ```toml
 base = "scenario.toml"            # optional; or a [base] table in the scenario layout
 [sweep]
-sampling = "uniform"              # grid | uniform | lhs
-samples = 1000                    # uniform and lhs
+sampling = "uniform"              # grid | uniform | lhs | sobol
+samples = 1000                    # uniform, lhs and sobol (sobol is balanced at powers of 2)
 seed = 0
 strategies = ["none", "normal", "velocity", "velocity+force"]   # each sample runs all (paired)
 chunk = 25                        # samples per task sent to a worker
@@ -23,6 +23,7 @@ from __future__ import annotations
 import itertools
 import math
 import re
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -36,7 +37,7 @@ from symbolic.errors import ConfigError
 from runtime.budget import SWEEP_RUN_BYTES, check_memory
 from runtime.experiment.scenario import MAX_COORDINATE, STRATEGIES, Scenario, load_scenario, scenario_from_dict
 
-SAMPLINGS = ("grid", "uniform", "lhs")
+SAMPLINGS = ("grid", "uniform", "lhs", "sobol")
 MAX_SAMPLES = 10**9  # samples, grid values or chunk size: the memory budget usually refuses far fewer
 MAX_RANGE = 1e12  # |min|, |max| of a range: keeps max - min finite
 DERIVED = ("wall.angle_deg", "wall.distance")
@@ -66,6 +67,8 @@ class SweepSpec:
     strategies: tuple[str, ...] = STRATEGIES
     chunk: int = 25
     name: str = "sweep"
+    source: str = ""  # the sweep file's path, or what built the spec
+    source_text: str | None = None  # the sweep file as written (kept in the runs table's metadata)
 
 
 def apply_parameters(base: dict, params: Mapping[str, Any], source: str = "sweep") -> Scenario:
@@ -180,7 +183,7 @@ def sweep_from_dict(data: Mapping[str, Any], source: str = "sweep", base_dir: Pa
     count = math.prod(len(d.values) for d in dims) if sampling == "grid" and dims else samples
     check_memory(count * len(strategies) * SWEEP_RUN_BYTES,
                  f"{source}: {count:,} samples x {len(strategies)} strategies = {count * len(strategies):,} runs need")
-    spec = SweepSpec(base, dims, sampling, samples, seed, strategies, chunk, name)
+    spec = SweepSpec(base, dims, sampling, samples, seed, strategies, chunk, name, source)
     for params in sample_parameters(replace(spec, samples=1)):  # fail early on a bad path or value
         apply_parameters(base.to_dict(), params, source)
     return spec
@@ -189,7 +192,8 @@ def sweep_from_dict(data: Mapping[str, Any], source: str = "sweep", base_dir: Pa
 def load_sweep(path: str | Path) -> SweepSpec:
     path = Path(path)
     data = v.read_toml(path, "sweep")
-    return sweep_from_dict(data, source=str(path), base_dir=path.parent)
+    spec = sweep_from_dict(data, source=str(path), base_dir=path.parent)
+    return replace(spec, source_text=path.read_text(encoding="utf-8", errors="replace"))
 
 
 def sample_parameters(spec: SweepSpec) -> list[dict[str, Any]]:
@@ -199,12 +203,7 @@ def sample_parameters(spec: SweepSpec) -> list[dict[str, Any]]:
         return [{}]
     if spec.sampling == "grid":
         return [dict(zip((d.path for d in dims), combo)) for combo in itertools.product(*(d.values for d in dims))]
-    rng = np.random.default_rng(spec.seed)
-    n = spec.samples
-    if spec.sampling == "lhs":  # one stratum per sample in every dimension, strata shuffled
-        unit = (rng.permuted(np.tile(np.arange(n), (len(dims), 1)), axis=1).T + rng.random((n, len(dims)))) / n
-    else:
-        unit = rng.random((n, len(dims)))
+    unit = unit_samples(spec.sampling, spec.samples, len(dims), spec.seed)
     out = []
     for row in unit:
         params = {}
@@ -215,6 +214,25 @@ def sample_parameters(spec: SweepSpec) -> list[dict[str, Any]]:
                 params[d.path] = float(d.low + x * (d.high - d.low))
         out.append(params)
     return out
+
+
+def unit_samples(sampling: str, n: int, d: int, seed: int) -> np.ndarray:
+    """`n` points in the unit cube [0, 1)^d, a function of the seed only (never of the workers).
+
+    uniform: independent draws; lhs: scipy's Latin hypercube (one sample per stratum
+    in every dimension); sobol: scipy's scrambled Sobol sequence, which fills the cube
+    more evenly, exactly balanced when `n` is a power of 2.
+    """
+    from scipy.stats import qmc
+
+    rng = np.random.default_rng(seed)
+    if sampling == "lhs":
+        return qmc.LatinHypercube(d, rng=rng).random(n)
+    if sampling == "sobol":
+        with warnings.catch_warnings():  # scipy warns when n is not a power of 2 (documented above)
+            warnings.simplefilter("ignore", UserWarning)
+            return qmc.Sobol(d, scramble=True, rng=rng).random(n)
+    return rng.random((n, d))
 
 
 UNKNOWN_WALL = {
