@@ -293,16 +293,17 @@ def test_source_hash_covers_subpackages_and_robot_descriptions(tmp_path):
     shutil.copytree(ROOT / "symbolic", tree, ignore=shutil.ignore_patterns("__pycache__"))
     base = sources_on_disk_digest(tree)
     assert base == sources_on_disk_digest(ROOT / "symbolic"), "the same files give the same hash"
-    (tree / "models" / "panda").mkdir(parents=True)
-    (tree / "models" / "__init__.py").write_text("")
+    (tree / "models" / "panda").mkdir(parents=True, exist_ok=True)
+    (tree / "models" / "extra").mkdir()
+    (tree / "models" / "extra" / "__init__.py").write_text("X = 1\n")
     with_package = sources_on_disk_digest(tree)
     assert with_package != base, "a new subpackage module changes the hash"
-    (tree / "models" / "panda" / "panda.urdf").write_text("<robot name='panda'/>")
+    (tree / "models" / "panda" / "test-only.urdf").write_text("<robot name='panda'/>")
     with_urdf = sources_on_disk_digest(tree)
     assert with_urdf != with_package, "a robot description file changes the hash"
-    (tree / "models" / "panda" / "panda.urdf").write_text("<robot name='panda2'/>")
+    (tree / "models" / "panda" / "test-only.urdf").write_text("<robot name='panda2'/>")
     assert sources_on_disk_digest(tree) != with_urdf, "so does editing it"
-    (tree / "models" / "__pycache__").mkdir()
+    (tree / "models" / "__pycache__").mkdir(exist_ok=True)
     (tree / "models" / "__pycache__" / "x.py").write_text("junk")
-    (tree / "models" / "panda" / "panda.urdf").write_text("<robot name='panda'/>")
+    (tree / "models" / "panda" / "test-only.urdf").write_text("<robot name='panda'/>")
     assert sources_on_disk_digest(tree) == with_urdf, "caches are not sources"
