@@ -93,6 +93,8 @@ def cache_roots(root: str | Path | None = None) -> list[CacheRoot]:
     """Where builds are looked up, in order: the given root; else $NULLIMPACT_CACHE; else the source
     checkout's `generated/` (if it is a directory) and then ~/.cache/nullimpact as a fallback."""
     if root is not None:
+        if not str(root):
+            raise BuildError("--root is empty: give the build cache directory (or leave --root out)")
         return [CacheRoot(Path(root), "--root", True, "point --root at a writable directory")]
     env = os.environ.get("NULLIMPACT_CACHE")
     if env:

@@ -144,11 +144,23 @@ def choice(value: Any, options: Iterable[str], source: str, path: str) -> str:
     return value
 
 
+MAX_TOML_BYTES = 200_000_000
+"""A config file larger than this (200 MB) is not a config file."""
+
+
 def read_toml(path: str | Path, what: str) -> dict[str, Any]:
-    """Parse a TOML file; a missing, unreadable or malformed file is a ConfigError naming it."""
+    """Parse a TOML file; a missing, unreadable, special (a FIFO, /dev/zero: reading would never
+    end), oversized or malformed file is a ConfigError naming it."""
     path = Path(path)
     try:
+        if path.exists() and not path.is_file():
+            raise ConfigError(f"{what} file {show(str(path))} is not a regular file")
+        if path.exists() and path.stat().st_size > MAX_TOML_BYTES:
+            raise ConfigError(f"{what} file {show(str(path))} has {path.stat().st_size:,} bytes, more than "
+                              f"the {MAX_TOML_BYTES:,} a config file may have")
         text = path.read_text()
+    except ConfigError:
+        raise
     except FileNotFoundError:
         raise ConfigError(f"{what} file {path} does not exist") from None
     except (OSError, UnicodeDecodeError, ValueError) as exc:  # ValueError: e.g. a NUL byte in the name

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -283,3 +284,24 @@ def test_casadi_warnings_do_not_precede_our_error(capfd):
     out, errout = capfd.readouterr()
     assert "CasADi" not in out and "CasADi" not in errout, "CasADi's lines must not reach the terminal"
     assert "(CasADi: " in str(err.value) and "NaN detected" in str(err.value)  # its reason, inside our line
+
+
+@pytest.mark.parametrize("special", ["/dev/zero", "fifo", "directory"])
+def test_config_path_that_is_not_a_regular_file_is_refused_without_reading(tmp_path, capsys, special):
+    # /dev/zero or a FIFO would make read_text() run forever (or wait for a writer)
+    if special == "fifo":
+        path = tmp_path / "scenario.toml"
+        os.mkfifo(path)
+    elif special == "directory":
+        path = tmp_path
+    else:
+        path = Path(special)
+        if not path.exists():
+            pytest.skip("no /dev/zero")
+    code, err = _cli(capsys, "run", "--config", str(path), "--out", str(tmp_path / "o"), "--no-plot")
+    assert code == 2 and err.strip() == f"nullimpact run: error: scenario file {str(path)!r} is not a regular file"
+
+
+def test_empty_root_option_is_refused(capsys):
+    code, err = _cli(capsys, "codegen", "--root", "")
+    assert code == 2 and "--root is empty" in err
