@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import signal
 import sys
@@ -143,8 +144,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-MAX_WORKERS = 1024
-"""More local worker processes than this is a typo, not a machine."""
+def max_workers() -> int:
+    """More local worker processes than 4 per core (at least 8) is a typo: each holds ~100 MB."""
+    return max(8, 4 * (os.cpu_count() or 1))
+
 
 SCHEDULER_ADDRESS = re.compile(r"^([a-z]+://)?(\[[0-9a-fA-F:.]+\]|[^\s/:\[\]]+):\d{1,5}$")
 """A Dask scheduler address: [protocol://]host:port."""
@@ -161,7 +164,7 @@ def _sweep_and_report(spec, args: argparse.Namespace) -> int:
     from runtime.reports.sweep_summary import stats_table, strategy_stats, summary_markdown
 
     if args.workers is not None:
-        _count("--workers", args.workers, 1, MAX_WORKERS)
+        _count("--workers", args.workers, 1, max_workers())
     if args.scheduler is not None and not SCHEDULER_ADDRESS.match(args.scheduler):
         raise ConfigError(f"--scheduler = {args.scheduler!r}: expected an address like tcp://host:8786")
     out = Path(args.out)
