@@ -82,14 +82,18 @@ def test_a_compiler_that_exits_0_with_a_bad_library_is_not_cached(tmp_path, body
     assert not list(root.glob("ni_*")) and not list(root.glob(".tmp-*")), "nothing is cached, nothing left over"
 
 
-def test_compiler_version_in_invalid_utf8_is_not_a_crash(tmp_path, capsys):
+def test_compiler_version_in_invalid_utf8_is_not_a_crash(tmp_path):
     from symbolic.manifest import compiler_identity
 
-    cc = _fake_cc(tmp_path, "exit 1", version=r"printf 'gcc \377\376 version\n'")
+    # a working compiler (gcc underneath) whose --version is not UTF-8
+    cc = _fake_cc(tmp_path, 'exec gcc "$@"', version=r"printf 'gcc \377\376 version\n'")
     identity = compiler_identity(cc)
-    assert identity.startswith("gcc ") and "version" in identity  # the bad bytes are replaced, not fatal
-    with pytest.raises(BuildError, match=r"compilation failed \(exit 1\)"):
-        ensure_built(ROBOT, BuildOptions(compiler=cc), tmp_path / "cache")
+    assert identity == "gcc \ufffd\ufffd version", "the bad bytes are replaced, not fatal"
+    result = ensure_built(ROBOT, BuildOptions(compiler=cc), tmp_path / "cache")
+    assert result.built and result.manifest["key"]["compiler"]["identity"] == identity
+    broken = _fake_cc(tmp_path, r"printf 'error: \377 bad\n' >&2; exit 1", version=r"printf '\377\n'")
+    with pytest.raises(BuildError, match=r"(?s)compilation failed \(exit 1\).*stderr:\nerror: \ufffd bad"):
+        ensure_built(ROBOT, BuildOptions(compiler=broken), tmp_path / "cache2")
 
 
 @pytest.fixture(scope="module")
