@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from symbolic.params import control_layout, memory_layout, substep_layout
+
 from runtime.budget import check_memory
 from runtime.model import Model
 from runtime.experiment.scenario import Scenario
@@ -80,13 +82,29 @@ and the figure. Measured 4.7 for `nullimpact run` (peak RSS of a 200 s run minus
 594 MB for 127 MB of logs), rounded up so the estimate is an upper bound."""
 
 
+def _log_bytes(n_periods: int, chunk: int, per_period: int) -> float:
+    cap = -(-n_periods // chunk) * chunk  # whole chunks are allocated
+    return LOG_OVERHEAD * 8.0 * cap * per_period
+
+
 def log_bytes(model: Model, n_periods: int) -> float:
     """Estimated peak memory of a run of `n_periods` control periods, before allocating any of it."""
-    k = model.chunk_periods
-    cap = -(-n_periods // k) * k
     per_period = (2 * model.n + model.memory_layout.size + model.control_layout.size
                   + model.substeps * model.substep_layout.size)
-    return LOG_OVERHEAD * 8.0 * cap * per_period
+    return _log_bytes(n_periods, model.chunk_periods, per_period)
+
+
+def planned_log_bytes(n: int, substeps: int, n_periods: int) -> float:
+    """The same estimate before a library exists (the planar layouts), for planning a sweep."""
+    per_period = 2 * n + memory_layout().size + control_layout(n).size + substeps * substep_layout(n).size
+    return _log_bytes(n_periods, 1, per_period)
+
+
+def check_run_size(nbytes: float, duration: float, dt: float, substeps: int, what: str = "") -> None:
+    """Refuse a run whose logs would exceed the memory budget, saying how large it is."""
+    periods = int(round(duration / dt))
+    check_memory(nbytes, f"{what}timing.duration = {duration:g} s at timing.dt = {dt:g} s is {periods:,} "
+                         f"control periods ({periods * substeps:,} RK4 substeps); their logs need")
 
 
 class Simulator:
@@ -124,11 +142,7 @@ class Simulator:
 
     def run(self, theta: np.ndarray, x0: np.ndarray, z0: np.ndarray, n_periods: int, sc: Scenario) -> RawRun:
         """Simulate `n_periods` control periods from (x0, z0)."""
-        check_memory(
-            log_bytes(self.model, n_periods),
-            f"timing.duration = {sc.timing.duration:g} s at timing.dt = {sc.timing.dt:g} s is {n_periods:,} "
-            f"control periods ({n_periods * self.model.substeps:,} RK4 substeps); their logs need",
-        )
+        check_run_size(log_bytes(self.model, n_periods), sc.timing.duration, sc.timing.dt, self.model.substeps)
         self._allocate(n_periods)
         self._x0[:] = x0
         self._z0[:] = z0

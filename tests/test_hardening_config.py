@@ -78,6 +78,23 @@ def test_sweep_of_absurd_size_is_refused_with_the_estimate(sweep, match):
         sweep_from_dict({"sweep": sweep}, source="big.toml")
 
 
+def test_sweep_whose_longest_run_is_over_the_budget_is_refused_up_front():
+    # the runs are few, but one may last 10 h at 2 kHz: refused before any run starts
+    with pytest.raises(ConfigError, match=r"sw\.toml: the longest run, timing\.duration = 36000 s at timing\.dt = "
+                                          r"0\.0005 s is 72,000,000 control periods \(360,000,000 RK4 substeps\); "
+                                          r"their logs need about 276 GB, over the memory budget"):
+        sweep_from_dict({"sweep": {"samples": 3, "parameters": {"timing.duration": {"min": 1.0, "max": 36000.0},
+                                                                "timing.dt": [0.001, 0.0005]}}}, source="sw.toml")
+
+
+def test_planned_estimate_equals_the_simulators(model):
+    # the sweep plans with the planar layouts, the simulator with the library's: the same bytes
+    from runtime.simulate import log_bytes, planned_log_bytes
+
+    periods = 40 * model.chunk_periods
+    assert planned_log_bytes(model.n, model.substeps, periods) == log_bytes(model, periods)
+
+
 def test_study_sample_count_over_the_budget_is_refused(tmp_path, capsys):
     code, err = _cli(capsys, "study", "unknown-wall", "--samples", "400000000", "--out", str(tmp_path / "s"))
     assert code == 2 and "study unknown-wall: 400,000,000 samples x 4 strategies" in err and "memory budget" in err

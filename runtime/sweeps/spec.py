@@ -35,6 +35,7 @@ from symbolic import validation as v
 from symbolic.errors import ConfigError
 
 from runtime.budget import SWEEP_RUN_BYTES, check_memory
+from runtime.simulate import check_run_size, planned_log_bytes
 from runtime.experiment.scenario import MAX_COORDINATE, STRATEGIES, Scenario, load_scenario, scenario_from_dict
 
 SAMPLINGS = ("grid", "uniform", "lhs", "sobol")
@@ -183,10 +184,30 @@ def sweep_from_dict(data: Mapping[str, Any], source: str = "sweep", base_dir: Pa
     count = math.prod(len(d.values) for d in dims) if sampling == "grid" and dims else samples
     check_memory(count * len(strategies) * SWEEP_RUN_BYTES,
                  f"{source}: {count:,} samples x {len(strategies)} strategies = {count * len(strategies):,} runs need")
+    _check_longest_run(base, dims, source)
     spec = SweepSpec(base, dims, sampling, samples, seed, strategies, chunk, name, source)
     for params in sample_parameters(replace(spec, samples=1)):  # fail early on a bad path or value
         apply_parameters(base.to_dict(), params, source)
     return spec
+
+
+def _check_longest_run(base: Scenario, dims: tuple[Dimension, ...], source: str) -> None:
+    """Refuse up front a sweep whose longest run (largest duration at the smallest dt and most
+    substeps it can draw) would not fit the memory budget, instead of failing every such run."""
+    def extreme(path: str, default: float, pick) -> float:
+        for d in dims:
+            if d.path == path:
+                drawn = d.values if d.values is not None else (d.low, d.high)
+                ok = [x for x in drawn if isinstance(x, (int, float)) and not isinstance(x, bool) and 0 < x < math.inf]
+                return pick(ok) if ok else default
+        return default
+
+    duration = extreme("timing.duration", base.timing.duration, max)
+    dt = extreme("timing.dt", base.timing.dt, min)
+    substeps = int(extreme("timing.substeps", base.timing.substeps, max))
+    periods = int(round(duration / dt))
+    check_run_size(planned_log_bytes(base.robot.n, substeps, periods), duration, dt, substeps,
+                   f"{source}: the longest run, ")
 
 
 def load_sweep(path: str | Path) -> SweepSpec:
