@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import argparse
-import math
+import os
 import re
 import signal
 import sys
@@ -12,61 +12,73 @@ from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
+from symbolic import validation as v
 from symbolic.errors import ConfigError, NullimpactError
 
 
-def _seconds(option: str, value: float) -> float:
-    """A positive, finite duration given on the command line."""
-    if not 0 < value < math.inf:
-        raise ConfigError(f"{option} = {value:g}: expected a positive, finite number of seconds")
-    return value
+def _option(option: str) -> str:
+    return f"option {option}"
+
+
+def _count(option: str, value: int, low: int, high: int) -> int:
+    """An integer option without a TOML key (--rounds, --workers)."""
+    return v.integer(value, _option(option), option.lstrip("-"), ge=low, le=high)
+
+
+def _budget(args: argparse.Namespace) -> None:
+    """--max-memory GB: the budget for this command and its workers (runtime.budget)."""
+    if getattr(args, "max_memory", None) is not None:
+        from runtime.budget import set_budget
+
+        set_budget(args.max_memory)
 
 
 def _cmd_codegen(args: argparse.Namespace) -> int:
     import time
 
-    from symbolic.manifest import BuildOptions, CorruptBuild, build_key, default_root, key_hash, prefix_for, verify_build
+    from runtime.experiment.scenario import check_field
     from runtime.loader import resolve_any_robot
+    from symbolic.manifest import BuildOptions, CorruptBuild, build_key, cache_roots, find_build, key_hash
 
     start = time.perf_counter()
+    substeps = check_field("timing.substeps", args.substeps, _option("--substeps"))
     spec = resolve_any_robot(args.robot)
-    options = BuildOptions(substeps=args.substeps, compiler=args.cc)
-    root = Path(args.root) if args.root else default_root()
+    options = BuildOptions(substeps=substeps, compiler=args.cc or None)
     digest = key_hash(build_key(spec, options))
     try:  # a no-op never imports CasADi (the build-time world)
-        verify_build(root / prefix_for(digest), digest)
-        directory, state = root / prefix_for(digest), "up to date (no-op)"
+        directory, _ = find_build(cache_roots(args.root), digest)
+        state = "up to date (no-op)"
     except CorruptBuild:
         from symbolic.codegen import ensure_built
 
-        result = ensure_built(spec, options, root)
+        result = ensure_built(spec, options, args.root)
         directory, state = result.directory, "built" if result.built else "up to date (no-op)"
     print(f"{spec.name} (n={spec.n}): {directory} {state} in {time.perf_counter() - start:.2f} s")
     return 0
 
 
-def _scenario(args: argparse.Namespace):
-    from runtime.experiment.scenario import Scenario, load_scenario, parse_q0
+SCENARIO_OPTIONS = (("alpha", "--alpha", "trajectory.alpha_deg"), ("strategy", "--strategy", "strategy"),
+                    ("q0", "--q0", "q0"), ("duration", "--duration", "timing.duration"))
+"""Scenario options and the TOML key each one sets: validated by the scenario's own checks."""
 
+
+def _scenario(args: argparse.Namespace):
+    from runtime.experiment.scenario import Scenario, load_scenario, with_values
+
+    _budget(args)
     sc = load_scenario(args.config) if args.config else Scenario()
     if getattr(args, "robot", None) is not None:
         sc = _robot_scenario(args)
-    if getattr(args, "alpha", None) is not None:
-        if not -90 < args.alpha < 90:
-            raise ConfigError(f"--alpha = {args.alpha:g}: expected an angle in (-90, 90) degrees")
-        sc = replace(sc, trajectory=replace(sc.trajectory, alpha_deg=args.alpha))
-    if getattr(args, "strategy", None) is not None:
-        sc = replace(sc, strategy=args.strategy)
-    if getattr(args, "q0", None) is not None:
-        value = args.q0
-        if value not in ("optimal", "paper"):
+    for attr, option, path in SCENARIO_OPTIONS:
+        value = getattr(args, attr, None)
+        if value is None:
+            continue
+        if attr == "q0" and value not in ("optimal", "paper"):
             try:
                 value = [float(x) for x in value.split(",")]
             except ValueError:
-                raise ConfigError(f"--q0 = {args.q0!r}: expected optimal, paper or comma-separated angles") from None
-        sc = replace(sc, q0=parse_q0(value, sc.robot.n, "command line", "--q0"))
-    if getattr(args, "duration", None) is not None:
-        sc = replace(sc, timing=replace(sc.timing, duration=_seconds("--duration", args.duration)))
+                raise ConfigError(f"--q0 = {v.show(value)}: expected optimal, paper or comma-separated angles") from None
+        sc = with_values(sc, {path: value}, _option(option))
     return _plant_options(sc, args)
 
 
@@ -138,9 +150,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from runtime.commands.bench import run_bench
     from runtime.reports.outputs import ensure_writable_dir, write_json
 
-    if args.rounds < 1:
-        raise ConfigError(f"--rounds = {args.rounds}: expected at least 1")
-    _seconds("--duration", args.duration)
+    from runtime.experiment.scenario import Scenario, with_values
+
+    _count("--rounds", args.rounds, 1, 1000)
+    with_values(Scenario(), {"timing.duration": args.duration}, _option("--duration"))
+    _budget(args)
     if args.json:  # fail now, not after minutes of timing
         ensure_writable_dir(Path(args.json).parent)
     record = run_bench(rounds=args.rounds, duration=args.duration)
@@ -151,6 +165,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 ROBOT_HELP = "robot TOML file, a spatial built-in (panda, iiwa14) or a .urdf file"
+
+
+def max_workers() -> int:
+    """More local worker processes than 4 per core (at least 8) is a typo: each holds ~100 MB."""
+    return max(8, 4 * (os.cpu_count() or 1))
+
 
 SCHEDULER_ADDRESS = re.compile(r"^([a-z]+://)?(\[[0-9a-fA-F:.]+\]|[^\s/:\[\]]+):\d{1,5}$")
 """A Dask scheduler address: [protocol://]host:port."""
@@ -166,8 +186,8 @@ def _sweep_and_report(spec, args: argparse.Namespace) -> int:
     from runtime.reports.sweep_plots import plot_peak_distributions, plot_peak_vs_misalignment
     from runtime.reports.sweep_summary import stats_table, strategy_stats, summary_markdown
 
-    if args.workers is not None and args.workers < 1:
-        raise ConfigError(f"--workers = {args.workers}: expected at least 1")
+    if args.workers is not None:
+        _count("--workers", args.workers, 1, max_workers())
     if args.scheduler is not None and not SCHEDULER_ADDRESS.match(args.scheduler):
         raise ConfigError(f"--scheduler = {args.scheduler!r}: expected an address like tcp://host:8786")
     out = Path(args.out)
@@ -191,14 +211,16 @@ def _sweep_and_report(spec, args: argparse.Namespace) -> int:
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from runtime.sweeps.spec import load_sweep
 
+    _budget(args)
     return _sweep_and_report(load_sweep(args.config), args)
 
 
 def _cmd_study(args: argparse.Namespace) -> int:
     from runtime.sweeps.spec import unknown_wall_spec
 
-    if args.samples < 2:
-        raise ConfigError(f"--samples = {args.samples}: expected at least 2")
+    _budget(args)
+    if args.samples < 2:  # the study's statistics need two; the upper bound is sweep.samples's
+        raise ConfigError(f"option --samples: sweep.samples = {v.show(args.samples)}: expected an integer >= 2")
     base = _robot_scenario(args) if args.robot is not None else None
     return _sweep_and_report(unknown_wall_spec(args.samples, args.seed, base), args)
 
@@ -213,6 +235,12 @@ def _add_execution_args(p: argparse.ArgumentParser, default_out: str) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--format", choices=("parquet", "csv"), default="parquet",
                    help="runs table: runs.parquet (typed, with metadata; default) or runs.csv")
+    _add_budget_arg(p)
+
+
+def _add_budget_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--max-memory", type=float, metavar="GB",
+                   help="memory budget: refuse runs estimated to need more (default 2 GB, or $NULLIMPACT_MAX_MEMORY)")
 
 
 def _add_scenario_args(p: argparse.ArgumentParser, single: bool) -> None:
@@ -228,6 +256,7 @@ def _add_scenario_args(p: argparse.ArgumentParser, single: bool) -> None:
         p.add_argument("--q0", metavar="optimal|paper|a,b,c", help="initial configuration (angles: --q0=-0.6,2.2,1.5)")
         p.add_argument("--duration", type=float, metavar="S", help="simulated time in seconds")
     p.add_argument("--force", action="store_true", help="write into an output directory that holds other files")
+    _add_budget_arg(p)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -271,6 +300,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", metavar="FILE", help="write the measurements as JSON (e.g. bench.json)")
     p.add_argument("--rounds", type=int, default=7, help="interleaved timing rounds after one warm-up")
     p.add_argument("--duration", type=float, default=1.5, help="simulated seconds per run")
+    _add_budget_arg(p)
     p.set_defaults(func=_cmd_bench)
 
     p = sub.add_parser("sweep", help="many runs over a parameter grid or random samples, in parallel")
