@@ -107,7 +107,7 @@ def test_a_table_of_another_schema_version_is_refused(studies, tmp_path):
     meta = json.loads(table.schema.metadata[METADATA_KEY])
     newer = table.replace_schema_metadata({METADATA_KEY: json.dumps({**meta, "schema_version": 99}).encode()})
     pq.write_table(newer, tmp_path / "runs.parquet")
-    with pytest.raises(StudyLoadError, match=r"schema_version 99; this nullimpact reads version 1"):
+    with pytest.raises(StudyLoadError, match=rf"schema_version 99; this nullimpact reads version {SCHEMA_VERSION}"):
         load_study(tmp_path)
     with pytest.raises(StudyLoadError, match=r"holds no runs\.parquet or runs\.csv"):
         load_study(tmp_path / "nothing")
