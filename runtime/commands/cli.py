@@ -101,7 +101,7 @@ def _plant_options(sc, args: argparse.Namespace):
         sc = replace(sc, plant=args.plant)
     if getattr(args, "wall_model", None) is not None:
         sc = replace(sc, wall=replace(sc.wall, model=args.wall_model))
-    check_plant(sc.plant, sc.wall.model, "command line")
+    check_plant(sc.plant, sc.wall.model, "command line", spatial=sc.spatial)
     if sc.plant == "mujoco":
         require_mujoco()
     return sc

@@ -273,7 +273,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "scenario", base_d
     table = SPATIAL_FIELDS if m == 3 else FIELDS
     wall = Wall(**_values(data, "wall", asdict(base.wall), source, table))
     plant = v.choice(data.get("plant", base.plant), PLANTS, source, "plant")
-    check_plant(plant, wall.model, source)
+    check_plant(plant, wall.model, source, spatial=m == 3)
     traj = Trajectory(**_values(data, "trajectory", asdict(base.trajectory), source, table))
     if m == 3:
         try:
@@ -325,8 +325,10 @@ def default_scenario(robot: RobotSpec | SpatialChain | None = None) -> Scenario:
     )
 
 
-def check_plant(plant: str, wall_model: str, source: str) -> None:
-    """MuJoCo's native contact exists only in the MuJoCo plant."""
+def check_plant(plant: str, wall_model: str, source: str, spatial: bool = False) -> None:
+    """MuJoCo's native contact exists only in the MuJoCo plant; the MuJoCo plant is planar so far."""
+    if spatial and plant != "embedded":
+        raise v.fail(source, "plant", plant, '"embedded" for a spatial robot (the MuJoCo plant drives planar arms only, so far)')
     if wall_model == "mujoco" and plant != "mujoco":
         raise v.fail(source, "wall.model", wall_model, f'"penalty" with plant = "{plant}" (MuJoCo contact needs plant = "mujoco")')
 
