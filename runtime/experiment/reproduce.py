@@ -17,6 +17,7 @@ from runtime.plants import plant_name, simulator_for
 FIGURES = ("fig1_ellipsoid.png", "fig3_setup.png", "fig4_alpha45.png", "fig5_forces.png")
 REPRODUCE_FILES = {"summary.json", "table.md", "report.md", *FIGURES}
 PAPER_METHOD = "velocity+force"
+PEAK_FALLS = "With the paper's method, the first-impact peak force falls strictly as α grows (Fig. 5)."
 
 
 @dataclass(frozen=True)
@@ -112,7 +113,7 @@ def check_claims(results: dict) -> list[Claim]:
     ))
     p1 = [first(pm[a]).peak_force if first(pm[a]) else float("nan") for a in pm]
     claims.append(Claim(
-        "With the paper's method, the first-impact peak force falls strictly as α grows (Fig. 5).",
+        PEAK_FALLS,
         bool(np.all(np.diff(p1) < 0)),
         ", ".join(f"{a:g}°: {p:.1f} N" for a, p in zip(pm, p1)),
     ))
@@ -183,6 +184,7 @@ def report_markdown(results: dict, claims: list[Claim], wall_s: float, figures: 
     lines += [f"- **{c.verdict}**: {c.text}  \n  Measured: {c.evidence}" for c in claims]
     lines += ["", "## First three impacts per run", "", markdown_table(results)]
     lines += stopped_runs(results)
+    lines += impact_conditions(results, claims)
     lines += ["## Figures", ""]
     captions = {
         "fig1_ellipsoid.png": "Fig. 1: normalized impact ellipsoid m(q; n) on the arm at the initial configuration (α = 45°).",
@@ -206,6 +208,25 @@ def stopped_runs(results: dict) -> list[str]:
     lines = ["## Runs that stopped early", "",
              "A guard ended these runs; impacts after the stop are missing from the table and the claims.", ""]
     lines += [f"- α = {a:g}°, {s}: **{raw.status}**: {raw.message}" for (a, s), raw in bad]
+    return lines + [""]
+
+
+def impact_conditions(results: dict, claims: list[Claim]) -> list[str]:
+    """Why the peak-vs-α claim failed, when it did: the peak is v_n √(K_s m_eff), so the table gives
+    both factors at the first impact of the paper's method (m_eff = 1/m(q; n) at the onset)."""
+    if all(c.passed for c in claims if c.text == PEAK_FALLS):
+        return []
+    lines = ["## Why the peak does not fall with α", "",
+             "The first peak is v_n √(K_s m_eff) (the last claim checks it). The normal speed v_n falls as "
+             "cos α; whether the peak falls depends on how m_eff = 1/m(q; n) at the onset moves against it:", "",
+             "| α (deg) | v_n (m/s) | m(q; n) at onset (1/kg) | m_eff (kg) | m(q; v) at onset (1/kg) | peak 1 (N) |",
+             "|---|---|---|---|---|---|"]
+    for (alpha, strategy), res in results.items():
+        if strategy != PAPER_METHOD or not res.episodes:
+            continue
+        e = res.episodes[0]
+        lines.append(f"| {alpha:g} | {e.pre_impact_normal_speed:.4f} | {e.index_normal_at_onset:.4f} | "
+                     f"{1 / e.index_normal_at_onset:.4f} | {e.index_velocity_at_onset:.4f} | {e.peak_force:.1f} |")
     return lines + [""]
 
 
@@ -253,6 +274,8 @@ def reproduce(out: Path, base: Scenario | None = None, force: bool = False, echo
     write_text(out / "report.md", report_markdown(results, claims, wall, [f"{name}.png" for name in figures]))
     echo(text_table(results))
     for line in stopped_runs(results)[4:-1]:
+        echo(line)
+    for line in impact_conditions(results, claims)[4:-1]:
         echo(line)
     echo("")
     for c in claims:
