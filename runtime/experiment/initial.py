@@ -89,25 +89,42 @@ def _first_warning(text: str) -> str:
     return f" (CasADi: {match[1][:160]})" if match else ""
 
 
-@lru_cache(maxsize=16)
-def _solver(spec: RobotSpec):
+def _index_max_solver(model, impact_index, name: str, tol: float):
+    """IPOPT for max m(q; u) s.t. p(q) = p0, with p0 and u (m each) as the parameter vector."""
     import casadi as ca
 
-    from symbolic.arm import build_arm, impact_index
-
-    arm = build_arm(spec)
-    par = ca.SX.sym("par", 4)  # p0 (2), u (2)
-    u = par[2:] / ca.norm_2(par[2:])
-    nlp = {"x": arm.q, "p": par, "f": -impact_index(arm, u), "g": arm.p - par[:2]}
+    m = model.p.shape[0]
+    par = ca.SX.sym("par", 2 * m)  # p0 (m), u (m)
+    u = par[m:] / ca.norm_2(par[m:])
+    nlp = {"x": model.q, "p": par, "f": -impact_index(model, u), "g": model.p - par[:m]}
     opts = {
         "ipopt.print_level": 0,
-        "ipopt.tol": 1e-12,
+        "ipopt.tol": tol,
         "ipopt.constr_viol_tol": 1e-12,
         "ipopt.max_iter": 500,
         "ipopt.sb": "yes",
         "print_time": False,
     }
-    return ca.nlpsol("q0_index_max", "ipopt", nlp, opts)
+    return ca.nlpsol(name, "ipopt", nlp, opts)
+
+
+def _solve(solver, seed: np.ndarray, par: np.ndarray, **bounds) -> tuple[np.ndarray, float, dict, str]:
+    """(q, |p(q) − p0|, IPOPT stats, CasADi's first warning) of one solve, Ctrl-C held, output captured."""
+    casadi_says = io.StringIO()  # CasADi's warning lines must not precede (or replace) our one line
+    with _deferred_interrupt(), redirect_stdout(casadi_says), redirect_stderr(casadi_says):
+        sol = solver(x0=seed, p=par, lbg=0, ubg=0, **bounds)
+    q = np.array(sol["x"]).ravel()
+    residual = float(np.linalg.norm(np.array(sol["g"]).ravel()))
+    stats = solver.stats()
+    ok = stats.get("success", False) and np.all(np.isfinite(q)) and residual <= RESIDUAL_TOL
+    return q, residual, stats if ok else {**stats, "failed": True}, _first_warning(casadi_says.getvalue())
+
+
+@lru_cache(maxsize=16)
+def _solver(spec: RobotSpec):
+    from symbolic.arm import build_arm, impact_index
+
+    return _index_max_solver(build_arm(spec), impact_index, "q0_index_max", 1e-12)
 
 
 def optimal_q0(
@@ -117,18 +134,12 @@ def optimal_q0(
     point = np.asarray(point, float)
     check_reachable(spec, point)
     seed = seed_configuration(spec, point) if seed is None else np.asarray(seed, float)
-    solver = _solver(spec)
-    casadi_says = io.StringIO()  # CasADi's warning lines must not precede (or replace) our one line
-    with _deferred_interrupt(), redirect_stdout(casadi_says), redirect_stderr(casadi_says):
-        sol = solver(x0=seed, p=np.concatenate([point, u]), lbg=0, ubg=0)
-    q = np.array(sol["x"]).ravel()
-    residual = float(np.linalg.norm(np.array(sol["g"]).ravel()))
-    stats = solver.stats()
-    if not stats.get("success", False) or not np.all(np.isfinite(q)) or residual > RESIDUAL_TOL:
+    q, residual, stats, warning = _solve(_solver(spec), seed, np.concatenate([point, u]))
+    if stats.get("failed"):
         raise InitialConfigError(
             f"IPOPT could not place the tip at ({point[0]:g}, {point[1]:g}) while maximising the "
             f"index: status {stats.get('return_status')!r}, residual |p(q) - p0| = {residual:.3e} m"
-            + _first_warning(casadi_says.getvalue())
+            + warning
         )
     return (q + np.pi) % (2 * np.pi) - np.pi
 
@@ -138,24 +149,10 @@ LIMIT_MARGIN = 0.05  # rad kept from each joint limit by IPOPT's bounds (a run s
 
 @lru_cache(maxsize=8)
 def _spatial_solver(chain):
-    import casadi as ca
-
     from symbolic.models.interface import impact_index
     from symbolic.models.spatial import build_spatial
 
-    model = build_spatial(chain)
-    par = ca.SX.sym("par", 6)  # p0 (3), u (3)
-    u = par[3:] / ca.norm_2(par[3:])
-    nlp = {"x": model.q, "p": par, "f": -impact_index(model, u), "g": model.p - par[:3]}
-    opts = {
-        "ipopt.print_level": 0,
-        "ipopt.tol": 1e-10,
-        "ipopt.constr_viol_tol": 1e-12,
-        "ipopt.max_iter": 500,
-        "ipopt.sb": "yes",
-        "print_time": False,
-    }
-    return ca.nlpsol("q0_index_max_spatial", "ipopt", nlp, opts)
+    return _index_max_solver(build_spatial(chain), impact_index, "q0_index_max_spatial", 1e-10)
 
 
 def spatial_bounds(chain) -> tuple[np.ndarray, np.ndarray]:
@@ -170,16 +167,11 @@ def optimal_q0_spatial(chain, point: np.ndarray, u: np.ndarray, seed: np.ndarray
     point = np.asarray(point, float)
     lower, upper = spatial_bounds(chain)
     seed = np.clip(np.asarray(seed, float), lower, upper)
-    solver = _spatial_solver(chain)
-    with _deferred_interrupt():
-        sol = solver(x0=seed, p=np.concatenate([point, u]), lbg=0, ubg=0, lbx=lower, ubx=upper)
-    q = np.array(sol["x"]).ravel()
-    residual = float(np.linalg.norm(np.array(sol["g"]).ravel()))
-    stats = solver.stats()
-    if not stats.get("success", False) or not np.all(np.isfinite(q)) or residual > RESIDUAL_TOL:
+    q, residual, stats, warning = _solve(_spatial_solver(chain), seed, np.concatenate([point, u]), lbx=lower, ubx=upper)
+    if stats.get("failed"):
         raise InitialConfigError(
             f"IPOPT could not place the tool point at {np.round(point, 4).tolist()} within the joint "
             f"limits from the seed {np.round(seed, 3).tolist()} (q0_seed): status "
-            f"{stats.get('return_status')!r}, residual |p(q) - p0| = {residual:.3e} m"
+            f"{stats.get('return_status')!r}, residual |p(q) - p0| = {residual:.3e} m" + warning
         )
     return q
