@@ -239,3 +239,40 @@ print("casadi" in sys.modules)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          cwd=ROOT / "tests")
     assert out.stdout.strip() == "False"
+
+
+def test_spatial_unknown_wall_study_plans_and_runs(panda_model, base):
+    """Random planes (tilt ≤ 30° from facing the arm, 0.10–0.20 m ahead) and paths (α ≤ 45°, any β),
+    checked geometrically on the planned scenarios; two of its runs go through the worker path."""
+    from runtime.sweeps.runner import plan_runs, run_chunk
+    from runtime.sweeps.spec import unknown_wall_spec
+
+    spec = unknown_wall_spec(6, seed=3, base=base)
+    runs = plan_runs(spec)
+    assert len(runs) == 6 * 4
+    start = np.asarray(base.trajectory.start)
+    for run in runs:
+        sc = scenario_from_dict(run["scenario"], "test")
+        n = np.asarray(sc.wall.normal)
+        p = run["params"]
+        assert abs(np.linalg.norm(n) - 1) < 1e-15
+        tilt = np.degrees(np.arccos(np.clip(-n @ [1.0, 0.0, 0.0], -1, 1)))
+        np.testing.assert_allclose(tilt, p["wall.tilt_deg"], atol=1e-9)
+        assert 0 <= tilt <= 30
+        np.testing.assert_allclose((start - np.asarray(sc.wall.point)) @ n, p["wall.distance"], atol=1e-12)
+        v = sc.direction
+        np.testing.assert_allclose(np.degrees(np.arccos(np.clip(-n @ v, -1, 1))), sc.trajectory.alpha_deg, atol=1e-6)
+        assert 0 <= sc.trajectory.alpha_deg <= 45 and 0 <= sc.trajectory.beta_deg <= 360
+    rows = run_chunk(runs[:2])
+    assert [r["status"] for r in rows] == ["ok", "ok"], [r["message"] for r in rows]
+    assert rows[0]["peak1"] > 0 and rows[0]["wall_distance"] == pytest.approx(runs[0]["params"]["wall.distance"])
+
+
+def test_printed_spatial_config_reads_back_as_the_default(base):
+    """`run --robot panda --print-config` writes TOML that loads as the same scenario."""
+    import tomllib
+
+    from runtime.experiment.scenario import default_toml
+
+    again = scenario_from_dict(tomllib.loads(default_toml(base, "panda")), "printed")
+    assert again == base and again.digest() == base.digest()

@@ -114,7 +114,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from runtime.experiment.scenario import default_toml
 
     if args.print_config:
-        print(default_toml())
+        print(default_toml(_robot_scenario(args), args.robot) if args.robot else default_toml())
         return 0
     sc = _scenario(args)
     out = prepare_out_dir(Path(args.out), RUN_FILES, args.force)

@@ -357,12 +357,14 @@ def load_scenario(path: str | Path) -> Scenario:
     return scenario_from_dict(data, source=str(path), base_dir=path.parent)
 
 
-def default_toml() -> str:
-    """The defaults as a commented TOML file (`nullimpact run --print-config`)."""
-    s = Scenario()
+def default_toml(s: Scenario | None = None, robot_name: str | None = None) -> str:
+    """The defaults as a commented TOML file (`nullimpact run [--robot R] --print-config`)."""
+    s = s or Scenario()
     d = s.to_dict()
 
     def fmt(x: Any) -> str:
+        if isinstance(x, bool):
+            return "true" if x else "false"
         if isinstance(x, str):
             return json.dumps(x)
         if isinstance(x, list):
@@ -377,6 +379,10 @@ def default_toml() -> str:
         '# robot = "my_robot.toml"   # default: DDArm-II (Table 1); or a [robot] table with [[robot.links]]',
         "",
     ]
+    if s.spatial:  # the spatial robot's own defaults (README: Default spatial scenarios)
+        lines[3] = 'q0 = "optimal"   # "optimal" (IPOPT maximiser of the index within the joint limits) or 7 angles'
+        lines[4] = f"robot = {fmt(robot_name or s.robot.name)}   # panda, iiwa14, a .urdf path or a [robot] table"
+        lines.insert(5, f"q0_seed = {fmt(list(s.q0_seed))}   # IPOPT's start")
     for name in ("wall", "trajectory", "gains", "timing", "impact", "limits"):
         lines.append(f"[{name}]")
         for k, x in d[name].items():
