@@ -1,0 +1,98 @@
+"""The exported controller as CasADi functions: sensing, the eq. 18 switch, the control law.
+
+Built from the symbolic control law (`kdjsd.decompose`, `kdjsd.control_law`) directly, so
+the export follows the model rather than the simulator's fused period. The wall and the
+integrator are not part of it: a real robot senses the force instead.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from .. import kdjsd, trajectory
+from ..arm import ArmExpressions, build_arm
+from ..params import Layout
+from ..robot import TASK_DIM, RobotSpec
+
+STEP = "ni_k_step"
+FK = "ni_k_fk"
+"""C symbols of the generated kernels (prefixed, so they never clash with the runtime's)."""
+
+
+def controller_params(m: int) -> Layout:
+    """The kernel's parameter vector for task dimension m (packed by nullimpact_controller.c)."""
+    return Layout(
+        (
+            ("start", m),  # p_d(0) (m, base frame)
+            ("direction", m),  # unit commanded direction v
+            ("speed", 1),  # cruise speed (m/s)
+            ("ramp_time", 1),  # quintic speed blend (s)
+            ("kp", m),  # task stiffness diag (1/s^2)
+            ("kd", m),  # task damping diag (1/s)
+            ("kn", 1),  # null-velocity gain (1/s)
+            ("kappa", 1),  # gradient-projection rate (0 for strategy none)
+            ("threshold", 1),  # impact detection force (N)
+            ("force_switch", 1),  # 1: u follows the sensed force (eq. 18)
+        )
+    )
+
+
+def memory_layout(m: int) -> Layout:
+    """Controller memory between samples: index direction and first-impact flag."""
+    return Layout((("u", m), ("impacted", 1)))
+
+
+DIAG = Layout((("index", 1), ("cond_ja", 1), ("cond_linv", 1), ("force_norm", 1)))
+"""Diagnostics of one step: m(q; u), the two condition numbers, ‖F‖."""
+
+
+def index_switch(force: ca.SX, u: ca.SX, impacted: ca.SX, threshold: ca.SX, force_switch: ca.SX):
+    """Eq. 18 at one sample: (u_next, impacted_next, ‖F‖).
+
+    A sample with ‖F‖ > threshold is an impact; with the force switch on, u becomes F/‖F‖
+    at it; otherwise (and between contacts) u is held.
+    """
+    fnorm = ca.norm_2(force)
+    hit = fnorm > threshold
+    switch = ca.logic_and(hit, force_switch > 0.5)
+    u_next = ca.if_else(switch, force / ca.fmax(fnorm, 1e-300), u)
+    return u_next, ca.fmax(impacted, hit), fnorm
+
+
+def _conditions(arm: ArmExpressions, dec: kdjsd.Decomposition) -> tuple[ca.SX, ca.SX]:
+    """cond(J_a) and cond(J M⁻¹ Jᵀ), the guards the runtime uses too."""
+    return kdjsd.cond2(dec.Ja), kdjsd.cond2(arm.Linv)
+
+
+def controller_functions(spec: RobotSpec) -> dict[str, ca.Function]:
+    """The kernels of the exported package, keyed by their C symbol."""
+    m = TASK_DIM
+    arm = build_arm(spec)
+    dec = kdjsd.decompose(arm)
+    par_layout, mem_layout = controller_params(m), memory_layout(m)
+    t = ca.SX.sym("t")
+    force = ca.SX.sym("f", m)
+    mem = ca.SX.sym("mem", mem_layout.size)
+    par = ca.SX.sym("par", par_layout.size)
+    p, z = par_layout.split(par), mem_layout.split(mem)
+    u, impacted, fnorm = index_switch(force, z["u"], z["impacted"], p["threshold"], p["force_switch"])
+    gains = kdjsd.Gains(kp=p["kp"], kd=p["kd"], kn=p["kn"], kappa=p["kappa"])
+    p_d, pd_dot, pd_ddot = trajectory.desired(t, p["start"], p["direction"], p["speed"], p["ramp_time"])
+    law = kdjsd.control_law(arm, dec, gains, u, p_d, pd_dot, pd_ddot)
+    cond_ja, cond_linv = _conditions(arm, dec)
+    diag = ca.vertcat(law.null.index, cond_ja, cond_linv, fnorm)
+    assert diag.shape[0] == DIAG.size
+    step = _function(
+        STEP,
+        [arm.q, arm.qd, t, force, mem, par],
+        [law.tau, ca.vertcat(u, impacted), diag],
+        ["q", "qd", "t", "f", "mem", "par"],
+        ["tau", "mem_next", "diag"],
+    )
+    fk = _function(FK, [arm.q], [arm.p], ["q"], ["p"])
+    return {STEP: step, FK: fk}
+
+
+def _function(name: str, ins: list, outs: list, in_names: list, out_names: list) -> ca.Function:
+    """A dense SX function with common subexpressions eliminated."""
+    return ca.Function(name, ins, [ca.densify(o) for o in ca.cse(list(outs))], in_names, out_names)

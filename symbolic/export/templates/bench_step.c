@@ -1,0 +1,88 @@
+/*
+ * bench_step: wall time of single ni_step calls (clock_gettime, CLOCK_MONOTONIC).
+ *
+ *   bench_step PARAMS.txt IN.csv [CALLS]
+ *
+ * Cycles through the samples of IN.csv (the example_replay input format) for CALLS calls
+ * (default 100000), timing each call alone, and prints one line:
+ *   calls N median_us M p999_us P max_us X
+ */
+#define _POSIX_C_SOURCE 199309L
+
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "example_params.h"
+#include "nullimpact_controller.h"
+
+#define NI_COLUMNS (1 + 2 * NI_N_JOINTS + NI_TASK_DIM)
+#define MAX_ROWS 100000
+#define MAX_CALLS 1000000
+
+static double rows[MAX_ROWS][NI_COLUMNS];
+static double elapsed_us[MAX_CALLS];
+
+static int compare(const void *a, const void *b)
+{
+    double x = *(const double *) a, y = *(const double *) b;
+    return (x > y) - (x < y);
+}
+
+int main(int argc, char **argv)
+{
+    char line[NI_LINE_MAX];
+    double tau[NI_N_JOINTS], sink = 0.0;
+    ni_params params;
+    ni_state state;
+    struct timespec t0, t1;
+    FILE *in;
+    long calls = 100000, i;
+    int n_rows = 0, number = 0, k = 0;
+    if (argc < 3 || argc > 4) {
+        fprintf(stderr, "usage: %s PARAMS.txt IN.csv [CALLS]\n", argv[0]);
+        return 2;
+    }
+    if (argc == 4) {
+        calls = strtol(argv[3], NULL, 10);
+    }
+    if (calls < 1 || calls > MAX_CALLS) {
+        fprintf(stderr, "CALLS must be in [1, %d]\n", MAX_CALLS);
+        return 2;
+    }
+    if (ni_read_params(argv[1], &params) != 0) {
+        return 2;
+    }
+    if (!(in = fopen(argv[2], "r"))) {
+        fprintf(stderr, "cannot open %s\n", argv[2]);
+        return 2;
+    }
+    while (fgets(line, sizeof line, in) && n_rows < MAX_ROWS) {
+        if (++number > 1 && ni_parse_numbers(line, rows[n_rows], NI_COLUMNS) == 0) {
+            ++n_rows;
+        }
+    }
+    fclose(in);
+    if (n_rows == 0 || ni_init(&state, &params, rows[0] + 1) != NI_OK) {
+        fprintf(stderr, "%s: no usable samples (or ni_init failed at the first)\n", argv[2]);
+        return 2;
+    }
+    for (i = 0; i < calls; ++i) {
+        const double *r = rows[k];
+        int status;
+        clock_gettime(CLOCK_MONOTONIC, &t0);
+        status = ni_step(&state, &params, r[0], r + 1, r + 1 + NI_N_JOINTS, r + 1 + 2 * NI_N_JOINTS, tau);
+        clock_gettime(CLOCK_MONOTONIC, &t1);
+        elapsed_us[i] = (double) (t1.tv_sec - t0.tv_sec) * 1e6 + (double) (t1.tv_nsec - t0.tv_nsec) * 1e-3;
+        sink += tau[0] + (double) status;
+        if (++k == n_rows) {
+            k = 0;
+            ni_init(&state, &params, rows[0] + 1);
+        }
+    }
+    qsort(elapsed_us, (size_t) calls, sizeof elapsed_us[0], compare);
+    printf("calls %ld median_us %.4f p999_us %.4f max_us %.4f\n", calls, elapsed_us[calls / 2],
+           elapsed_us[(long) (0.999 * (double) (calls - 1))], elapsed_us[calls - 1]);
+    return sink == sink ? 0 : 1; /* keeps the calls from being optimised away */
+}

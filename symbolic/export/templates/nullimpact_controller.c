@@ -1,0 +1,213 @@
+/*
+ * nullimpact exported controller: the hand-written part (parameter checks, the controller's
+ * memory, status codes) around the generated kernels of ni_kernels.c. Depends on libm only.
+ */
+#include "nullimpact_controller.h"
+
+#include <math.h>
+
+#include "ni_kernels.h"
+
+#define NI_MAGIC 0x6e1d1a7cu
+
+static int all_finite(const double *x, int n)
+{
+    int i;
+    for (i = 0; i < n; ++i) {
+        if (!isfinite(x[i])) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+static int all_positive(const double *x, int n)
+{
+    int i;
+    for (i = 0; i < n; ++i) {
+        if (!(x[i] > 0.0) || !isfinite(x[i])) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+static int is_unit(const double *x)
+{
+    double s = 0.0;
+    int i;
+    for (i = 0; i < NI_TASK_DIM; ++i) {
+        s += x[i] * x[i];
+    }
+    return isfinite(s) && fabs(sqrt(s) - 1.0) <= 1e-6;
+}
+
+static void copy(double *dst, const double *src, int n)
+{
+    int i;
+    for (i = 0; i < n; ++i) {
+        dst[i] = src[i];
+    }
+}
+
+static void zero(double *x, int n)
+{
+    int i;
+    for (i = 0; i < n; ++i) {
+        x[i] = 0.0;
+    }
+}
+
+/* Validate params and pack them into the kernel's parameter vector. */
+static int pack_params(double *par, const ni_params *p)
+{
+    if (!is_unit(p->direction) || !all_finite(p->start, NI_TASK_DIM) || !all_positive(&p->speed, 1)
+        || !all_positive(&p->ramp_time, 1) || !all_positive(p->kp, NI_TASK_DIM)
+        || !all_positive(p->kd, NI_TASK_DIM) || !all_positive(&p->kn, 1)
+        || !(p->kappa >= 0.0) || !isfinite(p->kappa) || !all_positive(&p->impact_threshold, 1)
+        || !all_positive(&p->dt, 1) || !(p->max_condition > 1.0)
+        || p->strategy < NI_STRATEGY_NONE || p->strategy > NI_STRATEGY_VELOCITY_FORCE
+        || (p->strategy == NI_STRATEGY_NORMAL && !is_unit(p->wall_normal))) {
+        return NI_ERR_BAD_PARAMS;
+    }
+#if NI_HAS_NULL_FLOW
+    if (p->null_flow < 0 || p->null_flow >= NI_N_NULL_FLOWS) {
+        return NI_ERR_BAD_PARAMS;
+    }
+    par[NI_PAR_NULL_FLOW] = (double) p->null_flow;
+#endif
+    copy(par + NI_PAR_START, p->start, NI_TASK_DIM);
+    copy(par + NI_PAR_DIRECTION, p->direction, NI_TASK_DIM);
+    par[NI_PAR_SPEED] = p->speed;
+    par[NI_PAR_RAMP_TIME] = p->ramp_time;
+    copy(par + NI_PAR_KP, p->kp, NI_TASK_DIM);
+    copy(par + NI_PAR_KD, p->kd, NI_TASK_DIM);
+    par[NI_PAR_KN] = p->kn;
+    par[NI_PAR_KAPPA] = p->strategy == NI_STRATEGY_NONE ? 0.0 : p->kappa;
+    par[NI_PAR_THRESHOLD] = p->impact_threshold;
+    par[NI_PAR_FORCE_SWITCH] = p->strategy == NI_STRATEGY_VELOCITY_FORCE ? 1.0 : 0.0;
+    return NI_OK;
+}
+
+int ni_forward_kinematics(ni_state *state, const double q[NI_N_JOINTS], double p_out[NI_TASK_DIM])
+{
+    if (!state || !q || !p_out) {
+        return NI_ERR_NULL_POINTER;
+    }
+    zero(p_out, NI_TASK_DIM);
+    if (!all_finite(q, NI_N_JOINTS)) {
+        return NI_ERR_NONFINITE_INPUT;
+    }
+    state->arg_[0] = q;
+    state->res_[0] = p_out;
+    if (ni_k_fk(state->arg_, state->res_, state->iw_, state->w_, 0) != 0 || !all_finite(p_out, NI_TASK_DIM)) {
+        zero(p_out, NI_TASK_DIM);
+        return NI_ERR_NONFINITE_OUTPUT;
+    }
+    return NI_OK;
+}
+
+int ni_init(ni_state *state, const ni_params *params, const double q0[NI_N_JOINTS])
+{
+    double p0[NI_TASK_DIM];
+    double gap = 0.0;
+    int i, status;
+    if (!state || !params || !q0) {
+        return NI_ERR_NULL_POINTER;
+    }
+    state->magic = 0u;
+    status = pack_params(state->par_, params);
+    if (status != NI_OK) {
+        return status;
+    }
+    status = ni_forward_kinematics(state, q0, p0);
+    if (status != NI_OK) {
+        return status;
+    }
+    for (i = 0; i < NI_TASK_DIM; ++i) {
+        gap += (p0[i] - params->start[i]) * (p0[i] - params->start[i]);
+    }
+    if (!(sqrt(gap) <= NI_START_TOLERANCE)) {
+        return NI_ERR_START_MISMATCH;
+    }
+    copy(state->u, params->strategy == NI_STRATEGY_NORMAL ? params->wall_normal : params->direction, NI_TASK_DIM);
+    state->impacted = 0;
+    state->t_first_impact = -1.0;
+    state->index = state->cond_ja = state->cond_linv = state->force_norm = 0.0;
+    state->magic = NI_MAGIC;
+    return NI_OK;
+}
+
+int ni_step(ni_state *state, const ni_params *params, double t, const double q[NI_N_JOINTS],
+            const double qd[NI_N_JOINTS], const double f_sensed[NI_TASK_DIM],
+            double tau_out[NI_N_JOINTS])
+{
+    int status;
+    if (!tau_out) {
+        return NI_ERR_NULL_POINTER;
+    }
+    zero(tau_out, NI_N_JOINTS);
+    if (!state || !params || !q || !qd || !f_sensed) {
+        return NI_ERR_NULL_POINTER;
+    }
+    if (state->magic != NI_MAGIC) {
+        return NI_ERR_NOT_INITIALIZED;
+    }
+    status = pack_params(state->par_, params);
+    if (status != NI_OK) {
+        return status;
+    }
+    if (!isfinite(t) || !all_finite(q, NI_N_JOINTS) || !all_finite(qd, NI_N_JOINTS)
+        || !all_finite(f_sensed, NI_TASK_DIM)) {
+        return NI_ERR_NONFINITE_INPUT;
+    }
+    copy(state->mem_ + NI_MEM_U, state->u, NI_TASK_DIM);
+    state->mem_[NI_MEM_IMPACTED] = (double) state->impacted;
+    state->arg_[0] = q;
+    state->arg_[1] = qd;
+    state->arg_[2] = &t;
+    state->arg_[3] = f_sensed;
+    state->arg_[4] = state->mem_;
+    state->arg_[5] = state->par_;
+    state->res_[0] = state->tau_;
+    state->res_[1] = state->mem_next_;
+    state->res_[2] = state->diag_;
+    if (ni_k_step(state->arg_, state->res_, state->iw_, state->w_, 0) != 0) {
+        return NI_ERR_NONFINITE_OUTPUT;
+    }
+    /* NaN fails both comparisons, so a NaN condition number is ill-conditioned too */
+    if (!(state->diag_[NI_DIAG_COND_JA] <= params->max_condition)
+        || !(state->diag_[NI_DIAG_COND_LINV] <= params->max_condition)) {
+        return NI_ERR_ILL_CONDITIONED;
+    }
+    if (!all_finite(state->tau_, NI_N_JOINTS) || !all_finite(state->mem_next_, NI_MEM_SIZE)
+        || !all_finite(state->diag_, NI_DIAG_SIZE)) {
+        return NI_ERR_NONFINITE_OUTPUT;
+    }
+    copy(state->u, state->mem_next_ + NI_MEM_U, NI_TASK_DIM);
+    if (!state->impacted && state->mem_next_[NI_MEM_IMPACTED] > 0.5) {
+        state->impacted = 1;
+        state->t_first_impact = t;
+    }
+    state->index = state->diag_[NI_DIAG_INDEX];
+    state->cond_ja = state->diag_[NI_DIAG_COND_JA];
+    state->cond_linv = state->diag_[NI_DIAG_COND_LINV];
+    state->force_norm = state->diag_[NI_DIAG_FORCE_NORM];
+    copy(tau_out, state->tau_, NI_N_JOINTS);
+    return NI_OK;
+}
+
+const char *ni_status_string(int status)
+{
+    switch (status) {
+    case NI_OK: return "ok";
+    case NI_ERR_NULL_POINTER: return "a required pointer argument is NULL";
+    case NI_ERR_BAD_PARAMS: return "a parameter is non-finite or out of range";
+    case NI_ERR_NOT_INITIALIZED: return "the state was not initialized by ni_init";
+    case NI_ERR_NONFINITE_INPUT: return "t, q, qd or f_sensed is not finite";
+    case NI_ERR_ILL_CONDITIONED: return "cond(J_a) or cond(J M^-1 J^T) exceeds max_condition";
+    case NI_ERR_NONFINITE_OUTPUT: return "the control law produced a non-finite value";
+    case NI_ERR_START_MISMATCH: return "p(q0) is not at params.start";
+    default: return "unknown status";
+    }
+}
