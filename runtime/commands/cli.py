@@ -1,4 +1,4 @@
-"""`nullimpact` command line: codegen, run, reproduce, bench, sweep, study."""
+"""`nullimpact` command line: codegen, run, reproduce, bench, sweep, study, export."""
 
 from __future__ import annotations
 
@@ -213,6 +213,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=None, help="sampling seed (default 2026)")
     _add_execution_args(p, "results/study")
     p.set_defaults(func=_cmd_study)
+
+    from runtime.commands.export import add_export_parser
+
+    add_export_parser(sub)
     return parser
 
 
