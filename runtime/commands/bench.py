@@ -9,7 +9,8 @@ Implementations, interleaved A B C D A B C D … in one process after a warm-up:
 - numpy: the independent NumPy implementation (`runtime.oracle.numpy_reference`).
 
 Also measured: `nullimpact codegen` from clean and as a no-op, and the peak RSS of
-`nullimpact run`, each in a subprocess.
+`nullimpact run`, each in a subprocess; and the exported C controller (`export_bench`):
+single `ni_step` calls timed in C, with the static library's size.
 """
 
 from __future__ import annotations
@@ -195,6 +196,7 @@ def run_bench(rounds: int = 7, duration: float = 1.5, numpy_duration: float | No
     record["targets"] = {k: {"target": f"{op} {lim:g}", "value": record[k],
                              "met": record[k] <= lim if op == "<=" else record[k] >= lim} for k, (op, lim) in TARGETS.items()}
     echo(format_bench(record))
+    record["export"] = export_bench(echo=echo)
     return record
 
 
@@ -216,4 +218,52 @@ def format_bench(rec: dict) -> str:
     a = rec["agreement"]
     lines.append(f"\nagreement with project log: c_floor max |Δ| = {a['c_floor_max_abs_diff']:.1e}, "
                  f"casadi_call max |Δ| = {a['casadi_call_max_abs_diff']:.1e}, numpy max rel = {a['numpy_max_rel_diff']:.1e}")
+    return "\n".join(lines)
+
+
+EXPORT_TARGETS_US = {"panda": {"median_us": 10.0, "p999_us": 20.0}}
+"""ni_step budgets (µs) per robot: ≤ 2% of a 1 kHz period at the 99.9th percentile."""
+
+
+def export_bench(calls: int = 100_000, echo=print) -> dict:
+    """Time `calls` single ni_step calls of the exported package per robot (bench_step.c).
+
+    The inputs cycle through the samples of the paper's run, so both sides of the eq. 18
+    switch are timed. Each call is timed alone with clock_gettime, in C.
+    """
+    from symbolic.export import export_package
+    from symbolic.export.package import params_text
+
+    from runtime.commands.export import control_samples, scenario_params, write_samples_csv
+    from runtime.experiment.run import run_scenario
+
+    out = {}
+    for sc in (Scenario(),):
+        name = sc.robot.name
+        result = run_scenario(sc)
+        with tempfile.TemporaryDirectory() as tmp:
+            pkg = Path(tmp) / "pkg"
+            export_package(sc.robot, pkg, scenario_params(sc), "bench")
+            subprocess.run(["make", "-C", str(pkg)], check=True, capture_output=True)
+            write_samples_csv(pkg / "samples.csv", control_samples(result), sc.robot.n, 2)
+            (pkg / "params.txt").write_text(params_text(scenario_params(sc), "bench"))
+            line = subprocess.run([str(pkg / "bench_step"), str(pkg / "params.txt"), str(pkg / "samples.csv"),
+                                   str(calls)], check=True, capture_output=True, text=True).stdout.split()
+            row = {key: float(value) for key, value in zip(line[::2], line[1::2])}
+            row["library_bytes"] = (pkg / "libnullimpact_controller.a").stat().st_size
+        targets = EXPORT_TARGETS_US.get(name.lower(), {})
+        row["targets"] = {k: {"target": f"<= {lim:g}", "value": row[k], "met": row[k] <= lim} for k, lim in targets.items()}
+        out[name] = row
+    echo(format_export_bench(out))
+    return out
+
+
+def format_export_bench(rec: dict) -> str:
+    lines = ["", "exported C controller: single ni_step calls (bench_step.c, clock_gettime)",
+             f"{'robot':<12} {'calls':>8} {'median µs':>10} {'p99.9 µs':>9} {'max µs':>9} {'lib KiB':>8}"]
+    for name, r in rec.items():
+        lines.append(f"{name:<12} {int(r['calls']):>8} {r['median_us']:>10.3f} {r['p999_us']:>9.3f} "
+                     f"{r['max_us']:>9.1f} {r['library_bytes'] / 1024:>8.1f}")
+        for k, t in r["targets"].items():
+            lines.append(f"{'PASS' if t['met'] else 'FAIL'}  {name} {k:<10} {t['value']:>8.3f}   target {t['target']}")
     return "\n".join(lines)
