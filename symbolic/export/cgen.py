@@ -62,12 +62,7 @@ def generate_kernels(functions: dict[str, ca.Function], out: Path, robot: str) -
     for f in functions.values():
         gen.add(f)
     with tempfile.TemporaryDirectory() as tmp:
-        cwd = os.getcwd()
-        os.chdir(tmp)
-        try:
-            gen.generate()
-        finally:
-            os.chdir(cwd)
+        gen.generate(f"{tmp}{os.sep}")  # the argument is a path prefix: no chdir needed
         c_text = (Path(tmp) / f"{KERNELS}.c").read_text()
         h_text = (Path(tmp) / f"{KERNELS}.h").read_text()
     c_text = _void_unused(c_text)

@@ -24,6 +24,7 @@ COPIED = (
     "nullimpact_controller.h",
     "nullimpact_controller.c",
     "example_params.h",
+    "example_samples.h",
     "example_replay.c",
     "bench_step.c",
     "Makefile",

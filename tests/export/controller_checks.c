@@ -9,13 +9,12 @@
 #include <stdio.h>
 #include <string.h>
 
-#include "example_params.h"
+#include "example_samples.h"
 #include "nullimpact_controller.h"
 
-#define COLS (1 + 2 * NI_N_JOINTS + NI_TASK_DIM)
 #define MAX_ROWS 4000
 
-static double rows[MAX_ROWS][COLS];
+static double rows[MAX_ROWS][NI_COLUMNS];
 static double tau_a[MAX_ROWS][NI_N_JOINTS], tau_b[MAX_ROWS][NI_N_JOINTS];
 static int failures = 0;
 
@@ -61,22 +60,14 @@ static void expect_error(ni_state *s, const ni_params *p, const double *r, int s
 
 int main(int argc, char **argv)
 {
-    char line[NI_LINE_MAX];
     ni_params pa, pb, bad;
     ni_state a, b, fresh;
-    double r[COLS], tau[NI_N_JOINTS];
-    int n = 0, number = 0, k, i, same = 1, differ = 0, ok_a = 1;
-    FILE *in;
-    if (argc != 3 || ni_read_params(argv[1], &pa) != 0 || !(in = fopen(argv[2], "r"))) {
-        fprintf(stderr, "usage: %s PARAMS.txt SAMPLES.csv\n", argv[0]);
+    double r[NI_COLUMNS], tau[NI_N_JOINTS];
+    int n, k, i, same = 1, differ = 0, ok_a = 1;
+    if (argc != 3 || ni_read_params(argv[1], &pa) != 0 || (n = ni_read_samples(argv[2], rows, MAX_ROWS)) < 2) {
+        fprintf(stderr, "usage: %s PARAMS.txt SAMPLES.csv (at least 2 samples)\n", argv[0]);
         return 2;
     }
-    while (fgets(line, sizeof line, in) && n < MAX_ROWS) {
-        if (++number > 1 && ni_parse_numbers(line, rows[n], COLS) == 0) {
-            ++n;
-        }
-    }
-    fclose(in);
     /* B: another strategy and rate, same robot */
     pb = pa;
     pb.kappa = 0.5 * pa.kappa;

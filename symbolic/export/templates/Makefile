@@ -24,7 +24,7 @@ $(LIB): ni_kernels.o nullimpact_controller.o
 example_replay: example_replay.c example_params.h $(HEADERS) $(LIB)
 	$(CC) $(CFLAGS) $(WERROR) -o $@ example_replay.c $(LIB) $(LDLIBS)
 
-bench_step: bench_step.c example_params.h $(HEADERS) $(LIB)
+bench_step: bench_step.c example_params.h example_samples.h $(HEADERS) $(LIB)
 	$(CC) $(CFLAGS) $(WERROR) -o $@ bench_step.c $(LIB) $(LDLIBS)
 
 clean:

@@ -14,10 +14,9 @@
 #include <string.h>
 #include <time.h>
 
-#include "example_params.h"
+#include "example_samples.h"
 #include "nullimpact_controller.h"
 
-#define NI_COLUMNS (1 + 2 * NI_N_JOINTS + NI_TASK_DIM)
 #define MAX_ROWS 100000
 #define MAX_CALLS 1000000
 
@@ -32,14 +31,12 @@ static int compare(const void *a, const void *b)
 
 int main(int argc, char **argv)
 {
-    char line[NI_LINE_MAX];
     double tau[NI_N_JOINTS], sink = 0.0;
     ni_params params;
     ni_state state;
     struct timespec t0, t1;
-    FILE *in;
     long calls = 100000, i;
-    int n_rows = 0, number = 0, k = 0;
+    int n_rows, k = 0;
     if (argc < 3 || argc > 4) {
         fprintf(stderr, "usage: %s PARAMS.txt IN.csv [CALLS]\n", argv[0]);
         return 2;
@@ -54,17 +51,8 @@ int main(int argc, char **argv)
     if (ni_read_params(argv[1], &params) != 0) {
         return 2;
     }
-    if (!(in = fopen(argv[2], "r"))) {
-        fprintf(stderr, "cannot open %s\n", argv[2]);
-        return 2;
-    }
-    while (fgets(line, sizeof line, in) && n_rows < MAX_ROWS) {
-        if (++number > 1 && ni_parse_numbers(line, rows[n_rows], NI_COLUMNS) == 0) {
-            ++n_rows;
-        }
-    }
-    fclose(in);
-    if (n_rows == 0 || ni_init(&state, &params, rows[0] + 1) != NI_OK) {
+    n_rows = ni_read_samples(argv[2], rows, MAX_ROWS);
+    if (n_rows <= 0 || ni_init(&state, &params, rows[0] + 1) != NI_OK) {
         fprintf(stderr, "%s: no usable samples (or ni_init failed at the first)\n", argv[2]);
         return 2;
     }

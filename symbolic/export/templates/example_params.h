@@ -1,5 +1,5 @@
 /*
- * Reading an ni_params from a small text file, for the example programs (not part of the
+ * Reading an ni_params and a samples CSV, for the example programs (not part of the
  * library, which does no I/O). One parameter per line: its ni_params field name, then its
  * value(s) separated by spaces; `#` starts a comment. strategy is a name: none, normal,
  * velocity or velocity+force. Every field must be given.
@@ -14,6 +14,7 @@
 #include "nullimpact_controller.h"
 
 #define NI_LINE_MAX 8192
+#define NI_COLUMNS (1 + 2 * NI_N_JOINTS + NI_TASK_DIM) /* t, q, qd, f of one sample */
 
 /* Parse `count` numbers from text into out; returns 0 on success. */
 static int ni_parse_numbers(const char *text, double *out, int count)

@@ -18,8 +18,6 @@
 #include "example_params.h"
 #include "nullimpact_controller.h"
 
-#define NI_COLUMNS (1 + 2 * NI_N_JOINTS + NI_TASK_DIM)
-
 static void write_header(FILE *out)
 {
     int i;
