@@ -48,6 +48,7 @@ def scenario_params(sc: Scenario) -> dict[str, object]:
         "kd": list(sc.gains.kd),
         "kn": sc.gains.kn,
         "kappa": sc.gains.kappa,
+        "null_flow": "paper",  # the runtime's only flow so far (kdjsd.NULL_FLOWS)
         "impact_threshold": sc.impact_threshold,
         "strategy": sc.strategy,
         "wall_normal": list(sc.wall.normal),

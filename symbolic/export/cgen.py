@@ -55,8 +55,29 @@ def _check_no_mutable_statics(text: str, source: str) -> None:
             raise BuildError(f"{source}:{number}: generated code holds mutable static data: {line.strip()}")
 
 
-def generate_kernels(functions: dict[str, ca.Function], out: Path, robot: str) -> dict[str, int]:
-    """Write ni_kernels.c/.h into `out`; return the work sizes (max over the kernels)."""
+DISPATCH = """
+/* nullimpact: the step kernel of null flow `flow` (NI_NULL_FLOW_* in ni_config.h). */
+int {symbol}(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int flow) {{
+  switch (flow) {{
+{cases}
+    default: return -1;
+  }}
+}}
+"""
+
+
+def _dispatcher(symbol: str, kernels: list[str]) -> tuple[str, str]:
+    """C source and declaration of `symbol(arg, res, iw, w, flow)` calling kernel number `flow`."""
+    cases = "\n".join(f"    case {i}: return {k}(arg, res, iw, w, 0);" for i, k in enumerate(kernels))
+    declaration = f"int {symbol}(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int flow);\n"
+    return DISPATCH.format(symbol=symbol, cases=cases), declaration
+
+
+def generate_kernels(
+    functions: dict[str, ca.Function], dispatch: tuple[str, list[str]], out: Path, robot: str
+) -> dict[str, int]:
+    """Write ni_kernels.c/.h into `out` with the dispatcher `dispatch` = (symbol, kernels);
+    return the work sizes (max over the kernels)."""
     header = HEADER.format(casadi=ca.__version__, robot=robot)
     gen = ca.CodeGenerator(f"{KERNELS}.c", {"with_header": True, "casadi_int": "int"})
     for f in functions.values():
@@ -65,7 +86,13 @@ def generate_kernels(functions: dict[str, ca.Function], out: Path, robot: str) -
         gen.generate(f"{tmp}{os.sep}")  # the argument is a path prefix: no chdir needed
         c_text = (Path(tmp) / f"{KERNELS}.c").read_text()
         h_text = (Path(tmp) / f"{KERNELS}.h").read_text()
-    c_text = _void_unused(c_text)
+    source, declaration = _dispatcher(*dispatch)
+    closing = '#ifdef __cplusplus\n} /* extern "C" */'
+    for name, text in ((f"{KERNELS}.c", c_text), (f"{KERNELS}.h", h_text)):
+        if text.count(closing) != 1:
+            raise BuildError(f"{name}: CasADi's output has no single closing extern \"C\" block to add {dispatch[0]} before")
+    c_text = _void_unused(c_text).replace(closing, source + "\n" + closing)
+    h_text = h_text.replace(closing, declaration + "\n" + closing)
     _check_no_mutable_statics(c_text, f"{KERNELS}.c")
     (out / f"{KERNELS}.c").write_text(header + c_text)
     (out / f"{KERNELS}.h").write_text(header + h_text)

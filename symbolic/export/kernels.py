@@ -7,6 +7,8 @@ integrator are not part of it: a real robot senses the force instead.
 
 from __future__ import annotations
 
+import re
+
 import casadi as ca
 
 from .. import kdjsd, trajectory
@@ -16,7 +18,13 @@ from ..robot import TASK_DIM, RobotSpec
 
 STEP = "ni_k_step"
 FK = "ni_k_fk"
-"""C symbols of the generated kernels (prefixed, so they never clash with the runtime's)."""
+"""C symbols: the step dispatcher (one kernel per null flow behind it) and p(q); prefixed,
+so they never clash with the runtime's."""
+
+
+def step_symbol(flow: str) -> str:
+    """C symbol of the step kernel of one entry of `kdjsd.NULL_FLOWS`."""
+    return f"{STEP}_{re.sub(r'[^0-9A-Za-z]', '_', flow)}"
 
 
 def controller_params(m: int) -> Layout:
@@ -33,6 +41,7 @@ def controller_params(m: int) -> Layout:
             ("kappa", 1),  # gradient-projection rate (0 for strategy none)
             ("threshold", 1),  # impact detection force (N)
             ("force_switch", 1),  # 1: u follows the sensed force (eq. 18)
+            ("dt", 1),  # control period (s), for the null flows that use it
         )
     )
 
@@ -65,7 +74,8 @@ def _conditions(arm: ArmExpressions, dec: kdjsd.Decomposition) -> tuple[ca.SX, c
 
 
 def controller_functions(spec: RobotSpec) -> dict[str, ca.Function]:
-    """The kernels of the exported package, keyed by their C symbol."""
+    """The kernels of the exported package keyed by C symbol: p(q), then one step kernel
+    per null flow, in the order of `kdjsd.NULL_FLOWS` (the C code of the flow)."""
     m = TASK_DIM
     arm = build_arm(spec)
     dec = kdjsd.decompose(arm)
@@ -78,19 +88,21 @@ def controller_functions(spec: RobotSpec) -> dict[str, ca.Function]:
     u, impacted, fnorm = index_switch(force, z["u"], z["impacted"], p["threshold"], p["force_switch"])
     gains = kdjsd.Gains(kp=p["kp"], kd=p["kd"], kn=p["kn"], kappa=p["kappa"])
     p_d, pd_dot, pd_ddot = trajectory.desired(t, p["start"], p["direction"], p["speed"], p["ramp_time"])
-    law = kdjsd.control_law(arm, dec, gains, u, p_d, pd_dot, pd_ddot)
     cond_ja, cond_linv = _conditions(arm, dec)
-    diag = ca.vertcat(law.null.index, cond_ja, cond_linv, fnorm)
-    assert diag.shape[0] == DIAG.size
-    step = _function(
-        STEP,
-        [arm.q, arm.qd, t, force, mem, par],
-        [law.tau, ca.vertcat(u, impacted), diag],
-        ["q", "qd", "t", "f", "mem", "par"],
-        ["tau", "mem_next", "diag"],
-    )
-    fk = _function(FK, [arm.q], [arm.p], ["q"], ["p"])
-    return {STEP: step, FK: fk}
+    out = {FK: _function(FK, [arm.q], [arm.p], ["q"], ["p"])}
+    for name, flow in kdjsd.NULL_FLOWS.items():
+        null = flow(arm, dec, u, p["kappa"], p["dt"])
+        law = kdjsd.control_law(arm, dec, gains, u, p_d, pd_dot, pd_ddot, null)
+        diag = ca.vertcat(null.index, cond_ja, cond_linv, fnorm)
+        assert diag.shape[0] == DIAG.size
+        out[step_symbol(name)] = _function(
+            step_symbol(name),
+            [arm.q, arm.qd, t, force, mem, par],
+            [law.tau, ca.vertcat(u, impacted), diag],
+            ["q", "qd", "t", "f", "mem", "par"],
+            ["tau", "mem_next", "diag"],
+        )
+    return out
 
 
 def _function(name: str, ins: list, outs: list, in_names: list, out_names: list) -> ca.Function:

@@ -14,10 +14,11 @@ from string import Template
 
 import casadi as ca
 
+from .. import kdjsd
 from ..params import Layout
 from ..robot import TASK_DIM, RobotSpec
 from .cgen import HEADER, KERNELS, generate_kernels
-from .kernels import DIAG, controller_functions, controller_params, memory_layout
+from .kernels import DIAG, STEP, controller_functions, controller_params, memory_layout, step_symbol
 
 TEMPLATES = Path(__file__).parent / "templates"
 COPIED = (
@@ -42,7 +43,7 @@ PACKAGE_FILES = frozenset(COPIED + GENERATED + BUILT)
 """Every file the package holds once written and built (an output directory may hold these)."""
 
 PARAM_FIELDS = (
-    "start", "direction", "speed", "ramp_time", "kp", "kd", "kn", "kappa",
+    "start", "direction", "speed", "ramp_time", "kp", "kd", "kn", "kappa", "null_flow",
     "impact_threshold", "strategy", "wall_normal", "dt", "max_condition",
 )
 """The ni_params fields, in the order example_params.txt lists them."""
@@ -63,7 +64,11 @@ def _config_header(spec: RobotSpec, m: int, work: dict[str, int]) -> str:
         f'#define NI_ROBOT_NAME "{spec.name}"',
         f"#define NI_N_JOINTS {spec.n}",
         f"#define NI_TASK_DIM {m}",
-        "#define NI_HAS_NULL_FLOW 0",
+        "",
+        "/* Null-space flows (ni_params.null_flow), in the order of nullimpact's kdjsd.NULL_FLOWS. */",
+        f"#define NI_N_NULL_FLOWS {len(kdjsd.NULL_FLOWS)}",
+        *[f"#define NI_NULL_FLOW_{step_symbol(name)[len(STEP) + 1:].upper()} {i}" for i, name in enumerate(kdjsd.NULL_FLOWS)],
+        "#define NI_NULL_FLOW_NAMES {" + ", ".join(f'"{name}"' for name in kdjsd.NULL_FLOWS) + "}",
         "",
         "/* Offsets into the kernel's flat vectors (private to nullimpact_controller.c). */",
         *_defines("NI_PAR", controller_params(m)),
@@ -117,7 +122,9 @@ def export_package(spec: RobotSpec, out: Path, params: Mapping[str, object], par
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     m = TASK_DIM
-    work = generate_kernels(controller_functions(spec), out, spec.name)
+    kernels = controller_functions(spec)
+    dispatch = (STEP, [step_symbol(name) for name in kdjsd.NULL_FLOWS])
+    work = generate_kernels(kernels, dispatch, out, spec.name)
     header = HEADER.format(casadi=ca.__version__, robot=spec.name)
     (out / "ni_config.h").write_text(header + _config_header(spec, m, work))
     for name in COPIED:

@@ -130,6 +130,9 @@ int main(int argc, char **argv)
     }
     expect_error(&a, &bad, r, NI_ERR_BAD_PARAMS, "non-unit direction: NI_ERR_BAD_PARAMS, tau = 0");
     bad = pa;
+    bad.null_flow = NI_N_NULL_FLOWS;
+    expect_error(&a, &bad, r, NI_ERR_BAD_PARAMS, "unknown null_flow code: NI_ERR_BAD_PARAMS, tau = 0");
+    bad = pa;
     bad.max_condition = NAN;
     expect_error(&a, &bad, r, NI_ERR_BAD_PARAMS, "NaN max_condition: NI_ERR_BAD_PARAMS, tau = 0");
     check(step_row(&a, &pa, rows[n / 2], tau) == NI_OK, "a good sample after the errors is accepted again");

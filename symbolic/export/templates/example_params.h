@@ -2,7 +2,8 @@
  * Reading an ni_params and a samples CSV, for the example programs (not part of the
  * library, which does no I/O). One parameter per line: its ni_params field name, then its
  * value(s) separated by spaces; `#` starts a comment. strategy is a name: none, normal,
- * velocity or velocity+force. Every field must be given.
+ * velocity or velocity+force; null_flow is a name of NI_NULL_FLOW_NAMES (ni_config.h).
+ * Every field must be given.
  */
 #ifndef NI_EXAMPLE_PARAMS_H
 #define NI_EXAMPLE_PARAMS_H
@@ -34,12 +35,12 @@ static int ni_parse_numbers(const char *text, double *out, int count)
     return (*text == '\0' || *text == '\n' || *text == '\r' || *text == '#') ? 0 : -1;
 }
 
-static int ni_parse_strategy(const char *text, int *out)
+/* Look the first word of text up in names[0..count-1]; its index goes to out. */
+static int ni_parse_name(const char *text, const char *const *names, int count, int *out)
 {
-    static const char *const names[] = {"none", "normal", "velocity", "velocity+force"};
     size_t len = strcspn(text, " \t\r\n#");
     int i;
-    for (i = 0; i < 4; ++i) {
+    for (i = 0; i < count; ++i) {
         if (strlen(names[i]) == len && strncmp(text, names[i], len) == 0) {
             *out = i;
             return 0;
@@ -58,7 +59,8 @@ struct ni_field {
 static int ni_read_params(const char *path, ni_params *p)
 {
     char line[NI_LINE_MAX];
-    double null_flow = 0.0;
+    static const char *const strategies[] = {"none", "normal", "velocity", "velocity+force"};
+    static const char *const flows[] = NI_NULL_FLOW_NAMES;
     const struct ni_field fields[] = {
         {"start", NI_TASK_DIM, p->start},
         {"direction", NI_TASK_DIM, p->direction},
@@ -72,10 +74,8 @@ static int ni_read_params(const char *path, ni_params *p)
         {"wall_normal", NI_TASK_DIM, p->wall_normal},
         {"dt", 1, &p->dt},
         {"max_condition", 1, &p->max_condition},
-#if NI_HAS_NULL_FLOW
-        {"null_flow", 1, &null_flow},
-#endif
-        {"strategy", 0, NULL}
+        {"strategy", 0, NULL},
+        {"null_flow", 0, NULL}
     };
     const int n_fields = (int) (sizeof fields / sizeof fields[0]);
     int seen[sizeof fields / sizeof fields[0]];
@@ -102,8 +102,13 @@ static int ni_read_params(const char *path, ni_params *p)
         value += strspn(value, " \t");
         for (i = 0; i < n_fields; ++i) {
             if (strcmp(key, fields[i].name) == 0) {
-                bad = fields[i].target ? ni_parse_numbers(value, fields[i].target, fields[i].count)
-                                       : ni_parse_strategy(value, &p->strategy);
+                if (fields[i].target) {
+                    bad = ni_parse_numbers(value, fields[i].target, fields[i].count);
+                } else if (strcmp(key, "strategy") == 0) {
+                    bad = ni_parse_name(value, strategies, 4, &p->strategy);
+                } else {
+                    bad = ni_parse_name(value, flows, NI_N_NULL_FLOWS, &p->null_flow);
+                }
                 seen[i] = 1;
                 break;
             }
@@ -121,10 +126,6 @@ static int ni_read_params(const char *path, ni_params *p)
             return -1;
         }
     }
-#if NI_HAS_NULL_FLOW
-    p->null_flow = (int) null_flow;
-#endif
-    (void) null_flow;
     return 0;
 }
 

@@ -67,15 +67,10 @@ static int pack_params(double *par, const ni_params *p)
         || !(p->kappa >= 0.0) || !isfinite(p->kappa) || !all_positive(&p->impact_threshold, 1)
         || !all_positive(&p->dt, 1) || !(p->max_condition > 1.0)
         || p->strategy < NI_STRATEGY_NONE || p->strategy > NI_STRATEGY_VELOCITY_FORCE
+        || p->null_flow < 0 || p->null_flow >= NI_N_NULL_FLOWS
         || (p->strategy == NI_STRATEGY_NORMAL && !is_unit(p->wall_normal))) {
         return NI_ERR_BAD_PARAMS;
     }
-#if NI_HAS_NULL_FLOW
-    if (p->null_flow < 0 || p->null_flow >= NI_N_NULL_FLOWS) {
-        return NI_ERR_BAD_PARAMS;
-    }
-    par[NI_PAR_NULL_FLOW] = (double) p->null_flow;
-#endif
     copy(par + NI_PAR_START, p->start, NI_TASK_DIM);
     copy(par + NI_PAR_DIRECTION, p->direction, NI_TASK_DIM);
     par[NI_PAR_SPEED] = p->speed;
@@ -86,6 +81,7 @@ static int pack_params(double *par, const ni_params *p)
     par[NI_PAR_KAPPA] = p->strategy == NI_STRATEGY_NONE ? 0.0 : p->kappa;
     par[NI_PAR_THRESHOLD] = p->impact_threshold;
     par[NI_PAR_FORCE_SWITCH] = p->strategy == NI_STRATEGY_VELOCITY_FORCE ? 1.0 : 0.0;
+    par[NI_PAR_DT] = p->dt;
     return NI_OK;
 }
 
@@ -172,7 +168,7 @@ int ni_step(ni_state *state, const ni_params *params, double t, const double q[N
     state->res_[0] = state->tau_;
     state->res_[1] = state->mem_next_;
     state->res_[2] = state->diag_;
-    if (ni_k_step(state->arg_, state->res_, state->iw_, state->w_, 0) != 0) {
+    if (ni_k_step(state->arg_, state->res_, state->iw_, state->w_, params->null_flow) != 0) {
         return NI_ERR_NONFINITE_OUTPUT;
     }
     /* NaN fails both comparisons, so a NaN condition number is ill-conditioned too */

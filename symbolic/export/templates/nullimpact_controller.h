@@ -51,13 +51,11 @@ typedef struct ni_params {
     double kd[NI_TASK_DIM];        /* 1/s: task damping (diagonal) */
     double kn;                     /* 1/s: null-velocity gain */
     double kappa;                  /* gradient-projection rate of the index */
-#if NI_HAS_NULL_FLOW
-    int null_flow;                 /* null-space flow: NI_NULL_FLOW_* of ni_config.h */
-#endif
+    int null_flow;                 /* null-space flow: NI_NULL_FLOW_* of ni_config.h (0 = paper) */
     double impact_threshold;       /* N: a sample with |f_sensed| above it is an impact */
     int strategy;                  /* enum ni_strategy */
     double wall_normal[NI_TASK_DIM]; /* unit; only read by NI_STRATEGY_NORMAL */
-    double dt;                     /* s: control period (informational; t is passed to ni_step) */
+    double dt;                     /* s: control period (read by the null flows that use it) */
     double max_condition;          /* > 1: largest accepted cond(J_a), cond(J M^-1 J^T) */
 } ni_params;
 
