@@ -24,6 +24,7 @@ from .arm import ArmExpressions, articulated_body, build_arm, chain_motion, impa
 from .manifest import BuildOptions
 from .params import MEMORY, THETA, control_layout, substep_layout
 from .robot import RobotSpec
+from .sensing import index_switch
 
 
 def _gains(th: dict) -> kdjsd.Gains:
@@ -229,11 +230,7 @@ def _period(f: dict[str, ca.Function], n: int, prefix: str) -> ca.Function:
     mem = MEMORY.split(z)
     q, qd, t = x[:n], x[n:], mem["t"]
     force = f["contact_force"](q, qd, theta)
-    fnorm = ca.norm_2(force)
-    hit = fnorm > th["threshold"]
-    switch = ca.logic_and(hit, th["force_switch"] > 0.5)
-    u = ca.if_else(switch, force / ca.fmax(fnorm, 1e-300), mem["u"])
-    impacted = ca.fmax(mem["impacted"], hit)
+    u, impacted, _ = index_switch(force, mem["u"], mem["impacted"], th["threshold"], th["force_switch"])
     tau, ctrl_row = f["control"](q, qd, t, u, theta)
     x_next, log_sub = f["rk4_period"](x, tau, t, theta)
     z_next = ca.vertcat(u, impacted, t + th["dt"])

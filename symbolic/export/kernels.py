@@ -15,6 +15,7 @@ from .. import kdjsd, trajectory
 from ..arm import ArmExpressions, build_arm
 from ..params import Layout
 from ..robot import TASK_DIM, RobotSpec
+from ..sensing import index_switch
 
 STEP = "ni_k_step"
 FK = "ni_k_fk"
@@ -53,19 +54,6 @@ def memory_layout(m: int) -> Layout:
 
 DIAG = Layout((("index", 1), ("cond_ja", 1), ("cond_linv", 1), ("force_norm", 1)))
 """Diagnostics of one step: m(q; u), the two condition numbers, ‖F‖."""
-
-
-def index_switch(force: ca.SX, u: ca.SX, impacted: ca.SX, threshold: ca.SX, force_switch: ca.SX):
-    """Eq. 18 at one sample: (u_next, impacted_next, ‖F‖).
-
-    A sample with ‖F‖ > threshold is an impact; with the force switch on, u becomes F/‖F‖
-    at it; otherwise (and between contacts) u is held.
-    """
-    fnorm = ca.norm_2(force)
-    hit = fnorm > threshold
-    switch = ca.logic_and(hit, force_switch > 0.5)
-    u_next = ca.if_else(switch, force / ca.fmax(fnorm, 1e-300), u)
-    return u_next, ca.fmax(impacted, hit), fnorm
 
 
 def _conditions(arm: ArmExpressions, dec: kdjsd.Decomposition) -> tuple[ca.SX, ca.SX]:
