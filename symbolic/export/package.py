@@ -16,9 +16,9 @@ import casadi as ca
 
 from .. import kdjsd
 from ..params import Layout
-from ..robot import TASK_DIM, RobotSpec
+from ..robot import RobotSpec
 from .cgen import HEADER, KERNELS, generate_kernels
-from .kernels import DIAG, STEP, controller_functions, controller_params, memory_layout, step_symbol
+from .kernels import DIAG, STEP, controller_functions, controller_params, export_model, memory_layout, step_symbol
 
 TEMPLATES = Path(__file__).parent / "templates"
 COPIED = (
@@ -121,8 +121,9 @@ def export_package(spec: RobotSpec, out: Path, params: Mapping[str, object], par
     """Generate and write the package for `spec` into `out`; returns the file names written."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    m = TASK_DIM
-    kernels = controller_functions(spec)
+    model = export_model(spec)
+    m = model.task_dim
+    kernels = controller_functions(model)
     dispatch = (STEP, [step_symbol(name) for name in kdjsd.NULL_FLOWS])
     work = generate_kernels(kernels, dispatch, out, spec.name)
     header = HEADER.format(casadi=ca.__version__, robot=spec.name)
