@@ -224,6 +224,9 @@ def format_bench(rec: dict) -> str:
 EXPORT_TARGETS_US = {"panda": {"median_us": 10.0, "p999_us": 20.0}}
 """ni_step budgets (µs) per robot: ≤ 2% of a 1 kHz period at the 99.9th percentile."""
 
+EXPORT_OPT = "-O3 -march=native"
+"""Optimisation the bench builds the package with (the package's default is -O2)."""
+
 
 def export_bench(calls: int = 100_000, echo=print) -> dict:
     """Time `calls` single ni_step calls of the exported package per robot (bench_step.c).
@@ -244,13 +247,18 @@ def export_bench(calls: int = 100_000, echo=print) -> dict:
         with tempfile.TemporaryDirectory() as tmp:
             pkg = Path(tmp) / "pkg"
             export_package(sc.robot, pkg, scenario_params(sc), "bench")
-            subprocess.run(["make", "-C", str(pkg)], check=True, capture_output=True)
+            subprocess.run(["make", "-C", str(pkg), f"OPT={EXPORT_OPT}"], check=True, capture_output=True)
             write_samples_csv(pkg / "samples.csv", control_samples(result), sc.robot.n, 2)
             (pkg / "params.txt").write_text(params_text(scenario_params(sc), "bench"))
-            line = subprocess.run([str(pkg / "bench_step"), str(pkg / "params.txt"), str(pkg / "samples.csv"),
-                                   str(calls)], check=True, capture_output=True, text=True).stdout.split()
-            row = {key: float(value) for key, value in zip(line[::2], line[1::2])}
-            row["library_bytes"] = (pkg / "libnullimpact_controller.a").stat().st_size
+            row = {"opt": EXPORT_OPT, "library_bytes": (pkg / "libnullimpact_controller.a").stat().st_size}
+            for mode in ("", "rt"):  # as scheduled, then SCHED_FIFO (as a real-time loop runs) if permitted
+                cmd = [str(pkg / "bench_step"), str(pkg / "params.txt"), str(pkg / "samples.csv"), str(calls), mode]
+                line = subprocess.run([c for c in cmd if c], check=True, capture_output=True, text=True).stdout.split()
+                timing = {key: float(value) for key, value in zip(line[::2], line[1::2])}
+                row["fifo" if mode else "normal"] = timing
+            best = row["fifo"] if row["fifo"]["rt"] else row["normal"]
+            row.update(calls=best["calls"], median_us=best["median_us"], p999_us=best["p999_us"],
+                       max_us=best["max_us"], sched_fifo=bool(best["rt"]))
         targets = EXPORT_TARGETS_US.get(name.lower(), {})
         row["targets"] = {k: {"target": f"<= {lim:g}", "value": row[k], "met": row[k] <= lim} for k, lim in targets.items()}
         out[name] = row
@@ -259,11 +267,14 @@ def export_bench(calls: int = 100_000, echo=print) -> dict:
 
 
 def format_export_bench(rec: dict) -> str:
-    lines = ["", "exported C controller: single ni_step calls (bench_step.c, clock_gettime)",
-             f"{'robot':<12} {'calls':>8} {'median µs':>10} {'p99.9 µs':>9} {'max µs':>9} {'lib KiB':>8}"]
+    lines = ["", f"exported C controller: single ni_step calls (bench_step.c, clock_gettime, OPT={EXPORT_OPT})",
+             f"{'robot':<12} {'scheduling':<11} {'calls':>8} {'median µs':>10} {'p99.9 µs':>9} {'max µs':>9} {'lib KiB':>8}"]
     for name, r in rec.items():
-        lines.append(f"{name:<12} {int(r['calls']):>8} {r['median_us']:>10.3f} {r['p999_us']:>9.3f} "
-                     f"{r['max_us']:>9.1f} {r['library_bytes'] / 1024:>8.1f}")
+        for mode in ("normal", "fifo"):
+            t = r[mode]
+            label = mode if mode == "normal" or t["rt"] else "fifo (denied)"
+            lines.append(f"{name:<12} {label:<11} {int(t['calls']):>8} {t['median_us']:>10.3f} {t['p999_us']:>9.3f} "
+                         f"{t['max_us']:>9.1f} {r['library_bytes'] / 1024:>8.1f}")
         for k, t in r["targets"].items():
             lines.append(f"{'PASS' if t['met'] else 'FAIL'}  {name} {k:<10} {t['value']:>8.3f}   target {t['target']}")
     return "\n".join(lines)

@@ -1,8 +1,11 @@
 # nullimpact exported controller: a static library and the example programs.
-# Needs only a C99 compiler, ar and make (no Python). `make WERROR=-Werror` makes warnings fatal.
+# Needs only a C99 compiler, ar and make (no Python). `make WERROR=-Werror` makes warnings
+# fatal; `make OPT="-O3 -march=native"` tunes for the machine that builds it (not -ffast-math:
+# it would drop the NaN checks).
 CC      ?= cc
 AR      ?= ar
-CFLAGS  ?= -std=c99 -O2 -Wall -Wextra -pedantic
+OPT     ?= -O2
+CFLAGS  ?= -std=c99 $(OPT) -Wall -Wextra -pedantic
 WERROR  ?=
 LDLIBS  = -lm
 LIB     = libnullimpact_controller.a

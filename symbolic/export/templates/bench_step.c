@@ -1,14 +1,17 @@
 /*
  * bench_step: wall time of single ni_step calls (clock_gettime, CLOCK_MONOTONIC).
  *
- *   bench_step PARAMS.txt IN.csv [CALLS]
+ *   bench_step PARAMS.txt IN.csv [CALLS [rt]]
  *
  * Cycles through the samples of IN.csv (the example_replay input format) for CALLS calls
- * (default 100000), timing each call alone, and prints one line:
- *   calls N median_us M p999_us P max_us X
+ * (default 100000) after 1000 untimed warm-up calls, timing each call alone, and prints
+ *   calls N median_us M p999_us P max_us X rt R
+ * With `rt`, the process first asks for SCHED_FIFO (as a real-time control loop runs), so
+ * other processes do not preempt it; R = 1 if it got it, 0 if not (then timed as usual).
  */
 #define _POSIX_C_SOURCE 199309L
 
+#include <sched.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -36,12 +39,12 @@ int main(int argc, char **argv)
     ni_state state;
     struct timespec t0, t1;
     long calls = 100000, i;
-    int n_rows, k = 0;
-    if (argc < 3 || argc > 4) {
-        fprintf(stderr, "usage: %s PARAMS.txt IN.csv [CALLS]\n", argv[0]);
+    int n_rows, k = 0, rt = 0;
+    if (argc < 3 || argc > 5 || (argc == 5 && strcmp(argv[4], "rt") != 0)) {
+        fprintf(stderr, "usage: %s PARAMS.txt IN.csv [CALLS [rt]]\n", argv[0]);
         return 2;
     }
-    if (argc == 4) {
+    if (argc >= 4) {
         calls = strtol(argv[3], NULL, 10);
     }
     if (calls < 1 || calls > MAX_CALLS) {
@@ -56,6 +59,16 @@ int main(int argc, char **argv)
         fprintf(stderr, "%s: no usable samples (or ni_init failed at the first)\n", argv[2]);
         return 2;
     }
+    if (argc == 5) {
+        struct sched_param sp;
+        sp.sched_priority = sched_get_priority_min(SCHED_FIFO) + 10;
+        rt = sched_setscheduler(0, SCHED_FIFO, &sp) == 0;
+    }
+    for (i = 0; i < 1000; ++i) { /* warm-up: caches, branch predictors, page faults */
+        const double *r = rows[i % n_rows];
+        sink += (double) ni_step(&state, &params, r[0], r + 1, r + 1 + NI_N_JOINTS, r + 1 + 2 * NI_N_JOINTS, tau);
+    }
+    ni_init(&state, &params, rows[0] + 1);
     for (i = 0; i < calls; ++i) {
         const double *r = rows[k];
         int status;
@@ -70,7 +83,7 @@ int main(int argc, char **argv)
         }
     }
     qsort(elapsed_us, (size_t) calls, sizeof elapsed_us[0], compare);
-    printf("calls %ld median_us %.4f p999_us %.4f max_us %.4f\n", calls, elapsed_us[calls / 2],
-           elapsed_us[(long) (0.999 * (double) (calls - 1))], elapsed_us[calls - 1]);
+    printf("calls %ld median_us %.4f p999_us %.4f max_us %.4f rt %d\n", calls, elapsed_us[calls / 2],
+           elapsed_us[(long) (0.999 * (double) (calls - 1))], elapsed_us[calls - 1], rt);
     return sink == sink ? 0 : 1; /* keeps the calls from being optimised away */
 }
