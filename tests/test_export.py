@@ -173,13 +173,14 @@ def test_builds_with_clang_when_installed(package, tmp_path):
 
 def test_planar_robot_file_exports_and_builds(tmp_path, toolchain):
     robot = tmp_path / "four.toml"
-    robot.write_text('name = "four-link"\n' + "".join(
+    # a name that is no C string as it stands: quotes, a trigraph, non-ASCII
+    robot.write_text('name = "four \\"link\\" ??= é"\n' + "".join(
         f"[[links]]\nlength = {l}\ncom = {l / 2}\nmass = 2.0\ninertia = 0.02\n" for l in (0.3, 0.3, 0.25, 0.2)))
     pkg = tmp_path / "pkg"
     assert main(["export", "--robot", str(robot), "--out", str(pkg)]) == 0
     _make(pkg, toolchain)
     config = (pkg / "ni_config.h").read_text()
-    assert "#define NI_N_JOINTS 4" in config and '"four-link"' in config
+    assert "#define NI_N_JOINTS 4" in config and '#define NI_ROBOT_NAME "four _link_ __= _"' in config
 
 
 def test_export_errors_are_one_line(tmp_path, capsys):

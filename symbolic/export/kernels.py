@@ -25,9 +25,14 @@ FK = "ni_k_fk"
 so they never clash with the runtime's."""
 
 
+def flow_identifier(flow: str) -> str:
+    """A C identifier for the name of one entry of `kdjsd.NULL_FLOWS`."""
+    return re.sub(r"[^0-9A-Za-z]", "_", flow)
+
+
 def step_symbol(flow: str) -> str:
     """C symbol of the step kernel of one entry of `kdjsd.NULL_FLOWS`."""
-    return f"{STEP}_{re.sub(r'[^0-9A-Za-z]', '_', flow)}"
+    return f"{STEP}_{flow_identifier(flow)}"
 
 
 def controller_params(m: int) -> Layout:

@@ -18,7 +18,16 @@ from .. import kdjsd
 from ..params import Layout
 from ..robot import RobotSpec
 from .cgen import HEADER, KERNELS, generate_kernels
-from .kernels import DIAG, STEP, controller_functions, controller_params, export_model, memory_layout, step_symbol
+from .kernels import (
+    DIAG,
+    STEP,
+    controller_functions,
+    controller_params,
+    export_model,
+    flow_identifier,
+    memory_layout,
+    step_symbol,
+)
 
 TEMPLATES = Path(__file__).parent / "templates"
 COPIED = (
@@ -49,6 +58,12 @@ PARAM_FIELDS = (
 """The ni_params fields, in the order example_params.txt lists them."""
 
 
+def _c_string(text: str) -> str:
+    """A C string literal of `text`: anything but printable ASCII, and the quote, backslash and
+    question mark (C99 trigraphs), becomes '_'."""
+    return '"' + "".join(c if " " <= c <= "~" and c not in '"\\?' else "_" for c in text) + '"'
+
+
 def _defines(prefix: str, layout: Layout) -> list[str]:
     lines = [f"#define {prefix}_SIZE {layout.size}"]
     lines += [f"#define {prefix}_{name.upper()} {a}" for name, (a, _) in layout.offsets().items()]
@@ -61,14 +76,14 @@ def _config_header(spec: RobotSpec, m: int, work: dict[str, int]) -> str:
         "#define NI_CONFIG_H",
         "",
         "/* The robot and the dimensions this package was generated for. */",
-        f'#define NI_ROBOT_NAME "{spec.name}"',
+        f"#define NI_ROBOT_NAME {_c_string(spec.name)}",
         f"#define NI_N_JOINTS {spec.n}",
         f"#define NI_TASK_DIM {m}",
         "",
         "/* Null-space flows (ni_params.null_flow), in the order of nullimpact's kdjsd.NULL_FLOWS. */",
         f"#define NI_N_NULL_FLOWS {len(kdjsd.NULL_FLOWS)}",
-        *[f"#define NI_NULL_FLOW_{step_symbol(name)[len(STEP) + 1:].upper()} {i}" for i, name in enumerate(kdjsd.NULL_FLOWS)],
-        "#define NI_NULL_FLOW_NAMES {" + ", ".join(f'"{name}"' for name in kdjsd.NULL_FLOWS) + "}",
+        *[f"#define NI_NULL_FLOW_{flow_identifier(name).upper()} {i}" for i, name in enumerate(kdjsd.NULL_FLOWS)],
+        "#define NI_NULL_FLOW_NAMES {" + ", ".join(_c_string(name) for name in kdjsd.NULL_FLOWS) + "}",
         "",
         "/* Offsets into the kernel's flat vectors (private to nullimpact_controller.c). */",
         *_defines("NI_PAR", controller_params(m)),
