@@ -83,6 +83,16 @@ int main(int argc, char **argv)
         step_row(&b, &pb, rows[k], tau_b[k]);
     }
     check(ok_a && a.impacted, "controller A alone runs every sample and sees the impact");
+    for (k = 0; k < n; ++k) { /* the first sample with |f| > threshold, found here independently */
+        double f2 = 0.0;
+        for (i = 0; i < NI_TASK_DIM; ++i) {
+            f2 += rows[k][1 + 2 * NI_N_JOINTS + i] * rows[k][1 + 2 * NI_N_JOINTS + i];
+        }
+        if (sqrt(f2) > pa.impact_threshold) {
+            break;
+        }
+    }
+    check(k < n && a.t_first_impact == rows[k][0], "t_first_impact is the first sample with |f| > impact_threshold");
     /* interleaved, on fresh states: the same bits as alone */
     ni_init(&a, &pa, rows[0] + 1);
     ni_init(&b, &pb, rows[0] + 1);
