@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 
 from runtime.commands.cli import main
-from runtime.commands.export import control_samples, scenario_params, write_samples_csv
+from runtime.commands.export import control_samples, probe_samples, scenario_params, write_samples_csv
 from runtime.experiment.run import model_for, run_scenario
 from runtime.experiment.scenario import Scenario
-from symbolic.export.package import params_text
+from symbolic.export.package import params_text, reference_configuration, spatial_example_params
 
 HERE = Path(__file__).parent
 TOOLCHAIN = ("make", "cc", "gcc", "ar", "as", "ld")
@@ -66,10 +66,11 @@ def paper_run():
     return run_scenario(Scenario())
 
 
-def _replay(pkg: Path, tmp: Path, sc: Scenario, samples: np.ndarray) -> tuple[int, np.ndarray]:
-    n, m = sc.robot.n, 2
+def _replay(pkg: Path, tmp: Path, sc: Scenario | dict, samples: np.ndarray, n: int = 3, m: int = 2):
+    """(exit code, torques.csv rows) of example_replay on `samples` with `sc`'s parameters."""
     write_samples_csv(tmp / "samples.csv", samples, n, m)
-    (tmp / "params.txt").write_text(params_text(scenario_params(sc), "test"))
+    params = sc if isinstance(sc, dict) else scenario_params(sc)
+    (tmp / "params.txt").write_text(params_text(params, "test"))
     res = subprocess.run([str(pkg / "example_replay"), str(tmp / "params.txt"), str(tmp / "samples.csv"),
                           str(tmp / "torques.csv")], capture_output=True, text=True)
     return res.returncode, np.loadtxt(tmp / "torques.csv", delimiter=",", skiprows=1, ndmin=2)
@@ -191,3 +192,49 @@ def test_export_errors_are_one_line(tmp_path, capsys):
     (tmp_path / "busy" / "mine.txt").write_text("keep")
     assert main(["export", "--out", str(tmp_path / "busy")]) == 2
     assert "--force" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def panda_package(tmp_path_factory, toolchain) -> Path:
+    """panda exported by the CLI and built without Python on PATH (the slowest build here)."""
+    pkg = tmp_path_factory.mktemp("export") / "panda"
+    assert main(["export", "--robot", "panda", "--out", str(pkg)]) == 0
+    _make(pkg, toolchain)
+    return pkg
+
+
+def test_panda_replay_matches_the_runtime_control_law(panda_package, tmp_path):
+    """Spatial scenarios do not run yet, so the reference is the runtime's own `control`
+    function (CasADi's interpreter, not the exported C) on probe samples, with the eq. 18
+    switch done here in numpy. Tolerance as for DDArm-II: round-off of two evaluations of one
+    law (cond(J_a) stays below ~20 on these samples), against O(1) for any modelling slip.
+    """
+    from symbolic.functions import build_functions
+    from symbolic.manifest import BuildOptions
+    from symbolic.models.spatial_robot import resolve_chain
+    from symbolic.params import theta_layout
+
+    chain = resolve_chain("panda")
+    params = spatial_example_params(chain)
+    samples = probe_samples(reference_configuration(chain), params["direction"], params["wall_normal"])
+    code, out = _replay(panda_package, tmp_path, params, samples, n=7, m=3)
+    assert code == 0 and np.all(out[:, 8] == 0)
+    control = build_functions(chain, BuildOptions(), "ref")["control"]
+    layout = theta_layout(3)
+    values = {**{k: params[k] for k in ("start", "direction", "speed", "ramp_time", "kp", "kd", "kn", "kappa", "dt")},
+              "wall_point": [0, 0, 0], "wall_normal": params["wall_normal"], "wall_stiffness": 1.0, "wall_damping": 0.0,
+              "threshold": params["impact_threshold"], "force_switch": 1.0, "null_flow": 0.0}
+    theta = np.concatenate([np.atleast_1d(np.asarray(values[name], float)) for name, _ in layout.fields])
+    u = np.asarray(params["direction"], float)
+    worst, first = 0.0, None
+    for k, row in enumerate(samples):
+        t, q, qd, f = row[0], row[1:8], row[8:15], row[15:18]
+        if np.linalg.norm(f) > params["impact_threshold"]:
+            u = f / np.linalg.norm(f)
+            first = k if first is None else first
+        tau = np.asarray(control(q, qd, t, u, theta)[0]).ravel()
+        worst = max(worst, np.max(np.abs(out[k, 1:8] - tau)) / np.max(np.abs(tau)))
+        assert np.max(np.abs(out[k, 9:12] - u)) <= 1e-15  # the same division of the same doubles
+    print(f"panda: worst relative torque difference {worst:.2e}")
+    assert worst <= 1e-12, worst
+    assert first is not None and int(np.argmax(out[:, 12] > 0.5)) == first

@@ -19,21 +19,29 @@ if TYPE_CHECKING:  # the CLI imports this module to build its parser: keep that 
     from runtime.experiment.run import RunResult
     from runtime.experiment.scenario import Scenario
 
-BUILTIN_ROBOTS: dict[str, RobotSpec] = {DDARM_II.name.lower(): DDARM_II}
-"""Robots `--robot` accepts by name (case-insensitive); anything else is a robot TOML path."""
+PLANAR_ROBOTS: dict[str, RobotSpec] = {DDARM_II.name.lower(): DDARM_II}
+"""Planar robots `--robot` accepts by name (case-insensitive)."""
 
 
-def resolve_export_robot(value: str | None, sc: Scenario) -> RobotSpec:
-    """--robot NAME or PATH; without it, the scenario's robot."""
+def robot_names() -> str:
+    from symbolic.models.spatial_robot import BUILTIN_ROBOTS
+
+    return ", ".join([s.name for s in PLANAR_ROBOTS.values()] + list(BUILTIN_ROBOTS))
+
+
+def resolve_export_robot(value: str | None, sc: Scenario):
+    """--robot: a built-in name, a planar robot TOML or a .urdf; without it, the scenario's robot."""
+    from symbolic.models.spatial_robot import is_spatial_robot, resolve_chain
+
     if value is None:
         return sc.robot
-    spec = BUILTIN_ROBOTS.get(value.lower())
-    if spec is not None:
-        return spec
+    if value.lower() in PLANAR_ROBOTS:
+        return PLANAR_ROBOTS[value.lower()]
+    if is_spatial_robot(value):
+        return resolve_chain(value)
     path = Path(value)
     if not path.suffix == ".toml" and not path.exists():
-        names = ", ".join(s.name for s in BUILTIN_ROBOTS.values())
-        raise ConfigError(f"--robot = {value!r}: not a built-in robot ({names}) nor a robot TOML file")
+        raise ConfigError(f"--robot = {value!r}: not a built-in robot ({robot_names()}), a robot TOML nor a .urdf file")
     return load_robot(path)
 
 
@@ -87,6 +95,7 @@ def write_samples_csv(path: Path, samples: np.ndarray, n: int, m: int) -> None:
 
 def _cmd_export(args: argparse.Namespace) -> int:
     from symbolic.export import PACKAGE_FILES, export_package
+    from symbolic.export.package import reference_configuration, spatial_example_params
 
     from runtime.experiment.scenario import Scenario, load_scenario
     from runtime.reports.outputs import prepare_out_dir
@@ -94,8 +103,16 @@ def _cmd_export(args: argparse.Namespace) -> int:
     sc = load_scenario(args.config) if args.config else Scenario()
     spec = resolve_export_robot(args.robot, sc)
     out = prepare_out_dir(Path(args.out), set(PACKAGE_FILES), args.force)
-    source = f"scenario {args.config}" if args.config else "the default scenario (the paper's section 5)"
-    files = export_package(spec, out, scenario_params(sc), source)
+    if isinstance(spec, RobotSpec):
+        source = f"scenario {args.config}" if args.config else "the default scenario (the paper's section 5)"
+        params = scenario_params(sc)
+    else:  # scenarios are planar so far: an example at the middle of the joint ranges
+        if args.config:
+            raise ConfigError(f"--config {args.config}: scenarios are planar; {spec.name} is spatial (drop --config)")
+        q_ref = reference_configuration(spec)
+        source = f"the spatial example (q0 = the middle of the joint ranges = {[round(x, 6) for x in q_ref]})"
+        params = spatial_example_params(spec)
+    files = export_package(spec, out, params, source)
     print(f"{spec.name} (n={spec.n}): wrote {len(files)} files to {out}/; build with: make -C {out}")
     return 0
 
@@ -103,9 +120,31 @@ def _cmd_export(args: argparse.Namespace) -> int:
 def add_export_parser(sub: argparse._SubParsersAction) -> None:
     """Register `nullimpact export` on the CLI's subparsers."""
     p = sub.add_parser("export", help="write the controller as a self-contained C99 package (make -C DIR builds it)")
-    names = ", ".join(s.name for s in BUILTIN_ROBOTS.values())
-    p.add_argument("--robot", default=None, help=f"built-in robot ({names}) or robot TOML (default: the scenario's)")
+    p.add_argument("--robot", default=None,
+                   help="built-in robot (DDArm-II, panda, iiwa14), planar robot TOML or .urdf (default: the scenario's)")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory for the package")
     p.add_argument("--config", metavar="FILE.toml", help="scenario whose parameters go into example_params.txt")
     p.add_argument("--force", action="store_true", help="write into a directory that holds other files")
     p.set_defaults(func=_cmd_export)
+
+
+def probe_samples(q0, direction, normal, periods: int = 1500, dt: float = 1e-3) -> np.ndarray:
+    """Samples (t, q, q̇, f) without a simulator, for robots that have no scenario yet.
+
+    q(t) = q0 + a small sinusoid per joint (q(0) = q0, exact q̇), no force for the first half,
+    then a force along `normal` with a sideways part that turns, so the eq. 18 switch is
+    exercised at the first sample above 1 N and u keeps following the force after it.
+    """
+    import numpy as np
+
+    q0 = np.asarray(q0, float)
+    n, m = q0.size, len(normal)
+    t = np.arange(periods) * dt
+    w = 2 * np.pi * (0.5 + 0.25 * np.arange(n))  # rad/s, one frequency per joint
+    q = q0 + 0.05 * np.sin(np.outer(t, w))
+    qd = 0.05 * w * np.cos(np.outer(t, w))
+    side = np.asarray(direction, float) - np.dot(direction, normal) * np.asarray(normal, float)
+    side = side / np.linalg.norm(side) if np.linalg.norm(side) > 1e-9 else np.roll(normal, 1)
+    ramp = np.clip((t - t[periods // 2]) / 0.02, 0.0, None)  # N per 1/50 s: crosses 1 N after a few samples
+    f = 40 * np.minimum(ramp, 1.0)[:, None] * np.asarray(normal, float) + (5 * np.sin(20 * t) * (ramp > 0))[:, None] * side
+    return np.column_stack([t, q, qd, f[:, :m]])

@@ -8,15 +8,12 @@ integrator are not part of it: a real robot senses the force instead.
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
 
 import casadi as ca
 
 from .. import kdjsd, trajectory
-from ..arm import ArmExpressions, build_arm
-from ..errors import BuildError
+from ..functions import ModelKit
 from ..params import Layout
-from ..robot import TASK_DIM, RobotSpec
 from ..sensing import index_switch
 
 STEP = "ni_k_step"
@@ -63,40 +60,14 @@ DIAG = Layout((("index", 1), ("cond_ja", 1), ("cond_linv", 1), ("force_norm", 1)
 """Diagnostics of one step: m(q; u), the two condition numbers, ‖F‖."""
 
 
-@dataclass(frozen=True)
-class ExportModel:
-    """What the export needs from a robot's symbolic model (planar today; spatial plugs in
-    here with its own arm expressions, task dimension and condition numbers)."""
-
-    arm: ArmExpressions
-    dec: kdjsd.Decomposition
-    task_dim: int
-    cond_ja: ca.SX
-    cond_linv: ca.SX
-
-
-def _planar(spec: RobotSpec) -> ExportModel:
-    arm = build_arm(spec)
-    dec = kdjsd.decompose(arm)
-    return ExportModel(arm, dec, TASK_DIM, kdjsd.cond2(dec.Ja), kdjsd.cond2(arm.Linv))
-
-
-MODELS = {RobotSpec: _planar}
-"""Robot description type -> its export model builder."""
-
-
-def export_model(spec: object) -> ExportModel:
-    """The symbolic model of `spec` for the export, or a BuildError naming what is missing."""
-    build = MODELS.get(type(spec))
-    if build is None:
-        raise BuildError(f"robot {getattr(spec, 'name', spec)!r}: no exported model for {type(spec).__name__} robots yet")
-    return build(spec)
-
-
-def controller_functions(model: ExportModel) -> dict[str, ca.Function]:
+def controller_functions(kit: ModelKit) -> dict[str, ca.Function]:
     """The kernels of the exported package keyed by C symbol: p(q), then one step kernel
-    per null flow, in the order of `kdjsd.NULL_FLOWS` (the C code of the flow)."""
-    arm, dec, m = model.arm, model.dec, model.task_dim
+    per null flow, in the order of `kdjsd.NULL_FLOWS` (the C code of the flow).
+
+    `kit` is the robot's model family (`functions.model_kit`: planar arm or spatial chain);
+    τ = M q̈* + h, plus the model's own g when it has gravity, as in the runtime's law.
+    """
+    arm, dec, m = kit.model, kit.dec, kit.m
     par_layout, mem_layout = controller_params(m), memory_layout(m)
     t = ca.SX.sym("t")
     force = ca.SX.sym("f", m)
@@ -106,16 +77,17 @@ def controller_functions(model: ExportModel) -> dict[str, ca.Function]:
     u, impacted, fnorm = index_switch(force, z["u"], z["impacted"], p["threshold"], p["force_switch"])
     gains = kdjsd.Gains(kp=p["kp"], kd=p["kd"], kn=p["kn"], kappa=p["kappa"])
     p_d, pd_dot, pd_ddot = trajectory.desired(t, p["start"], p["direction"], p["speed"], p["ramp_time"])
+    cond_ja, cond_linv = kdjsd.condition(dec.Ja), kdjsd.condition(arm.Linv)
     out = {FK: _function(FK, [arm.q], [arm.p], ["q"], ["p"])}
     for name, flow in kdjsd.NULL_FLOWS.items():
         null = flow(arm, dec, u, p["kappa"], p["dt"])
         law = kdjsd.control_law(arm, dec, gains, u, p_d, pd_dot, pd_ddot, null)
-        diag = ca.vertcat(null.index, model.cond_ja, model.cond_linv, fnorm)
+        diag = ca.vertcat(null.index, cond_ja, cond_linv, fnorm)
         assert diag.shape[0] == DIAG.size
         out[step_symbol(name)] = _function(
             step_symbol(name),
             [arm.q, arm.qd, t, force, mem, par],
-            [law.tau, ca.vertcat(u, impacted), diag],
+            [law.tau + arm.g if kit.gravity else law.tau, ca.vertcat(u, impacted), diag],
             ["q", "qd", "t", "f", "mem", "par"],
             ["tau", "mem_next", "diag"],
         )

@@ -15,7 +15,9 @@ from string import Template
 import casadi as ca
 
 from .. import kdjsd
+from ..functions import Robot, model_kit
 from ..params import Layout
+from ..models.urdf_chain import SpatialChain
 from ..robot import RobotSpec
 from .cgen import HEADER, KERNELS, generate_kernels
 from .kernels import (
@@ -23,7 +25,6 @@ from .kernels import (
     STEP,
     controller_functions,
     controller_params,
-    export_model,
     flow_identifier,
     memory_layout,
     step_symbol,
@@ -70,7 +71,7 @@ def _defines(prefix: str, layout: Layout) -> list[str]:
     return lines
 
 
-def _config_header(spec: RobotSpec, m: int, work: dict[str, int]) -> str:
+def _config_header(spec: Robot, m: int, work: dict[str, int]) -> str:
     lines = [
         "#ifndef NI_CONFIG_H",
         "#define NI_CONFIG_H",
@@ -119,7 +120,7 @@ def params_text(values: Mapping[str, object], source: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _frames(spec: RobotSpec) -> str:
+def _planar_frames(spec: RobotSpec) -> str:
     links = "\n".join(
         f"| {i + 1} | {l.length:g} | {l.com:g} | {l.mass:g} | {l.inertia:g} |" for i, l in enumerate(spec.links)
     )
@@ -132,13 +133,56 @@ def _frames(spec: RobotSpec) -> str:
     )
 
 
-def export_package(spec: RobotSpec, out: Path, params: Mapping[str, object], params_source: str) -> list[str]:
+def _spatial_frames(chain: SpatialChain) -> str:
+    joints = "\n".join(
+        f"| {i + 1} | `{j.name}` | {j.lower:g} | {j.upper:g} | {j.velocity:g} | {j.effort:g} |"
+        for i, j in enumerate(chain.joints)
+    )
+    split = ", ".join(str(i + 1) for i in chain.task_joints or ())
+    gravity = " ".join(f"{g:g}" for g in chain.gravity)
+    return (
+        f"Spatial arm from `{chain.urdf or chain.name}`: joint angles q_i (rad) are the URDF joint\n"
+        f"positions, in the order below, with the URDF's zeros and axes. Task vectors (start,\n"
+        f"direction, f_sensed, u, p) are 3-D in the frame of `{chain.base_link}`; the tool point is\n"
+        f"({', '.join(f'{x:g}' for x in chain.tool_point)}) m in the frame of `{chain.tool_link}`. Gravity ({gravity}) m/s² in\n"
+        f"the base frame is compensated with the model's own g(q), so tau_out holds it: a robot\n"
+        f"interface that adds gravity itself (libfranka does) must be given tau_out − g(q).\n"
+        f"KD-JSD split: J_a = the columns of joints {split}.\n\n"
+        "| joint | name | lower (rad) | upper (rad) | velocity (rad/s) | effort (N m) |\n"
+        "|---|---|---|---|---|---|\n" + joints
+    )
+
+
+def _frames(spec: Robot) -> str:
+    return _spatial_frames(spec) if isinstance(spec, SpatialChain) else _planar_frames(spec)
+
+
+def reference_configuration(chain: SpatialChain) -> list[float]:
+    """The middle of every joint's range (0 for a continuous joint): the spatial example's q0."""
+    return [0.5 * (j.lower + j.upper) if math.isfinite(j.lower + j.upper) else 0.0 for j in chain.joints]
+
+
+def spatial_example_params(chain: SpatialChain) -> dict[str, object]:
+    """Example ni_params for a spatial arm: start = p(q_ref) at `reference_configuration`,
+    straight down (−z of the base frame) onto a table whose normal is +z; the paper's gains."""
+    kit = model_kit(chain)
+    fk = ca.Function("fk", [kit.model.q], [kit.model.p])
+    start = [float(x) for x in ca.DM(fk(reference_configuration(chain))).full().ravel()]
+    return {
+        "start": start, "direction": [0.0, 0.0, -1.0], "speed": 0.4, "ramp_time": 0.2,
+        "kp": [150.0] * 3, "kd": [30.0] * 3, "kn": 50.0, "kappa": 30.0, "null_flow": "paper",
+        "impact_threshold": 1.0, "strategy": "velocity+force", "wall_normal": [0.0, 0.0, 1.0],
+        "dt": 0.001, "max_condition": 1000.0,
+    }
+
+
+def export_package(spec: Robot, out: Path, params: Mapping[str, object], params_source: str) -> list[str]:
     """Generate and write the package for `spec` into `out`; returns the file names written."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    model = export_model(spec)
-    m = model.task_dim
-    kernels = controller_functions(model)
+    kit = model_kit(spec)
+    m = kit.m
+    kernels = controller_functions(kit)
     dispatch = (STEP, [step_symbol(name) for name in kdjsd.NULL_FLOWS])
     work = generate_kernels(kernels, dispatch, out, spec.name)
     header = HEADER.format(casadi=ca.__version__, robot=spec.name)
