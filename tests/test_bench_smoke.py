@@ -10,7 +10,7 @@ KEYS = ("project_ms", "c_floor_ms", "numpy_ms", "casadi_call_ms", "ratio_c_floor
 
 def test_bench_runs_and_its_implementations_agree():
     lines = []
-    rec = run_bench(rounds=1, duration=0.05, numpy_duration=0.02, echo=lines.append)
+    rec = run_bench(rounds=1, duration=0.05, numpy_duration=0.02, echo=lines.append, export_robots=("DDArm-II",))
     for key in KEYS:
         assert key in rec and rec[key] > 0
     assert set(rec["targets"]) == set(TARGETS)

@@ -145,7 +145,8 @@ def _cli() -> list[str]:
     return [sys.executable, "-m", "runtime.commands.cli"]
 
 
-def run_bench(rounds: int = 7, duration: float = 1.5, numpy_duration: float | None = None, echo=print) -> dict:
+def run_bench(rounds: int = 7, duration: float = 1.5, numpy_duration: float | None = None, echo=print,
+              export_robots: tuple[str, ...] = ("DDArm-II", "panda", "iiwa14")) -> dict:
     """Measure everything; returns the `bench.json` record."""
     case = _Case(duration)
     impls = {"project": _project(case), "c_floor": _c_floor(case), "casadi_call": _casadi_call(case)}
@@ -196,7 +197,7 @@ def run_bench(rounds: int = 7, duration: float = 1.5, numpy_duration: float | No
     record["targets"] = {k: {"target": f"{op} {lim:g}", "value": record[k],
                              "met": record[k] <= lim if op == "<=" else record[k] >= lim} for k, (op, lim) in TARGETS.items()}
     echo(format_bench(record))
-    record["export"] = export_bench(echo=echo)
+    record["export"] = export_bench(export_robots, echo=echo)
     return record
 
 
@@ -218,6 +219,8 @@ def format_bench(rec: dict) -> str:
     a = rec["agreement"]
     lines.append(f"\nagreement with project log: c_floor max |Δ| = {a['c_floor_max_abs_diff']:.1e}, "
                  f"casadi_call max |Δ| = {a['casadi_call_max_abs_diff']:.1e}, numpy max rel = {a['numpy_max_rel_diff']:.1e}")
+    lines.append("floor p99.9: the same machine's tail for a plain loop as long as the median call "
+                 "(what interrupts and the scheduler add; a real-time core with isolcpus/nohz_full removes it)")
     return "\n".join(lines)
 
 
@@ -228,28 +231,42 @@ EXPORT_OPT = "-O3 -march=native"
 """Optimisation the bench builds the package with (the package's default is -O2)."""
 
 
-def export_bench(calls: int = 100_000, echo=print) -> dict:
+def _export_case(robot: str) -> tuple[object, dict, np.ndarray]:
+    """(robot, ni_params, samples): the paper's run for DDArm-II, probe samples for a spatial arm."""
+    from symbolic.export.package import reference_configuration, spatial_example_params
+    from symbolic.models.spatial_robot import resolve_chain
+
+    from runtime.commands.export import control_samples, probe_samples, scenario_params
+    from runtime.experiment.run import run_scenario
+
+    if robot == "DDArm-II":
+        sc = Scenario()
+        return sc.robot, scenario_params(sc), control_samples(run_scenario(sc))
+    chain = resolve_chain(robot)
+    params = spatial_example_params(chain)
+    return chain, params, probe_samples(reference_configuration(chain), params["direction"], params["wall_normal"])
+
+
+def export_bench(robots: tuple[str, ...] = ("DDArm-II", "panda", "iiwa14"), calls: int = 100_000, echo=print) -> dict:
     """Time `calls` single ni_step calls of the exported package per robot (bench_step.c).
 
-    The inputs cycle through the samples of the paper's run, so both sides of the eq. 18
-    switch are timed. Each call is timed alone with clock_gettime, in C.
+    The inputs cycle through 1,500 samples with an impact in the middle, so both sides of the
+    eq. 18 switch are timed. Each call is timed alone with clock_gettime, in C.
     """
     from symbolic.export import export_package
     from symbolic.export.package import params_text
 
-    from runtime.commands.export import control_samples, scenario_params, write_samples_csv
-    from runtime.experiment.run import run_scenario
+    from runtime.commands.export import write_samples_csv
 
     out = {}
-    for sc in (Scenario(),):
-        name = sc.robot.name
-        result = run_scenario(sc)
+    for name in robots:
+        spec, params, samples = _export_case(name)
         with tempfile.TemporaryDirectory() as tmp:
             pkg = Path(tmp) / "pkg"
-            export_package(sc.robot, pkg, scenario_params(sc), "bench")
+            export_package(spec, pkg, params, "bench")
             subprocess.run(["make", "-C", str(pkg), f"OPT={EXPORT_OPT}"], check=True, capture_output=True)
-            write_samples_csv(pkg / "samples.csv", control_samples(result), sc.robot.n, 2)
-            (pkg / "params.txt").write_text(params_text(scenario_params(sc), "bench"))
+            write_samples_csv(pkg / "samples.csv", samples, spec.n, samples.shape[1] - 1 - 2 * spec.n)
+            (pkg / "params.txt").write_text(params_text(params, "bench"))
             row = {"opt": EXPORT_OPT, "library_bytes": (pkg / "libnullimpact_controller.a").stat().st_size}
             for mode in ("", "rt"):  # as scheduled, then SCHED_FIFO (as a real-time loop runs) if permitted
                 cmd = [str(pkg / "bench_step"), str(pkg / "params.txt"), str(pkg / "samples.csv"), str(calls), mode]
@@ -258,7 +275,7 @@ def export_bench(calls: int = 100_000, echo=print) -> dict:
                 row["fifo" if mode else "normal"] = timing
             best = row["fifo"] if row["fifo"]["rt"] else row["normal"]
             row.update(calls=best["calls"], median_us=best["median_us"], p999_us=best["p999_us"],
-                       max_us=best["max_us"], sched_fifo=bool(best["rt"]))
+                       max_us=best["max_us"], floor_p999_us=best["floor_p999_us"], sched_fifo=bool(best["rt"]))
         targets = EXPORT_TARGETS_US.get(name.lower(), {})
         row["targets"] = {k: {"target": f"<= {lim:g}", "value": row[k], "met": row[k] <= lim} for k, lim in targets.items()}
         out[name] = row
@@ -268,13 +285,16 @@ def export_bench(calls: int = 100_000, echo=print) -> dict:
 
 def format_export_bench(rec: dict) -> str:
     lines = ["", f"exported C controller: single ni_step calls (bench_step.c, clock_gettime, OPT={EXPORT_OPT})",
-             f"{'robot':<12} {'scheduling':<11} {'calls':>8} {'median µs':>10} {'p99.9 µs':>9} {'max µs':>9} {'lib KiB':>8}"]
+             f"{'robot':<12} {'scheduling':<13} {'calls':>8} {'median µs':>10} {'p99.9 µs':>9} {'max µs':>9} "
+             f"{'floor p99.9':>11} {'lib KiB':>8}"]
     for name, r in rec.items():
         for mode in ("normal", "fifo"):
             t = r[mode]
             label = mode if mode == "normal" or t["rt"] else "fifo (denied)"
-            lines.append(f"{name:<12} {label:<11} {int(t['calls']):>8} {t['median_us']:>10.3f} {t['p999_us']:>9.3f} "
-                         f"{t['max_us']:>9.1f} {r['library_bytes'] / 1024:>8.1f}")
+            lines.append(f"{name:<12} {label:<13} {int(t['calls']):>8} {t['median_us']:>10.3f} {t['p999_us']:>9.3f} "
+                         f"{t['max_us']:>9.1f} {t['floor_p999_us']:>11.3f} {r['library_bytes'] / 1024:>8.1f}")
         for k, t in r["targets"].items():
             lines.append(f"{'PASS' if t['met'] else 'FAIL'}  {name} {k:<10} {t['value']:>8.3f}   target {t['target']}")
+    lines.append("floor p99.9: the same machine's tail for a plain loop as long as the median call "
+                 "(what interrupts and the scheduler add; a real-time core with isolcpus/nohz_full removes it)")
     return "\n".join(lines)

@@ -5,9 +5,11 @@
  *
  * Cycles through the samples of IN.csv (the example_replay input format) for CALLS calls
  * (default 100000) after 1000 untimed warm-up calls, timing each call alone, and prints
- *   calls N median_us M p999_us P max_us X rt R
+ *   calls N median_us M p999_us P max_us X rt R floor_median_us FM floor_p999_us FP
  * With `rt`, the process first asks for SCHED_FIFO (as a real-time control loop runs), so
  * other processes do not preempt it; R = 1 if it got it, 0 if not (then timed as usual).
+ * The floor is the machine's own: a plain arithmetic loop calibrated to ni_step's median,
+ * timed the same way; its tail is what interrupts and the scheduler add to any work that long.
  */
 #define _POSIX_C_SOURCE 199309L
 
@@ -26,6 +28,21 @@
 static double rows[MAX_ROWS][NI_COLUMNS];
 static double elapsed_us[MAX_CALLS];
 
+static double elapsed(const struct timespec *t0, const struct timespec *t1)
+{
+    return (double) (t1->tv_sec - t0->tv_sec) * 1e6 + (double) (t1->tv_nsec - t0->tv_nsec) * 1e-3;
+}
+
+static double busy(long iterations)
+{
+    volatile double x = 1.0;
+    long i;
+    for (i = 0; i < iterations; ++i) {
+        x = x * 1.0000001 + 1e-9;
+    }
+    return x;
+}
+
 static int compare(const void *a, const void *b)
 {
     double x = *(const double *) a, y = *(const double *) b;
@@ -34,11 +51,11 @@ static int compare(const void *a, const void *b)
 
 int main(int argc, char **argv)
 {
-    double tau[NI_N_JOINTS], sink = 0.0;
+    double tau[NI_N_JOINTS], sink = 0.0, median, p999, worst, shortest;
     ni_params params;
     ni_state state;
     struct timespec t0, t1;
-    long calls = 100000, i;
+    long calls = 100000, i, iterations;
     int n_rows, k = 0, rt = 0;
     if (argc < 3 || argc > 5 || (argc == 5 && strcmp(argv[4], "rt") != 0)) {
         fprintf(stderr, "usage: %s PARAMS.txt IN.csv [CALLS [rt]]\n", argv[0]);
@@ -75,7 +92,7 @@ int main(int argc, char **argv)
         clock_gettime(CLOCK_MONOTONIC, &t0);
         status = ni_step(&state, &params, r[0], r + 1, r + 1 + NI_N_JOINTS, r + 1 + 2 * NI_N_JOINTS, tau);
         clock_gettime(CLOCK_MONOTONIC, &t1);
-        elapsed_us[i] = (double) (t1.tv_sec - t0.tv_sec) * 1e6 + (double) (t1.tv_nsec - t0.tv_nsec) * 1e-3;
+        elapsed_us[i] = elapsed(&t0, &t1);
         sink += tau[0] + (double) status;
         if (++k == n_rows) {
             k = 0;
@@ -83,7 +100,33 @@ int main(int argc, char **argv)
         }
     }
     qsort(elapsed_us, (size_t) calls, sizeof elapsed_us[0], compare);
-    printf("calls %ld median_us %.4f p999_us %.4f max_us %.4f rt %d\n", calls, elapsed_us[calls / 2],
-           elapsed_us[(long) (0.999 * (double) (calls - 1))], elapsed_us[calls - 1], rt);
+    median = elapsed_us[calls / 2];
+    p999 = elapsed_us[(long) (0.999 * (double) (calls - 1))];
+    worst = elapsed_us[calls - 1];
+    /* the floor: calibrate the loop to the median, then time it like ni_step */
+    for (iterations = 16; iterations < (1L << 30); iterations *= 2) {
+        clock_gettime(CLOCK_MONOTONIC, &t0);
+        sink += busy(iterations);
+        clock_gettime(CLOCK_MONOTONIC, &t1);
+        if (elapsed(&t0, &t1) >= median) {
+            break;
+        }
+    }
+    for (i = 0, shortest = 1e30; i < 20; ++i) { /* the least disturbed of 20 timings */
+        clock_gettime(CLOCK_MONOTONIC, &t0);
+        sink += busy(iterations);
+        clock_gettime(CLOCK_MONOTONIC, &t1);
+        shortest = elapsed(&t0, &t1) < shortest ? elapsed(&t0, &t1) : shortest;
+    }
+    iterations = (long) ((double) iterations * median / shortest) + 1;
+    for (i = 0; i < calls; ++i) {
+        clock_gettime(CLOCK_MONOTONIC, &t0);
+        sink += busy(iterations);
+        clock_gettime(CLOCK_MONOTONIC, &t1);
+        elapsed_us[i] = elapsed(&t0, &t1);
+    }
+    qsort(elapsed_us, (size_t) calls, sizeof elapsed_us[0], compare);
+    printf("calls %ld median_us %.4f p999_us %.4f max_us %.4f rt %d floor_median_us %.4f floor_p999_us %.4f\n",
+           calls, median, p999, worst, rt, elapsed_us[calls / 2], elapsed_us[(long) (0.999 * (double) (calls - 1))]);
     return sink == sink ? 0 : 1; /* keeps the calls from being optimised away */
 }
