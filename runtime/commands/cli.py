@@ -1,10 +1,11 @@
-"""`nullimpact` command line: codegen, run, reproduce, bench, sweep, study, export."""
+"""`nullimpact` command line: codegen, run, reproduce, compare-plants, bench, sweep, study, export."""
 
 from __future__ import annotations
 
 import argparse
 import math
 import re
+import signal
 import sys
 import warnings
 from collections.abc import Sequence
@@ -55,6 +56,21 @@ def _scenario(args: argparse.Namespace):
         sc = replace(sc, q0=parse_q0(value, sc.robot.n, "command line", "--q0"))
     if getattr(args, "duration", None) is not None:
         sc = replace(sc, timing=replace(sc.timing, duration=_seconds("--duration", args.duration)))
+    return _plant_options(sc, args)
+
+
+def _plant_options(sc, args: argparse.Namespace):
+    """--plant and --wall-model on top of the scenario; MuJoCo refused up front if it is missing."""
+    from runtime.experiment.scenario import check_plant
+    from runtime.plants import require_mujoco
+
+    if getattr(args, "plant", None) is not None:
+        sc = replace(sc, plant=args.plant)
+    if getattr(args, "wall_model", None) is not None:
+        sc = replace(sc, wall=replace(sc.wall, model=args.wall_model))
+    check_plant(sc.plant, sc.wall.model, "command line")
+    if sc.plant == "mujoco":
+        require_mujoco()
     return sc
 
 
@@ -87,6 +103,16 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_compare_plants(args: argparse.Namespace) -> int:
+    from runtime.plants import require_mujoco
+    from runtime.plants.compare import compare_plants
+
+    require_mujoco()
+    models = ("penalty", "mujoco") if args.walls == "both" else (args.walls,)
+    compare_plants(Path(args.out), _scenario(args), wall_models=models, force=args.force)
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from runtime.commands.bench import run_bench
     from runtime.reports.outputs import ensure_writable_dir, write_json
@@ -107,8 +133,12 @@ SCHEDULER_ADDRESS = re.compile(r"^([a-z]+://)?(\[[0-9a-fA-F:.]+\]|[^\s/:\[\]]+):
 """A Dask scheduler address: [protocol://]host:port."""
 
 
+SWEEP_REPORT = ("runs.csv", "runs.meta.json", "runs.parquet", "summary.md", "peaks.png", "misalignment.png")
+"""Replaced as one set (summary.md last): never a new table beside an old report."""
+
+
 def _sweep_and_report(spec, args: argparse.Namespace) -> int:
-    from runtime.reports.outputs import prepare_out_dir, save_figure, write_text
+    from runtime.reports.outputs import file_set, prepare_out_dir, save_figure, write_text
     from runtime.sweeps.runner import run_sweep
     from runtime.reports.sweep_plots import plot_peak_distributions, plot_peak_vs_misalignment
     from runtime.reports.sweep_summary import stats_table, strategy_stats, summary_markdown
@@ -118,18 +148,18 @@ def _sweep_and_report(spec, args: argparse.Namespace) -> int:
     if args.scheduler is not None and not SCHEDULER_ADDRESS.match(args.scheduler):
         raise ConfigError(f"--scheduler = {args.scheduler!r}: expected an address like tcp://host:8786")
     out = Path(args.out)
-    expected = {"chunks", "runs.csv", "runs.parquet", "summary.md", "peaks.png", "misalignment.png"}
-    prepare_out_dir(out, expected, args.force)
-    info = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                     progress=not args.no_progress)
-    rows = info["rows"]
-    stats = strategy_stats(rows, spec.strategies, seed=spec.seed)
-    figures = {"peaks.png": plot_peak_distributions(rows, spec.strategies),
-               "misalignment.png": plot_peak_vs_misalignment(rows, spec.strategies, seed=spec.seed)}
-    for name, ax in figures.items():
-        save_figure(ax.figure, out / name)
-    info["backend"] = f"scheduler {args.scheduler}" if args.scheduler else f"{args.workers or 'all'} local workers"
-    write_text(out / "summary.md", summary_markdown(spec.name, rows, stats, info, list(figures)))
+    prepare_out_dir(out, {"chunks", "sweep.json", *SWEEP_REPORT}, args.force)
+    with file_set(out, SWEEP_REPORT, marker="summary.md") as staging:
+        info = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+                         progress=not args.no_progress, table_format=args.format, table_dir=staging)
+        rows = info["rows"]
+        stats = strategy_stats(rows, spec.strategies, seed=spec.seed)
+        figures = {"peaks.png": plot_peak_distributions(rows, spec.strategies),
+                   "misalignment.png": plot_peak_vs_misalignment(rows, spec.strategies, seed=spec.seed)}
+        for name, ax in figures.items():
+            save_figure(ax.figure, staging / name)
+        info["backend"] = f"scheduler {args.scheduler}" if args.scheduler else f"{args.workers or 'all'} local workers"
+        write_text(staging / "summary.md", summary_markdown(spec.name, rows, stats, info, list(figures)))
     print(stats_table(stats))
     print(f"wrote {Path(info['table']).name}, summary.md, {', '.join(figures)} to {out}/")
     return 0
@@ -157,12 +187,16 @@ def _add_execution_args(p: argparse.ArgumentParser, default_out: str) -> None:
     p.add_argument("--resume", action="store_true", help="continue an interrupted sweep in DIR, skipping finished runs")
     p.add_argument("--force", action="store_true", help="write into a directory that holds other files")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--format", choices=("parquet", "csv"), default="parquet",
+                   help="runs table: runs.parquet (typed, with metadata; default) or runs.csv")
 
 
 def _add_scenario_args(p: argparse.ArgumentParser, single: bool) -> None:
-    from runtime.experiment.scenario import STRATEGIES
+    from runtime.experiment.scenario import PLANTS, STRATEGIES, WALL_MODELS
 
     p.add_argument("--config", metavar="FILE.toml", help="scenario TOML (see --print-config); default: the paper's")
+    p.add_argument("--plant", choices=PLANTS, help="who integrates the arm (default embedded; mujoco needs the [mujoco] extra)")
+    p.add_argument("--wall-model", choices=WALL_MODELS, help="MuJoCo plant: the project's spring wall (penalty) or MuJoCo contact")
     if single:
         p.add_argument("--alpha", type=float, metavar="DEG", help="misalignment α in degrees, in (-90, 90)")
         p.add_argument("--strategy", choices=STRATEGIES, help="null-motion strategy (default velocity+force)")
@@ -201,6 +235,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results", metavar="DIR", help="output directory (default results)")
     p.set_defaults(func=_cmd_reproduce)
 
+    p = sub.add_parser("compare-plants", help="the paper's study on the embedded plant and on MuJoCo, side by side")
+    p.add_argument("--config", metavar="FILE.toml", help="scenario TOML (see --print-config); default: the paper's")
+    p.add_argument("--wall-model", dest="walls", choices=("penalty", "mujoco", "both"), default="both", help="MuJoCo wall model(s) to compare (default both)")
+    p.add_argument("--out", default="results/compare", metavar="DIR", help="output directory (default results/compare)")
+    p.add_argument("--force", action="store_true", help="write into an output directory that holds other files")
+    p.set_defaults(func=_cmd_compare_plants)
+
     p = sub.add_parser("bench", help="time the simulation against a C floor, CasADi calls and NumPy")
     p.add_argument("--json", metavar="FILE", help="write the measurements as JSON (e.g. bench.json)")
     p.add_argument("--rounds", type=int, default=7, help="interleaved timing rounds after one warm-up")
@@ -234,6 +275,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"nullimpact {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # later Ctrl-Cs: as quiet as the first
         detail = f": {exc}" if str(exc) else ""
         print(f"nullimpact {args.command}: interrupted{detail}", file=sys.stderr)
         return 130
