@@ -51,13 +51,17 @@ def toolchain(tmp_path_factory) -> str:
     return _toolchain_only_path(tmp_path_factory.mktemp("toolchain"))
 
 
-@pytest.fixture(scope="module")
-def package(tmp_path_factory, toolchain) -> Path:
-    """DDArm-II exported by the CLI and built without Python on PATH."""
-    pkg = tmp_path_factory.mktemp("export") / "ddarm"
-    assert main(["export", "--robot", "DDArm-II", "--out", str(pkg)]) == 0
+def _export_and_build(tmp_path_factory, toolchain: str, robot: str) -> Path:
+    """`robot` exported by the CLI and built without Python on PATH."""
+    pkg = tmp_path_factory.mktemp("export") / robot
+    assert main(["export", "--robot", robot, "--out", str(pkg)]) == 0
     _make(pkg, toolchain)
     return pkg
+
+
+@pytest.fixture(scope="module")
+def package(tmp_path_factory, toolchain) -> Path:
+    return _export_and_build(tmp_path_factory, toolchain, "DDArm-II")
 
 
 @pytest.fixture(scope="module")
@@ -196,11 +200,7 @@ def test_export_errors_are_one_line(tmp_path, capsys):
 
 @pytest.fixture(scope="module")
 def panda_package(tmp_path_factory, toolchain) -> Path:
-    """panda exported by the CLI and built without Python on PATH (the slowest build here)."""
-    pkg = tmp_path_factory.mktemp("export") / "panda"
-    assert main(["export", "--robot", "panda", "--out", str(pkg)]) == 0
-    _make(pkg, toolchain)
-    return pkg
+    return _export_and_build(tmp_path_factory, toolchain, "panda")  # the slowest build here
 
 
 def test_panda_replay_matches_the_runtime_control_law(panda_package, tmp_path):
