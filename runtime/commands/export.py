@@ -56,7 +56,8 @@ def scenario_params(sc: Scenario) -> dict[str, object]:
         "kd": list(sc.gains.kd),
         "kn": sc.gains.kn,
         "kappa": sc.gains.kappa,
-        "null_flow": "paper",  # the runtime's only flow so far (kdjsd.NULL_FLOWS)
+        # a name of kdjsd.NULL_FLOWS; scenarios gain gains.null_flow with the stable flow (issue 11)
+        "null_flow": getattr(sc.gains, "null_flow", "paper"),
         "impact_threshold": sc.impact_threshold,
         "strategy": sc.strategy,
         "wall_normal": list(sc.wall.normal),
