@@ -141,7 +141,7 @@ def _spatial_frames(chain: SpatialChain) -> str:
     split = ", ".join(str(i + 1) for i in chain.task_joints or ())
     gravity = " ".join(f"{g:g}" for g in chain.gravity)
     return (
-        f"Spatial arm from `{chain.urdf or chain.name}`: joint angles q_i (rad) are the URDF joint\n"
+        f"Spatial arm `{chain.name}` (from `{Path(chain.urdf).name or chain.name}`): joint angles q_i (rad) are the URDF joint\n"
         f"positions, in the order below, with the URDF's zeros and axes. Task vectors (start,\n"
         f"direction, f_sensed, u, p) are 3-D in the frame of `{chain.base_link}`; the tool point is\n"
         f"({', '.join(f'{x:g}' for x in chain.tool_point)}) m in the frame of `{chain.tool_link}`. Gravity ({gravity}) m/s² in\n"
