@@ -80,7 +80,15 @@ def _replay(pkg: Path, tmp: Path, sc: Scenario | dict, samples: np.ndarray, n: i
     return res.returncode, np.loadtxt(tmp / "torques.csv", delimiter=",", skiprows=1, ndmin=2)
 
 
+def _no_paths_of_this_machine(pkg: Path) -> None:
+    repo = str(HERE.parent)
+    for f in pkg.iterdir():
+        if f.suffix in (".c", ".h", ".md", ".txt") or f.name == "Makefile":
+            assert repo not in f.read_text(), f.name
+
+
 def test_package_layout_and_generated_headers(package):
+    _no_paths_of_this_machine(package)
     for name in ("nullimpact_controller.h", "nullimpact_controller.c", "example_replay.c", "Makefile",
                  "README.md", "libnullimpact_controller.a", "example_replay", "bench_step"):
         assert (package / name).is_file(), name
@@ -217,6 +225,7 @@ def test_panda_replay_matches_the_runtime_control_law(panda_package, tmp_path):
     chain = resolve_chain("panda")
     params = spatial_example_params(chain)
     samples = probe_samples(reference_configuration(chain), params["direction"], params["wall_normal"])
+    _no_paths_of_this_machine(panda_package)
     code, out = _replay(panda_package, tmp_path, params, samples, n=7, m=3)
     assert code == 0 and np.all(out[:, 8] == 0)
     control = build_functions(chain, BuildOptions(), "ref")["control"]
