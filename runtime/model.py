@@ -12,20 +12,30 @@ from typing import Any
 
 import numpy as np
 
+from symbolic.errors import ConfigError
 from symbolic.params import Layout
 from symbolic.robot import RobotSpec, robot_from_dict
 
-from runtime.library import Library
+from runtime.library import Library, LibraryError
+
+REQUIRED_FUNCTIONS = ("fk", "jacobian", "jdot_qd", "mass_matrix", "bias", "kinetic_energy",
+                      "inverse_task_inertia", "index", "index_gradient", "chunk")
 
 
 class Model:
     """A robot's generated functions plus the layouts that describe their vectors."""
 
     def __init__(self, directory: Path, manifest: dict[str, Any]) -> None:
+        missing = [name for name in REQUIRED_FUNCTIONS if name not in manifest["functions"]]
+        if missing:
+            raise LibraryError(f"{directory}: the manifest lacks the functions {', '.join(missing)}")
         self.library = Library(directory, manifest)
         self.manifest = manifest
         self.hash: str = manifest["hash"]
-        self.robot: RobotSpec = robot_from_dict(manifest["robot"], source=str(directory))
+        try:
+            self.robot: RobotSpec = robot_from_dict(manifest["robot"], source=str(directory))
+        except ConfigError as exc:
+            raise LibraryError(f"the manifest's robot is invalid: {exc}") from None
         self.n: int = int(manifest["n"])
         self.substeps: int = int(manifest["substeps"])
         self.chunk_periods: int = int(manifest["chunk"])
@@ -34,10 +44,32 @@ class Model:
         self.memory_layout = Layout.from_manifest(layouts["memory"])
         self.substep_layout = Layout.from_manifest(layouts["substep"])
         self.control_layout = Layout.from_manifest(layouts["control"])
+        self._check_chunk_shapes(directory)
         f = self.library.functions
         self._fk, self._jac, self._jdot = f["fk"], f["jacobian"], f["jdot_qd"]
         self._mass, self._bias, self._ke = f["mass_matrix"], f["bias"], f["kinetic_energy"]
         self._linv, self._index, self._grad = f["inverse_task_inertia"], f["index"], f["index_gradient"]
+
+    def _check_chunk_shapes(self, directory: Path) -> None:
+        """The simulator sizes its logs from n, the layouts, `chunk` and `substeps`; the C writes
+        what the `chunk` function's shapes say (checked against the library at load). They must
+        agree, or a tampered manifest would let the C write past the buffers."""
+        n, k, mem = self.n, self.chunk_periods, self.memory_layout.size
+        expected = {
+            "inputs": [(2 * n, 1), (mem, 1), (self.theta_layout.size, 1)],
+            "outputs": [(2 * n, k), (mem, k), (self.substep_layout.size, k * self.substeps),
+                        (self.control_layout.size, k)],
+        }
+        chunk = self.manifest["functions"]["chunk"]
+        for side, shapes in expected.items():
+            actual = [tuple(e["shape"]) for e in chunk[side]]
+            if actual != shapes:
+                raise LibraryError(
+                    f"{directory}: chunk {side} have shapes {actual}, but n = {n}, chunk = {k}, substeps = "
+                    f"{self.substeps} and the layouts give {shapes}: the manifest is inconsistent"
+                )
+        if n != self.robot.n:
+            raise LibraryError(f"{directory}: the manifest says n = {n} for a robot of {self.robot.n} links")
 
     def __repr__(self) -> str:
         return f"Model({self.robot.name!r}, n={self.n}, hash={self.hash[:12]})"
