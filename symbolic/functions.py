@@ -30,6 +30,7 @@ from .models.spatial import build_spatial
 from .models.urdf_chain import SpatialChain
 from .params import Layout, control_layout, memory_layout, substep_layout, theta_layout
 from .robot import RobotSpec
+from .sensing import index_switch
 
 
 def _gains(th: dict) -> kdjsd.Gains:
@@ -309,11 +310,7 @@ def _period(f: dict[str, ca.Function], kit: ModelKit, prefix: str) -> ca.Functio
     mem = kit.memory.split(z)
     q, qd, t = x[:n], x[n:], mem["t"]
     force = f["contact_force"](q, qd, theta)
-    fnorm = ca.norm_2(force)
-    hit = fnorm > th["threshold"]
-    switch = ca.logic_and(hit, th["force_switch"] > 0.5)
-    u = ca.if_else(switch, force / ca.fmax(fnorm, 1e-300), mem["u"])
-    impacted = ca.fmax(mem["impacted"], hit)
+    u, impacted, _ = index_switch(force, mem["u"], mem["impacted"], th["threshold"], th["force_switch"])
     tau, ctrl_row = f["control"](q, qd, t, u, theta)
     x_next, log_sub = f["rk4_period"](x, tau, t, theta)
     z_next = ca.vertcat(u, impacted, t + th["dt"])
