@@ -27,35 +27,11 @@ class ArmExpressions:
     h: ca.SX  # Coriolis/centrifugal torque C(q, qd) qd (n)
     Minv_JT: ca.SX  # M^-1 J^T (n x 2), by a solve
     Linv: ca.SX  # J M^-1 J^T (2 x 2)
+    at_rest: ChainMotion  # the chain at q with zero velocity (for articulated-body solves)
 
     @property
     def n(self) -> int:
         return self.spec.n
-
-
-def _points(spec: RobotSpec, q: ca.SX) -> tuple[list[ca.SX], list[ca.SX], list[ca.SX]]:
-    """Absolute link angles, centre-of-mass positions and the tip position."""
-    angles, coms = [], []
-    theta = 0
-    joint = ca.SX.zeros(TASK_DIM)
-    for i, link in enumerate(spec.links):
-        theta = theta + q[i]
-        axis = ca.vertcat(ca.cos(theta), ca.sin(theta))
-        angles.append(theta)
-        coms.append(joint + link.com * axis)
-        joint = joint + link.length * axis
-    return angles, coms, joint
-
-
-def mass_matrix(spec: RobotSpec, q: ca.SX) -> ca.SX:
-    """M(q) = sum_i m_i Jc_i^T Jc_i + I_i Jw_i^T Jw_i."""
-    angles, coms, _ = _points(spec, q)
-    M = ca.SX.zeros(spec.n, spec.n)
-    for link, theta, com in zip(spec.links, angles, coms):
-        Jc = ca.jacobian(com, q)
-        Jw = ca.jacobian(theta, q)
-        M += link.mass * (Jc.T @ Jc) + link.inertia * (Jw.T @ Jw)
-    return ca.simplify(M) if spec.n <= 3 else M
 
 
 def _cross(a: ca.SX, b: ca.SX) -> ca.SX:
@@ -181,19 +157,75 @@ def articulated_body(
     return ca.vertcat(*qdd)
 
 
+def mass_matrix(spec: RobotSpec, motion: ChainMotion) -> ca.SX:
+    """M(q) by the composite-rigid-body algorithm: M_ij = S_iᵀ I^c_max(i,j) S_j (O(n²)).
+
+    I^c_j is the spatial inertia of links j..n together; one frame for all links makes it
+    a plain suffix sum.
+    """
+    n = spec.n
+    composite = [None] * n
+    total = ca.SX.zeros(3, 3)
+    for j in reversed(range(n)):
+        link = spec.links[j]
+        total = total + _spatial_inertia(link.mass, link.inertia, motion.coms[j])
+        composite[j] = total
+    M = ca.SX.zeros(n, n)
+    for j in range(n):
+        F = composite[j] @ motion.axes[j]
+        for i in range(j + 1):
+            M[i, j] = M[j, i] = ca.dot(motion.axes[i], F)
+    return M
+
+
+def tip_jacobian(motion: ChainMotion) -> ca.SX:
+    """J(q) = ∂p/∂q: column i is k × (p − o_i) for joint i at o_i (S_i = (1, o_iy, −o_ix))."""
+    p = motion.p
+    return ca.horzcat(*[ca.vertcat(S[1] - p[1], p[0] + S[2]) for S in motion.axes])
+
+
+def ldl_solve(A: ca.SX, B: ca.SX) -> ca.SX:
+    """A⁻¹B for a symmetric positive definite A by an unrolled LDLᵀ: one division per row."""
+    n = A.shape[0]
+    L = [[None] * n for _ in range(n)]
+    inv_d = [None] * n
+    d = [None] * n
+    for j in range(n):
+        d[j] = A[j, j] - sum((L[j][k] ** 2 * d[k] for k in range(j)), ca.SX(0))
+        inv_d[j] = 1 / d[j]
+        for i in range(j + 1, n):
+            L[i][j] = (A[i, j] - sum((L[i][k] * L[j][k] * d[k] for k in range(j)), ca.SX(0))) * inv_d[j]
+    y = [None] * n
+    for i in range(n):  # L y = B
+        y[i] = B[i, :] - sum((L[i][k] * y[k] for k in range(i)), ca.SX.zeros(1, B.shape[1]))
+    x = [None] * n
+    for i in reversed(range(n)):  # D Lᵀ x = y
+        x[i] = y[i] * inv_d[i] - sum((L[k][i] * x[k] for k in range(i + 1, n)), ca.SX.zeros(1, B.shape[1]))
+    return ca.vertcat(*x)
+
+
 def build_arm(spec: RobotSpec) -> ArmExpressions:
-    """Build p, J, J̇q̇, M, h and Λ⁻¹ for `spec`."""
+    """Build p, J, J̇q̇, M, h and Λ⁻¹ for `spec`.
+
+    M⁻¹Jᵀ is two articulated-body solves at rest (unit tip forces, no torque): O(n), where
+    a symbolic solve of M would be O(n³) with O(n²) divisions.
+    """
     n = spec.n
     q = ca.SX.sym("q", n)
     qd = ca.SX.sym("qd", n)
-    _, _, p = _points(spec, q)
-    J = ca.jacobian(p, q)
+    motion = chain_motion(spec, q, qd)
+    p = motion.p
+    J = tip_jacobian(motion)
     Jdot_qd = ca.jtimes(J @ qd, q, qd)
-    M = mass_matrix(spec, q)
+    M = mass_matrix(spec, motion)
     h = bias_torque(spec, q, qd)
-    Minv_JT = ca.solve(M, J.T)
+    at_rest = chain_motion(spec, q, ca.SX.zeros(n))
+    zero = ca.SX.zeros(n)
+    Minv_JT = ca.horzcat(
+        *[articulated_body(spec, at_rest, zero, zero, ca.SX(e)) for e in ([1.0, 0.0], [0.0, 1.0])]
+    )
     Linv = J @ Minv_JT
-    return ArmExpressions(spec, q, qd, p, J, Jdot_qd, M, h, Minv_JT, Linv)
+    return ArmExpressions(spec, q, qd, p, J, Jdot_qd, M, h, Minv_JT, Linv, at_rest)
 
 
 def impact_index(arm: ArmExpressions, u: ca.SX) -> ca.SX:

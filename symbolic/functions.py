@@ -8,8 +8,8 @@ each generated once, and thin MX functions that call them (the calls stay calls 
 - `control_law`: task PD + null velocity loop → τ and the control-log row, given the null terms;
 - `contact_force`: the wall force at the sample;
 - `rk4_step`: one RK4 substep with τ held: four articulated-body forward dynamics, the log row;
-- `control` (MX) = selected null kernel + `control_law`; `rk4_period` (MX) = a loop of
-  `rk4_step`; `period` (MX) = sense, switch (eq. 18), control, integrate; `chunk` = K periods.
+- `control` (MX) = selected null kernel + `control_law`; `rk4_period` (MX) = `substeps`
+  calls of `rk4_step`; `period` (MX) = sense, switch (eq. 18), control, integrate; `chunk` = K periods.
 
 So the C grows with one copy of each kernel, not with substeps × stages, and gcc's time
 does not depend on the number of substeps.
@@ -202,19 +202,24 @@ def _rk4_step(spec: RobotSpec, n: int, substeps: int, prefix: str) -> ca.Functio
 
 
 def _rk4_period(step: ca.Function, n: int, substeps: int, prefix: str) -> ca.Function:
-    """MX: `substeps` calls of `rk4_step` in a C loop; substep j starts at t + j·dt/substeps."""
-    x0 = ca.MX.sym("x", 2 * n)
+    """MX: `substeps` calls of `rk4_step`; substep j starts at t + j·dt/substeps.
+
+    Unrolled calls, not `mapaccum`: each call reads τ and θ in place (a map would first copy
+    them once per substep), and the C grows by one call site per substep, not by a kernel.
+    """
+    x = ca.MX.sym("x", 2 * n)
     tau = ca.MX.sym("tau", n)
     t0 = ca.MX.sym("t")
     theta = ca.MX.sym("theta", THETA.size)
     h = THETA.split(theta)["dt"] / substeps
-    times = t0 + ca.DM(range(substeps)).T * h
-    loop = step.mapaccum(f"{prefix}_rk4_loop", substeps, [0], [0])
-    xs, rows = loop(x0, ca.repmat(tau, 1, substeps), times, ca.repmat(theta, 1, substeps))
+    x0, rows = x, []
+    for j in range(substeps):
+        x, row = step(x, tau, t0 + j * h, theta)
+        rows.append(row)
     return ca.Function(
         f"{prefix}_rk4_period",
         [x0, tau, t0, theta],
-        [xs[:, -1], rows],
+        [x, ca.horzcat(*rows)],
         ["x", "tau", "t", "theta"],
         ["x_next", "log_sub"],
     )

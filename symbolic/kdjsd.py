@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from .arm import ArmExpressions, impact_index
+from .arm import ArmExpressions, impact_index, ldl_solve
 from .robot import TASK_DIM
 
 
@@ -40,6 +40,12 @@ class Decomposition:
     Lambda: ca.SX
     Jsharp: ca.SX
     Zhat: ca.SX
+    ZtM: ca.SX
+    ZtMZ: ca.SX
+
+    def null_velocity(self, qd: ca.SX) -> ca.SX:
+        """ν = Ẑq̇ as one solve with ZᵀMZ (O(r²) after the factorisation; Ẑ itself is O(r²n))."""
+        return ldl_solve(self.ZtMZ, self.ZtM @ qd)
 
 
 def decompose(arm: ArmExpressions) -> Decomposition:
@@ -51,8 +57,9 @@ def decompose(arm: ArmExpressions) -> Decomposition:
     Lambda = inv2(arm.Linv)
     Jsharp = arm.Minv_JT @ Lambda
     ZtM = Z.T @ arm.M
-    Zhat = ca.solve(ZtM @ Z, ZtM)
-    return Decomposition(Ja, Z, Lambda, Jsharp, Zhat)
+    ZtMZ = ZtM @ Z
+    Zhat = ldl_solve(ZtMZ, ZtM)
+    return Decomposition(Ja, Z, Lambda, Jsharp, Zhat, ZtM, ZtMZ)
 
 
 @dataclass(frozen=True)
@@ -75,11 +82,12 @@ def null_terms(
     index = impact_index(arm, u)
     grad = ca.gradient(index, q)
     nu_d = kappa * (dec.Z.T @ grad)
+    nu = dec.null_velocity(qd)
     return NullTerms(
-        nu=dec.Zhat @ qd,
+        nu=nu,
         nu_d=nu_d,
         nu_d_dot=ca.jtimes(nu_d, q, qd),
-        Zhat_dot_qd=ca.jtimes(dec.Zhat @ qd, q, qd),
+        Zhat_dot_qd=ca.jtimes(nu, q, qd),
         index=index,
         grad=grad,
     )

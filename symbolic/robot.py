@@ -21,6 +21,11 @@ TASK_DIM = 2
 
 MIN_LINKS = TASK_DIM + 1
 
+MAX_LINKS = 20
+"""The largest chain that is built. Codegen and gcc time grow faster than n (the null-term
+kernel is O(n²) instructions with about n live values per row of Ẑ): n = 20 builds within
+120 s and about 1 GB; longer chains are refused before any work instead of compiling for minutes."""
+
 
 @dataclass(frozen=True)
 class Link:
@@ -32,12 +37,26 @@ class Link:
     inertia: float
 
 
+def _check_size(n: int, source: str, path: str) -> None:
+    if n > MAX_LINKS:
+        raise v.fail(
+            source,
+            path,
+            f"{n} links",
+            f"at most {MAX_LINKS} links (the generated C and its compile time grow faster than n; "
+            f"n = {MAX_LINKS} builds in under 2 minutes, longer chains are not supported)",
+        )
+
+
 @dataclass(frozen=True)
 class RobotSpec:
     """A named chain of links; everything the generated library bakes in."""
 
     name: str
     links: tuple[Link, ...]
+
+    def __post_init__(self) -> None:  # a spec built in Python meets the same size limit as a file
+        _check_size(len(self.links), self.name, "links")
 
     @property
     def n(self) -> int:
@@ -69,6 +88,20 @@ DDARM_II = RobotSpec(
 )
 """Table 1 of the paper: POSTECH DDArm-II."""
 
+def tapered_arm(n: int, length: float = 1.0, mass: float = 14.0) -> RobotSpec:
+    """A planar n-link arm of total `length` and `mass` whose links taper 2:1 from base to tip.
+
+    Link i has length ∝ w_i and mass ∝ w_i² (w_i from 2 down to 1: a beam whose width and
+    height shrink together), its centre of mass at 45% of its length and the inertia of a
+    slender rod, m l²/12. Used for scaling benchmarks and size-limit tests.
+    """
+    weights = [2.0 - i / (n - 1) for i in range(n)]
+    lengths = [length * w / sum(weights) for w in weights]
+    masses = [mass * w**2 / sum(w**2 for w in weights) for w in weights]
+    links = tuple(Link(length=l, com=0.45 * l, mass=m, inertia=m * l**2 / 12) for l, m in zip(lengths, masses))
+    return RobotSpec(name=f"tapered-{n}", links=links)
+
+
 PAPER_Q0 = (-0.575139, 2.242696, 1.504732)
 """The paper's initial configuration for DDArm-II (rad)."""
 
@@ -92,6 +125,7 @@ def robot_from_dict(data: Mapping[str, Any], source: str = "robot", path: str = 
             f"{len(links_raw)} links",
             f"at least {MIN_LINKS} links (the task is {TASK_DIM}-D, so n >= {MIN_LINKS} is redundant)",
         )
+    _check_size(len(links_raw), source, f"{prefix}links")
     links = []
     for i, raw in enumerate(links_raw):
         lp = f"{prefix}links[{i}]"

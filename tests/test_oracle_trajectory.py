@@ -42,7 +42,8 @@ import pytest
 
 from runtime import load_model
 from runtime.oracle.numpy_reference import simulate
-from symbolic.robot import DDARM_II, PAPER_Q0
+from runtime.experiment.initial import optimal_q0
+from symbolic.robot import DDARM_II, PAPER_Q0, tapered_arm
 
 PSI = np.deg2rad(135.0 - 45.0)
 V = np.array([np.cos(PSI), np.sin(PSI)])
@@ -80,14 +81,14 @@ def _run_generated(model, params: dict, x0: np.ndarray, z0: np.ndarray, n_period
     return np.vstack(subs), np.vstack(ctrls), np.array(xs), np.array(zs)
 
 
-def _compare(model, params: dict, seconds: float):
+def _compare(model, params: dict, seconds: float, q0=PAPER_Q0):
     n = model.n
-    x0 = np.concatenate([PAPER_Q0, np.zeros(n)])
+    x0 = np.concatenate([q0, np.zeros(n)])
     z0 = np.array([V[0], V[1], 0.0, 0.0])
     periods = int(round(seconds / params["dt"]))
     gen_sub, gen_ctrl, gen_x, gen_z = _run_generated(model, params, x0, z0, periods)
     start = time.perf_counter()
-    ref = simulate(DDARM_II, params, x0, z0, periods, substeps=model.substeps)
+    ref = simulate(model.robot, params, x0, z0, periods, substeps=model.substeps)
     elapsed = time.perf_counter() - start
     return dict(gen_sub=gen_sub, gen_ctrl=gen_ctrl, gen_x=gen_x, gen_z=gen_z, ref=ref, seconds=elapsed,
                 params=params)
@@ -192,3 +193,20 @@ def test_damped_no_switch_matches(model, damped_run):
     gap = (ref.log_sub[:, slice(*blocks["p"])] - PAPER["wall_point"]) @ PAPER["wall_normal"]
     force_zero = np.all(ref.log_sub[:, slice(*blocks["force"])] == 0.0, axis=1)
     assert np.count_nonzero((gap < 0) & force_zero) >= 3
+
+
+@pytest.mark.parametrize("n", [4, 8])
+def test_longer_chains_match(n):
+    """The same comparison for tapered 4- and 8-link arms (1 m, 14 kg), 0.8 s (first contact at 0.725 s) from the index maximiser.
+
+    Same tolerances and event checks as the paper scenario: the articulated-body dynamics, the
+    unrolled LDLᵀ and the index from one articulated solve must hold beyond n = 3, where the
+    null space has r = n - 2 > 1 dimensions. κ = 10 keeps the 8-link null flow well inside its
+    stability bound (ρ·dt ≈ 0.5 at q0 for κ = 10).
+    """
+    spec = tapered_arm(n)
+    model = load_model(spec)
+    q0 = optimal_q0(spec, PAPER["start"], V)
+    run = _compare(model, dict(PAPER, kappa=10.0), 0.8, q0=q0)
+    res = _check_logs(model, run, f"tapered {n}-link arm")
+    _check_control(model, run, f"tapered {n}-link arm", res["first"] // model.substeps)

@@ -9,7 +9,11 @@ Implementations, interleaved A B C D A B C D … in one process after a warm-up:
 - numpy: the independent NumPy implementation (`runtime.oracle.numpy_reference`).
 
 Also measured: `nullimpact codegen` from clean and as a no-op, and the peak RSS of
-`nullimpact run`, each in a subprocess.
+`nullimpact run`, each in a subprocess; and how the cost scales with the robot: for each
+n in `robots`, a tapered planar arm of 1 m and 14 kg (`symbolic.robot.tapered_arm`) is
+built from clean in a subprocess, one bare `period` call is timed on bound buffers, and
+the paper's scenario is run on it. `period_exponent` is the least-squares k of
+period_us ∝ n^k.
 """
 
 from __future__ import annotations
@@ -27,21 +31,30 @@ from pathlib import Path
 import numpy as np
 
 from symbolic.manifest import BuildOptions
+from symbolic.robot import RobotSpec, tapered_arm
 
 from runtime.experiment.run import model_for, resolve_q0
 from runtime.loader import load_model
 from runtime.experiment.scenario import Scenario
 from runtime.simulate import Simulator, scenario_theta
 
+DEFAULT_ROBOTS = (3, 5, 8, 12)
+"""Link counts of the scaling rows."""
+
 TARGETS = {
-    "project_ms": ("<=", 5.0),
-    "ratio_c_floor": ("<=", 1.5),
+    "project_ms": ("<=", 3.5),
+    "ratio_c_floor": ("<=", 1.3),
     "speedup_numpy": (">=", 150.0),
     "speedup_casadi_call": (">=", 10.0),
     "codegen_clean_s": ("<=", 20.0),
     "codegen_noop_s": ("<=", 1.0),
     "run_peak_rss_mb": ("<=", 200.0),
+    "period_exponent": ("<=", 2.0),
 }
+SCALING_KAPPA = 10.0
+"""Null-flow rate κ of the scaling runs (ρ·dt stays below 1 from q0 on every tapered arm)."""
+SCALING_TARGETS = {8: 20.0, 12: 40.0}
+"""Codegen from clean (s) for the tapered n-link arm, where n is among the scaling rows."""
 
 
 def machine() -> dict:
@@ -57,11 +70,14 @@ def machine() -> dict:
 
 
 class _Case:
-    """Shared set-up of the α = 45°, velocity+force scenario."""
+    """Shared set-up of the α = 45°, velocity+force scenario (DDArm-II unless `robot`)."""
 
-    def __init__(self, duration: float) -> None:
-        self.sc = replace(Scenario(), timing=replace(Scenario().timing, duration=duration))
-        self.model = model_for(self.sc)
+    def __init__(self, duration: float, robot: RobotSpec | None = None, root: Path | None = None) -> None:
+        base = Scenario()
+        if robot is not None:  # κ = 10: the paper's 30 makes the lighter tapered chains' null flow too stiff
+            base = replace(base, robot=robot, gains=replace(base.gains, kappa=SCALING_KAPPA))
+        self.sc = replace(base, timing=replace(base.timing, duration=duration))
+        self.model = model_for(self.sc) if root is None else load_model(robot, root=root, build=False)
         self.q0 = resolve_q0(self.model, self.sc)
         self.theta = scenario_theta(self.model, self.sc)
         self.x0 = np.concatenate([self.q0, np.zeros(self.model.n)])
@@ -144,7 +160,51 @@ def _cli() -> list[str]:
     return [sys.executable, "-m", "runtime.commands.cli"]
 
 
-def run_bench(rounds: int = 7, duration: float = 1.5, numpy_duration: float | None = None, echo=print) -> dict:
+def _robot_toml(spec: RobotSpec, path: Path) -> Path:
+    lines = [f'name = "{spec.name}"']
+    for link in spec.links:
+        lines += ["", "[[links]]", *(f"{key} = {getattr(link, key)!r}" for key in ("length", "com", "mass", "inertia"))]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _period_us(model, theta: np.ndarray, x0: np.ndarray, z0: np.ndarray, calls: int = 200) -> float:
+    """Median of 5 timings of `calls` bare `period` calls on bound buffers (µs per call)."""
+    fn = model.library["period"]
+    fn.inputs[0][:, 0], fn.inputs[1][:, 0], fn.inputs[2][:, 0] = x0, z0, theta
+    call = fn.call
+    runs = []
+    for _ in range(6):  # the first is a warm-up
+        t = time.perf_counter()
+        for _ in range(calls):
+            call()
+        runs.append((time.perf_counter() - t) / calls * 1e6)
+    return statistics.median(runs[1:])
+
+
+def _scaling_row(n: int, duration: float, tmp: Path) -> dict:
+    """Clean codegen (subprocess), bare period and one paper-scenario run for the tapered n-link arm."""
+    spec = tapered_arm(n)
+    root = tmp / f"scaling-{n}"
+    clean_s, _, _ = _timed_subprocess(_cli() + ["codegen", "--robot", str(_robot_toml(spec, tmp / f"{spec.name}.toml")),
+                                                "--root", str(root)])
+    case = _Case(duration, robot=spec, root=root)
+    raw = Simulator(case.model).run(case.theta, case.x0, case.z0, case.periods, case.sc)
+    return {"n": n, "codegen_clean_s": clean_s, "period_us": _period_us(case.model, case.theta, case.x0, case.z0),
+            "run_ms": raw.wall_time_s * 1e3, "status": raw.status}
+
+
+def period_exponent(rows: list[dict]) -> float:
+    """Least-squares k in period_us ∝ n^k (NaN with fewer than two sizes)."""
+    if len({r["n"] for r in rows}) < 2:
+        return float("nan")
+    logs_n = np.log([r["n"] for r in rows])
+    logs_t = np.log([r["period_us"] for r in rows])
+    return float(np.polyfit(logs_n, logs_t, 1)[0])
+
+
+def run_bench(rounds: int = 7, duration: float = 1.5, numpy_duration: float | None = None, echo=print,
+              robots: tuple[int, ...] = DEFAULT_ROBOTS) -> dict:
     """Measure everything; returns the `bench.json` record."""
     case = _Case(duration)
     impls = {"project": _project(case), "c_floor": _c_floor(case), "casadi_call": _casadi_call(case)}
@@ -173,6 +233,7 @@ def run_bench(rounds: int = 7, duration: float = 1.5, numpy_duration: float | No
         clean_s, _, _ = _timed_subprocess(_cli() + ["codegen", "--root", str(root)])
         noop_s, _, _ = _timed_subprocess(_cli() + ["codegen", "--root", str(root)])
         _, rss_mb, _ = _timed_subprocess(_cli() + ["run", "--out", str(Path(tmp) / "run"), "--duration", str(duration)])
+        scaling = [_scaling_row(n, duration, Path(tmp)) for n in robots]
     record = {
         "machine": machine(),
         "scenario": {"alpha_deg": case.sc.trajectory.alpha_deg, "strategy": case.sc.strategy, "duration_s": duration,
@@ -191,9 +252,17 @@ def run_bench(rounds: int = 7, duration: float = 1.5, numpy_duration: float | No
         "codegen_noop_s": noop_s,
         "run_peak_rss_mb": rss_mb,
         "agreement": agree,
+        "scaling": scaling,
+        "period_exponent": period_exponent(scaling),
     }
+    targets = dict(TARGETS)
+    for row in scaling:
+        if row["n"] in SCALING_TARGETS:
+            key = f"codegen_clean_s_n{row['n']}"
+            record[key] = row["codegen_clean_s"]
+            targets[key] = ("<=", SCALING_TARGETS[row["n"]])
     record["targets"] = {k: {"target": f"{op} {lim:g}", "value": record[k],
-                             "met": record[k] <= lim if op == "<=" else record[k] >= lim} for k, (op, lim) in TARGETS.items()}
+                             "met": record[k] <= lim if op == "<=" else record[k] >= lim} for k, (op, lim) in targets.items()}
     echo(format_bench(record))
     return record
 
@@ -213,6 +282,11 @@ def format_bench(rec: dict) -> str:
     lines.append("")
     for k, t in rec["targets"].items():
         lines.append(f"{'PASS' if t['met'] else 'FAIL'}  {k:<20} {t['value']:>10.3f}   target {t['target']}")
+    if rec["scaling"]:
+        lines += ["", f"{'n':>3} {'codegen clean s':>16} {'period µs':>10} {'run ms':>8}  status"]
+        for row in rec["scaling"]:
+            lines.append(f"{row['n']:>3} {row['codegen_clean_s']:>16.1f} {row['period_us']:>10.2f} {row['run_ms']:>8.2f}  {row['status']}")
+        lines.append(f"period ∝ n^{rec['period_exponent']:.2f}")
     a = rec["agreement"]
     lines.append(f"\nagreement with project log: c_floor max |Δ| = {a['c_floor_max_abs_diff']:.1e}, "
                  f"casadi_call max |Δ| = {a['casadi_call_max_abs_diff']:.1e}, numpy max rel = {a['numpy_max_rel_diff']:.1e}")

@@ -86,6 +86,19 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _robots(text: str) -> tuple[int, ...]:
+    """Parse --robots: comma-separated link counts within the supported range."""
+    from symbolic.robot import MAX_LINKS, MIN_LINKS
+
+    try:
+        counts = tuple(int(part) for part in text.split(","))
+    except ValueError:
+        counts = ()
+    if not counts or any(not MIN_LINKS <= n <= MAX_LINKS for n in counts):
+        raise ConfigError(f"--robots = {text!r}: expected comma-separated link counts from {MIN_LINKS} to {MAX_LINKS}")
+    return counts
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from runtime.commands.bench import run_bench
     from runtime.reports.outputs import ensure_writable_dir, write_json
@@ -95,7 +108,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     _seconds("--duration", args.duration)
     if args.json:  # fail now, not after minutes of timing
         ensure_writable_dir(Path(args.json).parent)
-    record = run_bench(rounds=args.rounds, duration=args.duration)
+    record = run_bench(rounds=args.rounds, duration=args.duration, robots=_robots(args.robots))
     if args.json:
         write_json(Path(args.json), record)
         print(f"wrote {args.json}")
@@ -200,6 +213,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", metavar="FILE", help="write the measurements as JSON (e.g. bench.json)")
     p.add_argument("--rounds", type=int, default=7, help="interleaved timing rounds after one warm-up")
     p.add_argument("--duration", type=float, default=1.5, help="simulated seconds per run")
+    p.add_argument("--robots", default="3,5,8,12", metavar="N,N,...",
+                   help="link counts of the scaling rows (tapered 1 m, 14 kg arms; default 3,5,8,12)")
     p.set_defaults(func=_cmd_bench)
 
     p = sub.add_parser("sweep", help="many runs over a parameter grid or random samples, in parallel")
