@@ -131,11 +131,13 @@ class Simulator:
         # first substep with a non-finite value or a joint speed over the limit
         qd_a, qd_b = m.substep_layout.offsets()["qd"]
         speed_limit = sc.limits.max_joint_speed
-        too_fast = np.zeros(sub.shape, dtype=bool)
-        too_fast[:, qd_a:qd_b] = np.abs(sub[:, qd_a:qd_b]) > speed_limit
-        bad_cells = ~np.isfinite(sub) | too_fast
-        bad_rows = bad_cells.any(axis=1)
-        first_state = int(np.argmax(bad_rows)) if bad_rows.any() else None
+        first_state = None
+        # two reductions decide the usual case (a clean log); NaN fails the `<=`
+        if not (np.isfinite(sub).all() and np.abs(sub[:, qd_a:qd_b]).max(initial=0.0) <= speed_limit):
+            too_fast = np.zeros(sub.shape, dtype=bool)
+            too_fast[:, qd_a:qd_b] = np.abs(sub[:, qd_a:qd_b]) > speed_limit
+            bad_cells = ~np.isfinite(sub) | too_fast
+            first_state = int(np.argmax(bad_cells.any(axis=1)))
         # first control period whose decomposition is too ill-conditioned
         offs = m.control_layout.offsets()
         conds = ctrl[:, [offs["cond_ja"][0], offs["cond_linv"][0]]]

@@ -58,7 +58,7 @@ class BuildOptions:
     """What besides the robot shapes the generated library."""
 
     substeps: int = 5  # RK4 substeps per control period
-    chunk: int = 10  # control periods per `chunk` call
+    chunk: int = 25  # control periods per `chunk` call (25: −4% against 10 on the 3-link run)
     compiler: str | None = None  # None: $NULLIMPACT_CC, else "gcc"
     flags: tuple[str, ...] = DEFAULT_FLAGS
 

@@ -192,12 +192,19 @@ def test_compiled_matches_interpreter(model, reference, samples, name):
     info = model.manifest["functions"][name]
     layouts = _field_layouts(model)
     worst = 0.0
+    diverged = 0
     for k, s in enumerate(samples):
         args = [s[e["name"]] for e in info["inputs"]]
         got = compiled(*args)
         got = got if isinstance(got, tuple) else (got,)
         want = ref_fn.call([np.asarray(a, dtype=float) for a in args])
         assert len(got) == len(want) == len(info["outputs"])
+        if name == "chunk" and not all(np.all(np.isfinite(np.array(w))) for w in want):
+            # 25 closed-loop periods from a random state can leave the valid region (the
+            # interpreter's own result blows up); at most 5% of the samples may do so
+            diverged += 1
+            assert diverged <= 0.05 * len(samples), f"{diverged} chunk samples diverge in the interpreter"
+            continue
         for entry, g, w in zip(info["outputs"], got, want):
             w = np.array(w, dtype=float)
             g = np.asarray(g, dtype=float).reshape(w.shape)

@@ -12,7 +12,9 @@ Also measured: `nullimpact codegen` from clean and as a no-op, and the peak RSS 
 `nullimpact run`, each in a subprocess; and how the cost scales with the robot: for each
 n in `robots`, a tapered planar arm of 1 m and 14 kg (`symbolic.robot.tapered_arm`) is
 built from clean in a subprocess, one bare `period` call is timed on bound buffers, and
-the paper's scenario is run on it. `period_exponent` is the least-squares k of
+the paper's scenario is run on it with strategy `none` (κ = 0 is a runtime parameter, so
+every kernel still runs; with the paper's κ the null flow of the lighter tapered arms is too
+stiff for dt = 1 ms and the run would stop early). `period_exponent` is the least-squares k of
 period_us ∝ n^k.
 """
 
@@ -51,8 +53,6 @@ TARGETS = {
     "run_peak_rss_mb": ("<=", 200.0),
     "period_exponent": ("<=", 2.0),
 }
-SCALING_KAPPA = 10.0
-"""Null-flow rate κ of the scaling runs (ρ·dt stays below 1 from q0 on every tapered arm)."""
 SCALING_TARGETS = {8: 20.0, 12: 40.0}
 """Codegen from clean (s) for the tapered n-link arm, where n is among the scaling rows."""
 
@@ -74,8 +74,8 @@ class _Case:
 
     def __init__(self, duration: float, robot: RobotSpec | None = None, root: Path | None = None) -> None:
         base = Scenario()
-        if robot is not None:  # κ = 10: the paper's 30 makes the lighter tapered chains' null flow too stiff
-            base = replace(base, robot=robot, gains=replace(base.gains, kappa=SCALING_KAPPA))
+        if robot is not None:  # strategy none: the same kernels run (κ is a parameter), the run cannot diverge
+            base = replace(base, robot=robot, strategy="none")
         self.sc = replace(base, timing=replace(base.timing, duration=duration))
         self.model = model_for(self.sc) if root is None else load_model(robot, root=root, build=False)
         self.q0 = resolve_q0(self.model, self.sc)
