@@ -204,6 +204,23 @@ def ldl_solve(A: ca.SX, B: ca.SX) -> ca.SX:
     return ca.vertcat(*x)
 
 
+ABA_FROM_LINKS = 7
+"""From this many links on, forward dynamics uses the articulated-body algorithm."""
+
+
+def forward_dynamics(spec: RobotSpec, motion: ChainMotion, q: ca.SX, qd: ca.SX, tau: ca.SX, tip_force: ca.SX) -> ca.SX:
+    """q̈ = M⁻¹(τ + Jᵀ F − h), by whichever exact method takes fewer operations for this n.
+
+    Short chains: M by CRBA, h by Newton–Euler and an unrolled LDLᵀ (208 operations at n = 3
+    against 254 for ABA); from ABA_FROM_LINKS on the O(n) articulated-body algorithm (the
+    LDLᵀ route is O(n³) and already larger at n = 7).
+    """
+    if spec.n >= ABA_FROM_LINKS:
+        return articulated_body(spec, motion, qd, tau, tip_force)
+    rhs = tau + tip_jacobian(motion).T @ tip_force - bias_torque(spec, q, qd)
+    return ldl_solve(mass_matrix(spec, motion), rhs)
+
+
 def build_arm(spec: RobotSpec) -> ArmExpressions:
     """Build p, J, J̇q̇, M, h and Λ⁻¹ for `spec`.
 

@@ -7,7 +7,7 @@ each generated once, and thin MX functions that call them (the calls stay calls 
 - `null_<flow>` (one per `kdjsd.NULL_FLOWS` entry): index, ν, ν_d and the exact ν̇_d, Ẑ̇q̇;
 - `control_law`: task PD + null velocity loop → τ and the control-log row, given the null terms;
 - `contact_force`: the wall force at the sample;
-- `rk4_step`: one RK4 substep with τ held: four articulated-body forward dynamics, the log row;
+- `rk4_step`: one RK4 substep with τ held: four forward dynamics, the log row;
 - `control` (MX) = selected null kernel + `control_law`; `rk4_period` (MX) = `substeps`
   calls of `rk4_step`; `period` (MX) = sense, switch (eq. 18), control, integrate; `chunk` = K periods.
 
@@ -20,7 +20,7 @@ from __future__ import annotations
 import casadi as ca
 
 from . import contact, kdjsd, trajectory
-from .arm import ArmExpressions, articulated_body, build_arm, chain_motion, impact_index, kinetic_energy
+from .arm import ArmExpressions, build_arm, chain_motion, forward_dynamics, impact_index, kinetic_energy
 from .manifest import BuildOptions
 from .params import MEMORY, THETA, control_layout, substep_layout
 from .robot import RobotSpec
@@ -102,7 +102,7 @@ def build_functions(spec: RobotSpec, options: BuildOptions, prefix: str) -> dict
     motion = chain_motion(spec, q, qd)
     force = _wall(motion.p, motion.pdot, th)
     out["contact_force"] = fn("contact_force", [q, qd, theta], [force], ["q", "qd", "theta"], ["F"])
-    qdd = articulated_body(spec, motion, qd, tau, force)
+    qdd = forward_dynamics(spec, motion, q, qd, tau, force)
     out["forward_dynamics"] = fn(
         "forward_dynamics", [q, qd, tau, theta], [qdd], ["q", "qd", "tau", "theta"], ["qdd"]
     )
@@ -172,8 +172,8 @@ def _control(law: ca.Function, flows: list[ca.Function], n: int, prefix: str) ->
 def _rk4_step(spec: RobotSpec, n: int, substeps: int, prefix: str) -> ca.Function:
     """Kernel: one RK4 substep with τ held (x = [q; qd]) and the log row at its start.
 
-    The four stages inline the articulated-body forward dynamics (O(n) each); the log
-    row's tip position and wall force share the first stage's kinematics.
+    The four stages inline the forward dynamics (O(n) each for long chains); the log row's
+    tip position and wall force share the first stage's kinematics.
     """
     x0 = ca.SX.sym("x", 2 * n)
     tau = ca.SX.sym("tau", n)
@@ -186,7 +186,7 @@ def _rk4_step(spec: RobotSpec, n: int, substeps: int, prefix: str) -> ca.Functio
         q, qd = x[:n], x[n:]
         motion = chain_motion(spec, q, qd)
         force = _wall(motion.p, motion.pdot, th)
-        return ca.vertcat(qd, articulated_body(spec, motion, qd, tau, force)), motion.p, force
+        return ca.vertcat(qd, forward_dynamics(spec, motion, q, qd, tau, force)), motion.p, force
 
     k1, p, force = rhs(x0)
     k2 = rhs(x0 + 0.5 * h * k1)[0]
