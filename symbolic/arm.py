@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 
+from .models.interface import impact_index, kinetic_energy, spd_solve  # noqa: F401 (re-exported)
 from .robot import TASK_DIM, RobotSpec
 
 
@@ -27,11 +28,19 @@ class ArmExpressions:
     h: ca.SX  # Coriolis/centrifugal torque C(q, qd) qd (n)
     Minv_JT: ca.SX  # M^-1 J^T (n x 2), by a solve
     Linv: ca.SX  # J M^-1 J^T (2 x 2)
-    at_rest: ChainMotion  # the chain at q with zero velocity (for articulated-body solves)
 
     @property
     def n(self) -> int:
         return self.spec.n
+
+    @property
+    def task_dim(self) -> int:
+        return TASK_DIM
+
+    @property
+    def g(self) -> ca.SX:
+        """Gravity torque: zero, the planar arm moves in a horizontal plane (formulation.md)."""
+        return ca.SX.zeros(self.spec.n)
 
 
 def _cross(a: ca.SX, b: ca.SX) -> ca.SX:
@@ -184,31 +193,13 @@ def tip_jacobian(motion: ChainMotion) -> ca.SX:
     return ca.horzcat(*[ca.vertcat(S[1] - p[1], p[0] + S[2]) for S in motion.axes])
 
 
-def ldl_solve(A: ca.SX, B: ca.SX) -> ca.SX:
-    """A⁻¹B for a symmetric positive definite A by an unrolled LDLᵀ: one division per row."""
-    n = A.shape[0]
-    L = [[None] * n for _ in range(n)]
-    inv_d = [None] * n
-    d = [None] * n
-    for j in range(n):
-        d[j] = A[j, j] - sum((L[j][k] ** 2 * d[k] for k in range(j)), ca.SX(0))
-        inv_d[j] = 1 / d[j]
-        for i in range(j + 1, n):
-            L[i][j] = (A[i, j] - sum((L[i][k] * L[j][k] * d[k] for k in range(j)), ca.SX(0))) * inv_d[j]
-    y = [None] * n
-    for i in range(n):  # L y = B
-        y[i] = B[i, :] - sum((L[i][k] * y[k] for k in range(i)), ca.SX.zeros(1, B.shape[1]))
-    x = [None] * n
-    for i in reversed(range(n)):  # D Lᵀ x = y
-        x[i] = y[i] * inv_d[i] - sum((L[k][i] * x[k] for k in range(i + 1, n)), ca.SX.zeros(1, B.shape[1]))
-    return ca.vertcat(*x)
-
-
 ABA_FROM_LINKS = 7
 """From this many links on, forward dynamics uses the articulated-body algorithm."""
 
 
-def forward_dynamics(spec: RobotSpec, motion: ChainMotion, q: ca.SX, qd: ca.SX, tau: ca.SX, tip_force: ca.SX) -> ca.SX:
+def chain_forward_dynamics(
+    spec: RobotSpec, motion: ChainMotion, q: ca.SX, qd: ca.SX, tau: ca.SX, tip_force: ca.SX
+) -> ca.SX:
     """q̈ = M⁻¹(τ + Jᵀ F − h), by whichever exact method takes fewer operations for this n.
 
     Short chains: M by CRBA, h by Newton–Euler and an unrolled LDLᵀ (208 operations at n = 3
@@ -218,7 +209,7 @@ def forward_dynamics(spec: RobotSpec, motion: ChainMotion, q: ca.SX, qd: ca.SX, 
     if spec.n >= ABA_FROM_LINKS:
         return articulated_body(spec, motion, qd, tau, tip_force)
     rhs = tau + tip_jacobian(motion).T @ tip_force - bias_torque(spec, q, qd)
-    return ldl_solve(mass_matrix(spec, motion), rhs)
+    return spd_solve(mass_matrix(spec, motion), rhs)
 
 
 def build_arm(spec: RobotSpec) -> ArmExpressions:
@@ -242,14 +233,4 @@ def build_arm(spec: RobotSpec) -> ArmExpressions:
         *[articulated_body(spec, at_rest, zero, zero, ca.SX(e)) for e in ([1.0, 0.0], [0.0, 1.0])]
     )
     Linv = J @ Minv_JT
-    return ArmExpressions(spec, q, qd, p, J, Jdot_qd, M, h, Minv_JT, Linv, at_rest)
-
-
-def impact_index(arm: ArmExpressions, u: ca.SX) -> ca.SX:
-    """m(q; u) = u^T J M^-1 J^T u (eq. 11/17/18) for a direction u (not normalised here)."""
-    return ca.bilin(arm.Linv, u, u)
-
-
-def kinetic_energy(arm: ArmExpressions) -> ca.SX:
-    """T = 1/2 qd^T M qd."""
-    return 0.5 * ca.bilin(arm.M, arm.qd, arm.qd)
+    return ArmExpressions(spec, q, qd, p, J, Jdot_qd, M, h, Minv_JT, Linv)

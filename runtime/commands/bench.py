@@ -9,13 +9,14 @@ Implementations, interleaved A B C D A B C D … in one process after a warm-up:
 - numpy: the independent NumPy implementation (`runtime.oracle.numpy_reference`).
 
 Also measured: `nullimpact codegen` from clean and as a no-op, and the peak RSS of
-`nullimpact run`, each in a subprocess; and how the cost scales with the robot: for each
-n in `robots`, a tapered planar arm of 1 m and 14 kg (`symbolic.robot.tapered_arm`) is
-built from clean in a subprocess, one bare `period` call is timed on bound buffers, and
-the paper's scenario is run on it with strategy `none` (κ = 0 is a runtime parameter, so
-every kernel still runs; with the paper's κ the null flow of the lighter tapered arms is too
-stiff for dt = 1 ms and the run would stop early). `period_exponent` is the least-squares k of
-period_us ∝ n^k.
+`nullimpact run`, each in a subprocess; the same run on the MuJoCo plant, both
+wall models (runtime/plants/, when the [mujoco] extra is installed); and how the cost scales
+with the robot: for each n in `robots`, a tapered planar arm of 1 m and 14 kg
+(`symbolic.robot.tapered_arm`) is built from clean in a subprocess, one bare `period` call is
+timed on bound buffers, and the paper's scenario is run on it with strategy `none` (κ = 0 is a
+runtime parameter, so every kernel still runs; with the paper's κ the null flow of the lighter
+tapered arms is too stiff for dt = 1 ms and the run would stop early). `period_exponent` is
+the least-squares k of period_us ∝ n^k.
 """
 
 from __future__ import annotations
@@ -144,6 +145,36 @@ def _numpy(case: _Case):
     return once
 
 
+PLANT_TARGET_MS = 500.0
+"""One planar run on MuJoCo (a validation path, not the hot path): at most 0.5 s."""
+
+
+def _mujoco_runs(case: _Case, rounds: int) -> dict:
+    """Per-run ms of the same scenario on MuJoCo, each wall model (skipped without the extra)."""
+    from runtime.experiment.scenario import WALL_MODELS
+    from runtime.plants import require_mujoco
+    from symbolic.errors import ConfigError
+
+    try:
+        require_mujoco()
+    except ConfigError as exc:
+        return {"skipped": str(exc)}
+    from runtime.plants.mujoco_plant import MujocoSimulator
+
+    out = {}
+    for wall in WALL_MODELS:
+        sc = replace(case.sc, plant="mujoco", wall=replace(case.sc.wall, model=wall))
+        sim = MujocoSimulator(case.model)
+        times = []
+        for r in range(rounds + 1):  # round 0 is the warm-up
+            t = time.perf_counter()
+            sim.run(case.theta, case.x0, case.z0, case.periods, sc)
+            if r:
+                times.append((time.perf_counter() - t) * 1e3)
+        out[f"mujoco_{'native' if wall == 'mujoco' else wall}_ms"] = statistics.median(times)
+    return out
+
+
 def _timed_subprocess(cmd: list[str]) -> tuple[float, float, int]:
     """(seconds, peak RSS in MB, exit code) of one child process."""
     t = time.perf_counter()
@@ -254,6 +285,7 @@ def run_bench(rounds: int = 7, duration: float = 1.5, numpy_duration: float | No
         "agreement": agree,
         "scaling": scaling,
         "period_exponent": period_exponent(scaling),
+        "plants_ms": {"embedded": med["project"], **_mujoco_runs(case, min(rounds, 3))},
     }
     targets = dict(TARGETS)
     for row in scaling:
@@ -263,6 +295,8 @@ def run_bench(rounds: int = 7, duration: float = 1.5, numpy_duration: float | No
             targets[key] = ("<=", SCALING_TARGETS[row["n"]])
     record["targets"] = {k: {"target": f"{op} {lim:g}", "value": record[k],
                              "met": record[k] <= lim if op == "<=" else record[k] >= lim} for k, (op, lim) in targets.items()}
+    record["plant_targets"] = {k: {"target": f"<= {PLANT_TARGET_MS:g}", "value": v, "met": v <= PLANT_TARGET_MS}
+                               for k, v in record["plants_ms"].items() if k.startswith("mujoco_")}
     echo(format_bench(record))
     return record
 
@@ -279,8 +313,11 @@ def format_bench(rec: dict) -> str:
         lines.append(f"{name:<14} {statistics.median(v):>10.3f} {min(v):>9.3f} {max(v):>9.3f} {statistics.median(v) / rec['project_ms']:>10.2f}")
     if rec["numpy_extrapolated_from_s"] != rec["scenario"]["duration_s"]:
         lines.append(f"(numpy timed on {rec['numpy_extrapolated_from_s']:g} s and scaled to the full duration)")
+    plants = rec.get("plants_ms", {})
+    lines.append("per-run time by plant: " + ", ".join(
+        f"{k.removesuffix('_ms').replace('_', '/')} {v:.1f} ms" if isinstance(v, float) else f"{k}: {v}" for k, v in plants.items()))
     lines.append("")
-    for k, t in rec["targets"].items():
+    for k, t in {**rec["targets"], **rec.get("plant_targets", {})}.items():
         lines.append(f"{'PASS' if t['met'] else 'FAIL'}  {k:<20} {t['value']:>10.3f}   target {t['target']}")
     if rec["scaling"]:
         lines += ["", f"{'n':>3} {'codegen clean s':>16} {'period µs':>10} {'run ms':>8}  status"]
