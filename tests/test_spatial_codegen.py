@@ -29,7 +29,9 @@ RTOL = 1e-12
 def built(tmp_path_factory):
     chain = resolve_chain("panda")
     flags = tuple("-O0" if f == "-O3" else f for f in DEFAULT_FLAGS if f != "-march=native")
-    options = BuildOptions(flags=flags)
+    # 10 periods per chunk: from these random states (2 mm into a 2e5 N/m wall) 25 closed-loop
+    # periods can leave the valid region, and a NaN says nothing about code generation
+    options = BuildOptions(flags=flags, chunk=10)
     result = ensure_built(chain, options, tmp_path_factory.mktemp("spatial_build"))
     library = Library(result.directory, result.manifest)
     return chain, library.functions, build_functions(chain, options, "ref")
