@@ -10,7 +10,8 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from .models.interface import impact_index, kinetic_energy, spd_solve  # noqa: F401 (re-exported)
+from .models import interface
+from .models.interface import kinetic_energy, spd_solve  # noqa: F401 (kinetic_energy re-exported)
 from .robot import TASK_DIM, RobotSpec
 
 
@@ -234,3 +235,19 @@ def build_arm(spec: RobotSpec) -> ArmExpressions:
     )
     Linv = J @ Minv_JT
     return ArmExpressions(spec, q, qd, p, J, Jdot_qd, M, h, Minv_JT, Linv)
+
+
+def impact_index(model, u: ca.SX) -> ca.SX:
+    """m(q; u) = uᵀ J M⁻¹ Jᵀ u (eq. 11/17/18) for a direction u (not normalised here).
+
+    Planar chains of ABA_FROM_LINKS links or more: one articulated-body solve at rest with the
+    tip force u gives w = M⁻¹Jᵀu and m = (Jᵀu)·w, half the work of the Hessian–vector product
+    through uᵀΛ⁻¹u (at n = 20 the null kernel drops from 49k to 39k instructions). Shorter
+    chains and spatial models keep uᵀΛ⁻¹u: the reproduction's IPOPT start configurations
+    (several nearly equal local maxima for the 3-link arm) depend on that form.
+    """
+    if isinstance(model, ArmExpressions) and model.n >= ABA_FROM_LINKS:
+        zero = ca.SX.zeros(model.n)
+        at_rest = chain_motion(model.spec, model.q, zero)
+        return ca.dot(model.J.T @ u, articulated_body(model.spec, at_rest, zero, zero, u))
+    return interface.impact_index(model, u)

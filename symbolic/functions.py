@@ -23,9 +23,9 @@ from dataclasses import dataclass
 import casadi as ca
 
 from . import contact, kdjsd, trajectory
-from .arm import build_arm, chain_forward_dynamics, chain_motion
+from .arm import build_arm, chain_forward_dynamics, chain_motion, impact_index
 from .manifest import BuildOptions
-from .models.interface import ModelExpressions, forward_dynamics, impact_index, kinetic_energy
+from .models.interface import ModelExpressions, forward_dynamics, kinetic_energy
 from .models.spatial import build_spatial
 from .models.urdf_chain import SpatialChain
 from .params import Layout, control_layout, memory_layout, substep_layout, theta_layout
