@@ -13,10 +13,10 @@ Also measured: `nullimpact codegen` from clean and as a no-op, and the peak RSS 
 wall models (runtime/plants/, when the [mujoco] extra is installed); and how the cost scales
 with the robot: for each n in `robots`, a tapered planar arm of 1 m and 14 kg
 (`symbolic.robot.tapered_arm`) is built from clean in a subprocess, one bare `period` call is
-timed on bound buffers, and the paper's scenario is run on it with strategy `none` (κ = 0 is a
-runtime parameter, so every kernel still runs; with the paper's κ the null flow of the lighter
-tapered arms is too stiff for dt = 1 ms and the run would stop early). `period_exponent` is
-the least-squares k of period_us ∝ n^k.
+timed on bound buffers, and the paper's scenario is run on it (median of 3 runs) with
+strategy `none` (κ = 0 is a runtime parameter, so every kernel still runs; with the paper's κ
+the null flow of the lighter tapered arms is too stiff for dt = 1 ms and the run would stop
+early). `period_exponent` is the least-squares k of period_us ∝ n^k.
 """
 
 from __future__ import annotations
@@ -220,9 +220,10 @@ def _scaling_row(n: int, duration: float, tmp: Path) -> dict:
     clean_s, _, _ = _timed_subprocess(_cli() + ["codegen", "--robot", str(_robot_toml(spec, tmp / f"{spec.name}.toml")),
                                                 "--root", str(root)])
     case = _Case(duration, robot=spec, root=root)
-    raw = Simulator(case.model).run(case.theta, case.x0, case.z0, case.periods, case.sc)
+    sim = Simulator(case.model)
+    runs = [sim.run(case.theta, case.x0, case.z0, case.periods, case.sc) for _ in range(4)]  # 1 warm-up
     return {"n": n, "codegen_clean_s": clean_s, "period_us": _period_us(case.model, case.theta, case.x0, case.z0),
-            "run_ms": raw.wall_time_s * 1e3, "status": raw.status}
+            "run_ms": statistics.median(r.wall_time_s for r in runs[1:]) * 1e3, "status": runs[-1].status}
 
 
 def period_exponent(rows: list[dict]) -> float:
