@@ -15,10 +15,43 @@ from ._toml import tomllib
 from .errors import ConfigError
 
 
+MAX_SHOWN = 80
+"""Characters of a value quoted in a message: a 10-million-element list must not make a 52 MB line."""
+
+
+def show(value: Any, limit: int = MAX_SHOWN) -> str:
+    """A repr for messages: cut to `limit` characters, safe for any nesting depth or int size."""
+    if isinstance(value, (list, tuple)) and len(value) > 8:
+        head = ", ".join(show(x, limit) for x in value[:3])
+        text = f"[{head}, … ({len(value)} items)]"
+    elif isinstance(value, Mapping) and len(value) > 8:
+        text = f"<a table of {len(value)} keys>"
+    elif isinstance(value, str) and len(value) > limit:
+        text = repr(value[:limit])
+    elif isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 200:
+        text = f"<an integer of {value.bit_length()} bits>"
+    else:
+        try:
+            text = repr(value)
+        except (RecursionError, ValueError):  # nested thousands deep, or too many digits
+            text = f"<a {type(value).__name__} nested too deeply to print>"
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
+def clip_text(text: str, lines: int = 30, chars: int = 4000) -> str:
+    """The last `lines` lines (at most `chars` characters) of a tool's output, marked if cut."""
+    kept = text.strip().splitlines()
+    cut = len(kept) > lines
+    body = "\n".join(kept[-lines:])
+    if len(body) > chars:
+        body, cut = body[-chars:], True
+    return ("[… earlier output cut]\n" if cut else "") + body
+
+
 def fail(source: str, path: str, value: Any, expected: str) -> ConfigError:
     """Build the one error message format used everywhere."""
     where = f"{source}: " if source else ""
-    return ConfigError(f"{where}{path} = {value!r}: expected {expected}")
+    return ConfigError(f"{where}{path} = {show(value)}: expected {expected}")
 
 
 def check_keys(table: Mapping[str, Any], allowed: Iterable[str], source: str, path: str) -> None:
@@ -28,11 +61,16 @@ def check_keys(table: Mapping[str, Any], allowed: Iterable[str], source: str, pa
     allowed = list(allowed)
     for key in table:
         if key not in allowed:
-            full = f"{path}.{key}" if path else key
+            full = f"{path}.{key}" if path else str(key)
             raise ConfigError(
-                f"{source + ': ' if source else ''}unknown key {full!r}; "
+                f"{source + ': ' if source else ''}unknown key {show(full)}; "
                 f"allowed here: {', '.join(sorted(allowed))}"
             )
+
+
+def _range_text(gt=None, ge=None, lt=None, le=None, unit: str = "") -> str:
+    bounds = [f"{op} {x:g}" for op, x in ((">", gt), (">=", ge), ("<", lt), ("<=", le)) if x is not None]
+    return (" " + " and ".join(bounds) if bounds else "") + (f" {unit}" if unit and bounds else "")
 
 
 def number(
@@ -44,21 +82,16 @@ def number(
     ge: float | None = None,
     lt: float | None = None,
     le: float | None = None,
+    unit: str = "",
 ) -> float:
-    """Return `value` as a finite float inside the given bounds, or raise."""
-    bounds = []
-    if gt is not None:
-        bounds.append(f"> {gt:g}")
-    if ge is not None:
-        bounds.append(f">= {ge:g}")
-    if lt is not None:
-        bounds.append(f"< {lt:g}")
-    if le is not None:
-        bounds.append(f"<= {le:g}")
-    expected = "a finite number" + (" " + " and ".join(bounds) if bounds else "")
+    """Return `value` as a finite float inside the given bounds (the message states them), or raise."""
+    expected = "a finite number" + _range_text(gt, ge, lt, le, unit)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise fail(source, path, value, expected)
-    x = float(value)
+    try:
+        x = float(value)
+    except OverflowError:  # an int too large for a float
+        raise fail(source, path, value, expected) from None
     if not math.isfinite(x):
         raise fail(source, path, value, expected)
     if (gt is not None and not x > gt) or (ge is not None and not x >= ge):
@@ -68,34 +101,32 @@ def number(
     return x
 
 
-def integer(value: Any, source: str, path: str, *, ge: int | None = None) -> int:
-    """Return `value` as an int (no bools, no floats), at least `ge`."""
-    expected = "an integer" + (f" >= {ge}" if ge is not None else "")
+def integer(value: Any, source: str, path: str, *, ge: int | None = None, le: int | None = None) -> int:
+    """Return `value` as an int (no bools, no floats) in [ge, le]."""
+    expected = "an integer" + _range_text(ge=ge, le=le)
     if isinstance(value, bool) or not isinstance(value, int):
         raise fail(source, path, value, expected)
-    if ge is not None and value < ge:
+    if (ge is not None and value < ge) or (le is not None and value > le):
         raise fail(source, path, value, expected)
     return value
 
 
-def vector(
-    value: Any, size: int, source: str, path: str, *, gt: float | None = None
-) -> tuple[float, ...]:
-    """Return a finite float tuple of length `size` (each entry > `gt` if given)."""
-    expected = f"a list of {size} finite numbers" + (f" > {gt:g}" if gt is not None else "")
+def vector(value: Any, size: int, source: str, path: str, **bounds: Any) -> tuple[float, ...]:
+    """Return a finite float tuple of length `size`, each entry inside `bounds` (as for `number`)."""
+    expected = f"a list of {size} finite numbers" + _range_text(**bounds)
     if not isinstance(value, (list, tuple)) or len(value) != size:
         raise fail(source, path, value, expected)
     out = []
     for i, item in enumerate(value):
         try:
-            out.append(number(item, source, f"{path}[{i}]", gt=gt))
+            out.append(number(item, source, f"{path}[{i}]", **bounds))
         except ConfigError:
             raise fail(source, path, value, expected) from None
     return tuple(out)
 
 
 def unit_vector(value: Any, source: str, path: str) -> tuple[float, float]:
-    """Return a normalised 2-vector; reject zero, NaN or infinite entries."""
+    """Return a normalised 2-vector; reject zero, NaN or infinite entries (hypot cannot overflow)."""
     x, y = vector(value, 2, source, path)
     norm = math.hypot(x, y)
     if not norm > 1e-12:
@@ -113,11 +144,23 @@ def choice(value: Any, options: Iterable[str], source: str, path: str) -> str:
     return value
 
 
+MAX_TOML_BYTES = 200_000_000
+"""A config file larger than this (200 MB) is not a config file."""
+
+
 def read_toml(path: str | Path, what: str) -> dict[str, Any]:
-    """Parse a TOML file; a missing, unreadable or malformed file is a ConfigError naming it."""
+    """Parse a TOML file; a missing, unreadable, special (a FIFO, /dev/zero: reading would never
+    end), oversized or malformed file is a ConfigError naming it."""
     path = Path(path)
     try:
+        if path.exists() and not path.is_file():
+            raise ConfigError(f"{what} file {show(str(path))} is not a regular file")
+        if path.exists() and path.stat().st_size > MAX_TOML_BYTES:
+            raise ConfigError(f"{what} file {show(str(path))} has {path.stat().st_size:,} bytes, more than "
+                              f"the {MAX_TOML_BYTES:,} a config file may have")
         text = path.read_text()
+    except ConfigError:
+        raise
     except FileNotFoundError:
         raise ConfigError(f"{what} file {path} does not exist") from None
     except (OSError, UnicodeDecodeError, ValueError) as exc:  # ValueError: e.g. a NUL byte in the name
@@ -126,3 +169,7 @@ def read_toml(path: str | Path, what: str) -> dict[str, Any]:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"{path}: not usable TOML: arrays or tables nested too deeply to read") from None
+    except ValueError as exc:  # e.g. an integer literal with more digits than Python converts
+        raise ConfigError(f"{path}: not usable TOML: {show(str(exc), 200)}") from None

@@ -15,11 +15,9 @@ Ctrl-C that stays quiet however often it is pressed.
 
 from __future__ import annotations
 
-import ctypes
 import multiprocessing as mp
 import os
 import signal
-import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -27,20 +25,15 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from contextlib import contextmanager
 from typing import Any
 
+from symbolic.child import arm_parent_death_signal
+
 THREAD_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-PR_SET_PDEATHSIG = 1
 
 
 def _die_with_parent(parent: int, use_prctl: bool = True) -> None:
     """Worker initializer: exit when `parent` is gone (`use_prctl=False`: the watchdog only)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    armed = False
-    if use_prctl and sys.platform.startswith("linux"):
-        try:
-            libc = ctypes.CDLL(None, use_errno=True)
-            armed = libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) == 0
-        except (OSError, AttributeError):
-            armed = False
+    armed = use_prctl and arm_parent_death_signal()
     if os.getppid() != parent:  # the parent died before the request was armed
         os._exit(1)
     if not armed:
