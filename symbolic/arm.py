@@ -10,6 +10,8 @@ from dataclasses import dataclass
 
 import casadi as ca
 
+from .models import interface
+from .models.interface import kinetic_energy, spd_solve  # noqa: F401 (kinetic_energy re-exported)
 from .robot import TASK_DIM, RobotSpec
 
 
@@ -40,31 +42,6 @@ class ArmExpressions:
     def g(self) -> ca.SX:
         """Gravity torque: zero, the planar arm moves in a horizontal plane (formulation.md)."""
         return ca.SX.zeros(self.spec.n)
-
-
-def _points(spec: RobotSpec, q: ca.SX) -> tuple[list[ca.SX], list[ca.SX], list[ca.SX]]:
-    """Absolute link angles, centre-of-mass positions and the tip position."""
-    angles, coms = [], []
-    theta = 0
-    joint = ca.SX.zeros(TASK_DIM)
-    for i, link in enumerate(spec.links):
-        theta = theta + q[i]
-        axis = ca.vertcat(ca.cos(theta), ca.sin(theta))
-        angles.append(theta)
-        coms.append(joint + link.com * axis)
-        joint = joint + link.length * axis
-    return angles, coms, joint
-
-
-def mass_matrix(spec: RobotSpec, q: ca.SX) -> ca.SX:
-    """M(q) = sum_i m_i Jc_i^T Jc_i + I_i Jw_i^T Jw_i."""
-    angles, coms, _ = _points(spec, q)
-    M = ca.SX.zeros(spec.n, spec.n)
-    for link, theta, com in zip(spec.links, angles, coms):
-        Jc = ca.jacobian(com, q)
-        Jw = ca.jacobian(theta, q)
-        M += link.mass * (Jc.T @ Jc) + link.inertia * (Jw.T @ Jw)
-    return ca.simplify(M) if spec.n <= 3 else M
 
 
 def _cross(a: ca.SX, b: ca.SX) -> ca.SX:
@@ -190,26 +167,87 @@ def articulated_body(
     return ca.vertcat(*qdd)
 
 
+def mass_matrix(spec: RobotSpec, motion: ChainMotion) -> ca.SX:
+    """M(q) by the composite-rigid-body algorithm: M_ij = S_iᵀ I^c_max(i,j) S_j (O(n²)).
+
+    I^c_j is the spatial inertia of links j..n together; one frame for all links makes it
+    a plain suffix sum.
+    """
+    n = spec.n
+    composite = [None] * n
+    total = ca.SX.zeros(3, 3)
+    for j in reversed(range(n)):
+        link = spec.links[j]
+        total = total + _spatial_inertia(link.mass, link.inertia, motion.coms[j])
+        composite[j] = total
+    M = ca.SX.zeros(n, n)
+    for j in range(n):
+        F = composite[j] @ motion.axes[j]
+        for i in range(j + 1):
+            M[i, j] = M[j, i] = ca.dot(motion.axes[i], F)
+    return M
+
+
+def tip_jacobian(motion: ChainMotion) -> ca.SX:
+    """J(q) = ∂p/∂q: column i is k × (p − o_i) for joint i at o_i (S_i = (1, o_iy, −o_ix))."""
+    p = motion.p
+    return ca.horzcat(*[ca.vertcat(S[1] - p[1], p[0] + S[2]) for S in motion.axes])
+
+
+ABA_FROM_LINKS = 7
+"""From this many links on, forward dynamics uses the articulated-body algorithm."""
+
+
+def chain_forward_dynamics(
+    spec: RobotSpec, motion: ChainMotion, q: ca.SX, qd: ca.SX, tau: ca.SX, tip_force: ca.SX
+) -> ca.SX:
+    """q̈ = M⁻¹(τ + Jᵀ F − h), by whichever exact method takes fewer operations for this n.
+
+    Short chains: M by CRBA, h by Newton–Euler and an unrolled LDLᵀ (208 operations at n = 3
+    against 254 for ABA); from ABA_FROM_LINKS on the O(n) articulated-body algorithm (the
+    LDLᵀ route is O(n³) and already larger at n = 7).
+    """
+    if spec.n >= ABA_FROM_LINKS:
+        return articulated_body(spec, motion, qd, tau, tip_force)
+    rhs = tau + tip_jacobian(motion).T @ tip_force - bias_torque(spec, q, qd)
+    return spd_solve(mass_matrix(spec, motion), rhs)
+
+
 def build_arm(spec: RobotSpec) -> ArmExpressions:
-    """Build p, J, J̇q̇, M, h and Λ⁻¹ for `spec`."""
+    """Build p, J, J̇q̇, M, h and Λ⁻¹ for `spec`.
+
+    M⁻¹Jᵀ is two articulated-body solves at rest (unit tip forces, no torque): O(n), where
+    a symbolic solve of M would be O(n³) with O(n²) divisions.
+    """
     n = spec.n
     q = ca.SX.sym("q", n)
     qd = ca.SX.sym("qd", n)
-    _, _, p = _points(spec, q)
-    J = ca.jacobian(p, q)
+    motion = chain_motion(spec, q, qd)
+    p = motion.p
+    J = tip_jacobian(motion)
     Jdot_qd = ca.jtimes(J @ qd, q, qd)
-    M = mass_matrix(spec, q)
+    M = mass_matrix(spec, motion)
     h = bias_torque(spec, q, qd)
-    Minv_JT = ca.solve(M, J.T)
+    at_rest = chain_motion(spec, q, ca.SX.zeros(n))
+    zero = ca.SX.zeros(n)
+    Minv_JT = ca.horzcat(
+        *[articulated_body(spec, at_rest, zero, zero, ca.SX(e)) for e in ([1.0, 0.0], [0.0, 1.0])]
+    )
     Linv = J @ Minv_JT
     return ArmExpressions(spec, q, qd, p, J, Jdot_qd, M, h, Minv_JT, Linv)
 
 
-def impact_index(arm: ArmExpressions, u: ca.SX) -> ca.SX:
-    """m(q; u) = u^T J M^-1 J^T u (eq. 11/17/18) for a direction u (not normalised here)."""
-    return ca.bilin(arm.Linv, u, u)
+def impact_index(model, u: ca.SX) -> ca.SX:
+    """m(q; u) = uᵀ J M⁻¹ Jᵀ u (eq. 11/17/18) for a direction u (not normalised here).
 
-
-def kinetic_energy(arm: ArmExpressions) -> ca.SX:
-    """T = 1/2 qd^T M qd."""
-    return 0.5 * ca.bilin(arm.M, arm.qd, arm.qd)
+    Planar chains of ABA_FROM_LINKS links or more: one articulated-body solve at rest with the
+    tip force u gives w = M⁻¹Jᵀu and m = (Jᵀu)·w, half the work of the Hessian–vector product
+    through uᵀΛ⁻¹u (at n = 20 the null kernel drops from 49k to 39k instructions). Shorter
+    chains and spatial models keep uᵀΛ⁻¹u: the reproduction's IPOPT start configurations
+    (several nearly equal local maxima for the 3-link arm) depend on that form.
+    """
+    if isinstance(model, ArmExpressions) and model.n >= ABA_FROM_LINKS:
+        zero = ca.SX.zeros(model.n)
+        at_rest = chain_motion(model.spec, model.q, zero)
+        return ca.dot(model.J.T @ u, articulated_body(model.spec, at_rest, zero, zero, u))
+    return interface.impact_index(model, u)

@@ -7,9 +7,9 @@ each generated once, and thin MX functions that call them (the calls stay calls 
 - `null_<flow>` (one per `kdjsd.NULL_FLOWS` entry): index, ν, ν_d and the exact ν̇_d, Ẑ̇q̇;
 - `control_law`: task PD + null velocity loop → τ and the control-log row, given the null terms;
 - `contact_force`: the wall force at the sample;
-- `rk4_step`: one RK4 substep with τ held: four articulated-body forward dynamics, the log row;
-- `control` (MX) = selected null kernel + `control_law`; `rk4_period` (MX) = a loop of
-  `rk4_step`; `period` (MX) = sense, switch (eq. 18), control, integrate; `chunk` = K periods.
+- `rk4_step`: one RK4 substep with τ held: four forward dynamics, the log row;
+- `control` (MX) = selected null kernel + `control_law`; `rk4_period` (MX) = `substeps`
+  calls of `rk4_step`; `period` (MX) = sense, switch (eq. 18), control, integrate; `chunk` = K periods.
 
 So the C grows with one copy of each kernel, not with substeps × stages, and gcc's time
 does not depend on the number of substeps.
@@ -23,9 +23,9 @@ from dataclasses import dataclass
 import casadi as ca
 
 from . import contact, kdjsd, trajectory
-from .arm import articulated_body, build_arm, chain_motion
+from .arm import build_arm, chain_forward_dynamics, chain_motion, impact_index
 from .manifest import BuildOptions
-from .models.interface import ModelExpressions, forward_dynamics, impact_index, kinetic_energy
+from .models.interface import ModelExpressions, forward_dynamics, kinetic_energy
 from .models.spatial import build_spatial
 from .models.urdf_chain import SpatialChain
 from .params import Layout, control_layout, memory_layout, substep_layout, theta_layout
@@ -79,7 +79,7 @@ def _planar_kit(spec: RobotSpec) -> ModelKit:
     def dynamics(q, qd, tau, th):
         motion = chain_motion(spec, q, qd)
         force = _wall(motion.p, motion.pdot, th)
-        return articulated_body(spec, motion, qd, tau, force), motion.p, force
+        return chain_forward_dynamics(spec, motion, q, qd, tau, force), motion.p, force
 
     return ModelKit(arm, kdjsd.decompose(arm), theta_layout(2), memory_layout(2), dynamics, False)
 
@@ -251,8 +251,8 @@ def _control(law: ca.Function, flows: list[ca.Function], kit: ModelKit, prefix: 
 def _rk4_step(kit: ModelKit, substeps: int, prefix: str) -> ca.Function:
     """Kernel: one RK4 substep with τ held (x = [q; qd]) and the log row at its start.
 
-    The four stages inline the articulated-body forward dynamics (O(n) each); the log
-    row's tip position and wall force share the first stage's kinematics.
+    The four stages inline the forward dynamics (O(n) each for long chains); the log row's
+    tip position and wall force share the first stage's kinematics.
     """
     n = kit.n
     x0 = ca.SX.sym("x", 2 * n)
@@ -281,20 +281,25 @@ def _rk4_step(kit: ModelKit, substeps: int, prefix: str) -> ca.Function:
 
 
 def _rk4_period(step: ca.Function, kit: ModelKit, substeps: int, prefix: str) -> ca.Function:
-    """MX: `substeps` calls of `rk4_step` in a C loop; substep j starts at t + j·dt/substeps."""
+    """MX: `substeps` calls of `rk4_step`; substep j starts at t + j·dt/substeps.
+
+    Unrolled calls, not `mapaccum`: each call reads τ and θ in place (a map would first copy
+    them once per substep), and the C grows by one call site per substep, not by a kernel.
+    """
     n = kit.n
-    x0 = ca.MX.sym("x", 2 * n)
+    x = ca.MX.sym("x", 2 * n)
     tau = ca.MX.sym("tau", n)
     t0 = ca.MX.sym("t")
     theta = ca.MX.sym("theta", kit.theta.size)
     h = kit.theta.split(theta)["dt"] / substeps
-    times = t0 + ca.DM(range(substeps)).T * h
-    loop = step.mapaccum(f"{prefix}_rk4_loop", substeps, [0], [0])
-    xs, rows = loop(x0, ca.repmat(tau, 1, substeps), times, ca.repmat(theta, 1, substeps))
+    x0, rows = x, []
+    for j in range(substeps):
+        x, row = step(x, tau, t0 + j * h, theta)
+        rows.append(row)
     return ca.Function(
         f"{prefix}_rk4_period",
         [x0, tau, t0, theta],
-        [xs[:, -1], rows],
+        [x, ca.horzcat(*rows)],
         ["x", "tau", "t", "theta"],
         ["x_next", "log_sub"],
     )
