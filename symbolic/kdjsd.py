@@ -72,6 +72,12 @@ class Decomposition:
     Lambda: ca.SX
     Jsharp: ca.SX
     Zhat: ca.SX
+    ZtM: ca.SX
+    ZtMZ: ca.SX
+
+    def null_velocity(self, qd: ca.SX) -> ca.SX:
+        """ν = Ẑq̇ as one solve with ZᵀMZ (O(r²) after the factorisation; Ẑ itself is O(r²n))."""
+        return spd_solve(self.ZtMZ, self.ZtM @ qd)
 
 
 def decompose(arm: ArmExpressions, task_joints: Sequence[int] | None = None) -> Decomposition:
@@ -96,9 +102,9 @@ def decompose(arm: ArmExpressions, task_joints: Sequence[int] | None = None) -> 
     Lambda = inv_small(arm.Linv)
     Jsharp = arm.Minv_JT @ Lambda
     ZtM = Z.T @ arm.M
-    solve = ca.solve if m == 2 else spd_solve  # Z^T M Z is SPD; the planar path keeps ca.solve
-    Zhat = solve(ZtM @ Z, ZtM)
-    return Decomposition(Ja, Z, Lambda, Jsharp, Zhat)
+    ZtMZ = ZtM @ Z  # SPD: the unrolled LDLᵀ, no general symbolic solve
+    Zhat = spd_solve(ZtMZ, ZtM)
+    return Decomposition(Ja, Z, Lambda, Jsharp, Zhat, ZtM, ZtMZ)
 
 
 def _unpermute_rows(A: ca.SX, order: tuple[int, ...]) -> ca.SX:
@@ -129,11 +135,12 @@ def null_terms(
     index = impact_index(arm, u)
     grad = ca.gradient(index, q)
     nu_d = kappa * (dec.Z.T @ grad)
+    nu = dec.null_velocity(qd)
     return NullTerms(
-        nu=dec.Zhat @ qd,
+        nu=nu,
         nu_d=nu_d,
         nu_d_dot=ca.jtimes(nu_d, q, qd),
-        Zhat_dot_qd=ca.jtimes(dec.Zhat @ qd, q, qd),
+        Zhat_dot_qd=ca.jtimes(nu, q, qd),
         index=index,
         grad=grad,
     )

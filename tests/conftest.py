@@ -24,6 +24,10 @@ from symbolic.robot import PAPER_Q0
 SPATIAL_TEST_FLAGS = tuple("-O0" if f == "-O3" else f for f in DEFAULT_FLAGS if f != "-march=native")
 """The spatial test library is compiled at -O0 (a few seconds of gcc instead of ~50 s at -O3):
 the optimisation level changes rounding order at most (no -ffast-math), not what the C computes."""
+SPATIAL_TEST_OPTIONS = BuildOptions(flags=SPATIAL_TEST_FLAGS, chunk=10)
+"""10 periods per chunk: test_spatial_codegen integrates `chunk` from random states 2 mm into a
+2e5 N/m wall, where 25 closed-loop periods can leave the valid region (a NaN says nothing about
+code generation). The runtime tests run with any chunk."""
 
 
 @pytest.fixture(scope="session")
@@ -45,8 +49,7 @@ def panda_build(tmp_path_factory):
     from symbolic.models.spatial_robot import resolve_chain
 
     chain = resolve_chain("panda")
-    options = BuildOptions(flags=SPATIAL_TEST_FLAGS)
-    return chain, ensure_built(chain, options, tmp_path_factory.mktemp("panda_build"))
+    return chain, ensure_built(chain, SPATIAL_TEST_OPTIONS, tmp_path_factory.mktemp("panda_build"))
 
 
 @pytest.fixture(scope="session")
@@ -55,6 +58,6 @@ def panda_model(panda_build):
     from runtime.experiment.run import use_model
 
     chain, result = panda_build
-    model = load_model(chain, options=BuildOptions(flags=SPATIAL_TEST_FLAGS), root=result.directory.parent, build=False)
+    model = load_model(chain, options=SPATIAL_TEST_OPTIONS, root=result.directory.parent, build=False)
     use_model(model)
     return model

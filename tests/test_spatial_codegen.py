@@ -15,9 +15,8 @@ import pytest
 
 from _spatial import pinocchio_arm
 from runtime.library import Library
-from conftest import SPATIAL_TEST_FLAGS
+from conftest import SPATIAL_TEST_OPTIONS
 from symbolic.functions import build_functions, layouts
-from symbolic.manifest import BuildOptions
 
 pin = pytest.importorskip("pinocchio")
 
@@ -29,7 +28,7 @@ def built(panda_build):
     """The session's Panda library (conftest: built once at -O0) and its CasADi reference."""
     chain, result = panda_build
     library = Library(result.directory, result.manifest)
-    return chain, library.functions, build_functions(chain, BuildOptions(flags=SPATIAL_TEST_FLAGS), "ref")
+    return chain, library.functions, build_functions(chain, SPATIAL_TEST_OPTIONS, "ref")
 
 
 def _theta(chain, f, q, rng):

@@ -223,13 +223,12 @@ def test_simulating_a_spatial_library_does_not_import_casadi(panda_build, panda_
     q0 = run_scenario(dataclasses.replace(base, timing=dataclasses.replace(base.timing, duration=0.01))).q0
     code = f"""
 import sys, dataclasses
-from conftest import SPATIAL_TEST_FLAGS
+from conftest import SPATIAL_TEST_OPTIONS
 from runtime import load_model
 from runtime.experiment.run import run_scenario, use_model
 from runtime.experiment.scenario import default_scenario
-from symbolic.manifest import BuildOptions
 from symbolic.models.chain_store import resolve_spatial
-model = load_model(resolve_spatial("panda"), options=BuildOptions(flags=SPATIAL_TEST_FLAGS), root={str(result.directory.parent)!r}, build=False)
+model = load_model(resolve_spatial("panda"), options=SPATIAL_TEST_OPTIONS, root={str(result.directory.parent)!r}, build=False)
 use_model(model)
 sc = default_scenario(model.robot)
 sc = dataclasses.replace(sc, q0={tuple(q0.tolist())!r}, timing=dataclasses.replace(sc.timing, duration=0.05))
