@@ -18,7 +18,16 @@ settings.register_profile("fuzz", derandomize=False, max_examples=5_000)  # 50x 
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 from runtime import load_model
+from symbolic.manifest import DEFAULT_FLAGS, BuildOptions
 from symbolic.robot import PAPER_Q0
+
+SPATIAL_TEST_FLAGS = tuple("-O0" if f == "-O3" else f for f in DEFAULT_FLAGS if f != "-march=native")
+"""The spatial test library is compiled at -O0 (a few seconds of gcc instead of ~50 s at -O3):
+the optimisation level changes rounding order at most (no -ffast-math), not what the C computes."""
+SPATIAL_TEST_OPTIONS = BuildOptions(flags=SPATIAL_TEST_FLAGS, chunk=10)
+"""10 periods per chunk: test_spatial_codegen integrates `chunk` from random states 2 mm into a
+2e5 N/m wall, where 25 closed-loop periods can leave the valid region (a NaN says nothing about
+code generation). The runtime tests run with any chunk."""
 
 
 @pytest.fixture(scope="session")
@@ -31,3 +40,24 @@ def model():
 def q0() -> np.ndarray:
     """The paper's initial configuration."""
     return np.array(PAPER_Q0, dtype=float)
+
+
+@pytest.fixture(scope="session")
+def panda_build(tmp_path_factory):
+    """(chain, BuildResult): the Panda library, built ONCE per session at -O0 into a temporary cache."""
+    from symbolic.codegen import ensure_built
+    from symbolic.models.spatial_robot import resolve_chain
+
+    chain = resolve_chain("panda")
+    return chain, ensure_built(chain, SPATIAL_TEST_OPTIONS, tmp_path_factory.mktemp("panda_build"))
+
+
+@pytest.fixture(scope="session")
+def panda_model(panda_build):
+    """That library as a runtime `Model`, registered so `model_for` answers with it."""
+    from runtime.experiment.run import use_model
+
+    chain, result = panda_build
+    model = load_model(chain, options=SPATIAL_TEST_OPTIONS, root=result.directory.parent, build=False)
+    use_model(model)
+    return model

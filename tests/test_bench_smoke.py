@@ -13,7 +13,7 @@ KEYS = ("project_ms", "c_floor_ms", "numpy_ms", "casadi_call_ms", "ratio_c_floor
 def test_bench_runs_and_its_implementations_agree():
     lines = []
     rec = run_bench(rounds=1, duration=0.05, numpy_duration=0.02, echo=lines.append, robots=(3, 4),
-                    export_robots=("DDArm-II",))
+                    export_robots=("DDArm-II",), spatial=())
     for key in KEYS:
         assert key in rec and rec[key] > 0
     assert set(rec["targets"]) == set(TARGETS)
@@ -35,3 +35,14 @@ def test_period_exponent_is_the_log_log_slope():
     rows = [{"n": n, "period_us": 0.5 * n**1.7} for n in (3, 5, 8, 12)]
     assert abs(period_exponent(rows) - 1.7) < 1e-12
     assert np.isnan(period_exponent(rows[:1]))
+
+
+def test_spatial_bench_row_runs(panda_model):
+    """The spatial row's paths (project, MuJoCo, Pinocchio, control call) on the session's Panda build."""
+    from runtime.commands.spatial_bench import SPATIAL_TARGETS, format_spatial, spatial_row
+
+    row = spatial_row("panda", rounds=1, duration=0.02, codegen=None, model=panda_model)
+    assert row["robot"] == "panda" and row["run_ms"] > 0 and row["control_us"] > 0
+    assert row["mujoco_ms"] > 0 and row["pinocchio_ms"] > 0
+    assert set(row["targets"]) == set(SPATIAL_TARGETS) - {"codegen_clean_s", "codegen_noop_s"}
+    assert "panda" in format_spatial([row])

@@ -232,7 +232,8 @@ def test_panda_replay_matches_the_runtime_control_law(panda_package, tmp_path):
     layout = theta_layout(3)
     values = {**{k: params[k] for k in ("start", "direction", "speed", "ramp_time", "kp", "kd", "kn", "kappa", "dt")},
               "wall_point": [0, 0, 0], "wall_normal": params["wall_normal"], "wall_stiffness": 1.0, "wall_damping": 0.0,
-              "threshold": params["impact_threshold"], "force_switch": 1.0, "null_flow": 0.0}
+              "threshold": params["impact_threshold"], "force_switch": 1.0, "null_flow": 0.0,
+              "torque_clip": 0.0}  # the plant's drive saturation: not part of the control law
     theta = np.concatenate([np.atleast_1d(np.asarray(values[name], float)) for name, _ in layout.fields])
     u = np.asarray(params["direction"], float)
     worst, first = 0.0, None

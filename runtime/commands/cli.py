@@ -34,18 +34,26 @@ def _budget(args: argparse.Namespace) -> None:
 
 
 def _cmd_codegen(args: argparse.Namespace) -> int:
-    from runtime.experiment.scenario import check_field
-    from symbolic.codegen import ensure_built
-    from symbolic.manifest import BuildOptions
-    from symbolic.models.spatial_robot import is_spatial_robot, resolve_chain
-    from symbolic.robot import resolve_robot
+    import time
 
+    from runtime.experiment.scenario import check_field
+    from runtime.loader import resolve_any_robot
+    from symbolic.manifest import BuildOptions, CorruptBuild, build_key, cache_roots, find_build, key_hash
+
+    start = time.perf_counter()
     substeps = check_field("timing.substeps", args.substeps, _option("--substeps"))
-    spec = resolve_chain(args.robot) if is_spatial_robot(args.robot) else resolve_robot(args.robot)
+    spec = resolve_any_robot(args.robot)
     options = BuildOptions(substeps=substeps, compiler=args.cc or None)
-    result = ensure_built(spec, options, args.root)
-    state = "built" if result.built else "up to date (no-op)"
-    print(f"{spec.name} (n={spec.n}): {result.directory} {state} in {result.seconds:.2f} s")
+    digest = key_hash(build_key(spec, options))
+    try:  # a no-op never imports CasADi (the build-time world)
+        directory, _ = find_build(cache_roots(args.root), digest)
+        state = "up to date (no-op)"
+    except CorruptBuild:
+        from symbolic.codegen import ensure_built
+
+        result = ensure_built(spec, options, args.root)
+        directory, state = result.directory, "built" if result.built else "up to date (no-op)"
+    print(f"{spec.name} (n={spec.n}): {directory} {state} in {time.perf_counter() - start:.2f} s")
     return 0
 
 
@@ -59,6 +67,8 @@ def _scenario(args: argparse.Namespace):
 
     _budget(args)
     sc = load_scenario(args.config) if args.config else Scenario()
+    if getattr(args, "robot", None) is not None:
+        sc = _robot_scenario(args)
     for attr, option, path in SCENARIO_OPTIONS:
         value = getattr(args, attr, None)
         if value is None:
@@ -72,6 +82,16 @@ def _scenario(args: argparse.Namespace):
     return _plant_options(sc, args)
 
 
+def _robot_scenario(args: argparse.Namespace):
+    """`--robot`: that robot's default scenario (spatial_setup for panda, iiwa14, a .urdf)."""
+    from runtime.experiment.scenario import default_scenario
+    from runtime.loader import resolve_any_robot
+
+    if getattr(args, "config", None):
+        raise ConfigError("--robot and --config: give the robot in the scenario file (robot = ...), not both")
+    return default_scenario(resolve_any_robot(args.robot))
+
+
 def _plant_options(sc, args: argparse.Namespace):
     """--plant and --wall-model on top of the scenario; MuJoCo refused up front if it is missing."""
     from runtime.experiment.scenario import check_plant
@@ -81,7 +101,7 @@ def _plant_options(sc, args: argparse.Namespace):
         sc = replace(sc, plant=args.plant)
     if getattr(args, "wall_model", None) is not None:
         sc = replace(sc, wall=replace(sc.wall, model=args.wall_model))
-    check_plant(sc.plant, sc.wall.model, "command line")
+    check_plant(sc.plant, sc.wall.model, "command line", spatial=sc.spatial)
     if sc.plant == "mujoco":
         require_mujoco()
     return sc
@@ -94,7 +114,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from runtime.experiment.scenario import default_toml
 
     if args.print_config:
-        print(default_toml())
+        print(default_toml(_robot_scenario(args), args.robot) if args.robot else default_toml())
         return 0
     sc = _scenario(args)
     out = prepare_out_dir(Path(args.out), RUN_FILES, args.force)
@@ -158,6 +178,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+ROBOT_HELP = "robot TOML file, a spatial built-in (panda, iiwa14) or a .urdf file"
+
+
 def max_workers() -> int:
     """More local worker processes than 4 per core (at least 8) is a typo: each holds ~100 MB."""
     return max(8, 4 * (os.cpu_count() or 1))
@@ -212,7 +235,8 @@ def _cmd_study(args: argparse.Namespace) -> int:
     _budget(args)
     if args.samples < 2:  # the study's statistics need two; the upper bound is sweep.samples's
         raise ConfigError(f"option --samples: sweep.samples = {v.show(args.samples)}: expected an integer >= 2")
-    return _sweep_and_report(unknown_wall_spec(args.samples, args.seed), args)
+    base = _robot_scenario(args) if args.robot is not None else None
+    return _sweep_and_report(unknown_wall_spec(args.samples, args.seed, base), args)
 
 
 def _add_execution_args(p: argparse.ArgumentParser, default_out: str) -> None:
@@ -237,6 +261,7 @@ def _add_scenario_args(p: argparse.ArgumentParser, single: bool) -> None:
     from runtime.experiment.scenario import PLANTS, STRATEGIES, WALL_MODELS
 
     p.add_argument("--config", metavar="FILE.toml", help="scenario TOML (see --print-config); default: the paper's")
+    p.add_argument("--robot", metavar="ROBOT", help=ROBOT_HELP + "; its default scenario")
     p.add_argument("--plant", choices=PLANTS, help="who integrates the arm (default embedded; mujoco needs the [mujoco] extra)")
     p.add_argument("--wall-model", choices=WALL_MODELS, help="MuJoCo plant: the project's spring wall (penalty) or MuJoCo contact")
     if single:
@@ -303,6 +328,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("name", choices=["unknown-wall"], help="which study")
     p.add_argument("--samples", type=int, default=2500, help="random walls (each runs all four strategies)")
     p.add_argument("--seed", type=int, default=None, help="sampling seed (default 2026)")
+    p.add_argument("--robot", metavar="ROBOT", help=ROBOT_HELP + " (spatial: random planes and β)")
     _add_execution_args(p, "results/study")
     p.set_defaults(func=_cmd_study)
 

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from runtime.experiment.episodes import row_norm
 from runtime.experiment.run import RunResult, model_for, run_scenario
 from runtime.reports.outputs import prepare_out_dir, save_figure, write_json, write_text
 from runtime.experiment.scenario import PAPER_ALPHAS_DEG, STRATEGIES, Scenario
@@ -16,6 +17,7 @@ from runtime.plants import plant_name, simulator_for
 FIGURES = ("fig1_ellipsoid.png", "fig3_setup.png", "fig4_alpha45.png", "fig5_forces.png")
 REPRODUCE_FILES = {"summary.json", "table.md", "report.md", *FIGURES}
 PAPER_METHOD = "velocity+force"
+PEAK_FALLS = "With the paper's method, the first-impact peak force falls strictly as α grows (Fig. 5)."
 
 
 @dataclass(frozen=True)
@@ -83,7 +85,7 @@ def tracking_error_before_impact(res: RunResult) -> float:
     sub = res.raw.sub
     stop = int(np.searchsorted(res.raw.t_sub, res.episodes[0].t_onset)) if res.episodes else len(sub)
     err = sub[:stop, slice(*offs["p_d"])] - sub[:stop, slice(*offs["p"])]
-    return float(np.hypot(err[:, 0], err[:, 1]).max()) if stop else 0.0
+    return float(row_norm(err).max()) if stop else 0.0
 
 
 def check_claims(results: dict) -> list[Claim]:
@@ -111,7 +113,7 @@ def check_claims(results: dict) -> list[Claim]:
     ))
     p1 = [first(pm[a]).peak_force if first(pm[a]) else float("nan") for a in pm]
     claims.append(Claim(
-        "With the paper's method, the first-impact peak force falls strictly as α grows (Fig. 5).",
+        PEAK_FALLS,
         bool(np.all(np.diff(p1) < 0)),
         ", ".join(f"{a:g}°: {p:.1f} N" for a, p in zip(pm, p1)),
     ))
@@ -159,11 +161,17 @@ def plant_description(sc: Scenario) -> str:
     return f"MuJoCo ({plant_name(sc)}): MuJoCo's RK4 at the same substep, {wall}"
 
 
-def report_markdown(results: dict, claims: list[Claim], wall_s: float) -> str:
+def report_markdown(results: dict, claims: list[Claim], wall_s: float, figures: tuple[str, ...] = FIGURES) -> str:
     passed = sum(c.passed for c in claims)
+    sc = next(iter(results.values())).scenario
     lines = [
         "# nullimpact: reproduction of the paper's simulation study (section 5)",
         "",
+        *([f"Robot: {sc.robot.name} (spatial, n = {sc.robot.n}, gravity {list(sc.robot.gravity)} m/s² compensated by "
+           f"the law); wall plane through {[round(x, 4) for x in sc.wall.point]} with normal {list(sc.wall.normal)}; "
+           f"β = {sc.trajectory.beta_deg:g}° from {list(sc.trajectory.azimuth_reference)}; gains kp = {list(sc.gains.kp)}, "
+           f"kd = {list(sc.gains.kd)}, kn = {sc.gains.kn:g}, κ = {sc.gains.kappa:g}; largest |τ_i|/τ_max,i over all "
+           f"runs: {max_torque_ratio(results)}.", ""] if sc.spatial else []),
         f"{len(results)} runs (α ∈ {{{', '.join(f'{a:g}' for a in sorted({a for a, _ in results}))}}}° × "
         f"{len({s for _, s in results})} strategies), 1 kHz control, RK4 at 5 substeps, "
         f"K_s = 2·10⁵ N/m; total wall time {wall_s:.2f} s.",
@@ -174,16 +182,62 @@ def report_markdown(results: dict, claims: list[Claim], wall_s: float) -> str:
         "",
     ]
     lines += [f"- **{c.verdict}**: {c.text}  \n  Measured: {c.evidence}" for c in claims]
-    lines += ["", "## First three impacts per run", "", markdown_table(results), "## Figures", ""]
+    lines += ["", "## First three impacts per run", "", markdown_table(results)]
+    lines += stopped_runs(results)
+    lines += impact_conditions(results, claims)
+    lines += ["## Figures", ""]
     captions = {
         "fig1_ellipsoid.png": "Fig. 1: normalized impact ellipsoid m(q; n) on the arm at the initial configuration (α = 45°).",
         "fig3_setup.png": "Fig. 3: desired paths for each α, the initial configuration and the wall.",
         "fig4_alpha45.png": "Fig. 4: α = 45° with the paper's method: snapshots, tracking error, index.",
         "fig5_forces.png": "Fig. 5: contact force for each α, paper's method (solid) against `none` (dashed).",
     }
-    for name in FIGURES:
+    if sc.spatial:
+        captions["fig3_setup.png"] = "Fig. 3: initial configuration, desired paths for each α and the wall plane (3-D)."
+        captions["fig4_alpha45.png"] = "Fig. 4: α = 45° with the paper's method: 3-D snapshots, tracking error, index."
+    for name in figures:
         lines += [f"![{captions[name]}]({name})", "", captions[name], ""]
     return "\n".join(lines)
+
+
+def stopped_runs(results: dict) -> list[str]:
+    """Report lines for the runs a guard stopped (why a claim may lack their numbers)."""
+    bad = [(key, res.raw) for key, res in results.items() if res.raw.status != "ok"]
+    if not bad:
+        return []
+    lines = ["## Runs that stopped early", "",
+             "A guard ended these runs; impacts after the stop are missing from the table and the claims.", ""]
+    lines += [f"- α = {a:g}°, {s}: **{raw.status}**: {raw.message}" for (a, s), raw in bad]
+    return lines + [""]
+
+
+def impact_conditions(results: dict, claims: list[Claim]) -> list[str]:
+    """Why the peak-vs-α claim failed, when it did: the peak is v_n √(K_s m_eff), so the table gives
+    both factors at the first impact of the paper's method (m_eff = 1/m(q; n) at the onset)."""
+    if all(c.passed for c in claims if c.text == PEAK_FALLS):
+        return []
+    lines = ["## Why the peak does not fall with α", "",
+             "The first peak is v_n √(K_s m_eff) (the last claim checks it). The normal speed v_n falls as "
+             "cos α; whether the peak falls depends on how m_eff = 1/m(q; n) at the onset moves against it:", "",
+             "| α (deg) | v_n (m/s) | m(q; n) at onset (1/kg) | m_eff (kg) | m(q; v) at onset (1/kg) | peak 1 (N) |",
+             "|---|---|---|---|---|---|"]
+    for (alpha, strategy), res in results.items():
+        if strategy != PAPER_METHOD or not res.episodes:
+            continue
+        e = res.episodes[0]
+        lines.append(f"| {alpha:g} | {e.pre_impact_normal_speed:.4f} | {e.index_normal_at_onset:.4f} | "
+                     f"{1 / e.index_normal_at_onset:.4f} | {e.index_velocity_at_onset:.4f} | {e.peak_force:.1f} |")
+    return lines + [""]
+
+
+def max_torque_ratio(results: dict) -> str:
+    """The largest demanded |τ_i|/τ_max,i of the study, with its run and joint (spatial arms)."""
+    best = max(((ratio, key, joint) for key, res in results.items()
+                for joint, ratio in res.spatial_summary().get("torque_ratio", {}).items()), default=None)
+    if best is None:
+        return "—"
+    ratio, (alpha, strategy), joint = best
+    return f"{ratio:.2f} ({joint}, α = {alpha:g}°, {strategy})"
 
 
 def reproduce(out: Path, base: Scenario | None = None, force: bool = False, echo=print) -> tuple[dict, list[Claim]]:
@@ -209,12 +263,23 @@ def reproduce(out: Path, base: Scenario | None = None, force: bool = False, echo
     wall = time.perf_counter() - start
     claims = check_claims(results)
     write_text(out / "table.md", markdown_table(results))
-    for name, fig in plots.study_figures(results, model_for(base), PAPER_METHOD).items():
+    model = model_for(base)
+    if model.spatial:
+        from runtime.reports.plots3d import spatial_study_figures as study_figures
+    else:
+        study_figures = plots.study_figures
+    figures = study_figures(results, model, PAPER_METHOD)
+    for name, fig in figures.items():
         save_figure(fig, out / f"{name}.png")
-    write_text(out / "report.md", report_markdown(results, claims, wall))
+    write_text(out / "report.md", report_markdown(results, claims, wall, [f"{name}.png" for name in figures]))
     echo(text_table(results))
+    for line in stopped_runs(results)[4:-1]:
+        echo(line)
+    for line in impact_conditions(results, claims)[4:-1]:
+        echo(line)
     echo("")
     for c in claims:
         echo(f"{c.verdict}  {c.text}\n      {c.evidence}")
-    echo(f"\n{len(results)} runs in {wall:.2f} s; wrote {', '.join(sorted(REPRODUCE_FILES))} to {out}/")
+    written = {"summary.json", "table.md", "report.md", *(f"{name}.png" for name in figures)}
+    echo(f"\n{len(results)} runs in {wall:.2f} s; wrote {', '.join(sorted(written))} to {out}/")
     return results, claims

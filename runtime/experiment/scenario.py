@@ -18,7 +18,12 @@ import numpy as np
 
 from symbolic import validation as v
 from symbolic.errors import ConfigError
+from symbolic.models.chain_store import load_chain, resolve_spatial
+from symbolic.models.spatial_robot import is_spatial_robot
+from symbolic.models.urdf_chain import SpatialChain
 from symbolic.robot import DDARM_II, RobotSpec, load_robot, robot_from_dict
+
+from runtime.experiment import spatial_setup
 
 STRATEGIES = ("none", "normal", "velocity", "velocity+force")
 """Null-motion strategies: baseline, known-wall oracle (eq. 11), eq. 17, eq. 17 then 18."""
@@ -50,6 +55,8 @@ class Trajectory:
     alpha_deg: float = 45.0
     speed: float = 0.4
     ramp_time: float = 0.2
+    beta_deg: float = 0.0  # spatial only: azimuth of v about −n from `azimuth_reference`
+    azimuth_reference: tuple[float, ...] = spatial_setup.AZIMUTH_REFERENCE  # spatial only
 
 
 @dataclass(frozen=True)
@@ -77,11 +84,12 @@ class Limits:
 
     max_joint_speed: float = 1.0e3  # rad/s
     max_condition: float = 1.0e3  # cond(J_a) or cond(J M⁻¹ Jᵀ); the paper runs stay below 20
+    clip_torques: bool = False  # spatial: the plant gets τ clipped to the URDF efforts (a drive)
 
 
 @dataclass(frozen=True)
 class Scenario:
-    robot: RobotSpec = DDARM_II
+    robot: RobotSpec | SpatialChain = DDARM_II
     wall: Wall = field(default_factory=Wall)
     trajectory: Trajectory = field(default_factory=Trajectory)
     gains: Gains = field(default_factory=Gains)
@@ -91,10 +99,20 @@ class Scenario:
     impact_threshold: float = 1.0  # N: the first sample above it is the first impact
     q0: str | tuple[float, ...] = "optimal"  # "optimal", "paper" or explicit angles
     plant: str = "embedded"  # PLANTS
+    q0_seed: tuple[float, ...] | None = None  # spatial: IPOPT's start for q0 = "optimal" (None: the robot's)
+
+    @property
+    def spatial(self) -> bool:
+        return isinstance(self.robot, SpatialChain)
 
     @property
     def direction(self) -> np.ndarray:
-        """Commanded unit direction v: the inward normal −n_w rotated by −α (ψ = 135° − α)."""
+        """Commanded unit direction v: the inward normal −n_w rotated by −α (ψ = 135° − α).
+
+        Spatial: α from −n, β about −n from the scenario's azimuth reference (spatial_setup)."""
+        tr = self.trajectory
+        if self.spatial:
+            return spatial_setup.direction_3d(self.wall.normal, tr.alpha_deg, tr.beta_deg, tr.azimuth_reference)
         a = math.radians(self.trajectory.alpha_deg)
         inward = -np.asarray(self.wall.normal)
         c, s = math.cos(-a), math.sin(-a)
@@ -117,8 +135,12 @@ class Scenario:
             "impact": {"threshold": self.impact_threshold},
             "robot": self.robot.to_dict(),
         }
+        if self.q0_seed is not None:
+            d["q0_seed"] = list(self.q0_seed)
+        keys = SPATIAL_FIELDS if self.spatial else FIELDS  # a planar scenario has no spatial-only keys
         for name in ("wall", "trajectory", "gains", "timing", "limits"):
-            d[name] = {k: list(x) if isinstance(x, tuple) else x for k, x in asdict(getattr(self, name)).items()}
+            d[name] = {k: list(x) if isinstance(x, tuple) else x for k, x in asdict(getattr(self, name)).items()
+                       if k in keys[name]}
         return d
 
     def digest(self) -> str:
@@ -135,45 +157,66 @@ def _num(unit: str, **bounds: float) -> Check:
     return lambda x, source, path: v.number(x, source, path, unit=unit, **bounds)
 
 
-def _vec(unit: str, **bounds: float) -> Check:
-    return lambda x, source, path: v.vector(x, 2, source, path, unit=unit, **bounds)
+def _vec(unit: str, size: int = 2, **bounds: float) -> Check:
+    return lambda x, source, path: v.vector(x, size, source, path, unit=unit, **bounds)
+
+
+def _unit(size: int) -> Check:
+    return lambda x, source, path: v.unit_vector(x, source, path, size)
+
+
+def _flag(value: Any, source: str, path: str) -> bool:
+    if not isinstance(value, bool):
+        raise v.fail(source, path, value, "true or false")
+    return value
 
 
 MAX_COORDINATE = 1e3  # m: points far beyond any arm's reach
 MAX_SUBSTEPS = 100  # RK4 substeps are unrolled in the generated code: more would not build in sane time
 MAX_DURATION = 1e6  # s (11.6 days); the memory budget usually refuses long runs first (runtime.budget)
 
-FIELDS: dict[str, dict[str, Check]] = {
-    "wall": {
-        "point": _vec("m", ge=-MAX_COORDINATE, le=MAX_COORDINATE),
-        "normal": v.unit_vector,
-        "stiffness": _num("N/m", gt=0, le=1e12),
-        "damping": _num("N s/m", ge=0, le=1e9),
-        "model": lambda x, source, path: v.choice(x, WALL_MODELS, source, path),
-    },
-    "trajectory": {
-        "start": _vec("m", ge=-MAX_COORDINATE, le=MAX_COORDINATE),
-        "alpha_deg": _num("degrees", gt=-90, lt=90),
-        "speed": _num("m/s", gt=0, le=100),
-        "ramp_time": _num("s", ge=1e-6, le=1e4),  # divides t in the speed blend
-    },
-    "gains": {
-        "kp": _vec("1/s^2", gt=0, le=1e12),
-        "kd": _vec("1/s", gt=0, le=1e9),
-        "kn": _num("1/s", gt=0, le=1e9),
-        "kappa": _num("1/s", gt=0, le=1e9),
-    },
-    "timing": {
-        "dt": _num("s", ge=1e-7, le=1),  # 10 MHz control; smaller underflows duration / dt
-        "substeps": lambda x, source, path: v.integer(x, source, path, ge=1, le=MAX_SUBSTEPS),
-        "duration": _num("s", gt=0, le=MAX_DURATION),
-    },
-    "impact": {"threshold": _num("N", gt=0, le=1e9)},
-    "limits": {
-        "max_joint_speed": _num("rad/s", ge=1e-3, le=1e6),
-        "max_condition": _num("", gt=1, le=1e16),  # beyond 1/eps a condition number means nothing
-    },
-}
+def fields(m: int = 2) -> dict[str, dict[str, Check]]:
+    """The scenario keys of an m-dimensional task (2: planar; 3: spatial, with its own keys)."""
+    table = {
+        "wall": {
+            "point": _vec("m", m, ge=-MAX_COORDINATE, le=MAX_COORDINATE),
+            "normal": _unit(m),
+            "stiffness": _num("N/m", gt=0, le=1e12),
+            "damping": _num("N s/m", ge=0, le=1e9),
+            "model": lambda x, source, path: v.choice(x, WALL_MODELS, source, path),
+        },
+        "trajectory": {
+            "start": _vec("m", m, ge=-MAX_COORDINATE, le=MAX_COORDINATE),
+            "alpha_deg": _num("degrees", gt=-90, lt=90),
+            "speed": _num("m/s", gt=0, le=100),
+            "ramp_time": _num("s", ge=1e-6, le=1e4),  # divides t in the speed blend
+        },
+        "gains": {
+            "kp": _vec("1/s^2", m, gt=0, le=1e12),
+            "kd": _vec("1/s", m, gt=0, le=1e9),
+            "kn": _num("1/s", gt=0, le=1e9),
+            "kappa": _num("1/s", gt=0, le=1e9),
+        },
+        "timing": {
+            "dt": _num("s", ge=1e-7, le=1),  # 10 MHz control; smaller underflows duration / dt
+            "substeps": lambda x, source, path: v.integer(x, source, path, ge=1, le=MAX_SUBSTEPS),
+            "duration": _num("s", gt=0, le=MAX_DURATION),
+        },
+        "impact": {"threshold": _num("N", gt=0, le=1e9)},
+        "limits": {
+            "max_joint_speed": _num("rad/s", ge=1e-3, le=1e6),
+            "max_condition": _num("", gt=1, le=1e16),  # beyond 1/eps a condition number means nothing
+        },
+    }
+    if m == 3:
+        table["trajectory"]["beta_deg"] = _num("degrees", ge=-360, le=360)
+        table["trajectory"]["azimuth_reference"] = _unit(3)
+        table["limits"]["clip_torques"] = _flag
+    return table
+
+
+FIELDS = fields(2)
+SPATIAL_FIELDS = fields(3)
 """Every scenario key in a section, numeric ones with their physically meaningful range: the one
 check for files, sweeps and command-line options (`check_field`). Ranges are wide; they exist so
 arithmetic cannot overflow."""
@@ -187,27 +230,36 @@ def check_field(path: str, value: Any, source: str) -> Any:
     return FIELDS[section][key](value, source, path)
 
 
-def _section(data: Mapping[str, Any], key: str, source: str) -> Mapping[str, Any]:
+def _section(data: Mapping[str, Any], key: str, source: str, fields: Mapping[str, Mapping[str, Check]]) -> Mapping[str, Any]:
     table = data.get(key, {})
-    v.check_keys(table, FIELDS[key], source, key)
+    v.check_keys(table, fields[key], source, key)
     return table
 
 
-def _values(data: Mapping[str, Any], name: str, defaults: Mapping[str, Any], source: str) -> dict[str, Any]:
-    """Section `name` checked key by key, on top of `defaults`."""
-    table = _section(data, name, source)
-    return {k: check(table.get(k, defaults[k]), source, f"{name}.{k}") for k, check in FIELDS[name].items()}
+def _values(data: Mapping[str, Any], name: str, defaults: Mapping[str, Any], source: str,
+            fields: Mapping[str, Mapping[str, Check]] = FIELDS) -> dict[str, Any]:
+    """Section `name` checked key by key (`fields`: FIELDS or SPATIAL_FIELDS), on top of `defaults`."""
+    table = _section(data, name, source, fields)
+    return {k: check(table.get(k, defaults[k]), source, f"{name}.{k}") for k, check in fields[name].items()}
 
 
 def scenario_from_dict(data: Mapping[str, Any], source: str = "scenario", base_dir: Path | None = None) -> Scenario:
     """Validate a scenario table (TOML layout) on top of the defaults."""
-    base = Scenario()
-    top = ("plant", "strategy", "q0", "robot", "wall", "trajectory", "gains", "timing", "impact", "limits")
+    top = ("plant", "strategy", "q0", "q0_seed", "robot", "wall", "trajectory", "gains", "timing", "impact", "limits")
     v.check_keys(data, top, source, "")
-    robot = base.robot
+    robot = DDARM_II
     if "robot" in data:
         raw = data["robot"]
-        if isinstance(raw, str):
+        if isinstance(raw, str) and is_spatial_robot(raw):
+            robot = resolve_spatial(raw, base_dir)
+        elif isinstance(raw, Mapping) and "urdf" in raw:
+            robot = load_chain(raw, source, "robot", base_dir)
+        elif isinstance(raw, Mapping) and "joints" in raw:  # a resolved chain (Scenario.to_dict, sweeps)
+            try:
+                robot = SpatialChain.from_dict(raw)
+            except (KeyError, TypeError, ValueError) as exc:
+                raise ConfigError(f"{source}: robot: not a resolved spatial chain ({exc!r})") from None
+        elif isinstance(raw, str):
             path = Path(raw)
             if base_dir is not None and not path.is_absolute():
                 path = base_dir / path
@@ -216,23 +268,67 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "scenario", base_d
             robot = robot_from_dict(raw, source, "robot")
         else:
             raise v.fail(source, "robot", raw, "a robot TOML path or a [robot] table")
-    wall = Wall(**_values(data, "wall", asdict(base.wall), source))
+    base = default_scenario(robot)
+    m = robot.task_dim if isinstance(robot, SpatialChain) else 2
+    table = SPATIAL_FIELDS if m == 3 else FIELDS
+    wall = Wall(**_values(data, "wall", asdict(base.wall), source, table))
     plant = v.choice(data.get("plant", base.plant), PLANTS, source, "plant")
-    check_plant(plant, wall.model, source)
-    traj = Trajectory(**_values(data, "trajectory", asdict(base.trajectory), source))
-    gains = Gains(**_values(data, "gains", asdict(base.gains), source))
-    timing = Timing(**_values(data, "timing", asdict(base.timing), source))
+    check_plant(plant, wall.model, source, spatial=m == 3)
+    traj = Trajectory(**_values(data, "trajectory", asdict(base.trajectory), source, table))
+    if m == 3:
+        try:
+            spatial_setup.azimuth_basis(wall.normal, traj.azimuth_reference)
+        except ConfigError as exc:
+            raise ConfigError(f"{source}: {exc}") from None
+    gains = Gains(**_values(data, "gains", asdict(base.gains), source, table))
+    timing = Timing(**_values(data, "timing", asdict(base.timing), source, table))
     if timing.duration < timing.dt:
         raise v.fail(source, "timing.duration", timing.duration, f"at least one control period (dt = {timing.dt:g})")
-    limits = Limits(**_values(data, "limits", asdict(base.limits), source))
-    threshold = _values(data, "impact", {"threshold": base.impact_threshold}, source)["threshold"]
+    limits = Limits(**_values(data, "limits", asdict(base.limits), source, table))
+    threshold = _values(data, "impact", {"threshold": base.impact_threshold}, source, table)["threshold"]
     strategy = v.choice(data.get("strategy", base.strategy), STRATEGIES, source, "strategy")
     q0 = parse_q0(data.get("q0", base.q0), robot.n, source, "q0")
-    return Scenario(robot, wall, traj, gains, timing, limits, strategy, threshold, q0, plant)
+    if m == 3 and q0 == "paper":
+        raise v.fail(source, "q0", q0, '"optimal" or a list of joint angles ("paper" is the planar DDArm-II\'s)')
+    seed = base.q0_seed
+    if "q0_seed" in data:
+        if m != 3:
+            raise v.fail(source, "q0_seed", data["q0_seed"], "absent for a planar robot (it is IPOPT's start for a spatial arm)")
+        seed = v.vector(data["q0_seed"], robot.n, source, "q0_seed")
+        _check_inside(robot, seed, source, "q0_seed")
+    if m == 3 and not isinstance(q0, str):
+        _check_inside(robot, q0, source, "q0")
+    return Scenario(robot, wall, traj, gains, timing, limits, strategy, threshold, q0, plant, seed)
 
 
-def check_plant(plant: str, wall_model: str, source: str) -> None:
-    """MuJoCo's native contact exists only in the MuJoCo plant."""
+def _check_inside(chain: SpatialChain, q: tuple[float, ...], source: str, path: str) -> None:
+    """A configuration given for a spatial arm lies within its URDF joint limits."""
+    for joint, value in zip(chain.joints, q):
+        if not joint.lower <= value <= joint.upper:
+            raise v.fail(source, path, list(q), f"angles within the joint limits ({joint.name}: "
+                         f"{value:g} outside [{joint.lower:g}, {joint.upper:g}])")
+
+
+def default_scenario(robot: RobotSpec | SpatialChain | None = None) -> Scenario:
+    """The paper's scenario for a planar robot; spatial_setup's default for a spatial one."""
+    if not isinstance(robot, SpatialChain):
+        return Scenario() if robot is None else Scenario(robot=robot)
+    d = spatial_setup.defaults_for(robot)
+    start = spatial_setup.chain_points(robot, d.seed)[:, -1]
+    inward = np.array([1.0, 0.0, 0.0])
+    return Scenario(
+        robot=robot,
+        wall=Wall(point=tuple((start + spatial_setup.WALL_AHEAD * inward).tolist()), normal=tuple((-inward).tolist())),
+        trajectory=Trajectory(start=tuple(start.tolist()), alpha_deg=45.0),
+        gains=Gains(kp=(d.kp,) * 3, kd=(d.kd,) * 3, kn=d.kn, kappa=d.kappa),
+        q0_seed=d.seed,
+    )
+
+
+def check_plant(plant: str, wall_model: str, source: str, spatial: bool = False) -> None:
+    """MuJoCo's native contact exists only in the MuJoCo plant; the MuJoCo plant is planar so far."""
+    if spatial and plant != "embedded":
+        raise v.fail(source, "plant", plant, '"embedded" for a spatial robot (the MuJoCo plant drives planar arms only, so far)')
     if wall_model == "mujoco" and plant != "mujoco":
         raise v.fail(source, "wall.model", wall_model, f'"penalty" with plant = "{plant}" (MuJoCo contact needs plant = "mujoco")')
 
@@ -261,12 +357,14 @@ def load_scenario(path: str | Path) -> Scenario:
     return scenario_from_dict(data, source=str(path), base_dir=path.parent)
 
 
-def default_toml() -> str:
-    """The defaults as a commented TOML file (`nullimpact run --print-config`)."""
-    s = Scenario()
+def default_toml(s: Scenario | None = None, robot_name: str | None = None) -> str:
+    """The defaults as a commented TOML file (`nullimpact run [--robot R] --print-config`)."""
+    s = s or Scenario()
     d = s.to_dict()
 
     def fmt(x: Any) -> str:
+        if isinstance(x, bool):
+            return "true" if x else "false"
         if isinstance(x, str):
             return json.dumps(x)
         if isinstance(x, list):
@@ -281,6 +379,10 @@ def default_toml() -> str:
         '# robot = "my_robot.toml"   # default: DDArm-II (Table 1); or a [robot] table with [[robot.links]]',
         "",
     ]
+    if s.spatial:  # the spatial robot's own defaults (README: Default spatial scenarios)
+        lines[3] = 'q0 = "optimal"   # "optimal" (IPOPT maximiser of the index within the joint limits) or 7 angles'
+        lines[4] = f"robot = {fmt(robot_name or s.robot.name)}   # panda, iiwa14, a .urdf path or a [robot] table"
+        lines.insert(5, f"q0_seed = {fmt(list(s.q0_seed))}   # IPOPT's start")
     for name in ("wall", "trajectory", "gains", "timing", "impact", "limits"):
         lines.append(f"[{name}]")
         for k, x in d[name].items():
