@@ -6,8 +6,13 @@ For each robot (panda, iiwa14), one process, interleaved rounds after a warm-up:
   1 kHz control, 5 RK4 substeps, logged): the full KD-JSD controller with the null terms;
 - control_us: one generated `control` call (null terms + law) on bound buffers;
 - mujoco_ms: MuJoCo stepping the same URDF (MjSpec import, runtime/plants/mjcf.py) with its RK4
-  at the same substep, a joint PD torque (plus gravity) computed in Python once per 1 ms period;
-- pinocchio_ms: `pinocchio.aba` in a Python RK4 loop (4 calls per substep), the same PD + gravity.
+  at the same step (dt/substeps = 0.2 ms, 7500 `mj_step` calls), a joint PD torque plus gravity and
+  Coriolis (`qfrc_bias` of the last step, free to read) computed in Python before every step;
+- pinocchio_ms: `pinocchio.aba` in a Python RK4 loop at the same step (4 calls per step), the same
+  PD plus `computeGeneralizedGravity` computed before every step and held over its 4 stages.
+
+Both loops are what a competent user writes: numpy in place on arrays allocated once, views of
+MuJoCo's buffers fetched once, no per-step allocation beyond what the libraries return.
 
 Both alternatives are lower bounds on a user's own loop (a PD is far cheaper than KD-JSD in
 Python). codegen_clean_s / codegen_noop_s: `nullimpact codegen --robot R` into an empty cache,
@@ -40,10 +45,10 @@ SPATIAL_TARGETS = {
     "speedup_pinocchio": (">=", 5.0),
 }
 PD_KP, PD_KD = 50.0, 1.0
-"""Joint PD of the alternatives (N m/rad, N m s/rad), plus gravity compensation, held for each 1 ms
-period. A held PD is a discrete controller: it is stable only while kd·dt/I < 2 for the smallest
-joint inertia I (the Panda's wrist with the hand: ~0.01 kg m²), so kd = 20 diverges within 20 ms
-and kd = 1 does not. The gains do not change the cost per step; staying near q0 keeps MuJoCo's
+"""Joint PD of the alternatives (N m/rad, N m s/rad), plus gravity compensation, computed each
+0.2 ms RK4 step and held over it. A held PD is a discrete controller: it is stable only while
+kd·h/I < 2 for the step h and the smallest joint inertia I (the Panda's wrist with the hand:
+~0.01 kg m²); kd = 1 is far inside that. The gains do not change the cost per step; staying near q0 keeps MuJoCo's
 joint-limit constraints inactive, so its timing is that of free motion, as the project's is."""
 
 
@@ -113,17 +118,25 @@ def _mujoco(sc: Scenario, q0: np.ndarray) -> Callable[[], float] | None:
     m.opt.gravity[:] = chain.gravity
     d = mujoco.MjData(m)
     order = [m.joint(name).dofadr[0] for name in chain.joint_names]
-    steps, substeps = sc.timing.n_periods, sc.timing.substeps
+    q_ref = np.empty(m.nq)
+    q_ref[order] = q0  # m.nq == m.nv == n (hinges only): the PD in MuJoCo's own joint order
+    total = sc.timing.n_periods * sc.timing.substeps
+    qpos, qvel, qfrc, bias = d.qpos, d.qvel, d.qfrc_applied, d.qfrc_bias  # views, fetched once
+    tmp = np.empty(m.nv)
+    step = mujoco.mj_step
 
     def once() -> float:
         mujoco.mj_resetData(m, d)
-        d.qpos[order] = q0
+        qpos[:] = q_ref
         t = time.perf_counter()
-        for _ in range(steps):
+        for _ in range(total):  # the PD each RK4 step, in place on preallocated arrays
             # qfrc_bias (gravity + Coriolis) is from the last step's forward pass: free to read
-            d.qfrc_applied[:] = PD_KP * (q0 - d.qpos) - PD_KD * d.qvel + d.qfrc_bias
-            for _ in range(substeps):
-                mujoco.mj_step(m, d)
+            np.subtract(q_ref, qpos, out=qfrc)
+            np.multiply(qfrc, PD_KP, out=qfrc)
+            np.multiply(qvel, PD_KD, out=tmp)
+            np.subtract(qfrc, tmp, out=qfrc)
+            np.add(qfrc, bias, out=qfrc)
+            step(m, d)
         return time.perf_counter() - t
 
     return once
@@ -148,25 +161,34 @@ def _pinocchio(sc: Scenario, q0: np.ndarray) -> Callable[[], float] | None:
     data = model.createData()
     if model.nv != chain.n:
         raise RuntimeError(f"Pinocchio's reduction of {chain.name} has {model.nv} dofs, the chain {chain.n}")
-    h = sc.timing.dt / sc.timing.substeps
-    steps, substeps = sc.timing.n_periods, sc.timing.substeps
+    n, h = chain.n, sc.timing.dt / sc.timing.substeps
+    total = sc.timing.n_periods * sc.timing.substeps
     aba, gravity = pin.aba, pin.computeGeneralizedGravity
+    x, xs, K = np.empty(2 * n), np.empty(2 * n), np.empty((4, 2 * n))  # x = (q, v); K's rows = RK4 slopes
+    e, dx = np.empty(n), np.empty(2 * n)
+    q, v = x[:n], x[n:]
+    stage = (0.5 * h, 0.5 * h, h)
+    weights = np.array([1.0, 2.0, 2.0, 1.0]) * h / 6
 
     def once() -> float:
-        q, v = q0.copy(), np.zeros(chain.n)
+        x[:n], x[n:] = q0, 0.0
         t = time.perf_counter()
-        for _ in range(steps):
-            tau = PD_KP * (q0 - q) - PD_KD * v + gravity(model, data, q)
-            for _ in range(substeps):
-                a1 = aba(model, data, q, v, tau)
-                q2, v2 = q + 0.5 * h * v, v + 0.5 * h * a1
-                a2 = aba(model, data, q2, v2, tau)
-                q3, v3 = q + 0.5 * h * v2, v + 0.5 * h * a2
-                a3 = aba(model, data, q3, v3, tau)
-                q4, v4 = q + h * v3, v + h * a3
-                a4 = aba(model, data, q4, v4, tau)
-                q = q + h / 6 * (v + 2 * v2 + 2 * v3 + v4)
-                v = v + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+        for _ in range(total):  # the PD each RK4 step, held over its 4 stages
+            tau = gravity(model, data, q)
+            np.subtract(q0, q, out=e)
+            np.multiply(e, PD_KP, out=e)
+            np.add(tau, e, out=tau)
+            np.multiply(v, PD_KD, out=e)
+            np.subtract(tau, e, out=tau)
+            K[0, :n] = v
+            K[0, n:] = aba(model, data, q, v, tau)
+            for i, c in enumerate(stage):
+                np.multiply(K[i], c, out=xs)
+                np.add(xs, x, out=xs)
+                K[i + 1, :n] = xs[n:]
+                K[i + 1, n:] = aba(model, data, xs[:n], xs[n:], tau)
+            np.dot(weights, K, out=dx)
+            np.add(x, dx, out=x)
         return time.perf_counter() - t
 
     return once
