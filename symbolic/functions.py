@@ -27,6 +27,7 @@ from .arm import build_arm, chain_forward_dynamics, chain_motion, impact_index
 from .manifest import BuildOptions
 from .models.interface import ModelExpressions, forward_dynamics, kinetic_energy
 from .models.spatial import body_points, build_spatial
+from .models.spatial_aba import plant_dynamics
 from .models.urdf_chain import SpatialChain
 from .params import Layout, control_layout, memory_layout, substep_layout, theta_layout
 from .robot import RobotSpec
@@ -87,18 +88,13 @@ def _planar_kit(spec: RobotSpec) -> ModelKit:
 
 
 def _spatial_kit(chain: SpatialChain) -> ModelKit:
-    """Plant q̈ = M⁻¹(τ + JᵀF − h − g) by CRBA and the unrolled LDLᵀ (interface.py)."""
+    """Plant q̈ = M⁻¹(τ + JᵀF − h − g) by the articulated-body algorithm in body frames
+    (models/spatial_aba.py: a third of the operations of CRBA + LDLᵀ, the same dynamics)."""
     model = build_spatial(chain)
-    tau_s, force_s = ca.SX.sym("tau", chain.n), ca.SX.sym("F", 3)
-    kin = ca.Function("kin", [model.q, model.qd], [model.p, model.J @ model.qd])
-    plant = ca.Function(
-        "plant", [model.q, model.qd, tau_s, force_s], [forward_dynamics(model, tau_s, force_s)]
-    )
+    plant = plant_dynamics(chain)
 
     def dynamics(q, qd, tau, th):
-        p, pdot = kin(q, qd)
-        force = _wall(p, pdot, th)
-        return plant(q, qd, tau, force), p, force
+        return plant(q, qd, tau, lambda p, pdot: _wall(p, pdot, th))
 
     gravity = any(chain.gravity)
     efforts = tuple(float(j.effort) for j in chain.joints)

@@ -1,0 +1,128 @@
+"""The spatial plant by the articulated-body algorithm in local (body) frames, as CasADi SX.
+
+The plant of spatial.md, q̈ = M⁻¹(τ + JᵀF − h − g), evaluated without forming M: Featherstone's
+three ABA passes, each body in its own frame. It is the same exact dynamics as the CRBA + LDLᵀ
+of interface.forward_dynamics (tests compare both and Pinocchio's aba), at about a third of the
+operations, because in body frames the joint axis and the URDF origins are constants: a z axis
+picks one column, the rotations of the origins are signed permutations, and SX folds the zeros.
+It is the RK4 stage's kernel (4 per substep), so its operation count is the run's cost.
+
+Conventions: motion (ω, v) and force (n, f) in body coordinates about the body origin; a
+spatial inertia is (A, B, C) with n = Aω + Bv, f = Bᵀω + Cv (A, C symmetric). The body frame is
+the joint frame rotated by q_i about its axis (urdf_chain.py), so S_i = (a_i, 0).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import casadi as ca
+import numpy as np
+
+from .spatial import _const, _rot
+from .urdf_chain import SpatialChain
+
+
+def _skew(p: ca.SX) -> ca.SX:
+    return ca.vertcat(ca.horzcat(0, -p[2], p[1]), ca.horzcat(p[2], 0, -p[0]), ca.horzcat(-p[1], p[0], 0))
+
+
+def _symmetric(S: ca.SX) -> ca.SX:
+    """S with its lower triangle taken from the upper one (the congruences below are symmetric
+    in exact arithmetic; computing each pair once saves a third of their products)."""
+    return ca.vertcat(*[ca.horzcat(*[S[min(i, j), max(i, j)] for j in range(3)]) for i in range(3)])
+
+
+def _to_parent(R: ca.SX, p: ca.SX, A, B, C, n, f):
+    """Inertia (A, B, C) and force (n, f) of a child frame expressed in its parent (X^T I X, X^T f).
+
+    R: the child's orientation in the parent, p: its origin there. Rotate, then move the
+    reference point from the child origin to the parent origin (P = [p]×):
+    A ← A − BP + PBᵀ − PCP, B ← B + PC, C ← C; n ← n + p × f.
+    """
+    A, B, C = _symmetric(R @ A @ R.T), R @ B @ R.T, _symmetric(R @ C @ R.T)
+    n, f = R @ n, R @ f
+    P = _skew(p)
+    BP = B @ P
+    PC = P @ C
+    A = _symmetric(A - BP - BP.T - PC @ P)
+    return A, B + PC, C, n + ca.cross(p, f), f
+
+
+def plant_dynamics(chain: SpatialChain) -> Callable:
+    """(q, qd, tau, wall) -> (q̈, p, F): the tool point p, the force F = wall(p, ṗ) on it, and q̈.
+
+    `wall(p, pdot)` gives the world-frame force on the tool point (zero off contact).
+    """
+    joints = chain.joints
+    tool = _const(np.array(chain.tool_point))
+    gravity = _const(np.array(chain.gravity))
+    axes = [_const(np.array(j.axis)) for j in joints]
+    inertias = []
+    for j in joints:
+        m, c = j.body.mass, np.array(j.body.com)
+        A = np.array(j.body.inertia) + m * (c @ c * np.eye(3) - np.outer(c, c))
+        s = m * c
+        skew_s = np.array([[0, -s[2], s[1]], [s[2], 0, -s[0]], [-s[1], s[0], 0]])
+        inertias.append((_const(A), _const(skew_s), _const(m * np.eye(3))))
+
+    def dynamics(q, qd, tau, wall):
+        n = len(joints)
+        R, p = [], []
+        om, v = ca.SX.zeros(3), ca.SX.zeros(3)
+        Rw, ow = ca.SX.eye(3), ca.SX.zeros(3)  # world pose of the current body (for the wall)
+        vel, bias_acc, IA, pA = [], [], [], []
+        for i, joint in enumerate(joints):
+            origin = np.array(joint.origin)
+            Ri = _const(origin[:3, :3]) @ _rot(np.array(joint.axis), q[i])
+            pi = _const(origin[:3, 3])
+            ow, Rw = ow + Rw @ pi, Rw @ Ri
+            a = axes[i]
+            om_new = Ri.T @ om + a * qd[i]
+            v = Ri.T @ (v + ca.cross(om, pi))
+            om = om_new
+            R.append(Ri)
+            p.append(pi)
+            vel.append((om, v))
+            bias_acc.append((ca.cross(om, a) * qd[i], ca.cross(v, a) * qd[i]))  # v ×_m S q̇
+            A, B, C = inertias[i]
+            hn, hf = A @ om + B @ v, B.T @ om + C @ v  # I v
+            IA.append([A, B, C])
+            pA.append([ca.cross(om, hn) + ca.cross(v, hf), ca.cross(om, hf)])  # v ×_f I v
+        p_tool = ow + Rw @ tool
+        pdot = Rw @ (v + ca.cross(om, tool))
+        F = wall(p_tool, pdot)
+        F_body = Rw.T @ F
+        pA[-1][0] = pA[-1][0] - ca.cross(tool, F_body)  # the wall's force on the last body
+        pA[-1][1] = pA[-1][1] - F_body
+
+        U, Dinv, u = [None] * n, [None] * n, [None] * n
+        for i in reversed(range(n)):
+            A, B, C = IA[i]
+            a = axes[i]
+            Un, Uf = A @ a, B.T @ a
+            Dinv[i] = 1 / ca.dot(a, Un)
+            u[i] = tau[i] - ca.dot(a, pA[i][0])
+            U[i] = (Un, Uf)
+            if i == 0:
+                break
+            Wn, Wf = Un * Dinv[i], Uf * Dinv[i]
+            Aa, Ba, Ca = A - Wn @ Un.T, B - Wn @ Uf.T, C - Wf @ Uf.T
+            cn, cf = bias_acc[i]
+            pn = pA[i][0] + Aa @ cn + Ba @ cf + Wn * u[i]
+            pf = pA[i][1] + Ba.T @ cn + Ca @ cf + Wf * u[i]
+            A2, B2, C2, n2, f2 = _to_parent(R[i], p[i], Aa, Ba, Ca, pn, pf)
+            IA[i - 1] = [IA[i - 1][0] + A2, IA[i - 1][1] + B2, IA[i - 1][2] + C2]
+            pA[i - 1] = [pA[i - 1][0] + n2, pA[i - 1][1] + f2]
+
+        qdd = [None] * n
+        al, ao = ca.SX.zeros(3), -gravity  # the base accelerates up at g: gravity on every body
+        for i in range(n):
+            al_new = R[i].T @ al + bias_acc[i][0]
+            ao = R[i].T @ (ao + ca.cross(al, p[i])) + bias_acc[i][1]
+            al = al_new
+            qdd[i] = (u[i] - ca.dot(U[i][0], al) - ca.dot(U[i][1], ao)) * Dinv[i]
+            al = al + axes[i] * qdd[i]
+        return ca.vertcat(*qdd), p_tool, F
+
+    return dynamics
