@@ -18,6 +18,7 @@ import numpy as np
 from symbolic import kdjsd
 from symbolic.models import interface
 from symbolic.models.spatial import SpatialExpressions, build_spatial
+from symbolic.models.spatial_aba import plant_dynamics
 from symbolic.models.spatial_robot import chain_from_mapping
 from symbolic.models.urdf_chain import SpatialChain
 
@@ -189,6 +190,7 @@ def _build(chain: SpatialChain) -> Robot:
         "kin": fn("kin", [q, qd], [model.p, model.J, model.Jdot_qd]),
         "dyn": fn("dyn", [q, qd], [model.M, model.h, model.g]),
         "fd": fn("fd", [q, qd, tau, F], [interface.forward_dynamics(model, tau, F)]),
+        "plant": fn("plant", [q, qd, tau, F], list(plant_dynamics(chain)(q, qd, tau, lambda p, pdot: F)[:2])),
         "linv": fn("linv", [q], [model.Linv]),
         "index": fn("index", [q, u], [interface.impact_index(model, u), interface.index_gradient(model, u)]),
         "kdjsd": fn("kdjsd", [q], [dec.Z, dec.Jsharp, dec.Zhat, kdjsd.condition(dec.Ja), dec.Ja]),

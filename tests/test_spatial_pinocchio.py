@@ -59,6 +59,10 @@ def test_model_matches_pinocchio(pair):
         p, J, Jdot_qd = arm("kin", q, qd)
         M, h, g = arm("dyn", q, qd)
         (qdd,) = arm("fd", q, qd, tau, np.zeros(3))
+        qdd_plant, p_plant = arm("plant", q, qd, tau, np.zeros(3))
+        F = rng.uniform(-100.0, 100.0, 3)  # a wall force on the tool point (N)
+        (qdd_crba_F,) = arm("fd", q, qd, tau, F)
+        qdd_plant_F, _ = arm("plant", q, qd, tau, F)
 
         M_ref = pin.crba(model, data, qp)
         M_ref = np.triu(M_ref) + np.triu(M_ref, 1).T
@@ -81,6 +85,9 @@ def test_model_matches_pinocchio(pair):
             "J": (J, J_ref),
             "Jdot_qd": (Jdot_qd, acc_ref),
             "qdd (aba)": (qdd, qdd_ref),
+            "qdd (plant: body-frame ABA)": (qdd_plant, qdd_ref),
+            "p (plant)": (p_plant, p_ref),
+            "qdd with F (plant vs CRBA)": (qdd_plant_F, qdd_crba_F),  # JᵀF: J is checked above
             "Linv = J M^-1 J^T": (Linv, Linv_ref),
         }
         for name, (ours, theirs) in checks.items():
