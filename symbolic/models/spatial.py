@@ -4,7 +4,10 @@ All spatial vectors are Plücker coordinates in the base frame about the base or
 (angular part first), so that composite inertias are plain sums:
 
 - joint i's motion subspace S_i = (w_i, o_i × w_i), w_i its world axis, o_i its origin;
-- M by the composite-rigid-body algorithm: M_ij = S_iᵀ I^c_j S_j (i ≤ j), I^c_j = Σ_{k ≥ j} I_k;
+- M by the composite-rigid-body algorithm in body frames (`_mass_matrix`): there the joint axes
+  and the URDF origins are constants and a joint rotation is sparse, so M costs 632 SX
+  instructions for Panda against 1659 for the same algorithm in world coordinates, and
+  everything differentiated through M (Λ⁻¹, ∇m, the null terms) shrinks with it;
 - h by recursive Newton–Euler with q̈ = 0 and no gravity; g = S_iᵀ I^c_i (0, −gravity)
   (RNEA with q̇ = q̈ = 0, which needs only the composites);
 - J̇q̇ is the classical acceleration of the tool point at q̈ = 0, from the same forward pass.
@@ -100,21 +103,68 @@ def _apply(mass, s, I_O, m_ang: ca.SX, m_lin: ca.SX) -> tuple[ca.SX, ca.SX]:
     return I_O @ m_ang + ca.cross(s, m_lin), mass * m_lin - ca.cross(s, m_ang)
 
 
-def _mass_matrix(bodies: list[_Body], S: list[tuple[ca.SX, ca.SX]]) -> tuple[ca.SX, list]:
-    n = len(bodies)
+def local_transforms(chain: SpatialChain, q: ca.SX) -> list[tuple[ca.SX, ca.SX]]:
+    """(R_i, p_i) per joint: body i's orientation and origin in its parent body's frame."""
+    out = []
+    for i, joint in enumerate(chain.joints):
+        origin = np.array(joint.origin)
+        out.append((_const(origin[:3, :3]) @ _rot(np.array(joint.axis), q[i]), _const(origin[:3, 3])))
+    return out
+
+
+def inertia_about_origin(body) -> np.ndarray:
+    """A body's rotational inertia about its frame origin (body frame): I_c + m(c·c 1 − c cᵀ)."""
+    c = np.array(body.com)
+    return np.array(body.inertia) + body.mass * (c @ c * np.eye(3) - np.outer(c, c))
+
+
+def symmetric(S: ca.SX) -> ca.SX:
+    """S with its lower triangle taken from the upper one: the congruences R S Rᵀ here are
+    symmetric in exact arithmetic, and computing each pair once saves a third of their products."""
+    return ca.vertcat(*[ca.horzcat(*[S[min(i, j), max(i, j)] for j in range(3)]) for i in range(3)])
+
+
+def _mass_matrix(chain: SpatialChain, local: list[tuple[ca.SX, ca.SX]]) -> ca.SX:
+    """CRBA in body frames: composites (m, s = m c, I about the origin) from the tip inwards,
+    then M_ij = a_iᵀ n_i for the force (n, f) = I^c_j S_j carried from body j down to body i."""
+    n = chain.n
     composites = [None] * n
-    mass, s, I_O = 0.0, ca.SX.zeros(3), ca.SX.zeros(3, 3)
-    for j in reversed(range(n)):
-        b = bodies[j]
-        mass, s, I_O = mass + b.mass, s + b.s, I_O + b.I_O
-        composites[j] = (mass, s, I_O)
+    m, s, I = 0.0, ca.SX.zeros(3), ca.SX.zeros(3, 3)
+    for i in reversed(range(n)):
+        body = chain.joints[i].body
+        m, s, I = m + body.mass, s + _const(body.mass * np.array(body.com)), I + _const(inertia_about_origin(body))
+        composites[i] = (s, I)
+        if i == 0:
+            break
+        R, p = local[i]  # into the parent's frame: rotate, then the parallel-axis shift by p
+        s = R @ s
+        I = symmetric(R @ I @ R.T)
+        P = np.array(p).ravel()
+        I = symmetric(I + (2 * ca.dot(p, s) + m * float(P @ P)) * ca.SX.eye(3)
+                      - s @ p.T - p @ s.T - m * _const(np.outer(P, P)))
+        s = s + m * p
     M = ca.SX.zeros(n, n)
+    axes = [_const(np.array(j.axis)) for j in chain.joints]
     for j in range(n):
-        n_j, f_j = _apply(*composites[j], *S[j])
-        for i in range(j + 1):
-            M[i, j] = ca.dot(S[i][0], n_j) + ca.dot(S[i][1], f_j)
-            M[j, i] = M[i, j]
-    return M, composites
+        s, I = composites[j]
+        n_j, f_j = I @ axes[j], ca.cross(axes[j], s)
+        M[j, j] = ca.dot(axes[j], n_j)
+        for i in reversed(range(j)):
+            R, p = local[i + 1]
+            f_j = R @ f_j
+            n_j = R @ n_j + ca.cross(p, f_j)
+            M[i, j] = M[j, i] = ca.dot(axes[i], n_j)
+    return M
+
+
+def _composite_first_moments(bodies: list[_Body]) -> list[tuple[float, ca.SX]]:
+    """(mass, first moment) of each body and those beyond it (world frame), for g."""
+    out = [None] * len(bodies)
+    mass, s = 0.0, ca.SX.zeros(3)
+    for j in reversed(range(len(bodies))):
+        mass, s = mass + bodies[j].mass, s + bodies[j].s
+        out[j] = (mass, s)
+    return out
 
 
 def _gravity(S, composites, gravity: np.ndarray) -> ca.SX:
@@ -122,7 +172,7 @@ def _gravity(S, composites, gravity: np.ndarray) -> ca.SX:
         return ca.SX.zeros(len(S))
     a0_lin = _const(-gravity)
     out = []
-    for (w, v), (mass, s, _) in zip(S, composites):
+    for (w, v), (mass, s) in zip(S, composites):
         out.append(ca.dot(w, ca.cross(s, a0_lin)) + mass * ca.dot(v, a0_lin))
     return ca.vertcat(*out)
 
@@ -182,8 +232,8 @@ def build_spatial(chain: SpatialChain) -> SpatialExpressions:
     bodies = _bodies(chain, q)
     S = [(b.w, ca.cross(b.o, b.w)) for b in bodies]
     p, J = _tool_point_jacobian(chain, bodies)
-    M, composites = _mass_matrix(bodies, S)
-    g = _gravity(S, composites, np.array(chain.gravity))
+    M = _mass_matrix(chain, local_transforms(chain, q))
+    g = _gravity(S, _composite_first_moments(bodies), np.array(chain.gravity))
     h, Jdot_qd = _rnea_velocity(bodies, S, qd, p)
     Minv_JT, Linv = inverse_task_inertia(J, M)
     return SpatialExpressions(chain, q, qd, p, J, Jdot_qd, M, h, g, Minv_JT, Linv)

@@ -19,18 +19,12 @@ from collections.abc import Callable
 import casadi as ca
 import numpy as np
 
-from .spatial import _const, _rot
+from .spatial import _const, inertia_about_origin, local_transforms, symmetric
 from .urdf_chain import SpatialChain
 
 
 def _skew(p: ca.SX) -> ca.SX:
     return ca.vertcat(ca.horzcat(0, -p[2], p[1]), ca.horzcat(p[2], 0, -p[0]), ca.horzcat(-p[1], p[0], 0))
-
-
-def _symmetric(S: ca.SX) -> ca.SX:
-    """S with its lower triangle taken from the upper one (the congruences below are symmetric
-    in exact arithmetic; computing each pair once saves a third of their products)."""
-    return ca.vertcat(*[ca.horzcat(*[S[min(i, j), max(i, j)] for j in range(3)]) for i in range(3)])
 
 
 def _to_parent(R: ca.SX, p: ca.SX, A, B, C, n, f):
@@ -40,12 +34,12 @@ def _to_parent(R: ca.SX, p: ca.SX, A, B, C, n, f):
     reference point from the child origin to the parent origin (P = [p]×):
     A ← A − BP + PBᵀ − PCP, B ← B + PC, C ← C; n ← n + p × f.
     """
-    A, B, C = _symmetric(R @ A @ R.T), R @ B @ R.T, _symmetric(R @ C @ R.T)
+    A, B, C = symmetric(R @ A @ R.T), R @ B @ R.T, symmetric(R @ C @ R.T)
     n, f = R @ n, R @ f
     P = _skew(p)
     BP = B @ P
     PC = P @ C
-    A = _symmetric(A - BP - BP.T - PC @ P)
+    A = symmetric(A - BP - BP.T - PC @ P)
     return A, B + PC, C, n + ca.cross(p, f), f
 
 
@@ -60,30 +54,25 @@ def plant_dynamics(chain: SpatialChain) -> Callable:
     axes = [_const(np.array(j.axis)) for j in joints]
     inertias = []
     for j in joints:
-        m, c = j.body.mass, np.array(j.body.com)
-        A = np.array(j.body.inertia) + m * (c @ c * np.eye(3) - np.outer(c, c))
-        s = m * c
+        m, s = j.body.mass, j.body.mass * np.array(j.body.com)
+        A = inertia_about_origin(j.body)
         skew_s = np.array([[0, -s[2], s[1]], [s[2], 0, -s[0]], [-s[1], s[0], 0]])
         inertias.append((_const(A), _const(skew_s), _const(m * np.eye(3))))
 
     def dynamics(q, qd, tau, wall):
         n = len(joints)
-        R, p = [], []
+        local = local_transforms(chain, q)
+        R, p = [t[0] for t in local], [t[1] for t in local]
         om, v = ca.SX.zeros(3), ca.SX.zeros(3)
         Rw, ow = ca.SX.eye(3), ca.SX.zeros(3)  # world pose of the current body (for the wall)
-        vel, bias_acc, IA, pA = [], [], [], []
-        for i, joint in enumerate(joints):
-            origin = np.array(joint.origin)
-            Ri = _const(origin[:3, :3]) @ _rot(np.array(joint.axis), q[i])
-            pi = _const(origin[:3, 3])
+        bias_acc, IA, pA = [], [], []
+        for i in range(n):
+            Ri, pi = R[i], p[i]
             ow, Rw = ow + Rw @ pi, Rw @ Ri
             a = axes[i]
             om_new = Ri.T @ om + a * qd[i]
             v = Ri.T @ (v + ca.cross(om, pi))
             om = om_new
-            R.append(Ri)
-            p.append(pi)
-            vel.append((om, v))
             bias_acc.append((ca.cross(om, a) * qd[i], ca.cross(v, a) * qd[i]))  # v ×_m S q̇
             A, B, C = inertias[i]
             hn, hf = A @ om + B @ v, B.T @ om + C @ v  # I v
