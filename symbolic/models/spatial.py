@@ -1,16 +1,17 @@
 """Exact kinematics and rigid-body dynamics of a spatial serial chain, as CasADi SX.
 
-All spatial vectors are Plücker coordinates in the base frame about the base origin
-(angular part first), so that composite inertias are plain sums:
+Spatial vectors are Plücker coordinates (angular part first), either in the base frame about the
+base origin (J, g: S_i = (w_i, o_i × w_i), w_i joint i's world axis, o_i its origin) or in each
+body's own frame about its origin (M, h, J̇q̇: S_i = (a_i, 0), a constant axis):
 
-- joint i's motion subspace S_i = (w_i, o_i × w_i), w_i its world axis, o_i its origin;
 - M by the composite-rigid-body algorithm in body frames (`_mass_matrix`): there the joint axes
   and the URDF origins are constants and a joint rotation is sparse, so M costs 632 SX
   instructions for Panda against 1659 for the same algorithm in world coordinates, and
   everything differentiated through M (Λ⁻¹, ∇m, the null terms) shrinks with it;
-- h by recursive Newton–Euler with q̈ = 0 and no gravity; g = S_iᵀ I^c_i (0, −gravity)
-  (RNEA with q̇ = q̈ = 0, which needs only the composites);
-- J̇q̇ is the classical acceleration of the tool point at q̈ = 0, from the same forward pass.
+- h by recursive Newton–Euler with q̈ = 0 and no gravity, in body frames too; J̇q̇ is the
+  classical acceleration of the tool point at q̈ = 0, from the same forward pass;
+- g = S_iᵀ I^c_i (0, −gravity) in world coordinates (RNEA with q̇ = q̈ = 0, which needs only the
+  composite masses and first moments).
 """
 
 from __future__ import annotations
@@ -70,14 +71,13 @@ def _rot(axis: np.ndarray, angle: ca.SX) -> ca.SX:
 
 @dataclass
 class _Body:
-    """World-frame kinematics of one moving body and its spatial inertia about the origin."""
+    """World-frame kinematics of one moving body, its mass and first moment."""
 
     w: ca.SX  # joint axis (world)
     o: ca.SX  # joint origin (world)
     R: ca.SX  # body orientation
     mass: float
     s: ca.SX  # first moment m·c (world)
-    I_O: ca.SX  # rotational inertia about the world origin
 
 
 def _bodies(chain: SpatialChain, q: ca.SX) -> list[_Body]:
@@ -92,14 +92,12 @@ def _bodies(chain: SpatialChain, q: ca.SX) -> list[_Body]:
         R = R_joint @ _rot(axis, q[i])
         body = joint.body
         c = o + R @ _const(np.array(body.com))
-        I_c = R @ _const(np.array(body.inertia)) @ R.T
-        I_O = I_c + body.mass * (ca.dot(c, c) * ca.SX.eye(3) - c @ c.T)
-        out.append(_Body(w=w, o=o, R=R, mass=body.mass, s=body.mass * c, I_O=I_O))
+        out.append(_Body(w=w, o=o, R=R, mass=body.mass, s=body.mass * c))
     return out
 
 
 def _apply(mass, s, I_O, m_ang: ca.SX, m_lin: ca.SX) -> tuple[ca.SX, ca.SX]:
-    """Spatial inertia (about the origin) times a motion vector: (I_O w + s × v, m v − s × w)."""
+    """Spatial inertia (about the frame origin) times a motion vector: (I_O w + s × v, m v − s × w)."""
     return I_O @ m_ang + ca.cross(s, m_lin), mass * m_lin - ca.cross(s, m_ang)
 
 
@@ -177,31 +175,39 @@ def _gravity(S, composites, gravity: np.ndarray) -> ca.SX:
     return ca.vertcat(*out)
 
 
-def _rnea_velocity(bodies, S, qd, tool: ca.SX):
-    """h (q̈ = 0, no gravity) and the tool point's classical acceleration at q̈ = 0."""
-    n = len(bodies)
-    om, vo = ca.SX.zeros(3), ca.SX.zeros(3)  # spatial velocity (ω, v at the origin)
+def _rnea_velocity(chain: SpatialChain, local, qd, R_last: ca.SX):
+    """h (q̈ = 0, no gravity) by RNEA in body frames, and the tool point's classical acceleration
+    at q̈ = 0 (world coordinates; R_last is the last body's world orientation)."""
+    n = chain.n
+    om, v = ca.SX.zeros(3), ca.SX.zeros(3)  # spatial velocity (ω, v at the body origin)
     al, ao = ca.SX.zeros(3), ca.SX.zeros(3)  # spatial acceleration
     forces = []
     for i in range(n):
-        w, u = S[i]
-        om, vo = om + w * qd[i], vo + u * qd[i]
+        R, p = local[i]
+        a = _const(np.array(chain.joints[i].axis))
+        al, ao = R.T @ al, R.T @ (ao + ca.cross(al, p))
+        om, v = R.T @ om, R.T @ (v + ca.cross(om, p))
+        om = om + a * qd[i]
         # a_i = a_{i-1} + v_i ×_m S_i q̇_i
-        al = al + ca.cross(om, w) * qd[i]
-        ao = ao + (ca.cross(om, u) + ca.cross(vo, w)) * qd[i]
-        b = bodies[i]
-        ia_n, ia_f = _apply(b.mass, b.s, b.I_O, al, ao)
-        iv_n, iv_f = _apply(b.mass, b.s, b.I_O, om, vo)
+        al, ao = al + ca.cross(om, a) * qd[i], ao + ca.cross(v, a) * qd[i]
+        body = chain.joints[i].body
+        args = (body.mass, _const(body.mass * np.array(body.com)), _const(inertia_about_origin(body)))
+        ia_n, ia_f = _apply(*args, al, ao)
+        iv_n, iv_f = _apply(*args, om, v)
         # f_i = I a + v ×_f I v
-        forces.append((ia_n + ca.cross(om, iv_n) + ca.cross(vo, iv_f), ia_f + ca.cross(om, iv_f)))
+        forces.append((ia_n + ca.cross(om, iv_n) + ca.cross(v, iv_f), ia_f + ca.cross(om, iv_f)))
     tau = [None] * n
     fn, ff = ca.SX.zeros(3), ca.SX.zeros(3)
     for i in reversed(range(n)):
         fn, ff = fn + forces[i][0], ff + forces[i][1]
-        tau[i] = ca.dot(S[i][0], fn) + ca.dot(S[i][1], ff)
-    pdot = vo + ca.cross(om, tool)
+        tau[i] = ca.dot(_const(np.array(chain.joints[i].axis)), fn)
+        R, p = local[i]
+        ff = R @ ff
+        fn = R @ fn + ca.cross(p, ff)
+    tool = _const(np.array(chain.tool_point))
+    pdot = v + ca.cross(om, tool)
     tool_acc = ao + ca.cross(al, tool) + ca.cross(om, pdot)
-    return ca.vertcat(*tau), tool_acc
+    return ca.vertcat(*tau), R_last @ tool_acc
 
 
 def tool_jacobian(chain: SpatialChain) -> tuple[ca.SX, ca.SX]:
@@ -232,8 +238,9 @@ def build_spatial(chain: SpatialChain) -> SpatialExpressions:
     bodies = _bodies(chain, q)
     S = [(b.w, ca.cross(b.o, b.w)) for b in bodies]
     p, J = _tool_point_jacobian(chain, bodies)
-    M = _mass_matrix(chain, local_transforms(chain, q))
+    local = local_transforms(chain, q)
+    M = _mass_matrix(chain, local)
     g = _gravity(S, _composite_first_moments(bodies), np.array(chain.gravity))
-    h, Jdot_qd = _rnea_velocity(bodies, S, qd, p)
+    h, Jdot_qd = _rnea_velocity(chain, local, qd, bodies[-1].R)
     Minv_JT, Linv = inverse_task_inertia(J, M)
     return SpatialExpressions(chain, q, qd, p, J, Jdot_qd, M, h, g, Minv_JT, Linv)
