@@ -63,10 +63,15 @@ def _const(a: np.ndarray) -> ca.DM:
 
 
 def _rot(axis: np.ndarray, angle: ca.SX) -> ca.SX:
-    """Rodrigues rotation about a constant unit axis."""
+    """Rodrigues rotation about a constant unit axis a: cos·(1 − a aᵀ) + sin·[a]× + a aᵀ.
+
+    (The form 1 + sin K + (1 − cos) K² is the same matrix; this one leaves exactly cos, ±sin
+    and 1 in the entries of an axis-aligned joint, with no 1 − (1 − cos) to evaluate.)
+    """
     x, y, z = axis
     K = np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]])
-    return _const(np.eye(3)) + ca.sin(angle) * _const(K) + (1 - ca.cos(angle)) * _const(K @ K)
+    aa = np.outer(axis, axis)
+    return ca.cos(angle) * _const(np.eye(3) - aa) + ca.sin(angle) * _const(K) + _const(aa)
 
 
 @dataclass

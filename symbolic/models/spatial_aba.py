@@ -64,11 +64,9 @@ def plant_dynamics(chain: SpatialChain) -> Callable:
         local = local_transforms(chain, q)
         R, p = [t[0] for t in local], [t[1] for t in local]
         om, v = ca.SX.zeros(3), ca.SX.zeros(3)
-        Rw, ow = ca.SX.eye(3), ca.SX.zeros(3)  # world pose of the current body (for the wall)
         bias_acc, IA, pA = [], [], []
         for i in range(n):
             Ri, pi = R[i], p[i]
-            ow, Rw = ow + Rw @ pi, Rw @ Ri
             a = axes[i]
             om_new = Ri.T @ om + a * qd[i]
             v = Ri.T @ (v + ca.cross(om, pi))
@@ -78,10 +76,15 @@ def plant_dynamics(chain: SpatialChain) -> Callable:
             hn, hf = A @ om + B @ v, B.T @ om + C @ v  # I v
             IA.append([A, B, C])
             pA.append([ca.cross(om, hn) + ca.cross(v, hf), ca.cross(om, hf)])  # v ×_f I v
-        p_tool = ow + Rw @ tool
-        pdot = Rw @ (v + ca.cross(om, tool))
+        # world tool point and velocity, and the wall force back in the last body's frame, by
+        # matrix-vector products down and up the chain (cheaper than the world rotation products)
+        p_tool, pdot = tool, v + ca.cross(om, tool)
+        for i in reversed(range(n)):
+            p_tool, pdot = p[i] + R[i] @ p_tool, R[i] @ pdot
         F = wall(p_tool, pdot)
-        F_body = Rw.T @ F
+        F_body = F
+        for i in range(n):
+            F_body = R[i].T @ F_body
         pA[-1][0] = pA[-1][0] - ca.cross(tool, F_body)  # the wall's force on the last body
         pA[-1][1] = pA[-1][1] - F_body
 
@@ -96,7 +99,7 @@ def plant_dynamics(chain: SpatialChain) -> Callable:
             if i == 0:
                 break
             Wn, Wf = Un * Dinv[i], Uf * Dinv[i]
-            Aa, Ba, Ca = A - Wn @ Un.T, B - Wn @ Uf.T, C - Wf @ Uf.T
+            Aa, Ba, Ca = symmetric(A - Wn @ Un.T), B - Wn @ Uf.T, symmetric(C - Wf @ Uf.T)
             cn, cf = bias_acc[i]
             pn = pA[i][0] + Aa @ cn + Ba @ cf + Wn * u[i]
             pf = pA[i][1] + Ba.T @ cn + Ca @ cf + Wf * u[i]
