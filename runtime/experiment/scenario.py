@@ -326,9 +326,7 @@ def default_scenario(robot: RobotSpec | SpatialChain | None = None) -> Scenario:
 
 
 def check_plant(plant: str, wall_model: str, source: str, spatial: bool = False) -> None:
-    """MuJoCo's native contact exists only in the MuJoCo plant; the MuJoCo plant is planar so far."""
-    if spatial and plant != "embedded":
-        raise v.fail(source, "plant", plant, '"embedded" for a spatial robot (the MuJoCo plant drives planar arms only, so far)')
+    """MuJoCo's native contact exists only in the MuJoCo plant (planar and spatial arms alike)."""
     if wall_model == "mujoco" and plant != "mujoco":
         raise v.fail(source, "wall.model", wall_model, f'"penalty" with plant = "{plant}" (MuJoCo contact needs plant = "mujoco")')
 

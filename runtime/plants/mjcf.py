@@ -10,12 +10,15 @@ No joint limits, damping, armature or friction: the project's arm has none.
 A URDF robot goes through MuJoCo's own URDF import (`urdf_spec`): meshes stripped
 (the arm's inertia is in <inertial>, contact is the plant's), locked joints made fixed
 at their locked values, static links kept as bodies so the tool link can carry the
-tool site. It plugs into `robot_spec` once the spatial robot descriptions exist.
+tool site. `robot_spec` sends a spatial chain through it: every moving joint off the chain
+is locked at the value the chain was built with (urdf_chain: locked_joints, else 0 clipped to
+its range), the tool site sits at the chain's tool point in the last moving joint's child link.
 """
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -24,8 +27,20 @@ from typing import Any
 
 import numpy as np
 
+from symbolic.errors import ConfigError
+from symbolic.models.urdf_chain import SpatialChain
 from symbolic.robot import RobotSpec
 
+URDF_COMPILER = {
+    "fusestatic": "false",  # keep fixed links as bodies: the tool link must exist to carry the site
+    "discardvisual": "true",
+    "balanceinertia": "false",  # the URDF's inertias as written (the project's M uses them unchanged)
+    "inertiafromgeom": "false",  # mass and inertia only from <inertial>, never from geometry
+    "boundmass": "0",
+    "boundinertia": "0",
+    "angle": "radian",
+}
+"""MuJoCo's URDF import options, all explicit, so its mass matrix is the project's."""
 MIN_INERTIA = 1e-12
 """kg m²: MuJoCo refuses a zero inertia; a link with I = 0 (allowed when com > 0) gets this."""
 
@@ -65,8 +80,10 @@ def planar_mjcf(robot: RobotSpec) -> str:
     )
 
 
-def robot_spec(mujoco: ModuleType, robot: RobotSpec) -> MjRobot:
+def robot_spec(mujoco: ModuleType, robot: RobotSpec | SpatialChain) -> MjRobot:
     """The arm as an MjSpec, with its tool body and offset (planar: the tip of the last link)."""
+    if isinstance(robot, SpatialChain):
+        return chain_spec(mujoco, robot)
     spec = mujoco.MjSpec.from_string(planar_mjcf(robot))
     return MjRobot(spec, f"link{robot.n}", (robot.links[-1].length, 0.0, 0.0), (0.0, 0.0, 0.0))
 
@@ -126,10 +143,51 @@ def urdf_spec(mujoco: ModuleType, urdf: str, tool_link: str, tool_offset: tuple[
     for name, value in locked.items():
         _lock(joints[name], float(value))
     ext = ET.Element("mujoco")
-    ET.SubElement(ext, "compiler", fusestatic="false", discardvisual="true")
+    ET.SubElement(ext, "compiler", **URDF_COMPILER)
     root.insert(0, ext)
     spec = mujoco.MjSpec.from_string(ET.tostring(root, encoding="unicode"))
     for joint in spec.joints:
         for attr in ("damping", "frictionloss", "armature"):  # scalars or (MuJoCo 4 damping) vectors
             setattr(joint, attr, np.zeros_like(getattr(joint, attr)) if np.ndim(getattr(joint, attr)) else 0.0)
     return MjRobot(spec, tool_link, tuple(float(x) for x in tool_offset), tuple(float(g) for g in gravity))
+
+
+def _chain_urdf(chain: SpatialChain) -> str:
+    """The URDF text a chain was built from (its file, or the built-in description by name)."""
+    from symbolic.models.spatial_robot import BUILTIN_ROBOTS, builtin_urdf
+
+    path = chain.urdf or (str(builtin_urdf(chain.name)) if chain.name in BUILTIN_ROBOTS else "")
+    if not path:
+        raise ConfigError(f"robot {chain.name!r}: plant = 'mujoco' needs the URDF the chain came from, and none is recorded")
+    try:
+        return Path(path).read_text()
+    except OSError as exc:
+        raise ConfigError(f"robot {chain.name!r}: cannot read its URDF {path} for the MuJoCo plant ({exc.strerror})") from None
+
+
+def _off_chain_locks(root: ET.Element, chain: SpatialChain) -> dict[str, float]:
+    """Every moving joint of the URDF that is not one of the chain's, at the value the chain fixed it."""
+    given = dict(chain.locked)
+    out = {}
+    for joint in root.iter("joint"):
+        name, kind = joint.get("name"), joint.get("type")
+        if kind == "fixed" or name in chain.joint_names:
+            continue
+        limit = joint.find("limit")
+        lo = float(limit.get("lower", "-inf")) if limit is not None and kind != "continuous" else -math.inf
+        hi = float(limit.get("upper", "inf")) if limit is not None and kind != "continuous" else math.inf
+        out[name] = given.get(name, min(max(0.0, lo), hi))
+    return out
+
+
+def chain_spec(mujoco: ModuleType, chain: SpatialChain) -> MjRobot:
+    """A spatial chain through MuJoCo's URDF import, with its joints (and only those) free."""
+    urdf = _chain_urdf(chain)
+    root = ET.fromstring(urdf)
+    last = next(j for j in root.iter("joint") if j.get("name") == chain.joints[-1].name)
+    robot = urdf_spec(mujoco, urdf, last.find("child").get("link"), chain.tool_point, _off_chain_locks(root, chain), chain.gravity)
+    names = [j.name for j in robot.spec.joints]
+    if tuple(names) != chain.joint_names:
+        raise ConfigError(f"robot {chain.name!r}: MuJoCo's import of its URDF moves joints {names}, "
+                          f"the chain {list(chain.joint_names)} (base_link {chain.base_link!r} is not the URDF's root?)")
+    return robot

@@ -90,6 +90,13 @@ def build_mj_model(mujoco, sc: Scenario):
     return spec.compile(), spec
 
 
+def _torque_clip(model: Model, sc: Scenario) -> np.ndarray | None:
+    """±τ_max per joint when a spatial scenario clips torques to the URDF efforts, else None."""
+    if not (model.spatial and sc.limits.clip_torques):
+        return None
+    return np.array([j.effort for j in model.robot.joints])
+
+
 def index_switch(force: np.ndarray, u: np.ndarray, impacted: float, threshold: float, follow: bool) -> tuple[np.ndarray, float]:
     """Eq. 18 at one sample, as `_period` in symbolic/functions.py does it in the generated code.
 
@@ -266,6 +273,8 @@ class MujocoSimulator:
         forward, forward_skip, rk4 = mj.mj_forward, mj.mj_forwardSkip, mj.mj_RungeKutta
         vel_stage = int(mj.mjtStage.mjSTAGE_VEL)
         res, call = ctl.res_table, ctl.call
+        clip = _torque_clip(model, sc)
+        tau = d.qfrc_applied
         start = time.perf_counter()
         wall.install()
         try:
@@ -278,6 +287,8 @@ class MujocoSimulator:
                 t_in[0, 0], u_in[:, 0] = t, u
                 res[1] = ctrl[k].ctypes.data
                 call()  # τ straight into qfrc_applied, the control row into the log
+                if clip is not None:  # a drive saturates, as the generated period does it
+                    np.clip(tau, -clip, clip, out=tau)
                 forward_skip(m, d, vel_stage, 1)  # accelerations (and contact force) with the new torque
                 wall.after_forward(t)
                 for j in range(N):
