@@ -183,7 +183,7 @@ def test_arm_figure_3d_artists(panda_model, base):
         ({"q0_seed": [0.0] * 3}, "q0_seed"),
         ({"q0": "paper"}, "q0"),
         ({"robot": {"urdf": "panda", "tool_lnk": "x"}}, "robot.tool_lnk"),
-        ({"plant": "mujoco"}, "plant"),
+        ({"wall": {"model": "mujoco"}}, "wall.model"),  # MuJoCo contact on the embedded plant
     ],
 )
 def test_spatial_scenario_errors_name_the_key(patch, key):

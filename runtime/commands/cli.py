@@ -305,6 +305,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("compare-plants", help="the paper's study on the embedded plant and on MuJoCo, side by side")
     p.add_argument("--config", metavar="FILE.toml", help="scenario TOML (see --print-config); default: the paper's")
+    p.add_argument("--robot", metavar="ROBOT", help=ROBOT_HELP + "; its default scenario")
     p.add_argument("--wall-model", dest="walls", choices=("penalty", "mujoco", "both"), default="both", help="MuJoCo wall model(s) to compare (default both)")
     p.add_argument("--out", default="results/compare", metavar="DIR", help="output directory (default results/compare)")
     p.add_argument("--force", action="store_true", help="write into an output directory that holds other files")

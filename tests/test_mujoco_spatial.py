@@ -1,0 +1,120 @@
+"""MuJoCo as the plant of the spatial arms: MuJoCo's own URDF import of panda and iiwa14.
+
+The mass matrix (mj_fullM), gravity torques and tool point against the project's model; the
+penalty wall against the embedded plant on a Panda run through its first impact; MuJoCo's
+native contact within the issue's 10% on the same run; a spatial scenario on MuJoCo accepted.
+Panda uses the session library (conftest `panda_model`); iiwa14 only its CasADi expressions.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from runtime.experiment.run import run_scenario
+from runtime.experiment.scenario import default_scenario, scenario_from_dict
+
+mujoco = pytest.importorskip("mujoco")
+
+from runtime.plants.mujoco_plant import TOOL_SITE, build_mj_model  # noqa: E402
+
+SAMPLES = 200
+
+
+def _worst_differences(sc, mass_matrix, gravity, tool_point) -> tuple[float, float, float]:
+    """Over 200 q uniform within the URDF limits: max relative |M_mj − M|, |g_mj − g| / max|g|, |p_mj − p| (m)."""
+    m, _ = build_mj_model(mujoco, sc)
+    d = mujoco.MjData(m)
+    full = np.zeros((m.nv, m.nv))
+    chain = sc.robot
+    worst = np.zeros(3)
+    for q in np.random.default_rng(13).uniform(chain.lower, chain.upper, size=(SAMPLES, chain.n)):
+        d.qpos[:] = q
+        d.qvel[:] = 0.0
+        mujoco.mj_forward(m, d)
+        mujoco.mj_fullM(m, d, full)
+        M, g = mass_matrix(q), gravity(q)
+        worst = np.maximum(worst, [np.abs(full - M).max() / np.abs(M).max(),
+                                   np.abs(d.qfrc_bias - g).max() / np.abs(g).max(),  # q̇ = 0: bias = gravity
+                                   np.abs(d.site_xpos[m.site(TOOL_SITE).id] - tool_point(q)).max()])
+    return tuple(worst)
+
+
+def _casadi_model(chain):
+    import casadi as ca
+
+    from symbolic.models.spatial import build_spatial
+
+    e = build_spatial(chain)
+    fn = ca.Function("ref", [e.q], [e.M, e.g, e.p])
+    return (lambda q: np.array(fn(q)[0])), (lambda q: np.array(fn(q)[1]).ravel()), (lambda q: np.array(fn(q)[2]).ravel())
+
+
+@pytest.mark.parametrize("wall_model", ["penalty", "mujoco"])
+def test_panda_mass_matrix_gravity_and_tool_match_the_library(panda_model, wall_model):
+    """Both sides are exact rigid-body quantities of the same URDF inertias (MuJoCo diagonalises each
+    <inertial>, the project rotates it), so only rounding differs: measured 2.4e-15 relative. 1e-10 is
+    the issue's target; it would catch any import default changing an inertia (balanceinertia, boundmass,
+    a fused or dropped link, a finger left free), a wrong gravity or a misplaced tool site (1e-12 m).
+    The native model also carries the tool sphere, which must add no mass."""
+    sc = replace(default_scenario(panda_model.robot), plant="mujoco")
+    sc = replace(sc, wall=replace(sc.wall, model=wall_model))
+    mass, grav, tool = _worst_differences(sc, panda_model.mass_matrix, panda_model.gravity, panda_model.fk)
+    assert mass <= 1e-10 and grav <= 1e-10 and tool <= 1e-12, (mass, grav, tool)
+
+
+def test_iiwa14_mass_matrix_gravity_and_tool_match_the_expressions():
+    """iiwa14 against its CasADi SX model (no build needed); tolerances as for the Panda."""
+    from symbolic.models.spatial_robot import resolve_chain
+
+    chain = resolve_chain("iiwa14")
+    sc = replace(default_scenario(chain), plant="mujoco")
+    mass, grav, tool = _worst_differences(sc, *_casadi_model(chain))
+    assert mass <= 1e-10 and grav <= 1e-10 and tool <= 1e-12, (mass, grav, tool)
+
+
+@pytest.fixture(scope="module")
+def panda_runs(panda_model):
+    """The Panda default scenario at α = 45° through its first contact, on the embedded plant and on
+    MuJoCo with either wall, all from the embedded run's q0."""
+    sc = default_scenario(panda_model.robot)
+    sc = replace(sc, trajectory=replace(sc.trajectory, alpha_deg=45.0), timing=replace(sc.timing, duration=0.68))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        embedded = run_scenario(sc)
+        runs = {model: run_scenario(replace(sc, plant="mujoco", wall=replace(sc.wall, model=model)), q0=embedded.q0)
+                for model in ("penalty", "mujoco")}
+    return embedded, runs
+
+
+def test_penalty_wall_agrees_with_the_embedded_plant_on_panda(panda_model, panda_runs):
+    """Same ODE (same M, bias and gravity to 1e-15, same spring law at every RK4 stage), same step:
+    the two RK4s differ by rounding only (measured Δq 3e-15 rad, peak 4e-13 relative). The bounds
+    are 1000x the issue's targets (1e-6 rad, 1%) tighter and still far above rounding."""
+    embedded, runs = panda_runs
+    mj = runs["penalty"]
+    assert embedded.raw.status == mj.raw.status == "ok", (embedded.raw.message, mj.raw.message)
+    assert embedded.episodes and mj.episodes, "the run must reach the wall"
+    n = panda_model.n
+    onset = int(np.searchsorted(embedded.raw.t_sub, embedded.episodes[0].t_onset))
+    assert onset > 1000  # a real approach, gravity compensated by the law all the way
+    assert np.abs(embedded.raw.sub[:onset, :n] - mj.raw.sub[:onset, :n]).max() <= 1e-9
+    assert mj.episodes[0].peak_force == pytest.approx(embedded.episodes[0].peak_force, rel=1e-8)
+
+
+def test_native_contact_first_peak_within_ten_percent_on_panda(panda_runs):
+    """MuJoCo's soft contact with k = K_s/m_eff: the issue's target is 10% on the first peak (measured
+    +4.9% at α = 45°; the planar arm's +6…16% have the same cause, README "Plants"). The approach
+    is the penalty one (contact off until the sphere touches), so pre-impact agreement is the same."""
+    embedded, runs = panda_runs
+    native = runs["mujoco"]
+    assert native.raw.status == "ok" and native.episodes, native.raw.message
+    assert native.episodes[0].peak_force == pytest.approx(embedded.episodes[0].peak_force, rel=0.10)
+
+
+def test_a_spatial_scenario_may_ask_for_mujoco():
+    sc = scenario_from_dict({"robot": "panda", "plant": "mujoco", "wall": {"model": "mujoco"}}, "s.toml")
+    assert sc.spatial and sc.plant == "mujoco" and sc.wall.model == "mujoco"
