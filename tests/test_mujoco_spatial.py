@@ -118,3 +118,15 @@ def test_native_contact_first_peak_within_ten_percent_on_panda(panda_runs):
 def test_a_spatial_scenario_may_ask_for_mujoco():
     sc = scenario_from_dict({"robot": "panda", "plant": "mujoco", "wall": {"model": "mujoco"}}, "s.toml")
     assert sc.spatial and sc.plant == "mujoco" and sc.wall.model == "mujoco"
+
+
+def test_a_chain_not_based_at_the_urdf_root_is_refused_in_one_line():
+    """MuJoCo puts the URDF's root at the world origin; a chain based elsewhere would be displaced."""
+    from symbolic.errors import ConfigError
+    from symbolic.models.spatial_robot import resolve_chain
+
+    chain = replace(resolve_chain("iiwa14"), base_link="iiwa_link_1")
+    sc = replace(default_scenario(resolve_chain("iiwa14")), robot=chain, plant="mujoco")
+    with pytest.raises(ConfigError, match="base_link") as err:
+        build_mj_model(mujoco, sc)
+    assert "\n" not in str(err.value)

@@ -184,10 +184,14 @@ def chain_spec(mujoco: ModuleType, chain: SpatialChain) -> MjRobot:
     """A spatial chain through MuJoCo's URDF import, with its joints (and only those) free."""
     urdf = _chain_urdf(chain)
     root = ET.fromstring(urdf)
+    children = {j.find("child").get("link") for j in root.iter("joint") if j.find("child") is not None}
+    roots = [link.get("name") for link in root.iter("link") if link.get("name") not in children]
+    if roots != [chain.base_link]:
+        raise ConfigError(f"robot {chain.name!r}: plant = 'mujoco' needs base_link = the URDF's root link "
+                          f"(MuJoCo puts the root at the world origin); base_link is {chain.base_link!r}, the root {roots}")
     last = next(j for j in root.iter("joint") if j.get("name") == chain.joints[-1].name)
     robot = urdf_spec(mujoco, urdf, last.find("child").get("link"), chain.tool_point, _off_chain_locks(root, chain), chain.gravity)
     names = [j.name for j in robot.spec.joints]
-    if tuple(names) != chain.joint_names:
-        raise ConfigError(f"robot {chain.name!r}: MuJoCo's import of its URDF moves joints {names}, "
-                          f"the chain {list(chain.joint_names)} (base_link {chain.base_link!r} is not the URDF's root?)")
+    if tuple(names) != chain.joint_names:  # a guard: off-chain joints are all fixed above
+        raise ConfigError(f"robot {chain.name!r}: MuJoCo's import of its URDF moves joints {names}, the chain {list(chain.joint_names)}")
     return robot

@@ -1,10 +1,12 @@
 """MuJoCo as the plant: the project's controller against an engine nobody here wrote.
 
-The arm comes from the same robot description (runtime/plants/mjcf.py); MuJoCo's
+The arm comes from the same robot description (runtime/plants/mjcf.py: MJCF for a
+planar arm, MuJoCo's own URDF import for a spatial one, gravity in MuJoCo); MuJoCo's
 RK4 integrates it at the scenario's substep (timestep = dt / substeps). Once per
 control period the generated `control` function runs on MuJoCo's own state with
 the force sensed at the sample, after the eq. 18 index switch; its torque goes
-straight into `qfrc_applied` and is held over the period, as in the embedded plant.
+straight into `qfrc_applied` (clipped to the URDF efforts when `limits.clip_torques`)
+and is held over the period, as in the embedded plant.
 (With MuJoCo's contact the force also depends on the torque; the sample reads it
 with the torque that acted up to that instant, then the accelerations are redone
 with the new one.)
