@@ -130,3 +130,23 @@ def test_a_chain_not_based_at_the_urdf_root_is_refused_in_one_line():
     with pytest.raises(ConfigError, match="base_link") as err:
         build_mj_model(mujoco, sc)
     assert "\n" not in str(err.value)
+
+
+def test_compare_plants_puts_panda_side_by_side(panda_model, tmp_path):
+    """`compare-plants --robot panda`, cut to one run: both walls, the claims, the tables written."""
+    import json
+
+    from runtime.commands.cli import build_parser
+    from runtime.plants.compare import compare_plants
+
+    args = build_parser().parse_args(["compare-plants", "--robot", "panda"])
+    assert args.robot == "panda"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        compare_plants(tmp_path, default_scenario(panda_model.robot), alphas=(45.0,), strategies=("velocity+force",),
+                       echo=lambda *_: None)
+    record = json.loads((tmp_path / "compare.json").read_text())
+    penalty, native = record["penalty"]["runs"][0], record["mujoco"]["runs"][0]
+    assert abs(penalty["peak1_rel"]) < 1e-8 and abs(native["peak1_rel"]) < 0.10  # as the run tests above
+    assert 0.5 < native["m_eff_first_contact"] < 2.0  # kg: the Panda's m_eff along n at impact (~0.95 measured)
+    assert "panda" in (tmp_path / "compare.md").read_text()

@@ -136,7 +136,7 @@ def plot_plant_forces(runs: dict[str, RunResult], ax=None, span: float = 0.25):
 
 def compare_markdown(base: Scenario, by_model: dict[str, list[RunPair]], claims: dict, wall_s: float) -> str:
     lines = ["# nullimpact: the embedded plant against MuJoCo", "",
-             f"MuJoCo {require_mujoco().__version__}; the paper's study ({len(next(iter(by_model.values())))} runs) on each plant, "
+             f"Robot {base.robot.name} (n = {base.robot.n}); MuJoCo {require_mujoco().__version__}; the paper's study ({len(next(iter(by_model.values())))} runs) on each plant, "
              f"the same generated controller; total wall time {wall_s:.1f} s. E = embedded, M = MuJoCo, "
              "Δ = M/E − 1; Δq pre = largest joint-angle difference before the first contact.", ""]
     for model, pairs in by_model.items():
