@@ -14,7 +14,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from runtime.experiment.run import run_scenario
+from runtime.experiment.run import run_scenario, torque_ratios
 from runtime.experiment.scenario import default_scenario, scenario_from_dict
 
 mujoco = pytest.importorskip("mujoco")
@@ -150,3 +150,18 @@ def test_compare_plants_puts_panda_side_by_side(panda_model, tmp_path):
     assert abs(penalty["peak1_rel"]) < 1e-8 and abs(native["peak1_rel"]) < 0.10  # as the run tests above
     assert 0.5 < native["m_eff_first_contact"] < 2.0  # kg: the Panda's m_eff along n at impact (~0.95 measured)
     assert "panda" in (tmp_path / "compare.md").read_text()
+
+
+def test_clipped_torques_are_clipped_alike_on_both_plants(panda_model):
+    """limits.clip_torques at α = 30°, where the law demands 3.5x joint 2's effort: MuJoCo gets
+    qfrc_applied clipped as the generated period clips τ, so the whole runs (contacts included) stay
+    equal to rounding (measured 2e-14 rad; without the clip on one side they differ by 0.015 rad)."""
+    sc = default_scenario(panda_model.robot)
+    sc = replace(sc, trajectory=replace(sc.trajectory, alpha_deg=30.0), limits=replace(sc.limits, clip_torques=True))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        embedded = run_scenario(sc)
+        mj = run_scenario(replace(sc, plant="mujoco"), q0=embedded.q0)
+    assert torque_ratios(embedded).max() > 1.5  # the clip is active
+    assert embedded.raw.sub.shape == mj.raw.sub.shape and embedded.episodes
+    assert np.abs(embedded.raw.sub[:, : panda_model.n] - mj.raw.sub[:, : panda_model.n]).max() <= 1e-9
