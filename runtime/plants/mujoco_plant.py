@@ -1,10 +1,12 @@
 """MuJoCo as the plant: the project's controller against an engine nobody here wrote.
 
-The arm comes from the same robot description (runtime/plants/mjcf.py); MuJoCo's
+The arm comes from the same robot description (runtime/plants/mjcf.py: MJCF for a
+planar arm, MuJoCo's own URDF import for a spatial one, gravity in MuJoCo); MuJoCo's
 RK4 integrates it at the scenario's substep (timestep = dt / substeps). Once per
 control period the generated `control` function runs on MuJoCo's own state with
 the force sensed at the sample, after the eq. 18 index switch; its torque goes
-straight into `qfrc_applied` and is held over the period, as in the embedded plant.
+straight into `qfrc_applied` (clipped to the URDF efforts when `limits.clip_torques`)
+and is held over the period, as in the embedded plant.
 (With MuJoCo's contact the force also depends on the torque; the sample reads it
 with the torque that acted up to that instant, then the accelerations are redone
 with the new one.)
@@ -88,6 +90,13 @@ def build_mj_model(mujoco, sc: Scenario):
         spec.add_pair(geomname1=WALL_PLANE, geomname2=TOOL_SPHERE, condim=1, margin=0.0, gap=DETECTION_BAND,
                       solref=[-1.0, 0.0], solimp=[d, d, 0.001, 0.5, 2.0])
     return spec.compile(), spec
+
+
+def _torque_clip(model: Model, sc: Scenario) -> np.ndarray | None:
+    """±τ_max per joint when a spatial scenario clips torques to the URDF efforts, else None."""
+    if not (model.spatial and sc.limits.clip_torques):
+        return None
+    return np.array([j.effort for j in model.robot.joints])
 
 
 def index_switch(force: np.ndarray, u: np.ndarray, impacted: float, threshold: float, follow: bool) -> tuple[np.ndarray, float]:
@@ -266,6 +275,8 @@ class MujocoSimulator:
         forward, forward_skip, rk4 = mj.mj_forward, mj.mj_forwardSkip, mj.mj_RungeKutta
         vel_stage = int(mj.mjtStage.mjSTAGE_VEL)
         res, call = ctl.res_table, ctl.call
+        clip = _torque_clip(model, sc)
+        tau = d.qfrc_applied
         start = time.perf_counter()
         wall.install()
         try:
@@ -278,6 +289,8 @@ class MujocoSimulator:
                 t_in[0, 0], u_in[:, 0] = t, u
                 res[1] = ctrl[k].ctypes.data
                 call()  # τ straight into qfrc_applied, the control row into the log
+                if clip is not None:  # a drive saturates, as the generated period does it
+                    np.clip(tau, -clip, clip, out=tau)
                 forward_skip(m, d, vel_stage, 1)  # accelerations (and contact force) with the new torque
                 wall.after_forward(t)
                 for j in range(N):
