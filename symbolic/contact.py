@@ -13,7 +13,12 @@ def wall_force(
     The free side is (p − point)·normal > 0. With penetration δ = max(0, −gap),
     F = max(0, K_s δ − D ṗ·n) n while δ > 0, so the wall can push but never pull.
     """
-    gap = ca.dot(p - point, normal)
+    return normal_force(ca.dot(p - point, normal), ca.dot(pdot, normal), stiffness, damping) * normal
+
+
+def normal_force(gap: ca.SX, normal_speed: ca.SX, stiffness: ca.SX, damping: ca.SX) -> ca.SX:
+    """The magnitude of `wall_force` from the gap (p − point)·n and the normal speed ṗ·n alone
+    (the force is along n, so a plant may compute these two projections its own way)."""
     depth = ca.fmax(0, -gap)
-    magnitude = ca.fmax(0, stiffness * depth - damping * ca.dot(pdot, normal))
-    return ca.if_else(gap < 0, magnitude, 0) * normal
+    magnitude = ca.fmax(0, stiffness * depth - damping * normal_speed)
+    return ca.if_else(gap < 0, magnitude, 0)

@@ -92,9 +92,14 @@ def _spatial_kit(chain: SpatialChain) -> ModelKit:
     (models/spatial_aba.py: a third of the operations of CRBA + LDLᵀ, the same dynamics)."""
     model = build_spatial(chain)
     plant = plant_dynamics(chain)
+    fk = ca.Function("fk", [model.q], [model.p])  # for the log row only (the plant needs no world pose)
 
     def dynamics(q, qd, tau, th):
-        return plant(q, qd, tau, lambda p, pdot: _wall(p, pdot, th))
+        def magnitude(gap, speed):
+            return contact.normal_force(gap, speed, th["wall_stiffness"], th["wall_damping"])
+
+        qdd, force = plant(q, qd, tau, th["wall_normal"], th["wall_point"], magnitude)
+        return qdd, fk(q), force
 
     gravity = any(chain.gravity)
     efforts = tuple(float(j.effort) for j in chain.joints)

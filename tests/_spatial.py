@@ -182,6 +182,7 @@ def _build(chain: SpatialChain) -> Robot:
     law = kdjsd.control_law(model, dec, gains, u, p_d, pd_dot, pd_ddot, null)
     tau_law = model.M @ law.qdd_star + model.h + model.g  # spatial.md: gravity compensated
     opts = {"cse": True}
+    plant = plant_dynamics(chain)
 
     def fn(name, ins, outs):
         return ca.Function(name, ins, outs, opts)
@@ -190,7 +191,10 @@ def _build(chain: SpatialChain) -> Robot:
         "kin": fn("kin", [q, qd], [model.p, model.J, model.Jdot_qd]),
         "dyn": fn("dyn", [q, qd], [model.M, model.h, model.g]),
         "fd": fn("fd", [q, qd, tau, F], [interface.forward_dynamics(model, tau, F)]),
-        "plant": fn("plant", [q, qd, tau, F], list(plant_dynamics(chain)(q, qd, tau, lambda p, pdot: F)[:2])),
+        # the RK4 stages' plant: free (φ = 0), and with a wall whose φ = gap + 2·speed is linear,
+        # so that both projections the plant computes itself show in the force
+        "plant_free": fn("plant_free", [q, qd, tau], [plant(q, qd, tau, u, u, lambda gap, speed: 0)[0]]),
+        "plant_wall": fn("plant_wall", [q, qd, tau, u, F], list(plant(q, qd, tau, u, F, lambda gap, speed: gap + 2 * speed))),
         "linv": fn("linv", [q], [model.Linv]),
         "index": fn("index", [q, u], [interface.impact_index(model, u), interface.index_gradient(model, u)]),
         "kdjsd": fn("kdjsd", [q], [dec.Z, dec.Jsharp, dec.Zhat, kdjsd.condition(dec.Ja), dec.Ja]),

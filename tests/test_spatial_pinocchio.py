@@ -59,10 +59,14 @@ def test_model_matches_pinocchio(pair):
         p, J, Jdot_qd = arm("kin", q, qd)
         M, h, g = arm("dyn", q, qd)
         (qdd,) = arm("fd", q, qd, tau, np.zeros(3))
-        qdd_plant, p_plant = arm("plant", q, qd, tau, np.zeros(3))
-        F = rng.uniform(-100.0, 100.0, 3)  # a wall force on the tool point (N)
+        (qdd_plant,) = arm("plant_free", q, qd, tau)
+        normal = rng.normal(size=3)
+        normal /= np.linalg.norm(normal)
+        point = rng.uniform(-0.5, 0.5, 3)
+        qdd_plant_F, F_plant = arm("plant_wall", q, qd, tau, normal, point)
+        p_ours, J_ours, _ = arm("kin", q, qd)
+        F = (normal @ (p_ours.ravel() - point) + 2 * normal @ (J_ours @ qd)) * normal  # φ = gap + 2·speed
         (qdd_crba_F,) = arm("fd", q, qd, tau, F)
-        qdd_plant_F, _ = arm("plant", q, qd, tau, F)
 
         M_ref = pin.crba(model, data, qp)
         M_ref = np.triu(M_ref) + np.triu(M_ref, 1).T
@@ -86,7 +90,7 @@ def test_model_matches_pinocchio(pair):
             "Jdot_qd": (Jdot_qd, acc_ref),
             "qdd (aba)": (qdd, qdd_ref),
             "qdd (plant: body-frame ABA)": (qdd_plant, qdd_ref),
-            "p (plant)": (p_plant, p_ref),
+            "F (plant's own gap and speed)": (F_plant, F),
             "qdd with F (plant vs CRBA)": (qdd_plant_F, qdd_crba_F),  # JᵀF: J is checked above
             "Linv = J M^-1 J^T": (Linv, Linv_ref),
         }

@@ -44,9 +44,11 @@ def _to_parent(R: ca.SX, p: ca.SX, A, B, C, n, f):
 
 
 def plant_dynamics(chain: SpatialChain) -> Callable:
-    """(q, qd, tau, wall) -> (q̈, p, F): the tool point p, the force F = wall(p, ṗ) on it, and q̈.
+    """(q, qd, tau, normal, point, magnitude) -> (q̈, F) with the wall's force F = φ n on the tool point.
 
-    `wall(p, pdot)` gives the world-frame force on the tool point (zero off contact).
+    The wall is the plane through `point` with unit `normal` (world); φ = magnitude(gap, speed)
+    from the gap (p − point)·n and the normal speed ṗ·n (contact.normal_force). Both come from n
+    carried into the body frames, one matrix-vector product per joint, not from the world pose.
     """
     joints = chain.joints
     tool = _const(np.array(chain.tool_point))
@@ -59,14 +61,17 @@ def plant_dynamics(chain: SpatialChain) -> Callable:
         skew_s = np.array([[0, -s[2], s[1]], [s[2], 0, -s[0]], [-s[1], s[0], 0]])
         inertias.append((_const(A), _const(skew_s), _const(m * np.eye(3))))
 
-    def dynamics(q, qd, tau, wall):
+    def dynamics(q, qd, tau, normal, point, magnitude):
         n = len(joints)
         local = local_transforms(chain, q)
         R, p = [t[0] for t in local], [t[1] for t in local]
         om, v = ca.SX.zeros(3), ca.SX.zeros(3)
+        n_i, gap = normal, -ca.dot(normal, point)  # n in the current body's frame; n·(o − point)
         bias_acc, IA, pA = [], [], []
         for i in range(n):
             Ri, pi = R[i], p[i]
+            gap = gap + ca.dot(n_i, pi)
+            n_i = Ri.T @ n_i
             a = axes[i]
             om_new = Ri.T @ om + a * qd[i]
             v = Ri.T @ (v + ca.cross(om, pi))
@@ -76,15 +81,8 @@ def plant_dynamics(chain: SpatialChain) -> Callable:
             hn, hf = A @ om + B @ v, B.T @ om + C @ v  # I v
             IA.append([A, B, C])
             pA.append([ca.cross(om, hn) + ca.cross(v, hf), ca.cross(om, hf)])  # v ×_f I v
-        # world tool point and velocity, and the wall force back in the last body's frame, by
-        # matrix-vector products down and up the chain (cheaper than the world rotation products)
-        p_tool, pdot = tool, v + ca.cross(om, tool)
-        for i in reversed(range(n)):
-            p_tool, pdot = p[i] + R[i] @ p_tool, R[i] @ pdot
-        F = wall(p_tool, pdot)
-        F_body = F
-        for i in range(n):
-            F_body = R[i].T @ F_body
+        phi = magnitude(gap + ca.dot(n_i, tool), ca.dot(n_i, v + ca.cross(om, tool)))
+        F_body = phi * n_i
         pA[-1][0] = pA[-1][0] - ca.cross(tool, F_body)  # the wall's force on the last body
         pA[-1][1] = pA[-1][1] - F_body
 
@@ -115,6 +113,6 @@ def plant_dynamics(chain: SpatialChain) -> Callable:
             al = al_new
             qdd[i] = (u[i] - ca.dot(U[i][0], al) - ca.dot(U[i][1], ao)) * Dinv[i]
             al = al + axes[i] * qdd[i]
-        return ca.vertcat(*qdd), p_tool, F
+        return ca.vertcat(*qdd), phi * normal
 
     return dynamics
