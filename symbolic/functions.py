@@ -237,19 +237,31 @@ def _control_law(kit: ModelKit, th: dict, theta, u, t, prefix: str) -> ca.Functi
     )
 
 
+def _fused_control(law: ca.Function, flow: ca.Function, kit: ModelKit, name: str) -> ca.Function:
+    """Kernel: one flow's null terms and the law as one SX function, so that M, J, Z, J# and
+    their factorisations are computed once for both (12 934 against 14 246 operations, Panda)."""
+    q, qd = kit.model.q, kit.model.qd
+    t, u = ca.SX.sym("t"), ca.SX.sym("u", kit.m)
+    theta = ca.SX.sym("theta", kit.theta.size)
+    th = kit.theta.split(theta)
+    null = flow(q, qd, u, th["kappa"], th["dt"])
+    tau, row = law(q, qd, t, u, theta, *null)
+    return _function(name, [q, qd, t, u, theta], [tau, row], ["q", "qd", "t", "u", "theta"], ["tau", "log_ctrl"])
+
+
 def _control(law: ca.Function, flows: list[ca.Function], kit: ModelKit, prefix: str) -> ca.Function:
-    """MX: the null kernel that theta's `null_flow` selects (only that one runs), then the law."""
+    """MX: the fused null-terms-and-law kernel of the flow theta's `null_flow` selects (only that one runs)."""
     n = kit.n
+    names = list(kdjsd.NULL_FLOWS)
+    fused = [_fused_control(law, flow, kit, f"{prefix}_control_{name}") for name, flow in zip(names, flows)]
     q, qd, t, u = ca.MX.sym("q", n), ca.MX.sym("qd", n), ca.MX.sym("t"), ca.MX.sym("u", kit.m)
     theta = ca.MX.sym("theta", kit.theta.size)
     th = kit.theta.split(theta)
-    if len(flows) == 1:
-        select = flows[0]
+    args = [q, qd, t, u, theta]
+    if len(fused) == 1:
+        tau, row = fused[0](*args)
     else:  # a C switch on the code; codes past the last select the last flow
-        select = ca.Function.conditional(f"{prefix}_null_flow", flows[:-1], flows[-1])
-    args = [q, qd, u, th["kappa"], th["dt"]]
-    null = select(th["null_flow"], *args) if len(flows) > 1 else select(*args)
-    tau, row = law(q, qd, t, u, theta, *null)
+        tau, row = ca.Function.conditional(f"{prefix}_control_flow", fused[:-1], fused[-1])(th["null_flow"], *args)
     return ca.Function(
         f"{prefix}_control", [q, qd, t, u, theta], [tau, row], ["q", "qd", "t", "u", "theta"], ["tau", "log_ctrl"]
     )
