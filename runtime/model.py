@@ -90,19 +90,30 @@ class Model:
         """ν = Ẑq̇, ν_d = κZᵀ∇m and their exact time derivatives ν̇_d (u held) and Ẑ̇q̇."""
         return dict(zip(self.library["null_terms"].output_names, self.library["null_terms"](q, qd, u, kappa)))
 
-    def null_flow_rate(self, q: np.ndarray, u: np.ndarray, kappa: float) -> float:
-        """Fastest rate (1/s) of the null-space gradient flow: the spectral radius of κ(∂(Zᵀ∇m)/∂q)Z.
+    def stable_null_terms(self, q: np.ndarray, qd: np.ndarray, u: np.ndarray, kappa: float,
+                          dt: float) -> dict[str, np.ndarray]:
+        """The stable flow's ν, ν_d, ν̇_d, Ẑ̇q̇, its unscaled rate bound ρ̄ and the scale s(ρ̄)."""
+        f = self.library["null_terms_stable"]
+        return dict(zip(f.output_names, f(q, qd, u, kappa, dt)))
 
-        The null velocity loop makes ν follow ν_d = κZᵀ∇m, so the self-motion obeys
+    def null_flow_rate(self, q: np.ndarray, u: np.ndarray, kappa: float, flow: str = "paper",
+                       dt: float | None = None) -> float:
+        """Fastest rate (1/s) of the null-space flow: the spectral radius of (∂ν_d/∂q)Z.
+
+        The null velocity loop makes ν follow ν_d(q), so the self-motion obeys
         dν/dt ≈ (∂ν_d/∂q)Z ν. A torque held for dt keeps that mode stable only while
         rate·dt < 2. ν̇_d is (∂ν_d/∂q)q̇ exactly, so column j comes from q̇ = Z e_j.
+        For the paper's flow ν_d = κZᵀ∇m; the stable flow (`flow="stable"`) needs `dt`.
         """
         Z = np.reshape(self.decomposition(q)["Z"], (self.n, self.n - 2))
-        f = self.library["null_terms"]
+        if flow == "paper":
+            f, extra = self.library["null_terms"], ()
+        else:
+            f, extra = self.library["null_terms_stable"], (dt,)
         slot = f.output_names.index("nu_d_dot")
         if Z.shape[1] == 1:  # the 3-link arm: a scalar, no eigen-solver call
-            return abs(float(f(q, Z[:, 0], u, kappa)[slot]))
-        A = np.column_stack([np.atleast_1d(f(q, Z[:, j], u, kappa)[slot]) for j in range(Z.shape[1])])
+            return abs(float(f(q, Z[:, 0], u, kappa, *extra)[slot]))
+        A = np.column_stack([np.atleast_1d(f(q, Z[:, j], u, kappa, *extra)[slot]) for j in range(Z.shape[1])])
         return float(np.abs(np.linalg.eigvals(A)).max())
 
     # control and integration

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from runtime.model import Model
-from runtime.experiment.scenario import Scenario
+from runtime.experiment.scenario import NULL_FLOWS, Scenario
 
 STATUS_OK = "ok"
 STATUS_DIVERGED = "diverged"
@@ -40,6 +40,7 @@ def scenario_theta(model: Model, sc: Scenario) -> np.ndarray:
         threshold=sc.impact_threshold,
         force_switch=1.0 if sc.strategy == "velocity+force" else 0.0,
         dt=sc.timing.dt,
+        null_flow=float(NULL_FLOWS.index(sc.gains.null_flow)),
     )
 
 
@@ -137,7 +138,10 @@ class Simulator:
         first_state = int(np.argmax(bad_rows)) if bad_rows.any() else None
         # first control period whose decomposition is too ill-conditioned
         offs = m.control_layout.offsets()
-        conds = ctrl[:, [offs["cond_ja"][0], offs["cond_linv"][0]]]
+        # the J_a guard only for laws that use the partition ("none" does not)
+        conds = ctrl[:, [offs["cond_ja"][0], offs["cond_linv"][0]]].copy()
+        if not sc.uses_partition:
+            conds[:, 0] = 1.0
         bad_cond = ~(conds.max(axis=1) <= sc.limits.max_condition)
         first_cond = int(np.argmax(bad_cond)) if bad_cond.any() else None
         if first_cond is not None and (first_state is None or first_cond <= first_state // N):

@@ -18,7 +18,8 @@ from .robot import RobotSpec
 
 def _wall_and_gains(theta: ca.SX):
     th = THETA.split(theta)
-    gains = kdjsd.Gains(kp=th["kp"], kd=th["kd"], kn=th["kn"], kappa=th["kappa"])
+    gains = kdjsd.Gains(kp=th["kp"], kd=th["kd"], kn=th["kn"], kappa=th["kappa"],
+                        null_flow=th["null_flow"], dt=th["dt"])
     return th, gains
 
 
@@ -76,6 +77,15 @@ def build_functions(spec: RobotSpec, options: BuildOptions, prefix: str) -> dict
         [null.nu, null.nu_d, null.nu_d_dot, null.Zhat_dot_qd],
         ["q", "qd", "u", "kappa"],
         ["nu", "nu_d", "nu_d_dot", "zhat_dot_qd"],
+    )
+    dt = ca.SX.sym("dt")
+    stable = kdjsd.stable_null_terms(arm, dec, u, kappa, dt)
+    out["null_terms_stable"] = fn(
+        "null_terms_stable",
+        [q, qd, u, kappa, dt],
+        [stable.nu, stable.nu_d, stable.nu_d_dot, stable.Zhat_dot_qd, stable.rate_bound, stable.scale],
+        ["q", "qd", "u", "kappa", "dt"],
+        ["nu", "nu_d", "nu_d_dot", "zhat_dot_qd", "rate_bound", "scale"],
     )
     p_d, pd_dot, pd_ddot = trajectory.desired(
         t, th["start"], th["direction"], th["speed"], th["ramp_time"]

@@ -61,6 +61,7 @@ THETA = Layout(
         ("threshold", 1),  # impact detection force (N)
         ("force_switch", 1),  # 1: index direction follows the measured force (eq. 18)
         ("dt", 1),  # control period (s)
+        ("null_flow", 1),  # index into kdjsd.NULL_FLOWS: 0 = "paper", 1 = "stable"
     )
 )
 """Runtime scenario parameters."""

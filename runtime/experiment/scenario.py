@@ -24,6 +24,10 @@ STRATEGIES = ("none", "normal", "velocity", "velocity+force")
 """Null-motion strategies: baseline, known-wall oracle (eq. 11), eq. 17, eq. 17 then 18."""
 
 DEFAULT_STRATEGY = "velocity+force"
+NULL_FLOWS = ("paper", "stable")
+"""Null-space flows, in the order of symbolic.kdjsd.NULL_FLOWS: eq. 17's ν_d = κZᵀ∇m, or the
+basis-free, rate-bounded ascent (README: the stable null-space flow)."""
+DEFAULT_NULL_FLOW = "paper"
 PAPER_ALPHAS_DEG = (0.0, 30.0, 45.0, 60.0)
 
 
@@ -53,6 +57,7 @@ class Gains:
     kd: tuple[float, float] = (30.0, 30.0)
     kn: float = 50.0
     kappa: float = 30.0
+    null_flow: str = DEFAULT_NULL_FLOW  # "paper" | "stable"
 
 
 @dataclass(frozen=True)
@@ -98,6 +103,11 @@ class Scenario:
     def kappa_applied(self) -> float:
         """The gradient-projection rate the controller uses: 0 for strategy "none"."""
         return 0.0 if self.strategy == "none" else self.gains.kappa
+
+    @property
+    def uses_partition(self) -> bool:
+        """Whether the control law needs J_a (every strategy but "none", whose law is basis-free)."""
+        return self.strategy != "none"
 
     def initial_index_direction(self) -> np.ndarray:
         """u at t = 0: the wall normal for the oracle, else the commanded direction."""
@@ -164,12 +174,13 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "scenario", base_d
     )
 
     g = _section(data, "gains", source)
-    v.check_keys(g, ("kp", "kd", "kn", "kappa"), source, "gains")
+    v.check_keys(g, ("kp", "kd", "kn", "kappa", "null_flow"), source, "gains")
     gains = Gains(
         kp=v.vector(g.get("kp", base.gains.kp), 2, source, "gains.kp", gt=0),
         kd=v.vector(g.get("kd", base.gains.kd), 2, source, "gains.kd", gt=0),
         kn=v.number(g.get("kn", base.gains.kn), source, "gains.kn", gt=0),
         kappa=v.number(g.get("kappa", base.gains.kappa), source, "gains.kappa", gt=0),
+        null_flow=v.choice(g.get("null_flow", base.gains.null_flow), NULL_FLOWS, source, "gains.null_flow"),
     )
 
     tm = _section(data, "timing", source)
