@@ -67,6 +67,7 @@ class NullTerms:
     grad: ca.SX
     rate_bound: ca.SX | None = None  # ρ̄ (1/s) of the unscaled flow; stable flow only
     scale: ca.SX | None = None  # s(ρ̄) applied to it; stable flow only
+    basis_free_none: bool = False  # κ = 0 ("none") damps Pq̇ without J_a (stable flow only)
 
 
 def paper_null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX,
@@ -78,7 +79,7 @@ def paper_null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: c
 
 
 def _with_derivatives(arm: ArmExpressions, dec: Decomposition, nu_d: ca.SX, index: ca.SX, grad: ca.SX,
-                      **extra: ca.SX) -> NullTerms:
+                      **extra) -> NullTerms:
     """ν = Ẑq̇ and the exact time derivatives ν̇_d (u held) and Ẑ̇q̇ of any flow ν_d(q)."""
     q, qd = arm.q, arm.qd
     return NullTerms(
@@ -129,7 +130,8 @@ def stable_null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: 
     rate_sq = gain**2 * ca.trace(A @ ca.solve(G, A.T) @ G)
     scale = 1.0 / ca.sqrt(1.0 + rate_sq * (dt / STABLE_RATE_MARGIN) ** 2)
     rate = ca.sqrt(ca.fmax(rate_sq, 0.0))
-    return _with_derivatives(arm, dec, gain * scale * nu_0, index, grad, rate_bound=rate, scale=scale)
+    return _with_derivatives(arm, dec, gain * scale * nu_0, index, grad, rate_bound=rate, scale=scale,
+                             basis_free_none=True)
 
 
 NULL_FLOWS: dict[str, Callable[..., NullTerms]] = {"paper": paper_null_terms, "stable": stable_null_terms}
@@ -202,20 +204,27 @@ def control_law(
 ) -> ControlLaw:
     """Task PD + null velocity loop, mapped to torque by the inverse dynamics.
 
-    κ = 0 (strategy "none") damps the null velocity with the partition-free projector law,
-    so that run never needs J_a. `null` may be precomputed (one kernel per flow).
+    With the stable flow, κ = 0 (strategy "none") damps the null velocity with the
+    partition-free projector law, so that run never needs J_a; the paper's flow keeps
+    eq. 17's law ν̇ = −K_nν (they differ by O(ν)). `null` may be precomputed (one kernel per flow).
     """
     if null is None:
         if gains.null_flow is None:
             null = paper_null_terms(arm, dec, u, gains.kappa)
+            basis_free = 0
         else:
             null = selected_null_terms(arm, dec, u, gains.kappa, gains.dt, gains.null_flow)
+            basis_free = gains.null_flow == list(NULL_FLOWS).index("stable")
+    else:
+        basis_free = 1 if null.basis_free_none else 0
     pdot = arm.J @ arm.qd
     a_p = pd_ddot + gains.kd * (pd_dot - pdot) + gains.kp * (p_d - arm.p)
     a_nu = null.nu_d_dot + gains.kn * (null.nu_d - null.nu)
     task = dec.Jsharp @ (a_p - arm.Jdot_qd)
-    qdd_null = ca.if_else(gains.kappa == 0, damped_null_acceleration(arm, dec, gains.kn),
-                          dec.Z @ (a_nu - null.Zhat_dot_qd))
+    qdd_null = dec.Z @ (a_nu - null.Zhat_dot_qd)
+    if not (isinstance(basis_free, int) and basis_free == 0):
+        none = ca.logic_and(gains.kappa == 0, basis_free)
+        qdd_null = ca.if_else(none, damped_null_acceleration(arm, dec, gains.kn), qdd_null)
     qdd_star = task + qdd_null
     tau = arm.M @ qdd_star + arm.h
     return ControlLaw(tau, qdd_star, null)

@@ -44,6 +44,8 @@ def _scenario(args: argparse.Namespace):
         sc = replace(sc, trajectory=replace(sc.trajectory, alpha_deg=args.alpha))
     if getattr(args, "strategy", None) is not None:
         sc = replace(sc, strategy=args.strategy)
+    if getattr(args, "null_flow", None) is not None:
+        sc = replace(sc, gains=replace(sc.gains, null_flow=args.null_flow))
     if getattr(args, "q0", None) is not None:
         value = args.q0
         if value not in ("optimal", "paper"):
@@ -110,7 +112,7 @@ def _sweep_and_report(spec, args: argparse.Namespace) -> int:
     from runtime.reports.outputs import prepare_out_dir, save_figure, write_text
     from runtime.sweeps.runner import run_sweep
     from runtime.reports.sweep_plots import plot_peak_distributions, plot_peak_vs_misalignment
-    from runtime.reports.sweep_summary import stats_table, strategy_stats, summary_markdown
+    from runtime.reports.sweep_summary import flows_markdown, stats_table, strategy_stats, summary_markdown
 
     if args.workers is not None and args.workers < 1:
         raise ConfigError(f"--workers = {args.workers}: expected at least 1")
@@ -122,22 +124,37 @@ def _sweep_and_report(spec, args: argparse.Namespace) -> int:
     info = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
                      progress=not args.no_progress)
     rows = info["rows"]
+    flows = spec.flows
     stats = strategy_stats(rows, spec.strategies, seed=spec.seed)
-    figures = {"peaks.png": plot_peak_distributions(rows, spec.strategies),
-               "misalignment.png": plot_peak_vs_misalignment(rows, spec.strategies, seed=spec.seed)}
+    section = flows_markdown(rows, spec.strategies, flows, seed=spec.seed) if len(flows) > 1 else None
+    labels, plot_rows = spec.strategies, rows
+    if len(flows) > 1:  # one box / curve per (strategy, flow)
+        labels = tuple(f"{s} ({f})" for s in spec.strategies for f in flows)
+        plot_rows = [{**r, "strategy": f"{r['strategy']} ({r['null_flow']})"} for r in rows]
+    figures = {"peaks.png": plot_peak_distributions(plot_rows, labels),
+               "misalignment.png": plot_peak_vs_misalignment(plot_rows, labels, seed=spec.seed)}
     for name, ax in figures.items():
         save_figure(ax.figure, out / name)
     info["backend"] = f"scheduler {args.scheduler}" if args.scheduler else f"{args.workers or 'all'} local workers"
-    write_text(out / "summary.md", summary_markdown(spec.name, rows, stats, info, list(figures)))
-    print(stats_table(stats))
+    write_text(out / "summary.md", summary_markdown(spec.name, rows, stats, info, list(figures), section))
+    print(section if section else stats_table(stats))
     print(f"wrote {Path(info['table']).name}, summary.md, {', '.join(figures)} to {out}/")
     return 0
+
+
+def _with_null_flows(spec, choice: str | None):
+    """--null-flow on a sweep: one flow for every run, or `both` (each sample runs both, paired)."""
+    from runtime.experiment.scenario import NULL_FLOWS
+
+    if choice is None:
+        return spec
+    return replace(spec, null_flows=NULL_FLOWS if choice == "both" else (choice,))
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from runtime.sweeps.spec import load_sweep
 
-    return _sweep_and_report(load_sweep(args.config), args)
+    return _sweep_and_report(_with_null_flows(load_sweep(args.config), args.null_flow), args)
 
 
 def _cmd_study(args: argparse.Namespace) -> int:
@@ -145,7 +162,16 @@ def _cmd_study(args: argparse.Namespace) -> int:
 
     if args.samples < 2:
         raise ConfigError(f"--samples = {args.samples}: expected at least 2")
-    return _sweep_and_report(unknown_wall_spec(args.samples, args.seed), args)
+    return _sweep_and_report(_with_null_flows(unknown_wall_spec(args.samples, args.seed), args.null_flow), args)
+
+
+def _add_null_flow_arg(p: argparse.ArgumentParser, both: bool) -> None:
+    from runtime.experiment.scenario import NULL_FLOWS
+
+    choices = NULL_FLOWS + (("both",) if both else ())
+    extra = "; both: every sample runs with each flow, paired" if both else ""
+    p.add_argument("--null-flow", choices=choices,
+                   help=f"null-space flow: paper (eq. 17) or stable (basis-free, rate-bounded){extra}")
 
 
 def _add_execution_args(p: argparse.ArgumentParser, default_out: str) -> None:
@@ -167,6 +193,7 @@ def _add_scenario_args(p: argparse.ArgumentParser, single: bool) -> None:
         p.add_argument("--strategy", choices=STRATEGIES, help="null-motion strategy (default velocity+force)")
         p.add_argument("--q0", metavar="optimal|paper|a,b,c", help="initial configuration (angles: --q0=-0.6,2.2,1.5)")
         p.add_argument("--duration", type=float, metavar="S", help="simulated time in seconds")
+    _add_null_flow_arg(p, both=False)
     p.add_argument("--force", action="store_true", help="write into an output directory that holds other files")
 
 
@@ -204,6 +231,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("sweep", help="many runs over a parameter grid or random samples, in parallel")
     p.add_argument("--config", required=True, metavar="SWEEP.toml", help="sweep file (see README)")
+    _add_null_flow_arg(p, both=True)
     _add_execution_args(p, "results/sweep")
     p.set_defaults(func=_cmd_sweep)
 
@@ -211,6 +239,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("name", choices=["unknown-wall"], help="which study")
     p.add_argument("--samples", type=int, default=2500, help="random walls (each runs all four strategies)")
     p.add_argument("--seed", type=int, default=None, help="sampling seed (default 2026)")
+    _add_null_flow_arg(p, both=True)
     _add_execution_args(p, "results/study")
     p.set_defaults(func=_cmd_study)
     return parser

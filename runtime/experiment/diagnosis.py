@@ -32,11 +32,13 @@ COARSE_STRIDE = 10
 """The rate changes by a few % per period, so scan every 10th sample, then refine."""
 
 
-def null_flow_rates(model: Model, raw: RawRun, kappa: float, periods: range) -> np.ndarray:
-    """ρ(t_k) of the gradient flow at the control samples `periods` of a finished run."""
+def null_flow_rates(model: Model, raw: RawRun, kappa: float, periods: range, flow: str = "paper",
+                    dt: float | None = None) -> np.ndarray:
+    """ρ(t_k) of the null-space flow at the control samples `periods` of a finished run."""
     n, N = model.n, model.substeps
     u_a, u_b = model.control_layout.offsets()["u"]
-    return np.array([model.null_flow_rate(raw.sub[k * N, :n], raw.ctrl[k, u_a:u_b], kappa) for k in periods])
+    return np.array([model.null_flow_rate(raw.sub[k * N, :n], raw.ctrl[k, u_a:u_b], kappa, flow, dt)
+                     for k in periods])
 
 
 def initial_null_flow_note(model: Model, sc: Scenario, q0: np.ndarray) -> str | None:
@@ -44,11 +46,13 @@ def initial_null_flow_note(model: Model, sc: Scenario, q0: np.ndarray) -> str | 
     kappa = sc.kappa_applied
     if kappa == 0.0:
         return None
-    rate_dt = model.null_flow_rate(q0, sc.initial_index_direction(), kappa) * sc.timing.dt
+    dt = sc.timing.dt
+    rate_dt = model.null_flow_rate(q0, sc.initial_index_direction(), kappa, sc.gains.null_flow, dt) * dt
     if rate_dt <= HELD_INPUT_STABILITY_LIMIT:
         return None
     return (f"{STIFF_NULL_FLOW} at q0: rate·dt = {rate_dt:.2f} > {HELD_INPUT_STABILITY_LIMIT:g}; the null "
-            f"motion will be unstable from the first periods: lower gains.kappa or timing.dt")
+            f"motion will be unstable from the first periods: lower gains.kappa or timing.dt"
+            + (', or set gains.null_flow = "stable"' if sc.gains.null_flow == "paper" else ""))
 
 
 def stiff_null_flow(model: Model, raw: RawRun, sc: Scenario) -> str | None:
@@ -60,7 +64,7 @@ def stiff_null_flow(model: Model, raw: RawRun, sc: Scenario) -> str | None:
     start = max(0, end - WINDOW_PERIODS)
 
     def first_over(periods: range) -> tuple[int, float] | None:
-        rate_dt = null_flow_rates(model, raw, kappa, periods) * dt
+        rate_dt = null_flow_rates(model, raw, kappa, periods, sc.gains.null_flow, dt) * dt
         over = np.flatnonzero(rate_dt > HELD_INPUT_STABILITY_LIMIT)
         return (periods[over[0]], float(rate_dt[over[0]])) if over.size else None
 
@@ -74,8 +78,9 @@ def stiff_null_flow(model: Model, raw: RawRun, sc: Scenario) -> str | None:
         return None
     k, rate_dt = hit
     cond_a = model.control_layout.offsets()["cond_ja"][0]
+    fix = ('lower gains.kappa or timing.dt (the rate grows with ‖Z‖², so either may only delay it), '
+           'or set gains.null_flow = "stable"' if sc.gains.null_flow == "paper" else "lower gains.kappa or timing.dt")
     return (
-        f"{STIFF_NULL_FLOW}: rate·dt = κ·ρ(∂(Zᵀ∇m)/∂q Z)·dt = {rate_dt:.2f} > "
-        f"{HELD_INPUT_STABILITY_LIMIT:g} from t = {k * dt:.4f} s (cond(J_a) = {raw.ctrl[k, cond_a]:.3g}); "
-        f"lower gains.kappa or timing.dt (the rate grows with ‖Z‖², so either may only delay it)"
+        f"{STIFF_NULL_FLOW}: rate·dt = ρ(∂ν_d/∂q Z)·dt = {rate_dt:.2f} > "
+        f"{HELD_INPUT_STABILITY_LIMIT:g} from t = {k * dt:.4f} s (cond(J_a) = {raw.ctrl[k, cond_a]:.3g}); {fix}"
     )

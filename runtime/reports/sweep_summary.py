@@ -89,19 +89,90 @@ def stats_table(stats: list[StrategyStats]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def status_counts(rows: list[dict]) -> dict[str, dict[str, int]]:
+def status_counts(rows: list[dict], by_flow: bool = False) -> dict[str, dict[str, int]]:
+    """Status counts per strategy (per "strategy (flow)" with `by_flow`)."""
     out: dict[str, dict[str, int]] = {}
     for r in rows:
-        d = out.setdefault(r["strategy"], {})
+        d = out.setdefault(f"{r['strategy']} ({r.get('null_flow')})" if by_flow else r["strategy"], {})
         d[r["status"]] = d.get(r["status"], 0) + 1
     return out
 
 
+# ---- two null-space flows side by side (`--null-flow both`) ------------------------------
+
+
+def rows_of_flow(rows: list[dict], flow: str) -> list[dict]:
+    return [r for r in rows if r.get("null_flow") == flow]
+
+
+def flow_stats(rows: list[dict], strategies: tuple[str, ...], flows: tuple[str, ...],
+               seed: int = 0) -> dict[str, list[StrategyStats]]:
+    """Per-flow statistics, each paired against that flow's own `none` run on the same sample."""
+    return {f: strategy_stats(rows_of_flow(rows, f), strategies, seed) for f in flows}
+
+
+def side_by_side_table(by_flow: dict[str, list[StrategyStats]]) -> str:
+    flows = list(by_flow)
+    head = ["strategy"]
+    for label in ("ok / runs", "reduction vs none (mean, 95% CI)", "beats none", "gap to oracle (median)"):
+        head += [f"{label}, {f}" for f in flows]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for i, first in enumerate(by_flow[flows[0]]):
+        per = [by_flow[f][i] for f in flows]
+        cells = [first.strategy]
+        cells += [f"{s.ok} / {s.runs}" for s in per]
+        cells += [_f(s.mean_reduction, ".1f", 100, "%")
+                  + (f" [{s.reduction_ci[0] * 100:.1f}, {s.reduction_ci[1] * 100:.1f}]" if s.reduction_ci else "")
+                  for s in per]
+        cells += [_f(s.share_beats_none, ".1f", 100, "%") for s in per]
+        cells += [_f(s.median_gap_to_oracle, "+.1f", 100, "%") for s in per]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def reductions_where_ok(rows: list[dict], strategy: str, flows: tuple[str, ...],
+                        reference: str) -> tuple[int, dict[str, float | None]]:
+    """Mean paired reduction vs none per flow, on the samples where `reference`'s run ended ok
+    and every flow's run and `none` run hit the wall (the test for the default flow)."""
+    peaks = {f: {g: _peaks_by_sample(rows_of_flow(rows, f), g) for g in ("none", strategy)} for f in flows}
+    keys = set(peaks[reference][strategy])
+    for f in flows:
+        keys &= set(peaks[f][strategy]) & set(peaks[f]["none"])
+    keys = sorted(keys)
+    out = {f: (float(np.mean([1 - peaks[f][strategy][k] / peaks[f]["none"][k] for k in keys])) if keys else None)
+           for f in flows}
+    return len(keys), out
+
+
+def flows_markdown(rows: list[dict], strategies: tuple[str, ...], flows: tuple[str, ...], seed: int = 0) -> str:
+    """summary.md's section comparing the null-space flows (every sample ran each flow)."""
+    by_flow = flow_stats(rows, strategies, flows, seed)
+    lines = ["## Null-space flows side by side", "",
+             "Each sample ran every strategy with each flow; every flow is paired against its own `none` "
+             "run (for `paper` eq. 17's law, for `stable` the basis-free projector law).", "",
+             side_by_side_table(by_flow)]
+    if "paper" in flows:
+        lines += ["Mean paired reduction vs none on the samples where `paper` ended ok (and every flow's "
+                  "run hit the wall):", "", "| strategy | samples | " + " | ".join(flows) + " |",
+                  "|---|---|" + "---|" * len(flows)]
+        for s in strategies:
+            if s == "none":
+                continue
+            count, red = reductions_where_ok(rows, s, flows, "paper")
+            lines.append(f"| {s} | {count} | " + " | ".join(_f(red[f], ".2f", 100, "%") for f in flows) + " |")
+        lines.append("")
+    for f in flows:
+        lines += [f"### `{f}`", "", stats_table(by_flow[f])]
+    return "\n".join(lines)
+
+
 def summary_markdown(name: str, rows: list[dict], stats: list[StrategyStats], run_info: dict,
-                     figures: list[str]) -> str:
+                     figures: list[str], flows_section: str | None = None) -> str:
     samples = len({r["sample"] for r in rows})
+    flows = sorted({str(r.get("null_flow")) for r in rows})
+    per_sample = f"{len(stats)} strategies" + (f" × {len(flows)} null flows" if len(flows) > 1 else "")
     lines = [
-        f"# Sweep `{name}`: {samples} samples × {len(stats)} strategies = {len(rows)} runs",
+        f"# Sweep `{name}`: {samples} samples × {per_sample} = {len(rows)} runs",
         "",
         f"Ran {run_info.get('runs', len(rows))} runs in {run_info.get('seconds', 0):.1f} s "
         f"({run_info.get('backend', '')}); {run_info.get('skipped', 0)} were already done.",
@@ -112,14 +183,14 @@ def summary_markdown(name: str, rows: list[dict], stats: list[StrategyStats], ru
         "peak is lower; *gap to oracle* is the median of peak/peak(normal) − 1, the price of not "
         "knowing the wall. Only runs that ended `ok` and hit the wall count.",
         "",
-        stats_table(stats),
+        flows_section if flows_section else stats_table(stats),
         "## Run status",
         "",
         "| strategy | " + " | ".join(sorted({r['status'] for r in rows})) + " |",
         "|---|" + "---|" * len({r["status"] for r in rows}),
     ]
     statuses = sorted({r["status"] for r in rows})
-    for s, counts in status_counts(rows).items():
+    for s, counts in status_counts(rows, by_flow=len(flows) > 1).items():
         lines.append(f"| {s} | " + " | ".join(str(counts.get(k, 0)) for k in statuses) + " |")
     lines += ["", "A `diverged` or `singular` run stopped with the time, condition number or joint speed in "
               "its `message` column (runs table).", ""]

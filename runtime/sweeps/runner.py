@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import io
+import itertools
 import math
 import multiprocessing as mp
 import os
@@ -26,7 +27,7 @@ from runtime.reports.outputs import atomic_write
 from runtime.sweeps.spec import SweepSpec, apply_parameters, sample_parameters
 
 COLUMNS = (
-    "sample", "strategy", "run_hash", "status", "message",
+    "sample", "strategy", "null_flow", "run_hash", "status", "message",
     "alpha_deg", "wall_angle_deg", "wall_distance", "wall_stiffness", "kappa", "kn",
     "n_episodes", "first_impact_time", "peak1", "peak2", "peak3", "max_force", "final_force",
     "impulse1", "impulse2", "predicted_impulse1", "predicted_peak1",
@@ -38,12 +39,13 @@ THREAD_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 def plan_runs(spec: SweepSpec) -> list[dict[str, Any]]:
-    """Every run of the sweep: sample index, strategy, scenario (dict) and its hash."""
+    """Every run of the sweep: sample index, strategy, null flow, scenario (dict) and its hash."""
     base = spec.base.to_dict()
     runs = []
     for i, params in enumerate(sample_parameters(spec)):
-        for strategy in spec.strategies:
-            sc = apply_parameters(base, {**params, "strategy": strategy}, source=f"{spec.name} sample {i}")
+        for strategy, flow in itertools.product(spec.strategies, spec.flows):
+            pairing = {"strategy": strategy, "gains.null_flow": flow}
+            sc = apply_parameters(base, {**params, **pairing}, source=f"{spec.name} sample {i}")
             runs.append({"sample": i, "strategy": strategy, "params": params, "scenario": sc.to_dict(), "run_hash": sc.digest()})
     return runs
 
@@ -62,7 +64,8 @@ def _row(run: dict, sc, summary: dict | None, status: str, message: str) -> dict
     n = [sc.wall.normal[0], sc.wall.normal[1]]
     start = sc.trajectory.start
     row = {
-        "sample": run["sample"], "strategy": run["strategy"], "run_hash": run["run_hash"],
+        "sample": run["sample"], "strategy": run["strategy"], "null_flow": sc.gains.null_flow,
+        "run_hash": run["run_hash"],
         "status": status, "message": message,
         "alpha_deg": sc.trajectory.alpha_deg,
         "wall_angle_deg": math.degrees(math.atan2(n[1], n[0])),
@@ -159,7 +162,7 @@ def read_rows_csv(path: Path) -> list[dict[str, Any]]:
     with open(path, newline="") as fh:
         rows = [{k: _parse(v) for k, v in r.items()} for r in csv.DictReader(fh)]
     for r in rows:  # strings that only look numeric stay strings where the schema says so
-        for key in ("strategy", "run_hash", "status", "message"):
+        for key in ("strategy", "null_flow", "run_hash", "status", "message"):
             if key in r and r[key] is not None:
                 r[key] = str(r[key])
     return rows
@@ -171,7 +174,7 @@ def existing_rows(out: Path) -> list[dict[str, Any]]:
 
 def sort_rows(rows: list[dict], strategies: tuple[str, ...]) -> list[dict]:
     order = {s: i for i, s in enumerate(strategies)}
-    return sorted(rows, key=lambda r: (r["sample"], order.get(r["strategy"], 99)))
+    return sorted(rows, key=lambda r: (r["sample"], order.get(r["strategy"], 99), str(r.get("null_flow", ""))))
 
 
 def write_table(out: Path, rows: list[dict]) -> Path:
@@ -256,7 +259,7 @@ def run_sweep(
     runs = plan_runs(spec)
     done_hashes = {r["run_hash"] for r in existing_rows(out)} if resume else set()
     todo = [r for r in runs if r["run_hash"] not in done_hashes]
-    per_task = spec.chunk * len(spec.strategies)
+    per_task = spec.chunk * len(spec.strategies) * len(spec.flows)
     tasks = list(chunked(todo, per_task))
     next_id = len(list(chunks_dir.glob("chunk-*.csv")))
     counts = {"ok": 0}

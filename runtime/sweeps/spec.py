@@ -63,6 +63,12 @@ class SweepSpec:
     strategies: tuple[str, ...] = STRATEGIES
     chunk: int = 25
     name: str = "sweep"
+    null_flows: tuple[str, ...] = ()  # each sample runs every flow listed (paired); () = the base's
+
+    @property
+    def flows(self) -> tuple[str, ...]:
+        """The null-space flows every sample runs with."""
+        return self.null_flows or (self.base.gains.null_flow,)
 
 
 def apply_parameters(base: dict, params: Mapping[str, Any], source: str = "sweep") -> Scenario:
