@@ -57,7 +57,12 @@ def decompose(arm: ArmExpressions) -> Decomposition:
 
 @dataclass(frozen=True)
 class NullTerms:
-    """Null-space velocity quantities for index direction u and rate κ."""
+    """Null-space velocity quantities for index direction u and rate κ.
+
+    A flow given as a joint velocity V(q) on the null space (`flow` set, the stable one)
+    is tracked by the basis-free law q̈_null = V̇ + K_n(V − Pq̇) − PṖq̇; the others by
+    eq. 17's Z(ν̇_d + K_n(ν_d − ν) − Ẑ̇q̇). ν and ν_d are logged either way.
+    """
 
     nu: ca.SX
     nu_d: ca.SX
@@ -65,23 +70,19 @@ class NullTerms:
     Zhat_dot_qd: ca.SX
     index: ca.SX
     grad: ca.SX
-    rate_bound: ca.SX | None = None  # ρ̄ (1/s) of the unscaled flow; stable flow only
-    scale: ca.SX | None = None  # s(ρ̄) applied to it; stable flow only
-    basis_free_none: bool = False  # κ = 0 ("none") damps Pq̇ without J_a (stable flow only)
+    flow: ca.SX | None = None  # V (n): the flow as a joint velocity in the null space
+    flow_dot: ca.SX | None = None  # V̇ (n), exact (u held)
+    rate_bound: ca.SX | None = None  # ρ̄ (1/s) of the unscaled flow
+    scale: ca.SX | None = None  # s(ρ̄) applied to it
 
 
 def paper_null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX,
                      dt: ca.SX | None = None) -> NullTerms:
     """The paper's flow ν_d = κ Zᵀ∇m; its rate grows with ‖Z‖² (`dt` is unused)."""
-    index = impact_index(arm, u)
-    grad = ca.gradient(index, arm.q)
-    return _with_derivatives(arm, dec, kappa * (dec.Z.T @ grad), index, grad)
-
-
-def _with_derivatives(arm: ArmExpressions, dec: Decomposition, nu_d: ca.SX, index: ca.SX, grad: ca.SX,
-                      **extra) -> NullTerms:
-    """ν = Ẑq̇ and the exact time derivatives ν̇_d (u held) and Ẑ̇q̇ of any flow ν_d(q)."""
     q, qd = arm.q, arm.qd
+    index = impact_index(arm, u)
+    grad = ca.gradient(index, q)
+    nu_d = kappa * (dec.Z.T @ grad)
     return NullTerms(
         nu=dec.Zhat @ qd,
         nu_d=nu_d,
@@ -89,7 +90,6 @@ def _with_derivatives(arm: ArmExpressions, dec: Decomposition, nu_d: ca.SX, inde
         Zhat_dot_qd=ca.jtimes(dec.Zhat @ qd, q, qd),
         index=index,
         grad=grad,
-        **extra,
     )
 
 
@@ -109,29 +109,44 @@ def reference_inertia(spec: RobotSpec) -> float:
     return total
 
 
+def null_projector(arm: ArmExpressions, dec: Decomposition) -> ca.SX:
+    """P = I − J#J = ZẐ, the M-orthogonal projector on the null space (no partition needed)."""
+    return ca.SX.eye(arm.n) - dec.Jsharp @ arm.J
+
+
 def stable_null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX,
                       dt: ca.SX) -> NullTerms:
     """Steepest ascent of m on the self-motion manifold in the kinetic-energy metric, rate-bounded.
 
-    V₀ = Z(ZᵀMZ)⁻¹Zᵀ∇m = (I − J#J)M⁻¹∇m is the same for every null basis. Its rate is the
-    r×r operator A = Ẑ(∂V₀/∂q)Z (r Hessian-vector products); ρ̄ = κ I_ref ‖A‖ in the
-    M-metric's Frobenius norm, ρ̄² = (κ I_ref)² tr(A G⁻¹ Aᵀ G) with G = ZᵀMZ (basis-free,
-    exact for r = 1). ν_d = κ I_ref s(ρ̄) (ZᵀMZ)⁻¹Zᵀ∇m with s = 1/√(1 + (ρ̄ dt/β)²), so the
-    scaled rate stays below β/dt. README: "The stable null-space flow".
+    V₀ = Z(ZᵀMZ)⁻¹Zᵀ∇m = P M⁻¹∇m is the same for every null basis (P = I − J#J). Its rate
+    is the operator K = P(∂V₀/∂q)P on the null space (n Hessian-vector products); ρ̄ =
+    κ I_ref ‖K‖ in the M-metric Frobenius norm, ρ̄² = (κ I_ref)² tr(K M⁻¹ Kᵀ M) (smooth,
+    basis-free, the exact rate for r = 1). V = κ I_ref s V₀ with s = 1/√(1 + (ρ̄ dt/β)²),
+    so the scaled rate s·ρ̄ stays below β/dt. README: "The stable null-space flow".
     """
-    q = arm.q
+    q, qd, M = arm.q, arm.qd, arm.M
     index = impact_index(arm, u)
     grad = ca.gradient(index, q)
-    Z = dec.Z
-    G = Z.T @ arm.M @ Z
-    nu_0 = ca.solve(G, Z.T @ grad)  # coordinates of V₀ in the basis Z
-    A = dec.Zhat @ ca.jtimes(Z @ nu_0, q, Z)
+    P = null_projector(arm, dec)
+    V0 = P @ ca.solve(M, grad)
+    K = P @ ca.jtimes(V0, q, P)
     gain = kappa * reference_inertia(arm.spec)
-    rate_sq = gain**2 * ca.trace(A @ ca.solve(G, A.T) @ G)
+    rate_sq = gain**2 * ca.trace(K @ ca.solve(M, K.T) @ M)
     scale = 1.0 / ca.sqrt(1.0 + rate_sq * (dt / STABLE_RATE_MARGIN) ** 2)
-    rate = ca.sqrt(ca.fmax(rate_sq, 0.0))
-    return _with_derivatives(arm, dec, gain * scale * nu_0, index, grad, rate_bound=rate, scale=scale,
-                             basis_free_none=True)
+    V = gain * scale * V0
+    V_dot = ca.jtimes(V, q, qd)
+    return NullTerms(
+        nu=dec.Zhat @ qd,
+        nu_d=dec.Zhat @ V,  # logged only: the law below never forms Z
+        nu_d_dot=dec.Zhat @ V_dot,
+        Zhat_dot_qd=ca.jtimes(dec.Zhat @ qd, q, qd),
+        index=index,
+        grad=grad,
+        flow=V,
+        flow_dot=V_dot,
+        rate_bound=ca.sqrt(ca.fmax(rate_sq, 0.0)),
+        scale=scale,
+    )
 
 
 NULL_FLOWS: dict[str, Callable[..., NullTerms]] = {"paper": paper_null_terms, "stable": stable_null_terms}
@@ -143,21 +158,6 @@ def null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX) 
     return paper_null_terms(arm, dec, u, kappa)
 
 
-def selected_null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX, dt: ca.SX,
-                        flow: ca.SX) -> NullTerms:
-    """The flow picked by the runtime index `flow` (inline, until one kernel per flow is dispatched)."""
-    terms = [make(arm, dec, u, kappa, dt) for make in NULL_FLOWS.values()]
-    picked = terms[0]
-    for i, other in enumerate(terms[1:], start=1):
-        pick = flow == i
-        picked = NullTerms(
-            nu=picked.nu, index=picked.index, grad=picked.grad, Zhat_dot_qd=picked.Zhat_dot_qd,
-            nu_d=ca.if_else(pick, other.nu_d, picked.nu_d),
-            nu_d_dot=ca.if_else(pick, other.nu_d_dot, picked.nu_d_dot),
-        )
-    return picked
-
-
 @dataclass(frozen=True)
 class Gains:
     """Controller gains as symbols (they are runtime parameters)."""
@@ -166,7 +166,7 @@ class Gains:
     kd: ca.SX  # (2)
     kn: ca.SX  # scalar
     kappa: ca.SX  # scalar
-    null_flow: ca.SX | None = None  # index into NULL_FLOWS (None: the paper's)
+    null_flow: ca.SX | None = None  # index into NULL_FLOWS (None: the paper's only)
     dt: ca.SX | None = None  # control period, for the stable flow's rate bound
 
 
@@ -177,19 +177,19 @@ class ControlLaw:
     null: NullTerms
 
 
-def null_projector(arm: ArmExpressions, dec: Decomposition) -> ca.SX:
-    """P = I − J#J = ZẐ, the M-orthogonal projector on the null space (no partition needed)."""
-    return ca.SX.eye(arm.n) - dec.Jsharp @ arm.J
+def null_acceleration(arm: ArmExpressions, dec: Decomposition, null: NullTerms, kn: ca.SX) -> ca.SX:
+    """The null-space part of q̈* that makes the self-motion follow the flow.
 
-
-def damped_null_acceleration(arm: ArmExpressions, dec: Decomposition, kn: ca.SX) -> ca.SX:
-    """−K_n Pq̇ − PṖq̇: keeps the null velocity Pq̇ decaying at K_n like ν̇ = −K_nν, without J_a.
-
-    d(Pq̇)/dt = Ṗq̇ + Pq̈ and (I − P)Ṗ = ṖP, so with this term d(Pq̇)/dt = (Ṗ − K_n)Pq̇.
+    Basis-free (`null.flow` set): V̇ + K_n(V − Pq̇) − PṖq̇. Since (I − P)Ṗ = ṖP and
+    (I − P)V̇ = ṖV, the error e = Pq̇ − V obeys ė = (Ṗ − K_n)e, as ν − ν_d does under
+    eq. 17's Z(ν̇_d + K_n(ν_d − ν) − Ẑ̇q̇), which is the law otherwise.
     """
+    if null.flow is None:
+        a_nu = null.nu_d_dot + kn * (null.nu_d - null.nu)
+        return dec.Z @ (a_nu - null.Zhat_dot_qd)
     P = null_projector(arm, dec)
     Pqd = P @ arm.qd
-    return -kn * Pqd - P @ ca.jtimes(Pqd, arm.q, arm.qd)
+    return null.flow_dot + kn * (null.flow - Pqd) - P @ ca.jtimes(Pqd, arm.q, arm.qd)
 
 
 def control_law(
@@ -204,27 +204,23 @@ def control_law(
 ) -> ControlLaw:
     """Task PD + null velocity loop, mapped to torque by the inverse dynamics.
 
-    With the stable flow, κ = 0 (strategy "none") damps the null velocity with the
-    partition-free projector law, so that run never needs J_a; the paper's flow keeps
-    eq. 17's law ν̇ = −K_nν (they differ by O(ν)). `null` may be precomputed (one kernel per flow).
+    `null` may be precomputed (one kernel per flow); otherwise the flow is picked inline by
+    the runtime index `gains.null_flow` (both are evaluated, ca.if_else selects).
     """
-    if null is None:
-        if gains.null_flow is None:
-            null = paper_null_terms(arm, dec, u, gains.kappa)
-            basis_free = 0
-        else:
-            null = selected_null_terms(arm, dec, u, gains.kappa, gains.dt, gains.null_flow)
-            basis_free = gains.null_flow == list(NULL_FLOWS).index("stable")
-    else:
-        basis_free = 1 if null.basis_free_none else 0
     pdot = arm.J @ arm.qd
     a_p = pd_ddot + gains.kd * (pd_dot - pdot) + gains.kp * (p_d - arm.p)
-    a_nu = null.nu_d_dot + gains.kn * (null.nu_d - null.nu)
     task = dec.Jsharp @ (a_p - arm.Jdot_qd)
-    qdd_null = dec.Z @ (a_nu - null.Zhat_dot_qd)
-    if not (isinstance(basis_free, int) and basis_free == 0):
-        none = ca.logic_and(gains.kappa == 0, basis_free)
-        qdd_null = ca.if_else(none, damped_null_acceleration(arm, dec, gains.kn), qdd_null)
+    if null is not None or gains.null_flow is None:
+        null = null if null is not None else paper_null_terms(arm, dec, u, gains.kappa)
+        qdd_null = null_acceleration(arm, dec, null, gains.kn)
+    else:
+        flows = [make(arm, dec, u, gains.kappa, gains.dt) for make in NULL_FLOWS.values()]
+        null, qdd_null = flows[0], null_acceleration(arm, dec, flows[0], gains.kn)
+        for i, other in enumerate(flows[1:], start=1):
+            pick = gains.null_flow == i
+            qdd_null = ca.if_else(pick, null_acceleration(arm, dec, other, gains.kn), qdd_null)
+            null = NullTerms(**{name: ca.if_else(pick, getattr(other, name), getattr(null, name))
+                                for name in ("nu", "nu_d", "nu_d_dot", "Zhat_dot_qd", "index", "grad")})
     qdd_star = task + qdd_null
     tau = arm.M @ qdd_star + arm.h
     return ControlLaw(tau, qdd_star, null)

@@ -106,8 +106,8 @@ class Scenario:
 
     @property
     def uses_partition(self) -> bool:
-        """Whether the control law needs J_a: all but "none" with the stable flow (a basis-free law)."""
-        return self.strategy != "none" or self.gains.null_flow == "paper"
+        """Whether the control law needs J_a: the paper's flow does; the stable flow's law is basis-free."""
+        return self.gains.null_flow == "paper"
 
     def initial_index_direction(self) -> np.ndarray:
         """u at t = 0: the wall normal for the oracle, else the commanded direction."""
