@@ -60,7 +60,7 @@ class NullTerms:
     """Null-space velocity quantities for index direction u and rate κ.
 
     A flow given as a joint velocity V(q) on the null space (`flow` set, the stable one)
-    is tracked by the basis-free law q̈_null = V̇ + K_n(V − Pq̇) − PṖq̇; the others by
+    is tracked by the basis-free law q̈_null = PV̇ + K_n(V − Pq̇) − PṖq̇; the others by
     eq. 17's Z(ν̇_d + K_n(ν_d − ν) − Ẑ̇q̇). ν and ν_d are logged either way.
     """
 
@@ -180,16 +180,17 @@ class ControlLaw:
 def null_acceleration(arm: ArmExpressions, dec: Decomposition, null: NullTerms, kn: ca.SX) -> ca.SX:
     """The null-space part of q̈* that makes the self-motion follow the flow.
 
-    Basis-free (`null.flow` set): V̇ + K_n(V − Pq̇) − PṖq̇. Since (I − P)Ṗ = ṖP and
-    (I − P)V̇ = ṖV, the error e = Pq̇ − V obeys ė = (Ṗ − K_n)e, as ν − ν_d does under
-    eq. 17's Z(ν̇_d + K_n(ν_d − ν) − Ẑ̇q̇), which is the law otherwise.
+    Basis-free (`null.flow` set): PV̇ + K_n(V − Pq̇) − PṖq̇, which J maps to 0 (JP = 0), so
+    the task loop is untouched. Since (I − P)Ṗ = ṖP and (I − P)V̇ = ṖV (V = PV), the error
+    e = Pq̇ − V obeys ė = (Ṗ − K_n)e, as ν − ν_d does under eq. 17's
+    Z(ν̇_d + K_n(ν_d − ν) − Ẑ̇q̇), which is the law otherwise.
     """
     if null.flow is None:
         a_nu = null.nu_d_dot + kn * (null.nu_d - null.nu)
         return dec.Z @ (a_nu - null.Zhat_dot_qd)
     P = null_projector(arm, dec)
     Pqd = P @ arm.qd
-    return null.flow_dot + kn * (null.flow - Pqd) - P @ ca.jtimes(Pqd, arm.q, arm.qd)
+    return P @ (null.flow_dot - ca.jtimes(Pqd, arm.q, arm.qd)) + kn * (null.flow - Pqd)
 
 
 def control_law(
