@@ -83,9 +83,10 @@ def build_functions(spec: RobotSpec, options: BuildOptions, prefix: str) -> dict
     out["null_terms_stable"] = fn(
         "null_terms_stable",
         [q, qd, u, kappa, dt],
-        [stable.nu, stable.nu_d, stable.nu_d_dot, stable.Zhat_dot_qd, stable.rate_bound, stable.scale],
+        [stable.nu, stable.nu_d, stable.nu_d_dot, stable.Zhat_dot_qd, stable.flow, stable.flow_dot,
+         stable.rate_bound, stable.scale],
         ["q", "qd", "u", "kappa", "dt"],
-        ["nu", "nu_d", "nu_d_dot", "zhat_dot_qd", "rate_bound", "scale"],
+        ["nu", "nu_d", "nu_d_dot", "zhat_dot_qd", "flow", "flow_dot", "rate_bound", "scale"],
     )
     p_d, pd_dot, pd_ddot = trajectory.desired(
         t, th["start"], th["direction"], th["speed"], th["ramp_time"]

@@ -134,16 +134,16 @@ def stable_null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: 
     rate_sq = gain**2 * ca.trace(K @ ca.solve(M, K.T) @ M)
     scale = 1.0 / ca.sqrt(1.0 + rate_sq * (dt / STABLE_RATE_MARGIN) ** 2)
     V = gain * scale * V0
-    V_dot = ca.jtimes(V, q, qd)
+    nu_d = dec.Zhat @ V  # for the log and the diagnosis; the law itself never forms Z
     return NullTerms(
         nu=dec.Zhat @ qd,
-        nu_d=dec.Zhat @ V,  # logged only: the law below never forms Z
-        nu_d_dot=dec.Zhat @ V_dot,
+        nu_d=nu_d,
+        nu_d_dot=ca.jtimes(nu_d, q, qd),
         Zhat_dot_qd=ca.jtimes(dec.Zhat @ qd, q, qd),
         index=index,
         grad=grad,
         flow=V,
-        flow_dot=V_dot,
+        flow_dot=ca.jtimes(V, q, qd),
         rate_bound=ca.sqrt(ca.fmax(rate_sq, 0.0)),
         scale=scale,
     )

@@ -1,0 +1,126 @@
+"""The stable null-space flow and the basis-free `none` law, against independent numpy algebra.
+
+The generated flow is V = κ I_ref s(ρ̄) V₀ with V₀ = Z(ZᵀMZ)⁻¹Zᵀ∇m. Here V₀ is formed with a
+null vector that involves no partition (the 2×2 minors of J), so agreement shows the flow does
+not depend on which joints form J_a. The rate bound ρ̄ is compared with the rate of V₀ on the
+self-motion manifold by central differences (r = 1: ρ̄ is that rate exactly).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from _common import paper_theta, unit
+from symbolic.kdjsd import STABLE_RATE_MARGIN
+
+KAPPA, DT = 30.0, 1e-3
+RTOL = 1e-9  # products of ~10 well-conditioned (cond <= 1e3) factors, each exact to ~1e-15
+FD_STEP = 1e-6  # central differences: truncation ~1e-12, round-off ~1e-16/1e-6 = 1e-10, relative
+FD_RTOL = 1e-6  # ... of quantities whose own scale is O(1): 1e-6 leaves two orders of margin
+
+
+def minors_null_vector(J: np.ndarray) -> np.ndarray:
+    """The null vector of a 2×3 Jacobian from its 2×2 minors (no column is singled out)."""
+    return np.array([np.linalg.det(J[:, [1, 2]]), -np.linalg.det(J[:, [0, 2]]), np.linalg.det(J[:, [0, 1]])])
+
+
+def ascent(model, q: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """V₀ = z(zᵀMz)⁻¹zᵀ∇m: steepest ascent of m on the self-motion manifold, metric M."""
+    z, M = minors_null_vector(model.jacobian(q)), model.mass_matrix(q)
+    return z * (z @ model.index_gradient(q, u)) / (z @ M @ z)
+
+
+@pytest.fixture(scope="module")
+def configs(model):
+    rng = np.random.default_rng(7)
+    out = []
+    while len(out) < 30:
+        q = rng.uniform(-np.pi, np.pi, 3)
+        if model.decomposition(q)["cond_ja"] < 1e3 and np.linalg.cond(model.inverse_task_inertia(q)) < 1e3:
+            out.append((q, rng.normal(size=3), unit(rng.normal(size=2))))
+    return out
+
+
+def test_reference_inertia_is_the_stretched_arms_inertia_about_joint_1(model):
+    from symbolic.kdjsd import reference_inertia
+
+    assert reference_inertia(model.robot) == pytest.approx(model.mass_matrix(np.zeros(3))[0, 0], rel=1e-12)
+
+
+def test_flow_is_the_basis_free_ascent_scaled_by_the_rate_bound(model, configs):
+    from symbolic.kdjsd import reference_inertia
+
+    gain = KAPPA * reference_inertia(model.robot)
+    for q, qd, u in configs:
+        out = model.stable_null_terms(q, qd, u, KAPPA, DT)
+        V0 = ascent(model, q, u)
+        assert np.allclose(out["flow"], gain * out["scale"] * V0, rtol=RTOL, atol=RTOL * np.abs(gain * V0).max())
+        # rate of V₀ along the manifold: the z-component (M-orthogonal) of ∂V₀/∂q z
+        z, M = minors_null_vector(model.jacobian(q)), model.mass_matrix(q)
+        dV = (ascent(model, q + FD_STEP * z, u) - ascent(model, q - FD_STEP * z, u)) / (2 * FD_STEP)
+        rate = gain * abs(z @ M @ dV) / (z @ M @ z)
+        assert out["rate_bound"] == pytest.approx(rate, rel=FD_RTOL)
+        s = out["scale"]
+        assert s == pytest.approx(1 / math.sqrt(1 + (out["rate_bound"] * DT / STABLE_RATE_MARGIN) ** 2), rel=1e-12)
+        assert s * out["rate_bound"] * DT < STABLE_RATE_MARGIN
+
+
+def test_time_derivatives_are_exact(model, configs):
+    """flow_dot and nu_d_dot (u held) against central differences along q̇."""
+    for q, qd, u in configs:
+        out = model.stable_null_terms(q, qd, u, KAPPA, DT)
+        plus = model.stable_null_terms(q + FD_STEP * qd, qd, u, KAPPA, DT)
+        minus = model.stable_null_terms(q - FD_STEP * qd, qd, u, KAPPA, DT)
+        for key, deriv in (("flow", "flow_dot"), ("nu_d", "nu_d_dot")):
+            fd = (np.atleast_1d(plus[key]) - np.atleast_1d(minus[key])) / (2 * FD_STEP)
+            scale = np.abs(fd).max() + np.abs(np.atleast_1d(out[key])).max()
+            assert np.allclose(out[deriv], fd, rtol=0, atol=FD_RTOL * scale), (key, out[deriv], fd)
+
+
+def _none_theta(model, flow: str):
+    return paper_theta(model, kappa=0.0, null_flow=float(["paper", "stable"].index(flow)))
+
+
+def test_none_law_needs_no_partition(model):
+    """At a configuration where J_a is exactly singular the basis-free `none` law is finite,
+    keeps the task loop (J q̈ = a_p − J̇q̇) and damps the null velocity: Pq̈ = −K_n Pq̇ − PṖq̇."""
+    q2 = 0.5  # joint 1, joint 2 and the tip collinear: 0.35 sin(q2) + 0.26 sin(q2 + q3) = 0
+    q = np.array([0.2, q2, -q2 - math.asin(0.35 * math.sin(q2) / 0.26)])
+    assert model.decomposition(q)["cond_ja"] > 1e12
+    qd, u = np.array([0.3, -0.2, 0.5]), np.array([0.0, 1.0])
+    theta = _none_theta(model, "stable")
+    tau, _ = model.control(q, qd, 0.05, u, theta)
+    assert np.all(np.isfinite(tau))
+    J, M = model.jacobian(q), model.mass_matrix(q)
+    qdd = np.linalg.solve(M, tau - model.bias(q, qd))  # the wall is far: no contact force
+
+    def projector(x):
+        Jx, Mx = model.jacobian(x), model.mass_matrix(x)
+        Minv_JT = np.linalg.solve(Mx, Jx.T)
+        return np.eye(3) - Minv_JT @ np.linalg.solve(Jx @ Minv_JT, Jx)
+
+    P = projector(q)
+    Pdot_qd = (projector(q + FD_STEP * qd) - projector(q - FD_STEP * qd)) @ qd / (2 * FD_STEP)
+    p_d, pd_dot, pd_ddot = model.function("desired")(0.05, theta)
+    a_p = pd_ddot + 30.0 * (pd_dot - J @ qd) + 150.0 * (p_d - model.fk(q))
+    assert np.allclose(J @ qdd, a_p - model.jdot_qd(q, qd), rtol=0, atol=1e-9 * np.abs(a_p).max())
+    want = -50.0 * P @ qd - P @ Pdot_qd
+    assert np.allclose(P @ qdd, want, rtol=0, atol=FD_RTOL * np.abs(want).max())
+
+
+def test_none_laws_differ_only_by_the_null_velocity(model, q0):
+    """With Pq̇ = 0 the basis-free law and eq. 17's ν̇ = −K_nν give the same torque; with ν ≠ 0 they differ."""
+    u = np.array([0.0, 1.0])
+    J = model.jacobian(q0)
+    Jsharp = np.reshape(model.decomposition(q0)["Jsharp"], (3, 2))
+    Z = np.reshape(model.decomposition(q0)["Z"], (3, 1))
+    range_qd = Jsharp @ np.array([0.2, 0.3])  # Pq̇ = 0
+    assert np.abs(J @ Z).max() < 1e-12
+    for qd, same in ((range_qd, True), (range_qd + 0.4 * Z[:, 0], False)):
+        tau_paper, _ = model.control(q0, qd, 0.05, u, _none_theta(model, "paper"))
+        tau_stable, _ = model.control(q0, qd, 0.05, u, _none_theta(model, "stable"))
+        gap = np.abs(tau_paper - tau_stable).max() / np.abs(tau_paper).max()
+        assert (gap < 1e-12) if same else (gap > 1e-4), (qd, gap)
