@@ -98,3 +98,60 @@ def test_a_kappa_too_high_at_q0_is_warned_and_then_diagnosed(model):
         res_stiff = run_scenario(stiff)
     assert res_stiff.raw.status == "diverged"
     assert res_stiff.diagnosis.startswith(STIFF_NULL_FLOW)
+
+
+# ---- the stable flow ---------------------------------------------------------------------
+
+PAPER_DIVERGED_FIRST = {5: "normal", 9: "velocity", 15: "normal", 18: "normal", 23: "velocity", 24: "normal",
+                        27: "velocity", 31: "normal", 38: "velocity", 40: "velocity", 48: "normal", 50: "normal",
+                        52: "normal", 56: "velocity", 58: "normal", 61: "velocity", 65: "normal", 68: "velocity",
+                        71: "normal", 78: "normal"}
+"""The first 20 samples of `nullimpact study unknown-wall` (seed 2026) where a `paper` run diverged,
+with the first strategy that did (diagnosed as a stiff flow)."""
+
+
+@pytest.fixture(scope="module")
+def study_scenarios():
+    from runtime.sweeps.runner import plan_runs
+    from runtime.sweeps.spec import unknown_wall_spec
+
+    runs = plan_runs(unknown_wall_spec(max(PAPER_DIVERGED_FIRST) + 1))
+    return {r["sample"]: r["scenario"] for r in runs if PAPER_DIVERGED_FIRST.get(r["sample"]) == r["strategy"]}
+
+
+def _stable(data: dict) -> Scenario:
+    data = {**data, "gains": {**data.get("gains", {}), "null_flow": "stable"}}
+    return scenario_from_dict(data, source="test")
+
+
+def _free_motion_radii(model, sc: Scenario, res, points: int = 4) -> np.ndarray:
+    """Period-map spectral radius at `points` control samples before the first impact."""
+    raw, n, N = res.raw, model.n, model.substeps
+    theta = scenario_theta(model, sc)
+    free = np.flatnonzero(raw.z[:, 2] < 0.5)
+    ks = np.linspace(1, free[-1], points).astype(int)
+    return np.array([_period_map_radius(model, theta, raw.sub[k * N, : 2 * n], raw.z[k - 1]) for k in ks])
+
+
+def test_stable_flow_keeps_the_diverging_sample_stable(model):
+    sc = _stable(DIVERGING)
+    res = run_scenario(sc)
+    assert res.raw.status == "ok", res.raw.message
+    scale_rate = [model.stable_null_terms(res.raw.sub[k * model.substeps, :3], np.zeros(3), res.raw.ctrl[k, 3:5],
+                                          sc.gains.kappa, sc.timing.dt) for k in range(0, len(res.raw.t_ctrl), 25)]
+    assert max(o["scale"] * o["rate_bound"] for o in scale_rate) * sc.timing.dt < 0.5  # β = STABLE_RATE_MARGIN
+    assert _free_motion_radii(model, sc, res).max() < 1.0
+
+
+def test_stable_flow_at_the_samples_where_paper_diverged_first(model, study_scenarios):
+    """Every one of them ends ok, and the sampled loop is contractive along the approach
+    (the paper's flow crosses ρ·dt = 2 on each of these paths)."""
+    worst = {}
+    for sample, data in study_scenarios.items():
+        sc = _stable(data)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", NullimpactWarning)
+            res = run_scenario(sc)
+        assert res.raw.status == "ok", (sample, res.raw.message)
+        worst[sample] = float(_free_motion_radii(model, sc, res).max())
+    assert max(worst.values()) < 1.0, worst
