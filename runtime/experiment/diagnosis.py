@@ -13,6 +13,8 @@ the Jacobian of the generated one-period map.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from runtime.model import Model
@@ -84,3 +86,46 @@ def stiff_null_flow(model: Model, raw: RawRun, sc: Scenario) -> str | None:
         f"{STIFF_NULL_FLOW}: rate·dt = ρ(∂ν_d/∂q Z)·dt = {rate_dt:.2f} > "
         f"{HELD_INPUT_STABILITY_LIMIT:g} from t = {k * dt:.4f} s (cond(J_a) = {raw.ctrl[k, cond_a]:.3g}); {fix}"
     )
+
+
+SWITCH_RUNAWAY = "null-space flow ran away after the force switch"
+"""Tag of the second failure mode: eq. 18's switch of u far from the index maximum."""
+
+SWITCH_WINDOW_PERIODS = 50
+"""A divergence this soon after the switch is attributed to it."""
+
+SWITCH_JUMP = 5.0
+"""ν_d growing by this factor at the switch marks the jump (a slow path changes it by ~1%/period)."""
+
+
+def switch_runaway(model: Model, raw: RawRun, sc: Scenario) -> str | None:
+    """If ν_d jumped when u switched to F/‖F‖ (eq. 18) shortly before the divergence, say so.
+
+    After the switch the index is far from its maximum in the new direction, so the paper's
+    flow q̇ = κZZᵀ∇m starts fast, and its speed grows with ‖Z‖² along the way: a runaway,
+    not a period-doubling, so ρ·dt may stay below 2.
+    """
+    if sc.kappa_applied == 0.0 or len(raw.t_ctrl) < 2:
+        return None
+    offs = model.control_layout.offsets()
+    (ua, ub), (da, db) = offs["u"], offs["nu_d"]
+    u, nu_d = raw.ctrl[:, ua:ub], np.linalg.norm(raw.ctrl[:, da:db], axis=1)
+    turned = np.flatnonzero(np.abs(np.einsum("ij,ij->i", u[1:], u[:-1])) < 1.0 - 1e-9) + 1
+    end = len(raw.t_ctrl)
+    turned = turned[turned >= end - SWITCH_WINDOW_PERIODS]
+    if not turned.size:
+        return None
+    k = int(turned[0])
+    before, after = float(nu_d[k - 1]), float(nu_d[k])
+    if not after > SWITCH_JUMP * max(before, 1e-12):
+        return None
+    angle = math.degrees(math.acos(float(np.clip(u[k] @ u[k - 1], -1.0, 1.0))))
+    fix = ' (its speed grows with ‖Z‖²): set gains.null_flow = "stable"' if sc.gains.null_flow == "paper" else ""
+    return (f"{SWITCH_RUNAWAY}: at t = {k * sc.timing.dt:.4f} s u turned by {angle:.0f}° to F/‖F‖ (eq. 18) and "
+            f"‖ν_d‖ jumped from {before:.3g} to {after:.3g}; the self-motion then accelerated until "
+            f"the joint-speed guard{fix}")
+
+
+def diagnose(model: Model, raw: RawRun, sc: Scenario) -> str | None:
+    """Why a diverged run diverged, when one of the known causes explains it."""
+    return stiff_null_flow(model, raw, sc) or switch_runaway(model, raw, sc)

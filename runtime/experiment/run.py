@@ -17,7 +17,7 @@ from runtime.experiment.initial import check_reachable, optimal_q0, paper_q0
 from runtime.loader import load_model
 from runtime.model import Model
 from runtime.experiment.scenario import Scenario
-from runtime.experiment.diagnosis import initial_null_flow_note, stiff_null_flow
+from runtime.experiment.diagnosis import diagnose, initial_null_flow_note
 from runtime.simulate import STATUS_DIVERGED, RawRun, Simulator, scenario_theta
 
 RK4_STABILITY_LIMIT = 2.785  # |hω| bound of classical RK4 on the imaginary axis
@@ -169,7 +169,7 @@ def run_scenario(sc: Scenario, simulator: Simulator | None = None, q0: np.ndarra
     z0 = np.concatenate([sc.initial_index_direction(), [0.0, 0.0]])
     setup = time.perf_counter() - t0
     raw = sim.run(theta, x0, z0, sc.timing.n_periods, sc)
-    diagnosis = stiff_null_flow(model, raw, sc) if raw.status == STATUS_DIVERGED else None
+    diagnosis = diagnose(model, raw, sc) if raw.status == STATUS_DIVERGED else None
     if diagnosis:
         raw = replace(raw, message=f"{raw.message}; cause: {diagnosis}")
     episodes = find_episodes(

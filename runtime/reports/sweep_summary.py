@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from runtime.experiment.diagnosis import HELD_INPUT_STABILITY_LIMIT, STIFF_NULL_FLOW
+from runtime.experiment.diagnosis import HELD_INPUT_STABILITY_LIMIT, STIFF_NULL_FLOW, SWITCH_RUNAWAY
 
 BOOTSTRAP = 2000
 CONFIDENCE = 0.95
@@ -201,6 +201,10 @@ def summary_markdown(name: str, rows: list[dict], stats: list[StrategyStats], ru
                   f"diagnosed as *{STIFF_NULL_FLOW}*: the gradient flow's rate κ·ρ(∂(Zᵀ∇m)/∂q Z) times dt "
                   f"passed {HELD_INPUT_STABILITY_LIMIT:g}, the stability limit of a mode under a torque held for "
                   "one period (README: where the method fails).", ""]
+        runaway = sum(SWITCH_RUNAWAY in str(r.get("message", "")) for r in diverged)
+        if runaway:
+            lines += [f"{runaway} more were diagnosed as *{SWITCH_RUNAWAY}*: eq. 18 turned u far from the index "
+                      "maximum and the paper's flow, whose speed grows with ‖Z‖², ran away.", ""]
     for fig in figures:
         lines += [f"![{fig}]({fig})", ""]
     return "\n".join(lines)
