@@ -16,7 +16,7 @@ import pytest
 
 from runtime.experiment.diagnosis import HELD_INPUT_STABILITY_LIMIT, STIFF_NULL_FLOW, null_flow_rates
 from runtime.experiment.run import NullimpactWarning, run_scenario
-from runtime.experiment.scenario import Scenario, scenario_from_dict
+from runtime.experiment.scenario import PAPER_SCENARIO, Scenario, scenario_from_dict
 from runtime.simulate import scenario_theta
 
 # sample 23 of `nullimpact study unknown-wall` (seed 2026): the velocity strategy diverges at
@@ -26,6 +26,7 @@ DIVERGING = {
     "q0": [1.9463257494531092, 2.5624467577117027, 2.4727205419505474],
     "wall": {"point": [-0.09805639150543412, 0.30694333046116695], "normal": [0.5298699631776458, -0.84807890088253]},
     "trajectory": {"alpha_deg": -7.508613391647309},
+    "gains": {"null_flow": "paper"},
 }
 
 
@@ -76,7 +77,7 @@ def test_rate_dt_of_two_is_where_the_sampled_loop_loses_stability(model, divergi
 
 
 def test_the_paper_run_stays_below_the_limit(model):
-    sc = Scenario()  # α = 45°, velocity+force, the paper's gains
+    sc = PAPER_SCENARIO  # α = 45°, velocity+force, the paper's gains and flow
     res = run_scenario(sc)
     rate_dt = null_flow_rates(model, res.raw, sc.gains.kappa, range(0, len(res.raw.t_ctrl), 10)) * sc.timing.dt
     assert res.raw.status == "ok" and res.diagnosis is None
@@ -84,7 +85,7 @@ def test_the_paper_run_stays_below_the_limit(model):
 
 
 def test_a_kappa_too_high_at_q0_is_warned_and_then_diagnosed(model):
-    base = Scenario()
+    base = PAPER_SCENARIO
     res = run_scenario(base)
     u = base.initial_index_direction()
     rate_per_kappa = model.null_flow_rate(res.q0, u, 1.0)

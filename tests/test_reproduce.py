@@ -14,12 +14,12 @@ import numpy as np
 import pytest
 
 from runtime.experiment.reproduce import FIGURES, check_claims, reproduce, run_grid, tracking_error_before_impact
-from runtime.experiment.scenario import PAPER_ALPHAS_DEG, STRATEGIES, Scenario
+from runtime.experiment.scenario import PAPER_SCENARIO, PAPER_ALPHAS_DEG, STRATEGIES, Scenario
 
 
 @pytest.fixture(scope="module")
 def grid():
-    return run_grid(Scenario())
+    return run_grid(PAPER_SCENARIO)
 
 
 def test_every_claim_passes(grid):

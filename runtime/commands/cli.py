@@ -84,7 +84,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from runtime.experiment.reproduce import reproduce
 
-    reproduce(Path(args.out), _scenario(args), force=args.force)
+    sc = _scenario(args)
+    if args.null_flow is None:  # the paper's claims are about eq. 17's flow
+        sc = replace(sc, gains=replace(sc.gains, null_flow="paper"))
+    reproduce(Path(args.out), sc, force=args.force)
     return 0
 
 

@@ -10,7 +10,7 @@ import numpy as np
 
 from runtime.experiment.run import RunResult, model_for, run_scenario
 from runtime.reports.outputs import prepare_out_dir, save_figure, write_json, write_text
-from runtime.experiment.scenario import PAPER_ALPHAS_DEG, STRATEGIES, Scenario
+from runtime.experiment.scenario import PAPER_SCENARIO, PAPER_ALPHAS_DEG, STRATEGIES, Scenario
 from runtime.simulate import Simulator
 
 FIGURES = ("fig1_ellipsoid.png", "fig3_setup.png", "fig4_alpha45.png", "fig5_forces.png")
@@ -179,7 +179,7 @@ def reproduce(out: Path, base: Scenario | None = None, force: bool = False, echo
     """Run the study, write every file into `out`, and return (results, claims)."""
     from runtime.reports import plots
 
-    base = base or Scenario()
+    base = base or PAPER_SCENARIO
     out = prepare_out_dir(Path(out), REPRODUCE_FILES, force)
     start = time.perf_counter()
     done: list[dict] = []

@@ -27,7 +27,8 @@ DEFAULT_STRATEGY = "velocity+force"
 NULL_FLOWS = ("paper", "stable")
 """Null-space flows, in the order of symbolic.kdjsd.NULL_FLOWS: eq. 17's ν_d = κZᵀ∇m, or the
 basis-free, rate-bounded ascent (README: the stable null-space flow)."""
-DEFAULT_NULL_FLOW = "paper"
+DEFAULT_NULL_FLOW = "stable"
+"""The default for run, sweep and study (the study: README, where it fails); reproduce uses "paper"."""
 PAPER_ALPHAS_DEG = (0.0, 30.0, 45.0, 60.0)
 
 
@@ -128,6 +129,10 @@ class Scenario:
         """Stable hash of the scenario (keys sweeps' --resume)."""
         return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()
 
+
+
+PAPER_SCENARIO = Scenario(gains=Gains(null_flow="paper"))
+"""The paper's section 5 exactly, with eq. 17's flow (what `reproduce` runs)."""
 
 
 def _section(data: Mapping[str, Any], key: str, source: str) -> Mapping[str, Any]:
