@@ -74,6 +74,8 @@ class NullTerms:
     flow_dot: ca.SX | None = None  # V̇ (n), exact (u held)
     rate_bound: ca.SX | None = None  # ρ̄ (1/s) of the unscaled flow
     scale: ca.SX | None = None  # s(ρ̄) applied to it
+    tracking: tuple[ca.SX, ca.SX] | None = None  # (a, b): the basis-free law's q̈_null = a + K_n b
+    basis_free: ca.SX | float = 0.0  # 1: track with `tracking` (no J_a), 0: eq. 17's Z law
 
 
 def paper_null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX,
@@ -135,6 +137,8 @@ def stable_null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: 
     scale = 1.0 / ca.sqrt(1.0 + rate_sq * (dt / STABLE_RATE_MARGIN) ** 2)
     V = gain * scale * V0
     nu_d = dec.Zhat @ V  # for the log and the diagnosis; the law itself never forms Z
+    V_dot = ca.jtimes(V, q, qd)
+    Pqd = P @ qd
     return NullTerms(
         nu=dec.Zhat @ qd,
         nu_d=nu_d,
@@ -143,19 +147,24 @@ def stable_null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: 
         index=index,
         grad=grad,
         flow=V,
-        flow_dot=ca.jtimes(V, q, qd),
+        flow_dot=V_dot,
         rate_bound=ca.sqrt(ca.fmax(rate_sq, 0.0)),
         scale=scale,
+        tracking=(P @ (V_dot - ca.jtimes(Pqd, q, qd)), V - Pqd),
+        basis_free=1.0,
     )
 
 
 NULL_FLOWS: dict[str, Callable[..., NullTerms]] = {"paper": paper_null_terms, "stable": stable_null_terms}
-"""The null-space flows, in the order of THETA's `null_flow` index (0 = paper, 1 = stable)."""
+"""The null-space flows, in the order of theta's `null_flow` code (0 = "paper", 1 = "stable").
+
+Each gets its own generated kernel `null_<name>`; `period` runs only the selected one."""
 
 
-def null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX) -> NullTerms:
+def null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX,
+               dt: ca.SX | None = None) -> NullTerms:
     """The paper's ν, ν_d = κ Zᵀ∇m and the exact time derivatives ν̇_d (u held) and Ẑ̇q̇."""
-    return paper_null_terms(arm, dec, u, kappa)
+    return paper_null_terms(arm, dec, u, kappa, dt)
 
 
 @dataclass(frozen=True)
@@ -166,8 +175,6 @@ class Gains:
     kd: ca.SX  # (2)
     kn: ca.SX  # scalar
     kappa: ca.SX  # scalar
-    null_flow: ca.SX | None = None  # index into NULL_FLOWS (None: the paper's only)
-    dt: ca.SX | None = None  # control period, for the stable flow's rate bound
 
 
 @dataclass(frozen=True)
@@ -177,20 +184,20 @@ class ControlLaw:
     null: NullTerms
 
 
-def null_acceleration(arm: ArmExpressions, dec: Decomposition, null: NullTerms, kn: ca.SX) -> ca.SX:
+def null_acceleration(dec: Decomposition, null: NullTerms, kn: ca.SX) -> ca.SX:
     """The null-space part of q̈* that makes the self-motion follow the flow.
 
-    Basis-free (`null.flow` set): PV̇ + K_n(V − Pq̇) − PṖq̇, which J maps to 0 (JP = 0), so
-    the task loop is untouched. Since (I − P)Ṗ = ṖP and (I − P)V̇ = ṖV (V = PV), the error
-    e = Pq̇ − V obeys ė = (Ṗ − K_n)e, as ν − ν_d does under eq. 17's
-    Z(ν̇_d + K_n(ν_d − ν) − Ẑ̇q̇), which is the law otherwise.
+    Eq. 17's flows: Z(ν̇_d + K_n(ν_d − ν) − Ẑ̇q̇). Basis-free flows (`null.basis_free`):
+    a + K_n b = P(V̇ − Ṗq̇) + K_n(V − Pq̇), which J maps to 0 (JP = 0), so the task loop is
+    untouched. Since (I − P)Ṗ = ṖP and (I − P)V̇ = ṖV (V = PV), the error e = Pq̇ − V obeys
+    ė = (Ṗ − K_n)e, as ν − ν_d does under eq. 17's law. With κ = 0 it is −K_nPq̇ − PṖq̇.
     """
-    if null.flow is None:
-        a_nu = null.nu_d_dot + kn * (null.nu_d - null.nu)
-        return dec.Z @ (a_nu - null.Zhat_dot_qd)
-    P = null_projector(arm, dec)
-    Pqd = P @ arm.qd
-    return P @ (null.flow_dot - ca.jtimes(Pqd, arm.q, arm.qd)) + kn * (null.flow - Pqd)
+    a_nu = null.nu_d_dot + kn * (null.nu_d - null.nu)
+    z_law = dec.Z @ (a_nu - null.Zhat_dot_qd)
+    if null.tracking is None:
+        return z_law
+    a, b = null.tracking
+    return ca.if_else(null.basis_free, a + kn * b, z_law)
 
 
 def control_law(
@@ -201,27 +208,14 @@ def control_law(
     p_d: ca.SX,
     pd_dot: ca.SX,
     pd_ddot: ca.SX,
-    null: NullTerms | None = None,
+    null: NullTerms,
 ) -> ControlLaw:
     """Task PD + null velocity loop, mapped to torque by the inverse dynamics.
 
-    `null` may be precomputed (one kernel per flow); otherwise the flow is picked inline by
-    the runtime index `gains.null_flow` (both are evaluated, ca.if_else selects).
+    `null` comes from one of NULL_FLOWS (in the generated code: that flow's kernel's outputs).
     """
     pdot = arm.J @ arm.qd
     a_p = pd_ddot + gains.kd * (pd_dot - pdot) + gains.kp * (p_d - arm.p)
-    task = dec.Jsharp @ (a_p - arm.Jdot_qd)
-    if null is not None or gains.null_flow is None:
-        null = null if null is not None else paper_null_terms(arm, dec, u, gains.kappa)
-        qdd_null = null_acceleration(arm, dec, null, gains.kn)
-    else:
-        flows = [make(arm, dec, u, gains.kappa, gains.dt) for make in NULL_FLOWS.values()]
-        null, qdd_null = flows[0], null_acceleration(arm, dec, flows[0], gains.kn)
-        for i, other in enumerate(flows[1:], start=1):
-            pick = gains.null_flow == i
-            qdd_null = ca.if_else(pick, null_acceleration(arm, dec, other, gains.kn), qdd_null)
-            null = NullTerms(**{name: ca.if_else(pick, getattr(other, name), getattr(null, name))
-                                for name in ("nu", "nu_d", "nu_d_dot", "Zhat_dot_qd", "index", "grad")})
-    qdd_star = task + qdd_null
+    qdd_star = dec.Jsharp @ (a_p - arm.Jdot_qd) + null_acceleration(dec, null, gains.kn)
     tau = arm.M @ qdd_star + arm.h
     return ControlLaw(tau, qdd_star, null)
