@@ -51,6 +51,8 @@ FUNCTIONS = [
     "kdjsd",
     "null_terms",
     "null_paper",
+    "null_stable",
+    "null_terms_stable",
     "desired",
     "contact_force",
     "forward_dynamics",
@@ -85,7 +87,7 @@ def _kappa(model, rng, q, qd, directions):
     return min(KAPPA, 2.0 / rate)
 
 
-def _theta(model, rng, q, qd, u):
+def _theta(model, rng, q, qd, u, flow: int = 0):
     """A sensible scenario around configuration q: paper gains, a wall with a random contact state.
 
     The wall passes at signed gap `g` from p(q) (g < 0: already penetrating by up to 2 mm, i.e.
@@ -111,6 +113,7 @@ def _theta(model, rng, q, qd, u):
         threshold=1.0,
         force_switch=float(rng.integers(2)),
         dt=DT,
+        null_flow=float(flow),
     )
 
 
@@ -127,7 +130,8 @@ def samples(model):
         qd = rng.normal(0.0, 1.0, n)  # moderate joint rates (rad/s)
         u = unit(rng.normal(size=2))
         t = rng.uniform(0.0, 0.5)  # covers the speed ramp (0.2 s) and the cruise phase
-        theta = _theta(model, rng, q, qd, u)
+        flow = len(out) % 2  # alternate 0 = paper, 1 = stable (kdjsd.NULL_FLOWS); rng stream unchanged
+        theta = _theta(model, rng, q, qd, u, flow)
         sample = dict(
             q=q,
             qd=qd,
@@ -140,8 +144,8 @@ def samples(model):
             x=np.concatenate([q, qd]),
             z=np.array([u[0], u[1], float(rng.integers(2)), t]),
         )
-        # control_law's null-term inputs: what the paper flow's kernel gives at this sample
-        null = model.function("null_paper")
+        # control_law's null-term inputs: what the selected flow's kernel gives at this sample
+        null = model.function(("null_paper", "null_stable")[flow])
         sample.update(zip(null.output_names, null(q, qd, u, sample["kappa"], DT)))
         out.append(sample)
     return out

@@ -124,3 +124,52 @@ def test_none_laws_differ_only_by_the_null_velocity(model, q0):
         tau_stable, _ = model.control(q0, qd, 0.05, u, _none_theta(model, "stable"))
         gap = np.abs(tau_paper - tau_stable).max() / np.abs(tau_paper).max()
         assert (gap < 1e-12) if same else (gap > 1e-4), (qd, gap)
+
+
+# ---- any robot: the property the rate bound is for ---------------------------------------
+
+from hypothesis import HealthCheck, assume, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from test_properties import robots  # noqa: E402  (the bounded random robots of the robot property)
+
+
+def _rates_at(spec, q: np.ndarray, u: np.ndarray, kappa: float, dt: float) -> tuple[float, float]:
+    """Rates (1/s) of the paper's and the stable flow at q: spectral radius of (∂ν_d/∂q)Z, by
+    the CasADi interpreter of the symbolic model (column j = ν̇_d with q̇ = Z e_j, exact)."""
+    import casadi as ca
+
+    from symbolic import kdjsd
+    from symbolic.arm import build_arm
+
+    arm = build_arm(spec)
+    dec = kdjsd.decompose(arm)
+    us, ks, dts = ca.SX.sym("u", 2), ca.SX.sym("kappa"), ca.SX.sym("dt")
+    flows = [make(arm, dec, us, ks, dts).nu_d_dot for make in kdjsd.NULL_FLOWS.values()]
+    f = ca.Function("rates", [arm.q, arm.qd, us, ks, dts], [*flows, dec.Z])
+    Z = np.array(f(q, np.zeros(spec.n), u, kappa, dt)[-1])
+    out = []
+    for slot in range(len(flows)):
+        A = np.column_stack([np.array(f(q, Z[:, j], u, kappa, dt)[slot]).ravel() for j in range(Z.shape[1])])
+        out.append(float(np.abs(np.linalg.eigvals(A)).max()))
+    return out[0], out[1]
+
+
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(spec=robots(), kappa=st.floats(1.0, 1e4), angle=st.floats(0.0, 2 * math.pi))
+def test_random_robot_stable_flow_rate_stays_inside_the_margin(spec, kappa, angle):
+    """At the index maximum on the self-motion manifold (IPOPT, as for q0 = "optimal") the
+    stable flow's rate times dt stays below β = 0.5 for any bounded robot and any κ, while the
+    paper's flow's rate scales with κ without bound (pole 1 − ρ·dt leaves the unit circle past 2)."""
+    from runtime.experiment.initial import optimal_q0
+    from symbolic.errors import NullimpactError
+
+    point = 0.55 * spec.reach * np.array([math.cos(angle), math.sin(angle)])
+    u = np.array([-math.sin(angle), math.cos(angle)])  # across the radial line: a well-posed maximum
+    try:
+        q = optimal_q0(spec, point, u)
+    except NullimpactError:  # the point is outside this robot's annulus, or IPOPT did not converge
+        assume(False)
+    paper, stable = _rates_at(spec, q, u, kappa, DT)
+    assume(np.isfinite(paper) and np.isfinite(stable))
+    assert stable * DT < STABLE_RATE_MARGIN * (1 + 1e-6), (paper * DT, stable * DT)

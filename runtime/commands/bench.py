@@ -30,7 +30,7 @@ from symbolic.manifest import BuildOptions
 
 from runtime.experiment.run import model_for, resolve_q0
 from runtime.loader import load_model
-from runtime.experiment.scenario import Scenario
+from runtime.experiment.scenario import PAPER_SCENARIO
 from runtime.simulate import Simulator, scenario_theta
 
 TARGETS = {
@@ -60,7 +60,8 @@ class _Case:
     """Shared set-up of the α = 45°, velocity+force scenario."""
 
     def __init__(self, duration: float) -> None:
-        self.sc = replace(Scenario(), timing=replace(Scenario().timing, duration=duration))
+        base = PAPER_SCENARIO  # the NumPy reference implements eq. 17 (the paper flow)
+        self.sc = replace(base, timing=replace(base.timing, duration=duration))
         self.model = model_for(self.sc)
         self.q0 = resolve_q0(self.model, self.sc)
         self.theta = scenario_theta(self.model, self.sc)
