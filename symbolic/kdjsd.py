@@ -81,10 +81,15 @@ class NullTerms:
 def paper_null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX,
                      dt: ca.SX | None = None) -> NullTerms:
     """The paper's flow ν_d = κ Zᵀ∇m; its rate grows with ‖Z‖² (`dt` is unused)."""
-    q, qd = arm.q, arm.qd
     index = impact_index(arm, u)
-    grad = ca.gradient(index, q)
-    nu_d = kappa * (dec.Z.T @ grad)
+    grad = ca.gradient(index, arm.q)
+    return _with_derivatives(arm, dec, kappa * (dec.Z.T @ grad), index, grad)
+
+
+def _with_derivatives(arm: ArmExpressions, dec: Decomposition, nu_d: ca.SX, index: ca.SX, grad: ca.SX,
+                      **extra) -> NullTerms:
+    """ν = Ẑq̇ and the exact time derivatives ν̇_d (u held) and Ẑ̇q̇ of a flow's ν_d(q)."""
+    q, qd = arm.q, arm.qd
     return NullTerms(
         nu=dec.Zhat @ qd,
         nu_d=nu_d,
@@ -92,6 +97,7 @@ def paper_null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: c
         Zhat_dot_qd=ca.jtimes(dec.Zhat @ qd, q, qd),
         index=index,
         grad=grad,
+        **extra,
     )
 
 
@@ -136,16 +142,10 @@ def stable_null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: 
     rate_sq = gain**2 * ca.trace(K @ ca.solve(M, K.T) @ M)
     scale = 1.0 / ca.sqrt(1.0 + rate_sq * (dt / STABLE_RATE_MARGIN) ** 2)
     V = gain * scale * V0
-    nu_d = dec.Zhat @ V  # for the log and the diagnosis; the law itself never forms Z
     V_dot = ca.jtimes(V, q, qd)
     Pqd = P @ qd
-    return NullTerms(
-        nu=dec.Zhat @ qd,
-        nu_d=nu_d,
-        nu_d_dot=ca.jtimes(nu_d, q, qd),
-        Zhat_dot_qd=ca.jtimes(dec.Zhat @ qd, q, qd),
-        index=index,
-        grad=grad,
+    return _with_derivatives(  # ν_d = ẐV for the log and the diagnosis; the law never forms Z
+        arm, dec, dec.Zhat @ V, index, grad,
         flow=V,
         flow_dot=V_dot,
         rate_bound=ca.sqrt(ca.fmax(rate_sq, 0.0)),
