@@ -101,6 +101,31 @@ def test_a_kappa_too_high_at_q0_is_warned_and_then_diagnosed(model):
     assert res_stiff.diagnosis.startswith(STIFF_NULL_FLOW)
 
 
+# sample 314 (velocity+force): diverges 7 ms after the impact with ρ·dt < 2 throughout
+AFTER_SWITCH = {
+    "strategy": "velocity+force",
+    "q0": [-2.5587413569256428, 2.809634298672014, 1.5009995360143673],
+    "wall": {"point": [-0.08703830113959977, 0.20397486811921653], "normal": [0.8498540558833392, -0.5270181056649176]},
+    "trajectory": {"alpha_deg": -42.217757371574},
+    "gains": {"null_flow": "paper"},
+}
+
+
+def test_a_runaway_after_the_force_switch_is_diagnosed(model):
+    """eq. 18 turns u by ~140° at the impact; ν_d jumps ~40× and the paper's flow runs away."""
+    from runtime.experiment.diagnosis import SWITCH_RUNAWAY
+
+    sc = scenario_from_dict(AFTER_SWITCH, source="test")
+    res = run_scenario(sc)
+    assert res.raw.status == "diverged" and res.diagnosis.startswith(SWITCH_RUNAWAY), res.raw.message
+    impact = res.first_impact_time
+    assert impact is not None and res.raw.t_ctrl[-1] - impact < 0.02  # within 20 ms of the switch
+    rate_dt = null_flow_rates(model, res.raw, sc.gains.kappa, range(0, len(res.raw.t_ctrl) - 1)) * sc.timing.dt
+    assert rate_dt.max() < HELD_INPUT_STABILITY_LIMIT  # not the stiff-flow failure
+    stable = run_scenario(_stable(AFTER_SWITCH))
+    assert stable.raw.status == "ok", stable.raw.message
+
+
 # ---- the stable flow ---------------------------------------------------------------------
 
 PAPER_DIVERGED_FIRST = {5: "normal", 9: "velocity", 15: "normal", 18: "normal", 23: "velocity", 24: "normal",
