@@ -75,6 +75,7 @@ def test_default_robot_roundtrips():
         ({"gains": {"kd": [30.0]}}, r"gains\.kd = \[30\.0\]"),
         ({"gains": {"kn": -50}}, r"gains\.kn = -50: expected a finite number > 0"),
         ({"gains": {"kappa": 0}}, r"gains\.kappa = 0"),
+        ({"gains": {"null_flow": "fast"}}, r"gains\.null_flow = .fast.: expected one of .paper., .stable."),
         ({"strategy": "velocity+torque"}, r"strategy = 'velocity\+torque': expected one of 'none', 'normal'"),
         ({"trajectory": {"alpha_deg": 90.0}}, r"trajectory\.alpha_deg = 90\.0: expected a finite number > -90 and < 90"),
         ({"trajectory": {"speed": "fast"}}, r"trajectory\.speed = 'fast'"),

@@ -140,3 +140,30 @@ def test_scheduler_without_dask_says_how_to_install(monkeypatch, tmp_path):
     monkeypatch.setitem(sys.modules, "distributed", None)
     with pytest.raises(NullimpactError, match=r"pip install 'nullimpact\[cluster\]'"):
         run_sweep(small_spec(samples=2), tmp_path, scheduler="tcp://127.0.0.1:1", progress=False, echo=lambda *_: None)
+
+
+def test_study_with_both_null_flows_pairs_them(tmp_path):
+    """`study --null-flow both`: every sample runs every strategy with each flow on the same wall;
+    the runs table has a null_flow column and summary.md shows the flows side by side."""
+    from runtime.commands.cli import main
+    from runtime.sweeps.runner import read_rows_csv
+
+    out = tmp_path / "study"
+    assert main(["study", "unknown-wall", "--samples", "3", "--null-flow", "both", "--workers", "1",
+                 "--out", str(out), "--no-progress"]) == 0
+    table = out / "runs.parquet"
+    if table.exists():
+        import pyarrow.parquet as pq
+        rows = pq.read_table(table).to_pylist()
+    else:
+        rows = read_rows_csv(out / "runs.csv")
+    assert len(rows) == 3 * 4 * 2 and {r["null_flow"] for r in rows} == {"paper", "stable"}
+    for s in range(3):
+        group = [r for r in rows if r["sample"] == s]
+        assert len({(r["wall_angle_deg"], r["wall_distance"], r["alpha_deg"]) for r in group}) == 1
+        none = {r["null_flow"]: r["peak1"] for r in group if r["strategy"] == "none" and r["status"] == "ok"}
+        if len(none) == 2:  # both none laws keep Pq̇ = 0; they differ by O(ν) only (README)
+            assert none["paper"] == pytest.approx(none["stable"], rel=1e-3)
+    summary = (out / "summary.md").read_text()
+    assert "## Null-space flows side by side" in summary and "ok / runs, stable" in summary
+    assert "| velocity+force (stable) |" in summary  # status counts per strategy and flow
