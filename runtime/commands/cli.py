@@ -1,61 +1,90 @@
-"""`nullimpact` command line: codegen, run, reproduce, bench, sweep, study."""
+"""`nullimpact` command line: codegen, run, reproduce, compare-plants, bench, sweep, study."""
 
 from __future__ import annotations
 
 import argparse
-import math
+import os
 import re
+import signal
 import sys
 import warnings
 from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
+from symbolic import validation as v
 from symbolic.errors import ConfigError, NullimpactError
 
 
-def _seconds(option: str, value: float) -> float:
-    """A positive, finite duration given on the command line."""
-    if not 0 < value < math.inf:
-        raise ConfigError(f"{option} = {value:g}: expected a positive, finite number of seconds")
-    return value
+def _option(option: str) -> str:
+    return f"option {option}"
+
+
+def _count(option: str, value: int, low: int, high: int) -> int:
+    """An integer option without a TOML key (--rounds, --workers)."""
+    return v.integer(value, _option(option), option.lstrip("-"), ge=low, le=high)
+
+
+def _budget(args: argparse.Namespace) -> None:
+    """--max-memory GB: the budget for this command and its workers (runtime.budget)."""
+    if getattr(args, "max_memory", None) is not None:
+        from runtime.budget import set_budget
+
+        set_budget(args.max_memory)
 
 
 def _cmd_codegen(args: argparse.Namespace) -> int:
+    from runtime.experiment.scenario import check_field
     from symbolic.codegen import ensure_built
     from symbolic.manifest import BuildOptions
+    from symbolic.models.spatial_robot import is_spatial_robot, resolve_chain
     from symbolic.robot import resolve_robot
 
-    spec = resolve_robot(args.robot)
-    options = BuildOptions(substeps=args.substeps, compiler=args.cc)
+    substeps = check_field("timing.substeps", args.substeps, _option("--substeps"))
+    spec = resolve_chain(args.robot) if is_spatial_robot(args.robot) else resolve_robot(args.robot)
+    options = BuildOptions(substeps=substeps, compiler=args.cc or None)
     result = ensure_built(spec, options, args.root)
     state = "built" if result.built else "up to date (no-op)"
     print(f"{spec.name} (n={spec.n}): {result.directory} {state} in {result.seconds:.2f} s")
     return 0
 
 
-def _scenario(args: argparse.Namespace):
-    from runtime.experiment.scenario import Scenario, load_scenario, parse_q0
+SCENARIO_OPTIONS = (("alpha", "--alpha", "trajectory.alpha_deg"), ("strategy", "--strategy", "strategy"),
+                    ("q0", "--q0", "q0"), ("duration", "--duration", "timing.duration"),
+                    ("null_flow", "--null-flow", "gains.null_flow"))
+"""Scenario options and the TOML key each one sets: validated by the scenario's own checks."""
 
+
+def _scenario(args: argparse.Namespace):
+    from runtime.experiment.scenario import Scenario, load_scenario, with_values
+
+    _budget(args)
     sc = load_scenario(args.config) if args.config else Scenario()
-    if getattr(args, "alpha", None) is not None:
-        if not -90 < args.alpha < 90:
-            raise ConfigError(f"--alpha = {args.alpha:g}: expected an angle in (-90, 90) degrees")
-        sc = replace(sc, trajectory=replace(sc.trajectory, alpha_deg=args.alpha))
-    if getattr(args, "strategy", None) is not None:
-        sc = replace(sc, strategy=args.strategy)
-    if getattr(args, "null_flow", None) is not None:
-        sc = replace(sc, gains=replace(sc.gains, null_flow=args.null_flow))
-    if getattr(args, "q0", None) is not None:
-        value = args.q0
-        if value not in ("optimal", "paper"):
+    for attr, option, path in SCENARIO_OPTIONS:
+        value = getattr(args, attr, None)
+        if value is None:
+            continue
+        if attr == "q0" and value not in ("optimal", "paper"):
             try:
                 value = [float(x) for x in value.split(",")]
             except ValueError:
-                raise ConfigError(f"--q0 = {args.q0!r}: expected optimal, paper or comma-separated angles") from None
-        sc = replace(sc, q0=parse_q0(value, sc.robot.n, "command line", "--q0"))
-    if getattr(args, "duration", None) is not None:
-        sc = replace(sc, timing=replace(sc.timing, duration=_seconds("--duration", args.duration)))
+                raise ConfigError(f"--q0 = {v.show(value)}: expected optimal, paper or comma-separated angles") from None
+        sc = with_values(sc, {path: value}, _option(option))
+    return _plant_options(sc, args)
+
+
+def _plant_options(sc, args: argparse.Namespace):
+    """--plant and --wall-model on top of the scenario; MuJoCo refused up front if it is missing."""
+    from runtime.experiment.scenario import check_plant
+    from runtime.plants import require_mujoco
+
+    if getattr(args, "plant", None) is not None:
+        sc = replace(sc, plant=args.plant)
+    if getattr(args, "wall_model", None) is not None:
+        sc = replace(sc, wall=replace(sc.wall, model=args.wall_model))
+    check_plant(sc.plant, sc.wall.model, "command line")
+    if sc.plant == "mujoco":
+        require_mujoco()
     return sc
 
 
@@ -91,13 +120,25 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_compare_plants(args: argparse.Namespace) -> int:
+    from runtime.plants import require_mujoco
+    from runtime.plants.compare import compare_plants
+
+    require_mujoco()
+    models = ("penalty", "mujoco") if args.walls == "both" else (args.walls,)
+    compare_plants(Path(args.out), _scenario(args), wall_models=models, force=args.force)
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from runtime.commands.bench import run_bench
     from runtime.reports.outputs import ensure_writable_dir, write_json
 
-    if args.rounds < 1:
-        raise ConfigError(f"--rounds = {args.rounds}: expected at least 1")
-    _seconds("--duration", args.duration)
+    from runtime.experiment.scenario import Scenario, with_values
+
+    _count("--rounds", args.rounds, 1, 1000)
+    with_values(Scenario(), {"timing.duration": args.duration}, _option("--duration"))
+    _budget(args)
     if args.json:  # fail now, not after minutes of timing
         ensure_writable_dir(Path(args.json).parent)
     record = run_bench(rounds=args.rounds, duration=args.duration)
@@ -107,42 +148,67 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def max_workers() -> int:
+    """More local worker processes than 4 per core (at least 8) is a typo: each holds ~100 MB."""
+    return max(8, 4 * (os.cpu_count() or 1))
+
+
 SCHEDULER_ADDRESS = re.compile(r"^([a-z]+://)?(\[[0-9a-fA-F:.]+\]|[^\s/:\[\]]+):\d{1,5}$")
 """A Dask scheduler address: [protocol://]host:port."""
 
 
+SWEEP_REPORT = ("runs.csv", "runs.meta.json", "runs.parquet", "summary.md", "peaks.png", "misalignment.png")
+"""Replaced as one set (summary.md last): never a new table beside an old report."""
+
+
 def _sweep_and_report(spec, args: argparse.Namespace) -> int:
-    from runtime.reports.outputs import prepare_out_dir, save_figure, write_text
+    from runtime.reports.outputs import file_set, prepare_out_dir, save_figure, write_text
     from runtime.sweeps.runner import run_sweep
     from runtime.reports.sweep_plots import plot_peak_distributions, plot_peak_vs_misalignment
     from runtime.reports.sweep_summary import flows_markdown, stats_table, strategy_stats, summary_markdown
 
-    if args.workers is not None and args.workers < 1:
-        raise ConfigError(f"--workers = {args.workers}: expected at least 1")
+    if args.workers is not None:
+        _count("--workers", args.workers, 1, max_workers())
     if args.scheduler is not None and not SCHEDULER_ADDRESS.match(args.scheduler):
         raise ConfigError(f"--scheduler = {args.scheduler!r}: expected an address like tcp://host:8786")
     out = Path(args.out)
-    expected = {"chunks", "runs.csv", "runs.parquet", "summary.md", "peaks.png", "misalignment.png"}
-    prepare_out_dir(out, expected, args.force)
-    info = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                     progress=not args.no_progress)
-    rows = info["rows"]
-    flows = spec.flows
-    stats = strategy_stats(rows, spec.strategies, seed=spec.seed)
-    section = flows_markdown(rows, spec.strategies, flows, seed=spec.seed) if len(flows) > 1 else None
-    labels, plot_rows = spec.strategies, rows
-    if len(flows) > 1:  # one box / curve per (strategy, flow)
-        labels = tuple(f"{s} ({f})" for s in spec.strategies for f in flows)
-        plot_rows = [{**r, "strategy": f"{r['strategy']} ({r['null_flow']})"} for r in rows]
-    figures = {"peaks.png": plot_peak_distributions(plot_rows, labels),
-               "misalignment.png": plot_peak_vs_misalignment(plot_rows, labels, seed=spec.seed)}
-    for name, ax in figures.items():
-        save_figure(ax.figure, out / name)
-    info["backend"] = f"scheduler {args.scheduler}" if args.scheduler else f"{args.workers or 'all'} local workers"
-    write_text(out / "summary.md", summary_markdown(spec.name, rows, stats, info, list(figures), section))
+    prepare_out_dir(out, {"chunks", "sweep.json", *SWEEP_REPORT}, args.force)
+    with file_set(out, SWEEP_REPORT, marker="summary.md") as staging:
+        info = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+                         progress=not args.no_progress, table_format=args.format, table_dir=staging)
+        rows = info["rows"]
+        flows = spec.flows
+        stats = strategy_stats(rows, spec.strategies, seed=spec.seed)
+        section = flows_markdown(rows, spec.strategies, flows, seed=spec.seed) if len(flows) > 1 else None
+        labels, plot_rows = spec.strategies, rows
+        if len(flows) > 1:  # one box / curve per (strategy, flow)
+            labels = tuple(f"{s} ({f})" for s in spec.strategies for f in flows)
+            plot_rows = [{**r, "strategy": f"{r['strategy']} ({r['null_flow']})"} for r in rows]
+        figures = {"peaks.png": plot_peak_distributions(plot_rows, labels),
+                   "misalignment.png": plot_peak_vs_misalignment(plot_rows, labels, seed=spec.seed)}
+        for name, ax in figures.items():
+            save_figure(ax.figure, staging / name)
+        info["backend"] = f"scheduler {args.scheduler}" if args.scheduler else f"{args.workers or 'all'} local workers"
+        write_text(staging / "summary.md", summary_markdown(spec.name, rows, stats, info, list(figures), section))
     print(section if section else stats_table(stats))
     print(f"wrote {Path(info['table']).name}, summary.md, {', '.join(figures)} to {out}/")
     return 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from runtime.sweeps.spec import load_sweep
+
+    _budget(args)
+    return _sweep_and_report(_with_null_flows(load_sweep(args.config), args.null_flow), args)
+
+
+def _cmd_study(args: argparse.Namespace) -> int:
+    from runtime.sweeps.spec import unknown_wall_spec
+
+    _budget(args)
+    if args.samples < 2:  # the study's statistics need two; the upper bound is sweep.samples's
+        raise ConfigError(f"option --samples: sweep.samples = {v.show(args.samples)}: expected an integer >= 2")
+    return _sweep_and_report(_with_null_flows(unknown_wall_spec(args.samples, args.seed), args.null_flow), args)
 
 
 def _with_null_flows(spec, choice: str | None):
@@ -154,27 +220,13 @@ def _with_null_flows(spec, choice: str | None):
     return replace(spec, null_flows=NULL_FLOWS if choice == "both" else (choice,))
 
 
-def _cmd_sweep(args: argparse.Namespace) -> int:
-    from runtime.sweeps.spec import load_sweep
-
-    return _sweep_and_report(_with_null_flows(load_sweep(args.config), args.null_flow), args)
-
-
-def _cmd_study(args: argparse.Namespace) -> int:
-    from runtime.sweeps.spec import unknown_wall_spec
-
-    if args.samples < 2:
-        raise ConfigError(f"--samples = {args.samples}: expected at least 2")
-    return _sweep_and_report(_with_null_flows(unknown_wall_spec(args.samples, args.seed), args.null_flow), args)
-
-
 def _add_null_flow_arg(p: argparse.ArgumentParser, both: bool) -> None:
     from runtime.experiment.scenario import NULL_FLOWS
 
     choices = NULL_FLOWS + (("both",) if both else ())
     extra = "; both: every sample runs with each flow, paired" if both else ""
     p.add_argument("--null-flow", choices=choices,
-                   help=f"null-space flow: paper (eq. 17) or stable (basis-free, rate-bounded){extra}")
+                   help=f"null-space flow: stable (basis-free, rate-bounded; default) or paper (eq. 17){extra}")
 
 
 def _add_execution_args(p: argparse.ArgumentParser, default_out: str) -> None:
@@ -185,12 +237,22 @@ def _add_execution_args(p: argparse.ArgumentParser, default_out: str) -> None:
     p.add_argument("--resume", action="store_true", help="continue an interrupted sweep in DIR, skipping finished runs")
     p.add_argument("--force", action="store_true", help="write into a directory that holds other files")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--format", choices=("parquet", "csv"), default="parquet",
+                   help="runs table: runs.parquet (typed, with metadata; default) or runs.csv")
+    _add_budget_arg(p)
+
+
+def _add_budget_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--max-memory", type=float, metavar="GB",
+                   help="memory budget: refuse runs estimated to need more (default 2 GB, or $NULLIMPACT_MAX_MEMORY)")
 
 
 def _add_scenario_args(p: argparse.ArgumentParser, single: bool) -> None:
-    from runtime.experiment.scenario import STRATEGIES
+    from runtime.experiment.scenario import PLANTS, STRATEGIES, WALL_MODELS
 
     p.add_argument("--config", metavar="FILE.toml", help="scenario TOML (see --print-config); default: the paper's")
+    p.add_argument("--plant", choices=PLANTS, help="who integrates the arm (default embedded; mujoco needs the [mujoco] extra)")
+    p.add_argument("--wall-model", choices=WALL_MODELS, help="MuJoCo plant: the project's spring wall (penalty) or MuJoCo contact")
     if single:
         p.add_argument("--alpha", type=float, metavar="DEG", help="misalignment α in degrees, in (-90, 90)")
         p.add_argument("--strategy", choices=STRATEGIES, help="null-motion strategy (default velocity+force)")
@@ -198,6 +260,7 @@ def _add_scenario_args(p: argparse.ArgumentParser, single: bool) -> None:
         p.add_argument("--duration", type=float, metavar="S", help="simulated time in seconds")
     _add_null_flow_arg(p, both=False)
     p.add_argument("--force", action="store_true", help="write into an output directory that holds other files")
+    _add_budget_arg(p)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -208,7 +271,11 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("codegen", help="generate and compile the C library (cached by hash)")
-    p.add_argument("--robot", default=None, help="robot TOML file (default: DDArm-II, Table 1)")
+    p.add_argument(
+        "--robot",
+        default=None,
+        help="robot TOML file, a spatial built-in (panda, iiwa14) or a .urdf file (default: DDArm-II, Table 1)",
+    )
     p.add_argument("--substeps", type=int, default=5, help="RK4 substeps per control period")
     p.add_argument("--cc", default=None, help="C compiler (default: $NULLIMPACT_CC or gcc)")
     p.add_argument("--root", default=None, help="build cache directory (default: generated/)")
@@ -226,10 +293,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results", metavar="DIR", help="output directory (default results)")
     p.set_defaults(func=_cmd_reproduce)
 
+    p = sub.add_parser("compare-plants", help="the paper's study on the embedded plant and on MuJoCo, side by side")
+    p.add_argument("--config", metavar="FILE.toml", help="scenario TOML (see --print-config); default: the paper's")
+    p.add_argument("--wall-model", dest="walls", choices=("penalty", "mujoco", "both"), default="both", help="MuJoCo wall model(s) to compare (default both)")
+    p.add_argument("--out", default="results/compare", metavar="DIR", help="output directory (default results/compare)")
+    p.add_argument("--force", action="store_true", help="write into an output directory that holds other files")
+    p.set_defaults(func=_cmd_compare_plants)
+
     p = sub.add_parser("bench", help="time the simulation against a C floor, CasADi calls and NumPy")
     p.add_argument("--json", metavar="FILE", help="write the measurements as JSON (e.g. bench.json)")
     p.add_argument("--rounds", type=int, default=7, help="interleaved timing rounds after one warm-up")
     p.add_argument("--duration", type=float, default=1.5, help="simulated seconds per run")
+    _add_budget_arg(p)
     p.set_defaults(func=_cmd_bench)
 
     p = sub.add_parser("sweep", help="many runs over a parameter grid or random samples, in parallel")
@@ -257,6 +332,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"nullimpact {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # later Ctrl-Cs: as quiet as the first
         detail = f": {exc}" if str(exc) else ""
         print(f"nullimpact {args.command}: interrupted{detail}", file=sys.stderr)
         return 130

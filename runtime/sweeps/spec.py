@@ -3,8 +3,8 @@
 ```toml
 base = "scenario.toml"            # optional; or a [base] table in the scenario layout
 [sweep]
-sampling = "uniform"              # grid | uniform | lhs
-samples = 1000                    # uniform and lhs
+sampling = "uniform"              # grid | uniform | lhs | sobol
+samples = 1000                    # uniform, lhs and sobol (sobol is balanced at powers of 2)
 seed = 0
 strategies = ["none", "normal", "velocity", "velocity+force"]   # each sample runs all (paired)
 chunk = 25                        # samples per task sent to a worker
@@ -23,6 +23,7 @@ from __future__ import annotations
 import itertools
 import math
 import re
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -33,9 +34,13 @@ import numpy as np
 from symbolic import validation as v
 from symbolic.errors import ConfigError
 
-from runtime.experiment.scenario import STRATEGIES, Scenario, load_scenario, scenario_from_dict
+from runtime.budget import SWEEP_RUN_BYTES, check_memory
+from runtime.simulate import check_run_size, planned_log_bytes
+from runtime.experiment.scenario import MAX_COORDINATE, STRATEGIES, Scenario, load_scenario, scenario_from_dict
 
-SAMPLINGS = ("grid", "uniform", "lhs")
+SAMPLINGS = ("grid", "uniform", "lhs", "sobol")
+MAX_SAMPLES = 10**9  # samples, grid values or chunk size: the memory budget usually refuses far fewer
+MAX_RANGE = 1e12  # |min|, |max| of a range: keeps max - min finite
 DERIVED = ("wall.angle_deg", "wall.distance")
 """Wall placement relative to the start point: normal (cos φ, sin φ), start − d·normal on it."""
 
@@ -63,6 +68,8 @@ class SweepSpec:
     strategies: tuple[str, ...] = STRATEGIES
     chunk: int = 25
     name: str = "sweep"
+    source: str = ""  # the sweep file's path, or what built the spec
+    source_text: str | None = None  # the sweep file as written (kept in the runs table's metadata)
     null_flows: tuple[str, ...] = ()  # each sample runs every flow listed (paired); () = the base's
 
     @property
@@ -111,11 +118,11 @@ def apply_parameters(base: dict, params: Mapping[str, Any], source: str = "sweep
         wall = data["wall"] = dict(data["wall"])
         angle = derived.get("wall.angle_deg")
         if angle is not None:
-            phi = math.radians(v.number(angle, source, "wall.angle_deg"))
+            phi = math.radians(v.number(angle, source, "wall.angle_deg", ge=-360, le=360, unit="degrees"))
             wall["normal"] = [math.cos(phi), math.sin(phi)]
         dist = derived.get("wall.distance")
         if dist is not None:
-            d = v.number(dist, source, "wall.distance", gt=0)
+            d = v.number(dist, source, "wall.distance", gt=0, le=MAX_COORDINATE, unit="m")
             n = np.asarray(v.unit_vector(wall["normal"], source, "wall.normal"))
             start = np.asarray(data["trajectory"]["start"], float)
             wall["point"] = (start - d * n).tolist()
@@ -130,12 +137,13 @@ def _dimension(path: str, raw: Any, source: str) -> Dimension:
         return Dimension(path, values=tuple(raw))
     if isinstance(raw, Mapping):
         v.check_keys(raw, ("min", "max", "num"), source, where)
-        low = v.number(raw.get("min"), source, f"{where}.min")
-        high = v.number(raw.get("max"), source, f"{where}.max")
+        low = v.number(raw.get("min"), source, f"{where}.min", ge=-MAX_RANGE, le=MAX_RANGE)
+        high = v.number(raw.get("max"), source, f"{where}.max", ge=-MAX_RANGE, le=MAX_RANGE)
         if not high > low:
             raise v.fail(source, f"{where}.max", high, f"a number > min = {low:g}")
         if "num" in raw:
-            num = v.integer(raw["num"], source, f"{where}.num", ge=2)
+            num = v.integer(raw["num"], source, f"{where}.num", ge=2, le=MAX_SAMPLES)
+            check_memory(num * SWEEP_RUN_BYTES, f"{source}: {where}.num = {num:,} grid values need")
             return Dimension(path, values=tuple(np.linspace(low, high, num).tolist()), low=low, high=high)
         return Dimension(path, low=low, high=high)
     raise v.fail(source, where, raw, "a list of values or a {min, max} table")
@@ -153,16 +161,23 @@ def sweep_from_dict(data: Mapping[str, Any], source: str = "sweep", base_dir: Pa
         raise v.fail(source, "base", raw_base, "a scenario TOML path or a [base] table")
     sw = data.get("sweep", {})
     v.check_keys(sw, ("sampling", "samples", "seed", "strategies", "chunk", "parameters"), source, "sweep")
+    name = data.get("name", "sweep")
+    if not isinstance(name, str) or not 0 < len(name) <= 200:
+        raise v.fail(source, "name", name, "a non-empty string of at most 200 characters")
     sampling = v.choice(sw.get("sampling", "uniform"), SAMPLINGS, source, "sweep.sampling")
-    samples = v.integer(sw.get("samples", 100), source, "sweep.samples", ge=1)
-    seed = v.integer(sw.get("seed", 0), source, "sweep.seed", ge=0)
-    chunk = v.integer(sw.get("chunk", 25), source, "sweep.chunk", ge=1)
+    samples = v.integer(sw.get("samples", 100), source, "sweep.samples", ge=1, le=MAX_SAMPLES)
+    seed = v.integer(sw.get("seed", 0), source, "sweep.seed", ge=0, le=2**64 - 1)
+    chunk = v.integer(sw.get("chunk", 25), source, "sweep.chunk", ge=1, le=MAX_SAMPLES)
     strategies = sw.get("strategies", list(STRATEGIES))
     if not isinstance(strategies, list) or not strategies:
         raise v.fail(source, "sweep.strategies", strategies, "a non-empty list of strategies")
     strategies = tuple(v.choice(s, STRATEGIES, source, f"sweep.strategies[{i}]") for i, s in enumerate(strategies))
     params = sw.get("parameters", {})
-    v.check_keys(params, list(params), source, "sweep.parameters")
+    if not isinstance(params, Mapping):
+        raise v.fail(source, "sweep.parameters", params, 'a table of "section.key" = values or {min, max}')
+    for path in params:
+        if not isinstance(path, str):
+            raise v.fail(source, "sweep.parameters", path, 'keys that are strings ("section.key")')
     if "strategy" in params:
         raise v.fail(source, "sweep.parameters.'strategy'", params["strategy"],
                      "no strategy parameter: list them in sweep.strategies (every sample runs each)")
@@ -172,16 +187,40 @@ def sweep_from_dict(data: Mapping[str, Any], source: str = "sweep", base_dir: Pa
             if d.values is None:
                 raise v.fail(source, f"sweep.parameters.{d.path!r}", {"min": d.low, "max": d.high},
                              "a list of values or {min, max, num} for grid sampling")
-    spec = SweepSpec(base, dims, sampling, samples, seed, strategies, chunk, str(data.get("name", "sweep")))
+    count = math.prod(len(d.values) for d in dims) if sampling == "grid" and dims else samples
+    check_memory(count * len(strategies) * SWEEP_RUN_BYTES,
+                 f"{source}: {count:,} samples x {len(strategies)} strategies = {count * len(strategies):,} runs need")
+    _check_longest_run(base, dims, source)
+    spec = SweepSpec(base, dims, sampling, samples, seed, strategies, chunk, name, source)
     for params in sample_parameters(replace(spec, samples=1)):  # fail early on a bad path or value
         apply_parameters(base.to_dict(), params, source)
     return spec
 
 
+def _check_longest_run(base: Scenario, dims: tuple[Dimension, ...], source: str) -> None:
+    """Refuse up front a sweep whose longest run (largest duration at the smallest dt and most
+    substeps it can draw) would not fit the memory budget, instead of failing every such run."""
+    def extreme(path: str, default: float, pick) -> float:
+        for d in dims:
+            if d.path == path:
+                drawn = d.values if d.values is not None else (d.low, d.high)
+                ok = [x for x in drawn if isinstance(x, (int, float)) and not isinstance(x, bool) and 0 < x < math.inf]
+                return pick(ok) if ok else default
+        return default
+
+    duration = extreme("timing.duration", base.timing.duration, max)
+    dt = extreme("timing.dt", base.timing.dt, min)
+    substeps = int(extreme("timing.substeps", base.timing.substeps, max))
+    periods = int(round(duration / dt))
+    check_run_size(planned_log_bytes(base.robot.n, substeps, periods), duration, dt, substeps,
+                   f"{source}: the longest run, ")
+
+
 def load_sweep(path: str | Path) -> SweepSpec:
     path = Path(path)
     data = v.read_toml(path, "sweep")
-    return sweep_from_dict(data, source=str(path), base_dir=path.parent)
+    spec = sweep_from_dict(data, source=str(path), base_dir=path.parent)
+    return replace(spec, source_text=path.read_text(encoding="utf-8", errors="replace"))
 
 
 def sample_parameters(spec: SweepSpec) -> list[dict[str, Any]]:
@@ -191,12 +230,7 @@ def sample_parameters(spec: SweepSpec) -> list[dict[str, Any]]:
         return [{}]
     if spec.sampling == "grid":
         return [dict(zip((d.path for d in dims), combo)) for combo in itertools.product(*(d.values for d in dims))]
-    rng = np.random.default_rng(spec.seed)
-    n = spec.samples
-    if spec.sampling == "lhs":  # one stratum per sample in every dimension, strata shuffled
-        unit = (rng.permuted(np.tile(np.arange(n), (len(dims), 1)), axis=1).T + rng.random((n, len(dims)))) / n
-    else:
-        unit = rng.random((n, len(dims)))
+    unit = unit_samples(spec.sampling, spec.samples, len(dims), spec.seed)
     out = []
     for row in unit:
         params = {}
@@ -207,6 +241,25 @@ def sample_parameters(spec: SweepSpec) -> list[dict[str, Any]]:
                 params[d.path] = float(d.low + x * (d.high - d.low))
         out.append(params)
     return out
+
+
+def unit_samples(sampling: str, n: int, d: int, seed: int) -> np.ndarray:
+    """`n` points in the unit cube [0, 1)^d, a function of the seed only (never of the workers).
+
+    uniform: independent draws; lhs: scipy's Latin hypercube (one sample per stratum
+    in every dimension); sobol: scipy's scrambled Sobol sequence, which fills the cube
+    more evenly, exactly balanced when `n` is a power of 2.
+    """
+    from scipy.stats import qmc
+
+    rng = np.random.default_rng(seed)
+    if sampling == "lhs":
+        return qmc.LatinHypercube(d, rng=rng).random(n)
+    if sampling == "sobol":
+        with warnings.catch_warnings():  # scipy warns when n is not a power of 2 (documented above)
+            warnings.simplefilter("ignore", UserWarning)
+            return qmc.Sobol(d, scramble=True, rng=rng).random(n)
+    return rng.random((n, d))
 
 
 UNKNOWN_WALL = {
