@@ -102,7 +102,7 @@ def test_study_sample_count_over_the_budget_is_refused(tmp_path, capsys):
 
 # ---- class 9: every numeric key has a physical range, stated in the message -----------------------
 
-NUMERIC_KEYS = [(section, key) for section, keys in FIELDS.items() for key in keys if key not in ("normal", "model")]
+NUMERIC_KEYS = [(section, key) for section, keys in FIELDS.items() for key in keys if key not in ("normal", "model", "null_flow")]
 
 
 @pytest.mark.parametrize("section, key", NUMERIC_KEYS, ids=[f"{s}.{k}" for s, k in NUMERIC_KEYS])

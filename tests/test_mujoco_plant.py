@@ -22,7 +22,7 @@ from symbolic.errors import ConfigError
 from symbolic.robot import DDARM_II
 
 from runtime.experiment.run import model_for, run_scenario
-from runtime.experiment.scenario import Scenario, scenario_from_dict
+from runtime.experiment.scenario import PAPER_SCENARIO, Scenario, scenario_from_dict
 
 from test_dynamics_independent import FOUR_LINK
 
@@ -30,7 +30,7 @@ mujoco = pytest.importorskip("mujoco")
 
 from runtime.plants.mujoco_plant import MujocoSimulator, _NativeWall, build_mj_model  # noqa: E402
 
-PAPER = Scenario(q0="paper")
+PAPER = replace(PAPER_SCENARIO, q0="paper")  # the paper's method, eq. 17's null flow
 PENALTY = replace(PAPER, plant="mujoco")
 NATIVE = replace(PENALTY, wall=replace(PAPER.wall, model="mujoco"))
 

@@ -113,11 +113,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from runtime.experiment.reproduce import reproduce
 
-    sc = _scenario(args)
-    if args.null_flow is None:  # the paper's claims are about eq. 17's flow
-        sc = replace(sc, gains=replace(sc.gains, null_flow="paper"))
-    reproduce(Path(args.out), sc, force=args.force)
+    reproduce(Path(args.out), _paper_flow_unless_asked(_scenario(args), args), force=args.force)
     return 0
+
+
+def _paper_flow_unless_asked(sc, args: argparse.Namespace):
+    """reproduce and compare-plants are about the paper's method: eq. 17's flow unless --null-flow."""
+    if getattr(args, "null_flow", None) is None:
+        sc = replace(sc, gains=replace(sc.gains, null_flow="paper"))
+    return sc
 
 
 def _cmd_compare_plants(args: argparse.Namespace) -> int:
@@ -126,7 +130,7 @@ def _cmd_compare_plants(args: argparse.Namespace) -> int:
 
     require_mujoco()
     models = ("penalty", "mujoco") if args.walls == "both" else (args.walls,)
-    compare_plants(Path(args.out), _scenario(args), wall_models=models, force=args.force)
+    compare_plants(Path(args.out), _paper_flow_unless_asked(_scenario(args), args), wall_models=models, force=args.force)
     return 0
 
 

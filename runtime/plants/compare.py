@@ -16,7 +16,7 @@ import numpy as np
 
 from runtime.experiment.reproduce import check_claims, plant_description, run_grid
 from runtime.experiment.run import RunResult, force_norm, model_for
-from runtime.experiment.scenario import PAPER_ALPHAS_DEG, STRATEGIES, Scenario
+from runtime.experiment.scenario import PAPER_SCENARIO, PAPER_ALPHAS_DEG, STRATEGIES, Scenario
 from runtime.plants import require_mujoco
 from runtime.plants.mujoco_plant import MujocoSimulator
 from runtime.reports.outputs import prepare_out_dir, save_figure, write_json, write_text
@@ -164,7 +164,7 @@ def compare_markdown(base: Scenario, by_model: dict[str, list[RunPair]], claims:
 def compare_plants(out: Path, base: Scenario | None = None, wall_models=("penalty", "mujoco"), force: bool = False,
                    echo=print, alphas=PAPER_ALPHAS_DEG, strategies=STRATEGIES) -> dict[str, list[RunPair]]:
     """Run the study (α × strategies) on both plants, write compare.md and compare.json into `out`."""
-    base = base or Scenario()
+    base = base or PAPER_SCENARIO
     out = prepare_out_dir(Path(out), COMPARE_FILES, force)
     start = time.perf_counter()
     grid = {"alphas": alphas, "strategies": strategies}

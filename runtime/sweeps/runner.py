@@ -71,7 +71,7 @@ def plan_runs(spec: SweepSpec) -> list[dict[str, Any]]:
 
 def run_key(r: dict) -> tuple:
     """The runs table's key: (sample, strategy, null flow)."""
-    return r["sample"], r["strategy"], r["null_flow"]
+    return r["sample"], r["strategy"], r.get("null_flow")
 
 
 def chunked(runs: list[dict], size: int) -> Iterator[list[dict]]:
@@ -220,7 +220,7 @@ def check_unique_keys(rows: list[dict]) -> None:
     for r in rows:
         key = run_key(r)
         if key in seen:
-            raise SweepTableError(f"duplicate run (sample {key[0]}, strategy {key[1]}, null flow {key[2]}) "
+            raise SweepTableError(f"duplicate run (sample {key[0]}, strategy {key[1]}) of null flow {key[2]} "
                                   "in the runs table")
         seen.add(key)
 
