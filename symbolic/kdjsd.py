@@ -73,6 +73,12 @@ class Decomposition:
     Lambda: ca.SX
     Jsharp: ca.SX
     Zhat: ca.SX
+    ZtM: ca.SX
+    ZtMZ: ca.SX
+
+    def null_velocity(self, qd: ca.SX) -> ca.SX:
+        """ν = Ẑq̇ as one solve with ZᵀMZ (O(r²) after the factorisation; Ẑ itself is O(r²n))."""
+        return spd_solve(self.ZtMZ, self.ZtM @ qd)
 
 
 def decompose(arm: ArmExpressions, task_joints: Sequence[int] | None = None) -> Decomposition:
@@ -97,9 +103,9 @@ def decompose(arm: ArmExpressions, task_joints: Sequence[int] | None = None) -> 
     Lambda = inv_small(arm.Linv)
     Jsharp = arm.Minv_JT @ Lambda
     ZtM = Z.T @ arm.M
-    solve = ca.solve if m == 2 else spd_solve  # Z^T M Z is SPD; the planar path keeps ca.solve
-    Zhat = solve(ZtM @ Z, ZtM)
-    return Decomposition(Ja, Z, Lambda, Jsharp, Zhat)
+    ZtMZ = ZtM @ Z  # SPD: the unrolled LDLᵀ, no general symbolic solve
+    Zhat = spd_solve(ZtMZ, ZtM)
+    return Decomposition(Ja, Z, Lambda, Jsharp, Zhat, ZtM, ZtMZ)
 
 
 def _unpermute_rows(A: ca.SX, order: tuple[int, ...]) -> ca.SX:
@@ -145,11 +151,12 @@ def _with_derivatives(arm: ArmExpressions, dec: Decomposition, nu_d: ca.SX, inde
                       **extra) -> NullTerms:
     """ν = Ẑq̇ and the exact time derivatives ν̇_d (u held) and Ẑ̇q̇ of a flow's ν_d(q)."""
     q, qd = arm.q, arm.qd
+    nu = dec.null_velocity(qd)
     return NullTerms(
-        nu=dec.Zhat @ qd,
+        nu=nu,
         nu_d=nu_d,
         nu_d_dot=ca.jtimes(nu_d, q, qd),
-        Zhat_dot_qd=ca.jtimes(dec.Zhat @ qd, q, qd),
+        Zhat_dot_qd=ca.jtimes(nu, q, qd),
         index=index,
         grad=grad,
         **extra,
@@ -208,7 +215,7 @@ def stable_null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: 
     V_dot = ca.jtimes(V, q, qd)
     Pqd = P @ qd
     return _with_derivatives(  # ν_d = ẐV for the log and the diagnosis; the law never forms Z
-        arm, dec, dec.Zhat @ V, index, grad,
+        arm, dec, dec.null_velocity(V), index, grad,
         flow=V,
         flow_dot=V_dot,
         rate_bound=ca.sqrt(ca.fmax(rate_sq, 0.0)),

@@ -9,8 +9,15 @@ Implementations, interleaved A B C D A B C D … in one process after a warm-up:
 - numpy: the independent NumPy implementation (`runtime.oracle.numpy_reference`).
 
 Also measured: `nullimpact codegen` from clean and as a no-op, and the peak RSS of
-`nullimpact run`, each in a subprocess; and the same run on the MuJoCo plant, both
-wall models (runtime/plants/, when the [mujoco] extra is installed).
+`nullimpact run`, each in a subprocess; the same run on the MuJoCo plant, both
+wall models (runtime/plants/, when the [mujoco] extra is installed); and how the cost scales
+with the robot: for each n in `robots`, a tapered planar arm of 1 m and 14 kg
+(`symbolic.robot.tapered_arm`) is built from clean in a subprocess, one bare `period` call is
+timed on bound buffers, and the paper's scenario is run on it (median of 3 runs) with
+strategy `none` (κ = 0 is a runtime parameter, so every kernel still runs; with the paper's κ
+the null flow of the lighter tapered arms is too stiff for dt = 1 ms and the run would stop
+early). `period_exponent` is the least-squares k of period_us ∝ n^k; and the exported C
+controller (`export_bench`): single `ni_step` calls timed in C, with the static library's size.
 """
 
 from __future__ import annotations
@@ -28,21 +35,28 @@ from pathlib import Path
 import numpy as np
 
 from symbolic.manifest import BuildOptions
+from symbolic.robot import RobotSpec, tapered_arm
 
 from runtime.experiment.run import model_for, resolve_q0
 from runtime.loader import load_model
-from runtime.experiment.scenario import PAPER_SCENARIO
+from runtime.experiment.scenario import PAPER_SCENARIO, Scenario
 from runtime.simulate import Simulator, scenario_theta
 
+DEFAULT_ROBOTS = (3, 5, 8, 12)
+"""Link counts of the scaling rows."""
+
 TARGETS = {
-    "project_ms": ("<=", 5.0),
-    "ratio_c_floor": ("<=", 1.5),
+    "project_ms": ("<=", 3.5),
+    "ratio_c_floor": ("<=", 1.3),
     "speedup_numpy": (">=", 150.0),
     "speedup_casadi_call": (">=", 10.0),
     "codegen_clean_s": ("<=", 20.0),
     "codegen_noop_s": ("<=", 1.0),
     "run_peak_rss_mb": ("<=", 200.0),
+    "period_exponent": ("<=", 2.0),
 }
+SCALING_TARGETS = {8: 20.0, 12: 40.0}
+"""Codegen from clean (s) for the tapered n-link arm, where n is among the scaling rows."""
 
 
 def machine() -> dict:
@@ -58,12 +72,14 @@ def machine() -> dict:
 
 
 class _Case:
-    """Shared set-up of the α = 45°, velocity+force scenario."""
+    """Shared set-up of the α = 45°, velocity+force scenario (DDArm-II unless `robot`)."""
 
-    def __init__(self, duration: float) -> None:
+    def __init__(self, duration: float, robot: RobotSpec | None = None, root: Path | None = None) -> None:
         base = PAPER_SCENARIO  # the NumPy reference implements eq. 17 (the paper flow)
+        if robot is not None:  # strategy none: the same kernels run (κ is a parameter), the run cannot diverge
+            base = replace(base, robot=robot, strategy="none")
         self.sc = replace(base, timing=replace(base.timing, duration=duration))
-        self.model = model_for(self.sc)
+        self.model = model_for(self.sc) if root is None else load_model(robot, root=root, build=False)
         self.q0 = resolve_q0(self.model, self.sc)
         self.theta = scenario_theta(self.model, self.sc)
         self.x0 = np.concatenate([self.q0, np.zeros(self.model.n)])
@@ -176,7 +192,53 @@ def _cli() -> list[str]:
     return [sys.executable, "-m", "runtime.commands.cli"]
 
 
-def run_bench(rounds: int = 7, duration: float = 1.5, numpy_duration: float | None = None, echo=print) -> dict:
+def _robot_toml(spec: RobotSpec, path: Path) -> Path:
+    lines = [f'name = "{spec.name}"']
+    for link in spec.links:
+        lines += ["", "[[links]]", *(f"{key} = {getattr(link, key)!r}" for key in ("length", "com", "mass", "inertia"))]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _period_us(model, theta: np.ndarray, x0: np.ndarray, z0: np.ndarray, calls: int = 200) -> float:
+    """Median of 5 timings of `calls` bare `period` calls on bound buffers (µs per call)."""
+    fn = model.library["period"]
+    fn.inputs[0][:, 0], fn.inputs[1][:, 0], fn.inputs[2][:, 0] = x0, z0, theta
+    call = fn.call
+    runs = []
+    for _ in range(6):  # the first is a warm-up
+        t = time.perf_counter()
+        for _ in range(calls):
+            call()
+        runs.append((time.perf_counter() - t) / calls * 1e6)
+    return statistics.median(runs[1:])
+
+
+def _scaling_row(n: int, duration: float, tmp: Path) -> dict:
+    """Clean codegen (subprocess), bare period and one paper-scenario run for the tapered n-link arm."""
+    spec = tapered_arm(n)
+    root = tmp / f"scaling-{n}"
+    clean_s, _, _ = _timed_subprocess(_cli() + ["codegen", "--robot", str(_robot_toml(spec, tmp / f"{spec.name}.toml")),
+                                                "--root", str(root)])
+    case = _Case(duration, robot=spec, root=root)
+    sim = Simulator(case.model)
+    runs = [sim.run(case.theta, case.x0, case.z0, case.periods, case.sc) for _ in range(4)]  # 1 warm-up
+    return {"n": n, "codegen_clean_s": clean_s, "period_us": _period_us(case.model, case.theta, case.x0, case.z0),
+            "run_ms": statistics.median(r.wall_time_s for r in runs[1:]) * 1e3, "status": runs[-1].status}
+
+
+def period_exponent(rows: list[dict]) -> float:
+    """Least-squares k in period_us ∝ n^k (NaN with fewer than two sizes)."""
+    if len({r["n"] for r in rows}) < 2:
+        return float("nan")
+    logs_n = np.log([r["n"] for r in rows])
+    logs_t = np.log([r["period_us"] for r in rows])
+    return float(np.polyfit(logs_n, logs_t, 1)[0])
+
+
+def run_bench(rounds: int = 7, duration: float = 1.5, numpy_duration: float | None = None, echo=print,
+              robots: tuple[int, ...] = DEFAULT_ROBOTS,
+              export_robots: tuple[str, ...] = ("DDArm-II", "panda", "iiwa14")) -> dict:
     """Measure everything; returns the `bench.json` record."""
     case = _Case(duration)
     impls = {"project": _project(case), "c_floor": _c_floor(case), "casadi_call": _casadi_call(case)}
@@ -205,6 +267,7 @@ def run_bench(rounds: int = 7, duration: float = 1.5, numpy_duration: float | No
         clean_s, _, _ = _timed_subprocess(_cli() + ["codegen", "--root", str(root)])
         noop_s, _, _ = _timed_subprocess(_cli() + ["codegen", "--root", str(root)])
         _, rss_mb, _ = _timed_subprocess(_cli() + ["run", "--out", str(Path(tmp) / "run"), "--duration", str(duration)])
+        scaling = [_scaling_row(n, duration, Path(tmp)) for n in robots]
     record = {
         "machine": machine(),
         "scenario": {"alpha_deg": case.sc.trajectory.alpha_deg, "strategy": case.sc.strategy, "duration_s": duration,
@@ -223,13 +286,22 @@ def run_bench(rounds: int = 7, duration: float = 1.5, numpy_duration: float | No
         "codegen_noop_s": noop_s,
         "run_peak_rss_mb": rss_mb,
         "agreement": agree,
+        "scaling": scaling,
+        "period_exponent": period_exponent(scaling),
         "plants_ms": {"embedded": med["project"], **_mujoco_runs(case, min(rounds, 3))},
     }
+    targets = dict(TARGETS)
+    for row in scaling:
+        if row["n"] in SCALING_TARGETS:
+            key = f"codegen_clean_s_n{row['n']}"
+            record[key] = row["codegen_clean_s"]
+            targets[key] = ("<=", SCALING_TARGETS[row["n"]])
     record["targets"] = {k: {"target": f"{op} {lim:g}", "value": record[k],
-                             "met": record[k] <= lim if op == "<=" else record[k] >= lim} for k, (op, lim) in TARGETS.items()}
+                             "met": record[k] <= lim if op == "<=" else record[k] >= lim} for k, (op, lim) in targets.items()}
     record["plant_targets"] = {k: {"target": f"<= {PLANT_TARGET_MS:g}", "value": v, "met": v <= PLANT_TARGET_MS}
                                for k, v in record["plants_ms"].items() if k.startswith("mujoco_")}
     echo(format_bench(record))
+    record["export"] = export_bench(export_robots, echo=echo)
     return record
 
 
@@ -251,7 +323,90 @@ def format_bench(rec: dict) -> str:
     lines.append("")
     for k, t in {**rec["targets"], **rec.get("plant_targets", {})}.items():
         lines.append(f"{'PASS' if t['met'] else 'FAIL'}  {k:<20} {t['value']:>10.3f}   target {t['target']}")
+    if rec["scaling"]:
+        lines += ["", f"{'n':>3} {'codegen clean s':>16} {'period µs':>10} {'run ms':>8}  status"]
+        for row in rec["scaling"]:
+            lines.append(f"{row['n']:>3} {row['codegen_clean_s']:>16.1f} {row['period_us']:>10.2f} {row['run_ms']:>8.2f}  {row['status']}")
+        lines.append(f"period ∝ n^{rec['period_exponent']:.2f}")
     a = rec["agreement"]
     lines.append(f"\nagreement with project log: c_floor max |Δ| = {a['c_floor_max_abs_diff']:.1e}, "
                  f"casadi_call max |Δ| = {a['casadi_call_max_abs_diff']:.1e}, numpy max rel = {a['numpy_max_rel_diff']:.1e}")
+    lines.append("floor p99.9: the same machine's tail for a plain loop as long as the median call "
+                 "(what interrupts and the scheduler add; a real-time core with isolcpus/nohz_full removes it)")
+    return "\n".join(lines)
+
+
+EXPORT_TARGETS_US = {"panda": {"median_us": 10.0, "p999_us": 20.0}}
+"""ni_step budgets (µs) per robot: ≤ 2% of a 1 kHz period at the 99.9th percentile."""
+
+EXPORT_OPT = "-O3 -march=native"
+"""Optimisation the bench builds the package with (the package's default is -O2)."""
+
+
+def _export_case(robot: str) -> tuple[object, dict, np.ndarray]:
+    """(robot, ni_params, samples): the paper's run for DDArm-II, probe samples for a spatial arm."""
+    from symbolic.export.package import reference_configuration, spatial_example_params
+    from symbolic.models.spatial_robot import resolve_chain
+
+    from runtime.commands.export import control_samples, probe_samples, scenario_params
+    from runtime.experiment.run import run_scenario
+
+    if robot == "DDArm-II":
+        sc = PAPER_SCENARIO
+        return sc.robot, scenario_params(sc), control_samples(run_scenario(sc))
+    chain = resolve_chain(robot)
+    params = spatial_example_params(chain)
+    return chain, params, probe_samples(reference_configuration(chain), params["direction"], params["wall_normal"])
+
+
+def export_bench(robots: tuple[str, ...] = ("DDArm-II", "panda", "iiwa14"), calls: int = 100_000, echo=print) -> dict:
+    """Time `calls` single ni_step calls of the exported package per robot (bench_step.c).
+
+    The inputs cycle through 1,500 samples with an impact in the middle, so both sides of the
+    eq. 18 switch are timed. Each call is timed alone with clock_gettime, in C.
+    """
+    from symbolic.export import export_package
+    from symbolic.export.package import params_text
+
+    from runtime.commands.export import write_samples_csv
+
+    out = {}
+    for name in robots:
+        spec, params, samples = _export_case(name)
+        with tempfile.TemporaryDirectory() as tmp:
+            pkg = Path(tmp) / "pkg"
+            export_package(spec, pkg, params, "bench")
+            subprocess.run(["make", "-C", str(pkg), f"OPT={EXPORT_OPT}"], check=True, capture_output=True)
+            write_samples_csv(pkg / "samples.csv", samples, spec.n, samples.shape[1] - 1 - 2 * spec.n)
+            (pkg / "params.txt").write_text(params_text(params, "bench"))
+            row = {"opt": EXPORT_OPT, "library_bytes": (pkg / "libnullimpact_controller.a").stat().st_size}
+            for mode in ("", "rt"):  # as scheduled, then SCHED_FIFO (as a real-time loop runs) if permitted
+                cmd = [str(pkg / "bench_step"), str(pkg / "params.txt"), str(pkg / "samples.csv"), str(calls), mode]
+                line = subprocess.run([c for c in cmd if c], check=True, capture_output=True, text=True).stdout.split()
+                timing = {key: float(value) for key, value in zip(line[::2], line[1::2])}
+                row["fifo" if mode else "normal"] = timing
+            best = row["fifo"] if row["fifo"]["rt"] else row["normal"]
+            row.update(calls=best["calls"], median_us=best["median_us"], p999_us=best["p999_us"],
+                       max_us=best["max_us"], floor_p999_us=best["floor_p999_us"], sched_fifo=bool(best["rt"]))
+        targets = EXPORT_TARGETS_US.get(name.lower(), {})
+        row["targets"] = {k: {"target": f"<= {lim:g}", "value": row[k], "met": row[k] <= lim} for k, lim in targets.items()}
+        out[name] = row
+    echo(format_export_bench(out))
+    return out
+
+
+def format_export_bench(rec: dict) -> str:
+    lines = ["", f"exported C controller: single ni_step calls (bench_step.c, clock_gettime, OPT={EXPORT_OPT})",
+             f"{'robot':<12} {'scheduling':<13} {'calls':>8} {'median µs':>10} {'p99.9 µs':>9} {'max µs':>9} "
+             f"{'floor p99.9':>11} {'lib KiB':>8}"]
+    for name, r in rec.items():
+        for mode in ("normal", "fifo"):
+            t = r[mode]
+            label = mode if mode == "normal" or t["rt"] else "fifo (denied)"
+            lines.append(f"{name:<12} {label:<13} {int(t['calls']):>8} {t['median_us']:>10.3f} {t['p999_us']:>9.3f} "
+                         f"{t['max_us']:>9.1f} {t['floor_p999_us']:>11.3f} {r['library_bytes'] / 1024:>8.1f}")
+        for k, t in r["targets"].items():
+            lines.append(f"{'PASS' if t['met'] else 'FAIL'}  {name} {k:<10} {t['value']:>8.3f}   target {t['target']}")
+    lines.append("floor p99.9: the same machine's tail for a plain loop as long as the median call "
+                 "(what interrupts and the scheduler add; a real-time core with isolcpus/nohz_full removes it)")
     return "\n".join(lines)
