@@ -167,7 +167,7 @@ def build_functions(spec: Robot, options: BuildOptions, prefix: str) -> dict[str
         ["Z", "Jsharp", "Zhat", "cond_ja", "cond_linv"],
     )
     flows = []
-    for name, flow in kdjsd.NULL_FLOWS.items():
+    for name, flow in kdjsd.flows_for(arm).items():
         kernel = fn(
             f"null_{name}",
             [q, qd, u, kappa, dt],
@@ -178,7 +178,8 @@ def build_functions(spec: Robot, options: BuildOptions, prefix: str) -> dict[str
         out[f"null_{name}"] = kernel
         flows.append(kernel)
     out["null_terms"] = _null_terms(out["null_paper"], n, m, prefix)
-    out["null_terms_stable"] = _null_terms_stable(out["null_stable"], n, m, prefix)
+    if "null_stable" in out:
+        out["null_terms_stable"] = _null_terms_stable(out["null_stable"], n, m, prefix)
     p_d, pd_dot, pd_ddot = trajectory.desired(
         t, th["start"], th["direction"], th["speed"], th["ramp_time"]
     )

@@ -231,6 +231,13 @@ NULL_FLOWS: dict[str, Callable[..., NullTerms]] = {"paper": paper_null_terms, "s
 Each gets its own generated kernel `null_<name>`; `period` runs only the selected one."""
 
 
+def flows_for(arm: ArmExpressions) -> dict[str, Callable[..., NullTerms]]:
+    """The flows a model's library carries: all of NULL_FLOWS for planar arms; the paper's
+    only for the spatial arms for now (their stable kernel, third derivatives through a
+    7-joint spatial model, takes gcc minutes and > 8 GB; issue 11's report)."""
+    return NULL_FLOWS if arm.task_dim == 2 else {"paper": NULL_FLOWS["paper"]}
+
+
 def null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX,
                dt: ca.SX | None = None) -> NullTerms:
     """The paper's ν, ν_d = κ Zᵀ∇m and the exact time derivatives ν̇_d (u held) and Ẑ̇q̇."""

@@ -79,7 +79,7 @@ def controller_functions(kit: ModelKit) -> dict[str, ca.Function]:
     p_d, pd_dot, pd_ddot = trajectory.desired(t, p["start"], p["direction"], p["speed"], p["ramp_time"])
     cond_ja, cond_linv = kdjsd.condition(dec.Ja), kdjsd.condition(arm.Linv)
     out = {FK: _function(FK, [arm.q], [arm.p], ["q"], ["p"])}
-    for name, flow in kdjsd.NULL_FLOWS.items():
+    for name, flow in kdjsd.flows_for(arm).items():
         null = flow(arm, dec, u, p["kappa"], p["dt"])
         law = kdjsd.control_law(arm, dec, gains, u, p_d, pd_dot, pd_ddot, null)
         diag = ca.vertcat(null.index, cond_ja, cond_linv, fnorm)

@@ -71,7 +71,7 @@ def _defines(prefix: str, layout: Layout) -> list[str]:
     return lines
 
 
-def _config_header(spec: Robot, m: int, work: dict[str, int]) -> str:
+def _config_header(spec: Robot, m: int, work: dict[str, int], flows: tuple[str, ...]) -> str:
     lines = [
         "#ifndef NI_CONFIG_H",
         "#define NI_CONFIG_H",
@@ -82,9 +82,9 @@ def _config_header(spec: Robot, m: int, work: dict[str, int]) -> str:
         f"#define NI_TASK_DIM {m}",
         "",
         "/* Null-space flows (ni_params.null_flow), in the order of nullimpact's kdjsd.NULL_FLOWS. */",
-        f"#define NI_N_NULL_FLOWS {len(kdjsd.NULL_FLOWS)}",
-        *[f"#define NI_NULL_FLOW_{flow_identifier(name).upper()} {i}" for i, name in enumerate(kdjsd.NULL_FLOWS)],
-        "#define NI_NULL_FLOW_NAMES {" + ", ".join(_c_string(name) for name in kdjsd.NULL_FLOWS) + "}",
+        f"#define NI_N_NULL_FLOWS {len(flows)}",
+        *[f"#define NI_NULL_FLOW_{flow_identifier(name).upper()} {i}" for i, name in enumerate(flows)],
+        "#define NI_NULL_FLOW_NAMES {" + ", ".join(_c_string(name) for name in flows) + "}",
         "",
         "/* Offsets into the kernel's flat vectors (private to nullimpact_controller.c). */",
         *_defines("NI_PAR", controller_params(m)),
@@ -183,10 +183,11 @@ def export_package(spec: Robot, out: Path, params: Mapping[str, object], params_
     kit = model_kit(spec)
     m = kit.m
     kernels = controller_functions(kit)
-    dispatch = (STEP, [step_symbol(name) for name in kdjsd.NULL_FLOWS])
+    flows = tuple(kdjsd.flows_for(kit.model))
+    dispatch = (STEP, [step_symbol(name) for name in flows])
     work = generate_kernels(kernels, dispatch, out, spec.name)
     header = HEADER.format(casadi=ca.__version__, robot=spec.name)
-    (out / "ni_config.h").write_text(header + _config_header(spec, m, work))
+    (out / "ni_config.h").write_text(header + _config_header(spec, m, work, flows))
     for name in COPIED:
         shutil.copyfile(TEMPLATES / name, out / name)
     (out / PARAMS_FILE).write_text(params_text(params, params_source))
