@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from symbolic.errors import ConfigError
 from symbolic.params import control_layout, memory_layout, substep_layout
 
 from runtime.budget import check_memory
@@ -27,6 +28,9 @@ STATUS_SINGULAR = "singular"
 
 def scenario_theta(model: Model, sc: Scenario) -> np.ndarray:
     """Pack a scenario into the generated code's parameter vector."""
+    if f"null_{sc.gains.null_flow}" not in model.library.functions:
+        raise ConfigError(f"gains.null_flow = {sc.gains.null_flow!r}: not built for {model.robot.name} (n = {model.n}); "
+                          f"the stable flow's kernel is built for planar arms of up to 6 joints: use \"paper\"")
     return model.theta(
         start=sc.trajectory.start,
         direction=sc.direction,

@@ -231,11 +231,19 @@ NULL_FLOWS: dict[str, Callable[..., NullTerms]] = {"paper": paper_null_terms, "s
 Each gets its own generated kernel `null_<name>`; `period` runs only the selected one."""
 
 
+STABLE_MAX_JOINTS = 6
+"""Largest arm that carries the stable flow's kernel for now: its rate bound's exact time
+derivative (third derivatives of m) grows fast with n; a planar 7-link kernel has 257,081
+operations and took gcc over 25 minutes and 7 GB (issue 11's report), a 7-joint spatial one
+over 8 GB."""
+
+
 def flows_for(arm: ArmExpressions) -> dict[str, Callable[..., NullTerms]]:
-    """The flows a model's library carries: all of NULL_FLOWS for planar arms; the paper's
-    only for the spatial arms for now (their stable kernel, third derivatives through a
-    7-joint spatial model, takes gcc minutes and > 8 GB; issue 11's report)."""
-    return NULL_FLOWS if arm.task_dim == 2 else {"paper": NULL_FLOWS["paper"]}
+    """The flows a model's library carries: all of NULL_FLOWS for planar arms of up to
+    STABLE_MAX_JOINTS joints, else the paper's only."""
+    if arm.task_dim == 2 and arm.n <= STABLE_MAX_JOINTS:
+        return NULL_FLOWS
+    return {"paper": NULL_FLOWS["paper"]}
 
 
 def null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX,
