@@ -17,7 +17,7 @@ import pytest
 
 from _common import paper_theta
 from symbolic import kdjsd
-from symbolic.functions import build_functions
+from symbolic.functions import LAW_INPUTS, build_functions
 from symbolic.manifest import DEFAULT_FLAGS, BuildOptions
 from symbolic.params import THETA
 from symbolic.robot import DDARM_II, PAPER_Q0
@@ -59,7 +59,7 @@ def test_code_selects_the_flow_in_the_interpreter(two_flows):
     for code, tau, kernel in ((0, tau0, "null_paper"), (1, tau1, "null_doubled")):
         q, qd, t, u, theta = _inputs(code)
         null = two_flows[kernel].call([q, qd, u, theta[THETA.offsets()["kappa"][0]], 1e-3])
-        want = np.array(law.call([q, qd, t, u, theta, *null])[0]).ravel()
+        want = np.array(law.call([q, qd, t, u, theta, *null[:LAW_INPUTS]])[0]).ravel()
         np.testing.assert_array_equal(tau, want)
     assert np.abs(tau1 - tau0).max() > 1e-3 * np.abs(tau0).max()
 
