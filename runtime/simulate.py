@@ -14,11 +14,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from symbolic.errors import ConfigError
 from symbolic.params import control_layout, memory_layout, substep_layout
 
 from runtime.budget import check_memory
 from runtime.model import Model
-from runtime.experiment.scenario import Scenario
+from runtime.experiment.scenario import NULL_FLOWS, Scenario
 
 STATUS_OK = "ok"
 STATUS_DIVERGED = "diverged"
@@ -29,6 +30,9 @@ STATUS_JOINT_LIMIT = "joint_limit"
 def scenario_theta(model: Model, sc: Scenario) -> np.ndarray:
     """Pack a scenario into the generated code's parameter vector."""
     extra = {"torque_clip": 1.0 if sc.limits.clip_torques else 0.0} if model.spatial else {}
+    if f"null_{sc.gains.null_flow}" not in model.library.functions:
+        raise ConfigError(f"gains.null_flow = {sc.gains.null_flow!r}: not built for {model.robot.name} (n = {model.n}); "
+                          f"the stable flow's kernel is built for planar arms of up to 6 joints: use \"paper\"")
     return model.theta(
         **extra,
         start=sc.trajectory.start,
@@ -46,7 +50,7 @@ def scenario_theta(model: Model, sc: Scenario) -> np.ndarray:
         threshold=sc.impact_threshold,
         force_switch=1.0 if sc.strategy == "velocity+force" else 0.0,
         dt=sc.timing.dt,
-        null_flow=0,  # kdjsd.NULL_FLOWS["paper"]
+        null_flow=float(NULL_FLOWS.index(sc.gains.null_flow)),  # the order of kdjsd.NULL_FLOWS
     )
 
 
@@ -216,7 +220,10 @@ def finish_run(
         limit_hit = None
     # first control period whose decomposition is too ill-conditioned
     offs = m.control_layout.offsets()
-    conds = ctrl[:, [offs["cond_ja"][0], offs["cond_linv"][0]]]
+    # the J_a guard only for laws that use the partition (the stable flow's law does not)
+    conds = ctrl[:, [offs["cond_ja"][0], offs["cond_linv"][0]]].copy()
+    if not sc.uses_partition:
+        conds[:, 0] = 1.0
     bad_cond = ~(conds.max(axis=1) <= sc.limits.max_condition)
     first_cond = int(np.argmax(bad_cond)) if bad_cond.any() else None
     first_bad = first_state if limit_hit is None else limit_hit[0]

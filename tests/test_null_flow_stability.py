@@ -16,7 +16,7 @@ import pytest
 
 from runtime.experiment.diagnosis import HELD_INPUT_STABILITY_LIMIT, STIFF_NULL_FLOW, null_flow_rates
 from runtime.experiment.run import NullimpactWarning, run_scenario
-from runtime.experiment.scenario import Scenario, scenario_from_dict
+from runtime.experiment.scenario import PAPER_SCENARIO, Scenario, scenario_from_dict
 from runtime.simulate import scenario_theta
 
 # sample 23 of `nullimpact study unknown-wall` (seed 2026): the velocity strategy diverges at
@@ -26,6 +26,7 @@ DIVERGING = {
     "q0": [1.9463257494531092, 2.5624467577117027, 2.4727205419505474],
     "wall": {"point": [-0.09805639150543412, 0.30694333046116695], "normal": [0.5298699631776458, -0.84807890088253]},
     "trajectory": {"alpha_deg": -7.508613391647309},
+    "gains": {"null_flow": "paper"},
 }
 
 
@@ -76,7 +77,7 @@ def test_rate_dt_of_two_is_where_the_sampled_loop_loses_stability(model, divergi
 
 
 def test_the_paper_run_stays_below_the_limit(model):
-    sc = Scenario()  # α = 45°, velocity+force, the paper's gains
+    sc = PAPER_SCENARIO  # α = 45°, velocity+force, the paper's gains and flow
     res = run_scenario(sc)
     rate_dt = null_flow_rates(model, res.raw, sc.gains.kappa, range(0, len(res.raw.t_ctrl), 10)) * sc.timing.dt
     assert res.raw.status == "ok" and res.diagnosis is None
@@ -84,7 +85,7 @@ def test_the_paper_run_stays_below_the_limit(model):
 
 
 def test_a_kappa_too_high_at_q0_is_warned_and_then_diagnosed(model):
-    base = Scenario()
+    base = PAPER_SCENARIO
     res = run_scenario(base)
     u = base.initial_index_direction()
     rate_per_kappa = model.null_flow_rate(res.q0, u, 1.0)
@@ -98,3 +99,85 @@ def test_a_kappa_too_high_at_q0_is_warned_and_then_diagnosed(model):
         res_stiff = run_scenario(stiff)
     assert res_stiff.raw.status == "diverged"
     assert res_stiff.diagnosis.startswith(STIFF_NULL_FLOW)
+
+
+# sample 314 (velocity+force): diverges 7 ms after the impact with ρ·dt < 2 throughout
+AFTER_SWITCH = {
+    "strategy": "velocity+force",
+    "q0": [-2.5587413569256428, 2.809634298672014, 1.5009995360143673],
+    "wall": {"point": [-0.08703830113959977, 0.20397486811921653], "normal": [0.8498540558833392, -0.5270181056649176]},
+    "trajectory": {"alpha_deg": -42.217757371574},
+    "gains": {"null_flow": "paper"},
+}
+
+
+def test_a_runaway_after_the_force_switch_is_diagnosed(model):
+    """eq. 18 turns u by ~140° at the impact; ν_d jumps ~40× and the paper's flow runs away."""
+    from runtime.experiment.diagnosis import SWITCH_RUNAWAY
+
+    sc = scenario_from_dict(AFTER_SWITCH, source="test")
+    res = run_scenario(sc)
+    assert res.raw.status == "diverged" and res.diagnosis.startswith(SWITCH_RUNAWAY), res.raw.message
+    impact = res.first_impact_time
+    assert impact is not None and res.raw.t_ctrl[-1] - impact < 0.02  # within 20 ms of the switch
+    rate_dt = null_flow_rates(model, res.raw, sc.gains.kappa, range(0, len(res.raw.t_ctrl) - 1)) * sc.timing.dt
+    assert rate_dt.max() < HELD_INPUT_STABILITY_LIMIT  # not the stiff-flow failure
+    stable = run_scenario(_stable(AFTER_SWITCH))
+    assert stable.raw.status == "ok", stable.raw.message
+
+
+# ---- the stable flow ---------------------------------------------------------------------
+
+PAPER_DIVERGED_FIRST = {5: "normal", 9: "velocity", 15: "normal", 18: "normal", 23: "velocity", 24: "normal",
+                        27: "velocity", 31: "normal", 38: "velocity", 40: "velocity", 48: "normal", 50: "normal",
+                        52: "normal", 56: "velocity", 58: "normal", 61: "velocity", 65: "normal", 68: "velocity",
+                        71: "normal", 78: "normal"}
+"""The first 20 samples of `nullimpact study unknown-wall` (seed 2026) where a `paper` run diverged,
+with the first strategy that did (diagnosed as a stiff flow)."""
+
+
+@pytest.fixture(scope="module")
+def study_scenarios():
+    from runtime.sweeps.runner import plan_runs
+    from runtime.sweeps.spec import unknown_wall_spec
+
+    runs = plan_runs(unknown_wall_spec(max(PAPER_DIVERGED_FIRST) + 1))
+    return {r["sample"]: r["scenario"] for r in runs if PAPER_DIVERGED_FIRST.get(r["sample"]) == r["strategy"]}
+
+
+def _stable(data: dict) -> Scenario:
+    data = {**data, "gains": {**data.get("gains", {}), "null_flow": "stable"}}
+    return scenario_from_dict(data, source="test")
+
+
+def _free_motion_radii(model, sc: Scenario, res, points: int = 4) -> np.ndarray:
+    """Period-map spectral radius at `points` control samples before the first impact."""
+    raw, n, N = res.raw, model.n, model.substeps
+    theta = scenario_theta(model, sc)
+    free = np.flatnonzero(raw.z[:, 2] < 0.5)
+    ks = np.linspace(1, free[-1], points).astype(int)
+    return np.array([_period_map_radius(model, theta, raw.sub[k * N, : 2 * n], raw.z[k - 1]) for k in ks])
+
+
+def test_stable_flow_keeps_the_diverging_sample_stable(model):
+    sc = _stable(DIVERGING)
+    res = run_scenario(sc)
+    assert res.raw.status == "ok", res.raw.message
+    scale_rate = [model.stable_null_terms(res.raw.sub[k * model.substeps, :3], np.zeros(3), res.raw.ctrl[k, 3:5],
+                                          sc.gains.kappa, sc.timing.dt) for k in range(0, len(res.raw.t_ctrl), 25)]
+    assert max(o["scale"] * o["rate_bound"] for o in scale_rate) * sc.timing.dt < 0.5  # β = STABLE_RATE_MARGIN
+    assert _free_motion_radii(model, sc, res).max() < 1.0
+
+
+def test_stable_flow_at_the_samples_where_paper_diverged_first(model, study_scenarios):
+    """Every one of them ends ok, and the sampled loop is contractive along the approach
+    (the paper's flow crosses ρ·dt = 2 on each of these paths)."""
+    worst = {}
+    for sample, data in study_scenarios.items():
+        sc = _stable(data)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", NullimpactWarning)
+            res = run_scenario(sc)
+        assert res.raw.status == "ok", (sample, res.raw.message)
+        worst[sample] = float(_free_motion_radii(model, sc, res).max())
+    assert max(worst.values()) < 1.0, worst

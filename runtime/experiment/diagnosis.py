@@ -13,6 +13,8 @@ the Jacobian of the generated one-period map.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from runtime.model import Model
@@ -32,11 +34,13 @@ COARSE_STRIDE = 10
 """The rate changes by a few % per period, so scan every 10th sample, then refine."""
 
 
-def null_flow_rates(model: Model, raw: RawRun, kappa: float, periods: range) -> np.ndarray:
-    """ρ(t_k) of the gradient flow at the control samples `periods` of a finished run."""
+def null_flow_rates(model: Model, raw: RawRun, kappa: float, periods: range, flow: str = "paper",
+                    dt: float | None = None) -> np.ndarray:
+    """ρ(t_k) of the null-space flow at the control samples `periods` of a finished run."""
     n, N = model.n, model.substeps
     u_a, u_b = model.control_layout.offsets()["u"]
-    return np.array([model.null_flow_rate(raw.sub[k * N, :n], raw.ctrl[k, u_a:u_b], kappa) for k in periods])
+    return np.array([model.null_flow_rate(raw.sub[k * N, :n], raw.ctrl[k, u_a:u_b], kappa, flow, dt)
+                     for k in periods])
 
 
 def initial_null_flow_note(model: Model, sc: Scenario, q0: np.ndarray) -> str | None:
@@ -44,11 +48,13 @@ def initial_null_flow_note(model: Model, sc: Scenario, q0: np.ndarray) -> str | 
     kappa = sc.kappa_applied
     if kappa == 0.0:
         return None
-    rate_dt = model.null_flow_rate(q0, sc.initial_index_direction(), kappa) * sc.timing.dt
+    dt = sc.timing.dt
+    rate_dt = model.null_flow_rate(q0, sc.initial_index_direction(), kappa, sc.gains.null_flow, dt) * dt
     if rate_dt <= HELD_INPUT_STABILITY_LIMIT:
         return None
     return (f"{STIFF_NULL_FLOW} at q0: rate·dt = {rate_dt:.2f} > {HELD_INPUT_STABILITY_LIMIT:g}; the null "
-            f"motion will be unstable from the first periods: lower gains.kappa or timing.dt")
+            f"motion will be unstable from the first periods: lower gains.kappa or timing.dt"
+            + (', or set gains.null_flow = "stable"' if sc.gains.null_flow == "paper" else ""))
 
 
 def stiff_null_flow(model: Model, raw: RawRun, sc: Scenario) -> str | None:
@@ -60,7 +66,7 @@ def stiff_null_flow(model: Model, raw: RawRun, sc: Scenario) -> str | None:
     start = max(0, end - WINDOW_PERIODS)
 
     def first_over(periods: range) -> tuple[int, float] | None:
-        rate_dt = null_flow_rates(model, raw, kappa, periods) * dt
+        rate_dt = null_flow_rates(model, raw, kappa, periods, sc.gains.null_flow, dt) * dt
         over = np.flatnonzero(rate_dt > HELD_INPUT_STABILITY_LIMIT)
         return (periods[over[0]], float(rate_dt[over[0]])) if over.size else None
 
@@ -74,8 +80,52 @@ def stiff_null_flow(model: Model, raw: RawRun, sc: Scenario) -> str | None:
         return None
     k, rate_dt = hit
     cond_a = model.control_layout.offsets()["cond_ja"][0]
+    fix = ('lower gains.kappa or timing.dt (the rate grows with ‖Z‖², so either may only delay it), '
+           'or set gains.null_flow = "stable"' if sc.gains.null_flow == "paper" else "lower gains.kappa or timing.dt")
     return (
-        f"{STIFF_NULL_FLOW}: rate·dt = κ·ρ(∂(Zᵀ∇m)/∂q Z)·dt = {rate_dt:.2f} > "
-        f"{HELD_INPUT_STABILITY_LIMIT:g} from t = {k * dt:.4f} s (cond(J_a) = {raw.ctrl[k, cond_a]:.3g}); "
-        f"lower gains.kappa or timing.dt (the rate grows with ‖Z‖², so either may only delay it)"
+        f"{STIFF_NULL_FLOW}: rate·dt = ρ(∂ν_d/∂q Z)·dt = {rate_dt:.2f} > "
+        f"{HELD_INPUT_STABILITY_LIMIT:g} from t = {k * dt:.4f} s (cond(J_a) = {raw.ctrl[k, cond_a]:.3g}); {fix}"
     )
+
+
+SWITCH_RUNAWAY = "null-space flow ran away after the force switch"
+"""Tag of the second failure mode: eq. 18's switch of u far from the index maximum."""
+
+SWITCH_WINDOW_PERIODS = 50
+"""A divergence this soon after the switch is attributed to it."""
+
+SWITCH_JUMP = 5.0
+"""ν_d growing by this factor at the switch marks the jump (a slow path changes it by ~1%/period)."""
+
+
+def switch_runaway(model: Model, raw: RawRun, sc: Scenario) -> str | None:
+    """If ν_d jumped when u switched to F/‖F‖ (eq. 18) shortly before the divergence, say so.
+
+    After the switch the index is far from its maximum in the new direction, so the paper's
+    flow q̇ = κZZᵀ∇m starts fast, and its speed grows with ‖Z‖² along the way: a runaway,
+    not a period-doubling, so ρ·dt may stay below 2.
+    """
+    if sc.kappa_applied == 0.0 or len(raw.t_ctrl) < 2:
+        return None
+    offs = model.control_layout.offsets()
+    (ua, ub), (da, db) = offs["u"], offs["nu_d"]
+    u, nu_d = raw.ctrl[:, ua:ub], np.linalg.norm(raw.ctrl[:, da:db], axis=1)
+    turned = np.flatnonzero(np.abs(np.einsum("ij,ij->i", u[1:], u[:-1])) < 1.0 - 1e-9) + 1
+    end = len(raw.t_ctrl)
+    turned = turned[turned >= end - SWITCH_WINDOW_PERIODS]
+    if not turned.size:
+        return None
+    k = int(turned[0])
+    before, after = float(nu_d[k - 1]), float(nu_d[k])
+    if not after > SWITCH_JUMP * max(before, 1e-12):
+        return None
+    angle = math.degrees(math.acos(float(np.clip(u[k] @ u[k - 1], -1.0, 1.0))))
+    fix = ' (its speed grows with ‖Z‖²): set gains.null_flow = "stable"' if sc.gains.null_flow == "paper" else ""
+    return (f"{SWITCH_RUNAWAY}: at t = {k * sc.timing.dt:.4f} s u turned by {angle:.0f}° to F/‖F‖ (eq. 18) and "
+            f"‖ν_d‖ jumped from {before:.3g} to {after:.3g}; the self-motion then accelerated until "
+            f"the joint-speed guard{fix}")
+
+
+def diagnose(model: Model, raw: RawRun, sc: Scenario) -> str | None:
+    """Why a diverged run diverged, when one of the known causes explains it."""
+    return stiff_null_flow(model, raw, sc) or switch_runaway(model, raw, sc)
