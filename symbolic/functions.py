@@ -44,12 +44,22 @@ def _wall(p: ca.SX, pdot: ca.SX, th: dict) -> ca.SX:
     )
 
 
-def _null_outputs(null: kdjsd.NullTerms) -> list[ca.SX]:
-    return [null.nu, null.nu_d, null.nu_d_dot, null.Zhat_dot_qd, null.index]
+def _null_outputs(null: kdjsd.NullTerms, n: int) -> list[ca.SX]:
+    zero = ca.SX.zeros(n)
+    a, b = null.tracking if null.tracking is not None else (zero, zero)
+    basis_free = [a, b, ca.SX(null.basis_free)]
+    extra = ([null.flow, null.flow_dot, null.rate_bound, null.scale] if null.flow is not None
+             else [zero, zero, ca.SX(0.0), ca.SX(1.0)])
+    return [null.nu, null.nu_d, null.nu_d_dot, null.Zhat_dot_qd, null.index, *basis_free, *extra]
 
 
-NULL_OUTPUTS = ["nu", "nu_d", "nu_d_dot", "zhat_dot_qd", "index"]
-"""Outputs of every null-flow kernel, in order (the inputs are q, qd, u, kappa, dt)."""
+NULL_OUTPUTS = ["nu", "nu_d", "nu_d_dot", "zhat_dot_qd", "index", "track_a", "track_b", "basis_free",
+                "flow", "flow_dot", "rate_bound", "scale"]
+"""Outputs of every null-flow kernel, in order (the inputs are q, qd, u, kappa, dt). The first
+eight feed `control_law`; a basis-free flow (the stable one) tracks V with a + K_n b, and
+reports V, V̇, its rate bound ρ̄ and scale s (zeros and s = 1 for the paper's flow)."""
+
+LAW_INPUTS = 8
 
 Robot = RobotSpec | SpatialChain
 
@@ -163,18 +173,20 @@ def build_functions(spec: Robot, options: BuildOptions, prefix: str) -> dict[str
         ["q"],
         ["Z", "Jsharp", "Zhat", "cond_ja", "cond_linv"],
     )
-    flows = []
-    for name, flow in kdjsd.NULL_FLOWS.items():
+    flows = {}
+    for name, flow in kdjsd.flows_for(arm).items():
         kernel = fn(
             f"null_{name}",
             [q, qd, u, kappa, dt],
-            _null_outputs(flow(arm, dec, u, kappa, dt)),
+            _null_outputs(flow(arm, dec, u, kappa, dt), n),
             ["q", "qd", "u", "kappa", "dt"],
             NULL_OUTPUTS,
         )
         out[f"null_{name}"] = kernel
-        flows.append(kernel)
+        flows[name] = kernel
     out["null_terms"] = _null_terms(out["null_paper"], n, m, prefix)
+    if "null_stable" in out:
+        out["null_terms_stable"] = _null_terms_stable(out["null_stable"], n, m, prefix)
     p_d, pd_dot, pd_ddot = trajectory.desired(
         t, th["start"], th["direction"], th["speed"], th["ramp_time"]
     )
@@ -213,6 +225,15 @@ def _null_terms(kernel: ca.Function, n: int, m: int, prefix: str) -> ca.Function
     )
 
 
+def _null_terms_stable(kernel: ca.Function, n: int, m: int, prefix: str) -> ca.Function:
+    """The stable flow's terms for analysis: (q, qd, u, kappa, dt) → ν, ν_d, ν̇_d, Ẑ̇q̇, V, V̇, ρ̄, s."""
+    ins = [ca.MX.sym("q", n), ca.MX.sym("qd", n), ca.MX.sym("u", m), ca.MX.sym("kappa"), ca.MX.sym("dt")]
+    res = kernel(*ins)
+    keep = [0, 1, 2, 3, 8, 9, 10, 11]
+    return ca.Function(f"{prefix}_null_terms_stable", ins, [res[i] for i in keep],
+                       ["q", "qd", "u", "kappa", "dt"], [NULL_OUTPUTS[i] for i in keep])
+
+
 def _control_law(kit: ModelKit, th: dict, theta, u, t, prefix: str) -> ca.Function:
     """Kernel: τ and the control-log row from the state, the path and a flow's null terms.
 
@@ -220,9 +241,11 @@ def _control_law(kit: ModelKit, th: dict, theta, u, t, prefix: str) -> ca.Functi
     """
     arm, dec, n, m = kit.model, kit.dec, kit.n, kit.m
     r = n - m
-    null_in = [ca.SX.sym(name, size) for name, size in zip(NULL_OUTPUTS, (r, r, r, r, 1))]
-    nu, nu_d, nu_d_dot, zhat_dot_qd, index = null_in
-    null = kdjsd.NullTerms(nu=nu, nu_d=nu_d, nu_d_dot=nu_d_dot, Zhat_dot_qd=zhat_dot_qd, index=index, grad=None)
+    sizes = (r, r, r, r, 1, n, n, 1)
+    null_in = [ca.SX.sym(name, size) for name, size in zip(NULL_OUTPUTS[:LAW_INPUTS], sizes)]
+    nu, nu_d, nu_d_dot, zhat_dot_qd, index, track_a, track_b, basis_free = null_in
+    null = kdjsd.NullTerms(nu=nu, nu_d=nu_d, nu_d_dot=nu_d_dot, Zhat_dot_qd=zhat_dot_qd, index=index, grad=None,
+                           tracking=(track_a, track_b), basis_free=basis_free)
     p_d, pd_dot, pd_ddot = trajectory.desired(t, th["start"], th["direction"], th["speed"], th["ramp_time"])
     law = kdjsd.control_law(arm, dec, _gains(th), u, p_d, pd_dot, pd_ddot, null)
     tau = law.tau + arm.g if kit.gravity else law.tau
@@ -232,7 +255,7 @@ def _control_law(kit: ModelKit, th: dict, theta, u, t, prefix: str) -> ca.Functi
         f"{prefix}_control_law",
         [arm.q, arm.qd, t, u, theta, *null_in],
         [tau, ctrl_row],
-        ["q", "qd", "t", "u", "theta", *NULL_OUTPUTS],
+        ["q", "qd", "t", "u", "theta", *NULL_OUTPUTS[:LAW_INPUTS]],
         ["tau", "log_ctrl"],
     )
 
@@ -245,15 +268,14 @@ def _fused_control(law: ca.Function, flow: ca.Function, kit: ModelKit, name: str
     theta = ca.SX.sym("theta", kit.theta.size)
     th = kit.theta.split(theta)
     null = flow(q, qd, u, th["kappa"], th["dt"])
-    tau, row = law(q, qd, t, u, theta, *null)
+    tau, row = law(q, qd, t, u, theta, *null[:LAW_INPUTS])
     return _function(name, [q, qd, t, u, theta], [tau, row], ["q", "qd", "t", "u", "theta"], ["tau", "log_ctrl"])
 
 
-def _control(law: ca.Function, flows: list[ca.Function], kit: ModelKit, prefix: str) -> ca.Function:
+def _control(law: ca.Function, flows: dict[str, ca.Function], kit: ModelKit, prefix: str) -> ca.Function:
     """MX: the fused null-terms-and-law kernel of the flow theta's `null_flow` selects (only that one runs)."""
     n = kit.n
-    names = list(kdjsd.NULL_FLOWS)
-    fused = [_fused_control(law, flow, kit, f"{prefix}_control_{name}") for name, flow in zip(names, flows)]
+    fused = [_fused_control(law, flow, kit, f"{prefix}_control_{name}") for name, flow in flows.items()]
     q, qd, t, u = ca.MX.sym("q", n), ca.MX.sym("qd", n), ca.MX.sym("t"), ca.MX.sym("u", kit.m)
     theta = ca.MX.sym("theta", kit.theta.size)
     th = kit.theta.split(theta)

@@ -14,6 +14,7 @@ import casadi as ca
 
 from .arm import ArmExpressions, impact_index
 from .models.interface import spd_solve
+from .robot import RobotSpec
 
 
 def inv2(A: ca.SX) -> ca.SX:
@@ -117,7 +118,12 @@ def _unpermute_rows(A: ca.SX, order: tuple[int, ...]) -> ca.SX:
 
 @dataclass(frozen=True)
 class NullTerms:
-    """Null-space velocity quantities for index direction u and rate κ."""
+    """Null-space velocity quantities for index direction u and rate κ.
+
+    A flow given as a joint velocity V(q) on the null space (`flow` set, the stable one)
+    is tracked by the basis-free law q̈_null = PV̇ + K_n(V − Pq̇) − PṖq̇; the others by
+    eq. 17's Z(ν̇_d + K_n(ν_d − ν) − Ẑ̇q̇). ν and ν_d are logged either way.
+    """
 
     nu: ca.SX
     nu_d: ca.SX
@@ -125,16 +131,26 @@ class NullTerms:
     Zhat_dot_qd: ca.SX
     index: ca.SX
     grad: ca.SX
+    flow: ca.SX | None = None  # V (n): the flow as a joint velocity in the null space
+    flow_dot: ca.SX | None = None  # V̇ (n), exact (u held)
+    rate_bound: ca.SX | None = None  # ρ̄ (1/s) of the unscaled flow
+    scale: ca.SX | None = None  # s(ρ̄) applied to it
+    tracking: tuple[ca.SX, ca.SX] | None = None  # (a, b): the basis-free law's q̈_null = a + K_n b
+    basis_free: ca.SX | float = 0.0  # 1: track with `tracking` (no J_a), 0: eq. 17's Z law
 
 
-def null_terms(
-    arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX, dt: ca.SX
-) -> NullTerms:
-    """ν, ν_d = κ Zᵀ∇m and the exact time derivatives ν̇_d (u held) and Ẑ̇q̇ (dt unused)."""
-    q, qd = arm.q, arm.qd
+def paper_null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX,
+                     dt: ca.SX | None = None) -> NullTerms:
+    """The paper's flow ν_d = κ Zᵀ∇m; its rate grows with ‖Z‖² (`dt` is unused)."""
     index = impact_index(arm, u)
-    grad = ca.gradient(index, q)
-    nu_d = kappa * (dec.Z.T @ grad)
+    grad = ca.gradient(index, arm.q)
+    return _with_derivatives(arm, dec, kappa * (dec.Z.T @ grad), index, grad)
+
+
+def _with_derivatives(arm: ArmExpressions, dec: Decomposition, nu_d: ca.SX, index: ca.SX, grad: ca.SX,
+                      **extra) -> NullTerms:
+    """ν = Ẑq̇ and the exact time derivatives ν̇_d (u held) and Ẑ̇q̇ of a flow's ν_d(q)."""
+    q, qd = arm.q, arm.qd
     nu = dec.null_velocity(qd)
     return NullTerms(
         nu=nu,
@@ -143,13 +159,97 @@ def null_terms(
         Zhat_dot_qd=ca.jtimes(nu, q, qd),
         index=index,
         grad=grad,
+        **extra,
     )
 
 
-NULL_FLOWS: dict[str, Callable[..., NullTerms]] = {"paper": null_terms}
-"""The null-space flows, in the order of theta's `null_flow` code (0 = "paper").
+STABLE_RATE_MARGIN = 0.5
+"""β: the stable flow's rate times dt stays below β (the held-torque limit is 2)."""
+
+
+def reference_inertia(spec: RobotSpec) -> float:
+    """I_ref (kg m²) of a planar arm: its inertia about joint 1, stretched out (M₁₁ at q = 0).
+
+    A constant of the robot that gives κ of the stable flow the units of the paper's κ.
+    """
+    reach, total = 0.0, 0.0
+    for link in spec.links:
+        total += link.inertia + link.mass * (reach + link.com) ** 2
+        reach += link.length
+    return total
+
+
+def model_reference_inertia(arm: ArmExpressions) -> float:
+    """I_ref of any model: the closed form for a planar arm, else M₁₁ at q = 0, evaluated."""
+    spec = getattr(arm, "spec", None)
+    if isinstance(spec, RobotSpec):
+        return reference_inertia(spec)
+    return float(ca.Function("m11", [arm.q], [arm.M[0, 0]])(ca.DM.zeros(arm.n)))
+
+
+def null_projector(arm: ArmExpressions, dec: Decomposition) -> ca.SX:
+    """P = I − J#J = ZẐ, the M-orthogonal projector on the null space (no partition needed)."""
+    return ca.SX.eye(arm.n) - dec.Jsharp @ arm.J
+
+
+def stable_null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX,
+                      dt: ca.SX) -> NullTerms:
+    """Steepest ascent of m on the self-motion manifold in the kinetic-energy metric, rate-bounded.
+
+    V₀ = Z(ZᵀMZ)⁻¹Zᵀ∇m = P M⁻¹∇m is the same for every null basis (P = I − J#J). Its rate
+    is the operator K = P(∂V₀/∂q)P on the null space (n Hessian-vector products); ρ̄ =
+    κ I_ref ‖K‖ in the M-metric Frobenius norm, ρ̄² = (κ I_ref)² tr(K M⁻¹ Kᵀ M) (smooth,
+    basis-free, the exact rate for r = 1). V = κ I_ref s V₀ with s = 1/√(1 + (ρ̄ dt/β)²),
+    so the scaled rate s·ρ̄ stays below β/dt. README: "The stable null-space flow".
+    """
+    q, qd, M = arm.q, arm.qd, arm.M
+    index = impact_index(arm, u)
+    grad = ca.gradient(index, q)
+    P = null_projector(arm, dec)
+    V0 = P @ spd_solve(M, grad)
+    K = P @ ca.jtimes(V0, q, P)
+    gain = kappa * model_reference_inertia(arm)
+    rate_sq = gain**2 * ca.trace(K @ spd_solve(M, K.T) @ M)
+    scale = 1.0 / ca.sqrt(1.0 + rate_sq * (dt / STABLE_RATE_MARGIN) ** 2)
+    V = gain * scale * V0
+    V_dot = ca.jtimes(V, q, qd)
+    Pqd = P @ qd
+    return _with_derivatives(  # ν_d = ẐV for the log and the diagnosis; the law never forms Z
+        arm, dec, dec.null_velocity(V), index, grad,
+        flow=V,
+        flow_dot=V_dot,
+        rate_bound=ca.sqrt(ca.fmax(rate_sq, 0.0)),
+        scale=scale,
+        tracking=(P @ (V_dot - ca.jtimes(Pqd, q, qd)), V - Pqd),
+        basis_free=1.0,
+    )
+
+
+NULL_FLOWS: dict[str, Callable[..., NullTerms]] = {"paper": paper_null_terms, "stable": stable_null_terms}
+"""The null-space flows, in the order of theta's `null_flow` code (0 = "paper", 1 = "stable").
 
 Each gets its own generated kernel `null_<name>`; `period` runs only the selected one."""
+
+
+STABLE_MAX_JOINTS = 6
+"""Largest arm that carries the stable flow's kernel for now: its rate bound's exact time
+derivative (third derivatives of m) grows fast with n; a planar 7-link kernel has 257,081
+operations and took gcc over 25 minutes and 7 GB (issue 11's report), a 7-joint spatial one
+over 8 GB."""
+
+
+def flows_for(arm: ArmExpressions) -> dict[str, Callable[..., NullTerms]]:
+    """The flows a model's library carries: all of NULL_FLOWS for planar arms of up to
+    STABLE_MAX_JOINTS joints, else the paper's only."""
+    if arm.task_dim == 2 and arm.n <= STABLE_MAX_JOINTS:
+        return NULL_FLOWS
+    return {"paper": NULL_FLOWS["paper"]}
+
+
+def null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX,
+               dt: ca.SX | None = None) -> NullTerms:
+    """The paper's ν, ν_d = κ Zᵀ∇m and the exact time derivatives ν̇_d (u held) and Ẑ̇q̇."""
+    return paper_null_terms(arm, dec, u, kappa, dt)
 
 
 @dataclass(frozen=True)
@@ -169,6 +269,22 @@ class ControlLaw:
     null: NullTerms
 
 
+def null_acceleration(dec: Decomposition, null: NullTerms, kn: ca.SX) -> ca.SX:
+    """The null-space part of q̈* that makes the self-motion follow the flow.
+
+    Eq. 17's flows: Z(ν̇_d + K_n(ν_d − ν) − Ẑ̇q̇). Basis-free flows (`null.basis_free`):
+    a + K_n b = P(V̇ − Ṗq̇) + K_n(V − Pq̇), which J maps to 0 (JP = 0), so the task loop is
+    untouched. Since (I − P)Ṗ = ṖP and (I − P)V̇ = ṖV (V = PV), the error e = Pq̇ − V obeys
+    ė = (Ṗ − K_n)e, as ν − ν_d does under eq. 17's law. With κ = 0 it is −K_nPq̇ − PṖq̇.
+    """
+    a_nu = null.nu_d_dot + kn * (null.nu_d - null.nu)
+    z_law = dec.Z @ (a_nu - null.Zhat_dot_qd)
+    if null.tracking is None:
+        return z_law
+    a, b = null.tracking
+    return ca.if_else(null.basis_free, a + kn * b, z_law)
+
+
 def control_law(
     arm: ArmExpressions,
     dec: Decomposition,
@@ -185,7 +301,6 @@ def control_law(
     """
     pdot = arm.J @ arm.qd
     a_p = pd_ddot + gains.kd * (pd_dot - pdot) + gains.kp * (p_d - arm.p)
-    a_nu = null.nu_d_dot + gains.kn * (null.nu_d - null.nu)
-    qdd_star = dec.Jsharp @ (a_p - arm.Jdot_qd) + dec.Z @ (a_nu - null.Zhat_dot_qd)
+    qdd_star = dec.Jsharp @ (a_p - arm.Jdot_qd) + null_acceleration(dec, null, gains.kn)
     tau = arm.M @ qdd_star + arm.h
     return ControlLaw(tau, qdd_star, null)

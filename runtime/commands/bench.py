@@ -40,7 +40,7 @@ from symbolic.robot import RobotSpec, tapered_arm
 
 from runtime.experiment.run import model_for, resolve_q0
 from runtime.loader import load_model
-from runtime.experiment.scenario import Scenario
+from runtime.experiment.scenario import PAPER_SCENARIO, Scenario
 from runtime.commands.spatial_bench import format_spatial, spatial_row
 from runtime.simulate import Simulator, scenario_theta
 
@@ -77,7 +77,7 @@ class _Case:
     """Shared set-up of the α = 45°, velocity+force scenario (DDArm-II unless `robot`)."""
 
     def __init__(self, duration: float, robot: RobotSpec | None = None, root: Path | None = None) -> None:
-        base = Scenario()
+        base = PAPER_SCENARIO  # the NumPy reference implements eq. 17 (the paper flow)
         if robot is not None:  # strategy none: the same kernels run (κ is a parameter), the run cannot diverge
             base = replace(base, robot=robot, strategy="none")
         self.sc = replace(base, timing=replace(base.timing, duration=duration))
@@ -372,7 +372,7 @@ def _export_case(robot: str) -> tuple[object, dict, np.ndarray]:
     from runtime.experiment.run import run_scenario
 
     if robot == "DDArm-II":
-        sc = Scenario()
+        sc = PAPER_SCENARIO
         return sc.robot, scenario_params(sc), control_samples(run_scenario(sc))
     chain = resolve_chain(robot)
     params = spatial_example_params(chain)

@@ -29,6 +29,11 @@ STRATEGIES = ("none", "normal", "velocity", "velocity+force")
 """Null-motion strategies: baseline, known-wall oracle (eq. 11), eq. 17, eq. 17 then 18."""
 
 DEFAULT_STRATEGY = "velocity+force"
+NULL_FLOWS = ("paper", "stable")
+"""Null-space flows, in the order of symbolic.kdjsd.NULL_FLOWS: eq. 17's ν_d = κZᵀ∇m, or the
+basis-free, rate-bounded ascent (README: the stable null-space flow)."""
+DEFAULT_NULL_FLOW = "stable"
+"""The default for run, sweep and study (the study: README, where it fails); reproduce uses "paper"."""
 PAPER_ALPHAS_DEG = (0.0, 30.0, 45.0, 60.0)
 PLANTS = ("embedded", "mujoco")
 """Who integrates the arm: the generated chunk loop, or MuJoCo (runtime/plants/, extra [mujoco])."""
@@ -65,6 +70,7 @@ class Gains:
     kd: tuple[float, float] = (30.0, 30.0)
     kn: float = 50.0
     kappa: float = 30.0
+    null_flow: str = DEFAULT_NULL_FLOW  # "stable" | "paper"
 
 
 @dataclass(frozen=True)
@@ -122,6 +128,11 @@ class Scenario:
     def kappa_applied(self) -> float:
         """The gradient-projection rate the controller uses: 0 for strategy "none"."""
         return 0.0 if self.strategy == "none" else self.gains.kappa
+
+    @property
+    def uses_partition(self) -> bool:
+        """Whether the control law needs J_a: the paper's flow does; the stable flow's law is basis-free."""
+        return self.gains.null_flow == "paper"
 
     def initial_index_direction(self) -> np.ndarray:
         """u at t = 0: the wall normal for the oracle, else the commanded direction."""
@@ -196,6 +207,7 @@ def fields(m: int = 2) -> dict[str, dict[str, Check]]:
             "kd": _vec("1/s", m, gt=0, le=1e9),
             "kn": _num("1/s", gt=0, le=1e9),
             "kappa": _num("1/s", gt=0, le=1e9),
+            "null_flow": lambda x, source, path: v.choice(x, NULL_FLOWS, source, path),
         },
         "timing": {
             "dt": _num("s", ge=1e-7, le=1),  # 10 MHz control; smaller underflows duration / dt
@@ -228,6 +240,10 @@ def check_field(path: str, value: Any, source: str) -> Any:
     """Validate one dotted scenario key ("timing.substeps") exactly as a scenario file would."""
     section, key = path.split(".")
     return FIELDS[section][key](value, source, path)
+
+
+PAPER_SCENARIO = Scenario(gains=Gains(null_flow="paper"))
+"""The paper's section 5 exactly, with eq. 17's flow (what `reproduce` runs)."""
 
 
 def _section(data: Mapping[str, Any], key: str, source: str, fields: Mapping[str, Mapping[str, Check]]) -> Mapping[str, Any]:
@@ -320,7 +336,8 @@ def default_scenario(robot: RobotSpec | SpatialChain | None = None) -> Scenario:
         robot=robot,
         wall=Wall(point=tuple((start + spatial_setup.WALL_AHEAD * inward).tolist()), normal=tuple((-inward).tolist())),
         trajectory=Trajectory(start=tuple(start.tolist()), alpha_deg=45.0),
-        gains=Gains(kp=(d.kp,) * 3, kd=(d.kd,) * 3, kn=d.kn, kappa=d.kappa),
+        # the spatial libraries carry the paper flow only, for now (kdjsd.STABLE_MAX_JOINTS)
+        gains=Gains(kp=(d.kp,) * 3, kd=(d.kd,) * 3, kn=d.kn, kappa=d.kappa, null_flow="paper"),
         q0_seed=d.seed,
     )
 

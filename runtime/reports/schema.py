@@ -12,10 +12,10 @@ import json
 from importlib import resources
 from typing import Any
 
-SCHEMA_VERSION = 2  # 2: spatial runs (beta_deg, robot, torque_ratio, status joint_limit)
+SCHEMA_VERSION = 2  # 2: spatial runs (beta_deg, robot, torque_ratio, status joint_limit); the runs table gained `null_flow`
 
 INTEGER_COLUMNS = ("sample", "n_episodes", "schema_version")
-TEXT_COLUMNS = ("strategy", "run_hash", "status", "message")
+TEXT_COLUMNS = ("strategy", "null_flow", "run_hash", "status", "message")
 """Typed columns of the runs table; every other fixed column is float64, and a swept
 `param:<path>` column is int64, float64 or text after its values."""
 

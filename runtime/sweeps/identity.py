@@ -45,6 +45,7 @@ def sweep_identity(spec: SweepSpec, n_samples: int) -> dict[str, Any]:
         "samples": n_samples,
         "seed": None if spec.sampling == "grid" else spec.seed,  # a grid draws nothing
         "strategies": list(spec.strategies),
+        "null_flows": list(spec.flows),
         "parameters": [{k: (list(x) if isinstance(x, tuple) else x) for k, x in asdict(d).items()}
                        for d in spec.dimensions],
         "base": base,

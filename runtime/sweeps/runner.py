@@ -15,6 +15,7 @@ from __future__ import annotations
 import csv
 import hashlib
 import io
+import itertools
 import json
 import math
 import os
@@ -36,7 +37,7 @@ from runtime.sweeps.identity import check_identity, record_identity, sweep_ident
 from runtime.sweeps.spec import SweepSpec, apply_parameters, sample_parameters
 
 COLUMNS = (
-    "sample", "strategy", "run_hash", "status", "message",
+    "sample", "strategy", "null_flow", "run_hash", "status", "message",
     "alpha_deg", "wall_angle_deg", "wall_distance", "wall_stiffness", "kappa", "kn",
     "n_episodes", "first_impact_time", "peak1", "peak2", "peak3", "max_force", "final_force",
     "impulse1", "impulse2", "predicted_impulse1", "predicted_peak1",
@@ -56,15 +57,21 @@ def run_hash(sample: int, scenario_digest: str) -> str:
 
 
 def plan_runs(spec: SweepSpec) -> list[dict[str, Any]]:
-    """Every run of the sweep: sample index, strategy, scenario (dict) and its run hash."""
+    """Every run of the sweep: sample index, strategy, null flow, scenario (dict) and its run hash."""
     base = spec.base.to_dict()
     runs = []
     for i, params in enumerate(sample_parameters(spec)):
-        for strategy in spec.strategies:
-            sc = apply_parameters(base, {**params, "strategy": strategy}, source=f"{spec.name} sample {i}")
-            runs.append({"sample": i, "strategy": strategy, "params": params, "scenario": sc.to_dict(),
-                         "run_hash": run_hash(i, sc.digest())})
+        for strategy, flow in itertools.product(spec.strategies, spec.flows):
+            pairing = {"strategy": strategy, "gains.null_flow": flow}
+            sc = apply_parameters(base, {**params, **pairing}, source=f"{spec.name} sample {i}")
+            runs.append({"sample": i, "strategy": strategy, "null_flow": flow, "params": params,
+                         "scenario": sc.to_dict(), "run_hash": run_hash(i, sc.digest())})
     return runs
+
+
+def run_key(r: dict) -> tuple:
+    """The runs table's key: (sample, strategy, null flow)."""
+    return r["sample"], r["strategy"], r.get("null_flow")
 
 
 def chunked(runs: list[dict], size: int) -> Iterator[list[dict]]:
@@ -81,7 +88,8 @@ def _row(run: dict, sc, summary: dict | None, status: str, message: str) -> dict
     n = [sc.wall.normal[0], sc.wall.normal[1]]
     start = sc.trajectory.start
     row = {
-        "sample": run["sample"], "strategy": run["strategy"], "run_hash": run["run_hash"],
+        "sample": run["sample"], "strategy": run["strategy"], "null_flow": run["null_flow"],
+        "run_hash": run["run_hash"],
         "status": status, "message": message,
         "alpha_deg": sc.trajectory.alpha_deg,
         "wall_angle_deg": math.degrees(math.atan2(n[1], n[0])),
@@ -195,24 +203,25 @@ def merge_rows(rows: list[dict], runs: list[dict]) -> list[dict]:
     another sweep's and is refused. A key written twice (two processes resuming the
     same directory) holds the same deterministic run; the first copy is kept.
     """
-    planned = {(r["sample"], r["strategy"]): r["run_hash"] for r in runs}
+    planned = {run_key(r): r["run_hash"] for r in runs}
     by_key: dict[tuple, dict] = {}
     for row in rows:
-        key = (row["sample"], row["strategy"])
+        key = run_key(row)
         if planned.get(key) != row["run_hash"]:
             raise SweepTableError(f"a chunk holds a run that is not in this sweep (sample {key[0]}, "
-                                  f"strategy {key[1]}, run hash {str(row['run_hash'])[:12]}…)")
+                                  f"strategy {key[1]}, null flow {key[2]}, run hash {str(row['run_hash'])[:12]}…)")
         by_key.setdefault(key, row)
     return [by_key[k] for k in planned if k in by_key]
 
 
 def check_unique_keys(rows: list[dict]) -> None:
-    """The table's key (sample, strategy) is unique."""
+    """The table's key (sample, strategy, null flow) is unique."""
     seen: set[tuple] = set()
     for r in rows:
-        key = (r["sample"], r["strategy"])
+        key = run_key(r)
         if key in seen:
-            raise SweepTableError(f"duplicate run (sample {key[0]}, strategy {key[1]}) in the runs table")
+            raise SweepTableError(f"duplicate run (sample {key[0]}, strategy {key[1]}) of null flow {key[2]} "
+                                  "in the runs table")
         seen.add(key)
 
 
@@ -350,7 +359,7 @@ def _run_locked(spec: SweepSpec, out: Path, workers: int | None, scheduler: str 
     clean_leftovers(chunks_dir)
     start = time.perf_counter()
     runs = plan_runs(spec)
-    identity = sweep_identity(spec, len(runs) // len(spec.strategies))
+    identity = sweep_identity(spec, len(runs) // (len(spec.strategies) * len(spec.flows)))
     chunk_files = sorted(chunks_dir.glob("chunk-*.csv"))
     if chunk_files and not resume:
         raise NullimpactError(f"{out} already holds sweep results; pass --resume to continue it or choose another --out")
@@ -359,9 +368,9 @@ def _run_locked(spec: SweepSpec, out: Path, workers: int | None, scheduler: str 
     else:
         record_identity(out, identity)
     done = merge_rows(existing_rows(out), runs) if chunk_files else []
-    done_keys = {(r["sample"], r["strategy"]) for r in done}
-    todo = [r for r in runs if (r["sample"], r["strategy"]) not in done_keys]
-    per_task = spec.chunk * len(spec.strategies)
+    done_keys = {run_key(r) for r in done}
+    todo = [r for r in runs if run_key(r) not in done_keys]
+    per_task = spec.chunk * len(spec.strategies) * len(spec.flows)
     tasks = list(chunked(todo, per_task))
     next_id = 1 + max((int(p.stem.split("-")[1]) for p in chunk_files), default=-1)
     counts = {"ok": 0}

@@ -70,6 +70,12 @@ class SweepSpec:
     name: str = "sweep"
     source: str = ""  # the sweep file's path, or what built the spec
     source_text: str | None = None  # the sweep file as written (kept in the runs table's metadata)
+    null_flows: tuple[str, ...] = ()  # each sample runs every flow listed (paired); () = the base's
+
+    @property
+    def flows(self) -> tuple[str, ...]:
+        """The null-space flows every sample runs with."""
+        return self.null_flows or (self.base.gains.null_flow,)
 
 
 def apply_parameters(base: dict, params: Mapping[str, Any], source: str = "sweep") -> Scenario:
