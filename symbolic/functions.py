@@ -200,7 +200,7 @@ def build_functions(spec: Robot, options: BuildOptions, prefix: str) -> dict[str
     )
     out["control_law"] = _control_law(kit, th, theta, u, t, prefix)
     out["rk4_step"] = _rk4_step(kit, options.substeps, prefix)
-    out["control"] = _control(out["control_law"], flows, kit, prefix)
+    out["control"] = _control(out["control_law"], flows, kit, prefix, fuse=isinstance(spec, SpatialChain))
     out["rk4_period"] = _rk4_period(out["rk4_step"], kit, options.substeps, prefix)
     out["period"] = _period(out, kit, prefix)
     out["chunk"] = _chunk(out["period"], kit, options.chunk, prefix)
@@ -272,18 +272,28 @@ def _fused_control(law: ca.Function, flow: ca.Function, kit: ModelKit, name: str
     return _function(name, [q, qd, t, u, theta], [tau, row], ["q", "qd", "t", "u", "theta"], ["tau", "log_ctrl"])
 
 
-def _control(law: ca.Function, flows: dict[str, ca.Function], kit: ModelKit, prefix: str) -> ca.Function:
-    """MX: the fused null-terms-and-law kernel of the flow theta's `null_flow` selects (only that one runs)."""
+def _control(law: ca.Function, flows: dict[str, ca.Function], kit: ModelKit, prefix: str, fuse: bool) -> ca.Function:
+    """MX: the null terms of the flow theta's `null_flow` selects (only that one runs), then the law.
+
+    `fuse` (spatial arms): each flow's null terms and the law as one fused kernel, which saves
+    9% of the controller's operations; a planar library keeps the separate kernels, whose C is
+    smaller (it has two flows, and its period's cost is not in the controller).
+    """
     n = kit.n
-    fused = [_fused_control(law, flow, kit, f"{prefix}_control_{name}") for name, flow in flows.items()]
     q, qd, t, u = ca.MX.sym("q", n), ca.MX.sym("qd", n), ca.MX.sym("t"), ca.MX.sym("u", kit.m)
     theta = ca.MX.sym("theta", kit.theta.size)
     th = kit.theta.split(theta)
-    args = [q, qd, t, u, theta]
-    if len(fused) == 1:
-        tau, row = fused[0](*args)
+    if fuse:
+        kernels = [_fused_control(law, flow, kit, f"{prefix}_control_{name}") for name, flow in flows.items()]
+        args = [q, qd, t, u, theta]
+    else:
+        kernels = list(flows.values())
+        args = [q, qd, u, th["kappa"], th["dt"]]
+    if len(kernels) == 1:
+        res = kernels[0](*args)
     else:  # a C switch on the code; codes past the last select the last flow
-        tau, row = ca.Function.conditional(f"{prefix}_control_flow", fused[:-1], fused[-1])(th["null_flow"], *args)
+        res = ca.Function.conditional(f"{prefix}_null_flow", kernels[:-1], kernels[-1])(th["null_flow"], *args)
+    tau, row = res if fuse else law(q, qd, t, u, theta, *res[:LAW_INPUTS])
     return ca.Function(
         f"{prefix}_control", [q, qd, t, u, theta], [tau, row], ["q", "qd", "t", "u", "theta"], ["tau", "log_ctrl"]
     )
