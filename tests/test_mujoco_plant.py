@@ -3,7 +3,7 @@
 MuJoCo's mass matrix (its own CRBA on the generated MJCF) against the project's M;
 the penalty wall (the project's spring law inside MuJoCo's RK4) against the embedded
 plant on the paper's α = 45° run; MuJoCo's native contact at the wall line with the
-stiffness K_s; and the refusal, with a one-line install hint, when MuJoCo is missing.
+stiffness K_s, at rest and through the first impact; and the refusal, with a one-line install hint, when MuJoCo is missing.
 """
 
 from __future__ import annotations
@@ -90,8 +90,9 @@ def test_penalty_damping_is_evaluated_like_the_embedded_wall(model):
 @pytest.mark.parametrize("depth", [1e-4, -1e-4])
 def test_native_contact_starts_at_the_wall_line_with_stiffness_ks(model, q0, depth):
     """Tool point 0.1 mm inside (outside) the wall, at rest, no torque: the unconstrained
-    acceleration is zero, so MuJoCo's contact force is m_eff·k·δ = K_s δ along the normal
-    (to MuJoCo's impedance 0.9999 and regularisation, ~1e-4), and zero outside although the
+    acceleration a₀ is zero, so MuJoCo's contact force (a_ref − a₀)/(A + R) is m_eff·k·δ = K_s δ
+    along the normal exactly once Ã = A (to the solver tolerance 1e-12; with MuJoCo's own
+    Ã = body_invweight0 it would be off by the ratio of Ã to A), and zero outside although the
     contact is listed (it is within the detection band)."""
     q = q0
     p = model.fk(q)
@@ -106,9 +107,37 @@ def test_native_contact_starts_at_the_wall_line_with_stiffness_ks(model, q0, dep
     wall.after_forward(0.0)
     assert d.ncon == 1
     if depth > 0:
-        assert wall.force[:2] == pytest.approx(sc.wall.stiffness * depth * normal, rel=1e-3)
+        assert wall.force[:2] == pytest.approx(sc.wall.stiffness * depth * normal, rel=1e-8)
     else:
         assert not wall.force.any()
+
+
+def _first_episode_stiffness(res, sc: Scenario) -> tuple[float, float]:
+    """Least-squares slope of |F| against the penetration δ through the first episode, and the largest δ."""
+    offs = model_for(sc).substep_layout.offsets()
+    sub = res.raw.sub
+    depth = -(sub[:, slice(*offs["p"])] - np.asarray(sc.wall.point)) @ np.asarray(sc.wall.normal)
+    force = np.linalg.norm(sub[:, slice(*offs["force"])], axis=1)
+    ep = res.episodes[0]
+    inside = (res.raw.t_sub >= ep.t_onset) & (res.raw.t_sub <= ep.t_onset + ep.duration) & (depth > 0)
+    x, y = depth[inside], force[inside]
+    return float(x @ y / (x @ x)), float(x.max())
+
+
+def test_native_wall_is_ks_through_the_first_impact(embedded_run):
+    """α = 45°, the paper's method, through the first episode: MuJoCo's contact force against the
+    penetration has the slope K_s (the spring wall's, exactly K_s by construction) and the tip goes
+    as deep as into the embedded wall (no leak). The residual is the push share d = 1e-4 (measured
+    slope +8e-6, depth −1e-6); 1e-3 catches the old d = 0.9999 (slope +9…28%, depth −1…7%), a
+    stiffness k = K_s/(d·m_eff) (slope 1/d) and MuJoCo's own Ã (slope off by Ã/A)."""
+    sc = replace(NATIVE, timing=replace(NATIVE.timing, duration=0.76))
+    mj = run_scenario(sc)
+    assert mj.raw.status == "ok" and mj.episodes
+    slope, depth = _first_episode_stiffness(mj, sc)
+    _, depth_ref = _first_episode_stiffness(embedded_run, PAPER)
+    assert slope == pytest.approx(sc.wall.stiffness, rel=1e-3)
+    assert depth == pytest.approx(depth_ref, rel=1e-3)
+    assert mj.episodes[0].peak_force == pytest.approx(embedded_run.episodes[0].peak_force, rel=1e-3)
 
 
 def test_missing_mujoco_is_refused_with_an_install_hint(monkeypatch, capsys, tmp_path):
@@ -140,15 +169,16 @@ def test_native_wall_needs_the_mujoco_plant():
 def test_compare_plants_side_by_side(tmp_path):
     """One run (α = 45°, the paper's method) through compare-plants with both wall models: the
     files are written, the penalty row agrees to the 1e-6 rad / 1% targets, and the native
-    first peak is within the issue's 10% (measured +8.5%: MuJoCo's contact also cancels the
-    controller's push, see README "Plants")."""
+    first peak agrees to 1e-3: the contact still cancels the share d = 1e-4 of the controller's
+    push, about 0.8·K_d/ω·d = 1e-5 of the peak (measured +8e-6; +8.5% at the old d = 0.9999),
+    README "Plants")."""
     from runtime.plants.compare import compare_plants
 
     by_model = compare_plants(tmp_path / "cmp", PAPER, echo=lambda _: None, alphas=(45.0,), strategies=("velocity+force",))
     assert {p.name for p in (tmp_path / "cmp").iterdir()} == {"compare.md", "compare.json", "forces.png"}
     penalty, native = by_model["penalty"][0].row(), by_model["mujoco"][0].row()
     assert penalty["max_dq_pre_impact_rad"] <= 1e-6 and abs(penalty["peak1_rel"]) <= 0.01 and abs(penalty["peak2_rel"]) <= 0.01
-    assert native["max_dq_pre_impact_rad"] <= 1e-6 and 0 < native["peak1_rel"] <= 0.10
+    assert native["max_dq_pre_impact_rad"] <= 1e-6 and abs(native["peak1_rel"]) <= 1e-3
     # k was set from m_eff 1 mm before contact: within ~1% of m_eff = 1/(nᵀΛ⁻¹n) just before the
     # embedded plant's impact (eq. 10: J = 2 v_n m_eff), the configuration moves little in 3.5 ms
     first = by_model["mujoco"][0].embedded.episodes[0]

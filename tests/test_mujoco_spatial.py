@@ -2,7 +2,7 @@
 
 The mass matrix (mj_fullM), gravity torques and tool point against the project's model; the
 penalty wall against the embedded plant on a Panda run through its first impact; MuJoCo's
-native contact within the issue's 10% on the same run; a spatial scenario on MuJoCo accepted.
+native contact's first peak on the same run (issue target 10%, 1e-3 asserted); a spatial scenario on MuJoCo accepted.
 Panda uses the session library (conftest `panda_model`); iiwa14 only its CasADi expressions.
 """
 
@@ -105,14 +105,15 @@ def test_penalty_wall_agrees_with_the_embedded_plant_on_panda(panda_model, panda
     assert mj.episodes[0].peak_force == pytest.approx(embedded.episodes[0].peak_force, rel=1e-8)
 
 
-def test_native_contact_first_peak_within_ten_percent_on_panda(panda_runs):
-    """MuJoCo's soft contact with k = K_s/m_eff: the issue's target is 10% on the first peak (measured
-    +4.9% at α = 45°; the planar arm's +6…16% have the same cause, README "Plants"). The approach
+def test_native_contact_first_peak_matches_on_panda(panda_runs):
+    """MuJoCo's soft contact with k = K_s/m_eff and impedance d = 1e-4: the issue's target is 10% on
+    the first peak; the residual is the share d of the controller's push the contact cancels
+    (measured +5e-6 at α = 45°, +4.9% at the old d = 0.9999; README "Plants"), so 1e-3. The approach
     is the penalty one (contact off until the sphere touches), so pre-impact agreement is the same."""
     embedded, runs = panda_runs
     native = runs["mujoco"]
     assert native.raw.status == "ok" and native.episodes, native.raw.message
-    assert native.episodes[0].peak_force == pytest.approx(embedded.episodes[0].peak_force, rel=0.10)
+    assert native.episodes[0].peak_force == pytest.approx(embedded.episodes[0].peak_force, rel=1e-3)
 
 
 def test_a_spatial_scenario_may_ask_for_mujoco():
@@ -147,7 +148,7 @@ def test_compare_plants_puts_panda_side_by_side(panda_model, tmp_path):
                        echo=lambda *_: None)
     record = json.loads((tmp_path / "compare.json").read_text())
     penalty, native = record["penalty"]["runs"][0], record["mujoco"]["runs"][0]
-    assert abs(penalty["peak1_rel"]) < 1e-8 and abs(native["peak1_rel"]) < 0.10  # as the run tests above
+    assert abs(penalty["peak1_rel"]) < 1e-8 and abs(native["peak1_rel"]) < 1e-3  # as the run tests above
     assert 0.5 < native["m_eff_first_contact"] < 2.0  # kg: the Panda's m_eff along n at impact (~0.95 measured)
     assert "panda" in (tmp_path / "compare.md").read_text()
 

@@ -22,10 +22,16 @@ Two walls (`wall.model`):
   by a passive callback. MuJoCo calls it inside every RK4 stage, so the wall is evaluated where
   the embedded plant evaluates it (a force held over a step would be first order).
 - "mujoco": MuJoCo's native soft contact, a sphere at the tool point against a
-  plane, frictionless (condim 1), impedance 0.9999 (MuJoCo's maximum). A negative
-  solref stiffness k acts on the acceleration (the penetration obeys δ̈ = −k δ), so
-  a peak is m_eff·v·√k. k = K_s / m_eff makes the wall K_s at the configuration of
-  the impact: m_eff = 1/(nᵀ Λ⁻¹ n) from the project's Λ⁻¹ at the first substep
+  plane, frictionless (condim 1), constant impedance d = CONTACT_IMPEDANCE. For one
+  contact MuJoCo's solver gives f = (a_ref − a₀)/(A + R), A = 1/m_eff,
+  R = (1 − d)/d·Ã, a_ref = −(k/d)δ − (b/d)δ̇ (a negative solref (−k, −b) is divided
+  by d² and d, and a_ref's stiffness term is multiplied by d again). With Ã = A:
+  f = m_eff k δ + m_eff b δ̇ − d·m_eff a₀. So k = K_s/m_eff, b = D/m_eff give the
+  wall K_s, D at any d, and d is the share of the controller's push a₀ that the
+  contact cancels at once (a spring wall cancels none). d is MuJoCo's minimum, so
+  the contact is the spring wall up to 1e-4 of that push. Ã is MuJoCo's
+  approximate inverse inertia (body_invweight0, from qpos0), which the plant sets
+  to the exact A; m_eff = 1/(nᵀ Λ⁻¹ n) from the project's Λ⁻¹ at the first substep
   the contact is listed (within DETECTION_BAND of the wall, before it touches),
   again at every new contact. The force comes from `mj_contactForce`.
 """
@@ -51,7 +57,7 @@ TOOL_SPHERE = "tool_sphere"
 WALL_PLANE = "wall"
 SPHERE_RADIUS = 0.005  # m; the plane sits this far behind the wall line, so the sphere touches it when the tool point reaches the wall
 DETECTION_BAND = 1e-3  # m: MuJoCo lists the contact (inactive) this far out; used to set k before touching
-CONTACT_IMPEDANCE = 0.9999  # MuJoCo's upper limit: the constraint follows its reference acceleration
+CONTACT_IMPEDANCE = 1e-4  # MuJoCo's minimum (mjMINIMP): the share of the push into the wall the contact cancels (README "Plants")
 SOLVER_TOLERANCE = 1e-12
 _PASSIVE_CALLBACK = threading.Lock()
 """mjcb_passive is one global per process: penalty runs in threads take turns."""
@@ -169,7 +175,7 @@ def _penalty_callback(mujoco, m, d, sc: Scenario, site: int, force: np.ndarray):
 
 
 class _NativeWall:
-    """MuJoCo's own contact; k = K_s/m_eff set when a contact appears, force from mj_contactForce."""
+    """MuJoCo's own contact; k = K_s/m_eff and Ã = 1/m_eff set when a contact appears, force from mj_contactForce."""
 
     def __init__(self, mujoco, m, d, sc: Scenario, model: Model, log: list) -> None:
         self._mj, self._m, self._d = mujoco, m, d
@@ -180,12 +186,14 @@ class _NativeWall:
         self._f6 = np.zeros(6)
         self.force = np.zeros(3)
         self._armed = False
+        self._body = int(m.geom_bodyid[m.geom(TOOL_SPHERE).id])
         self._log = log
         self._calibrate(0.0, record=False)
 
     def _calibrate(self, t: float, record: bool = True) -> None:
         m_eff = 1.0 / float(self._model.index(np.array(self._q), self._normal_task))
         self._m.pair_solref[0] = (-self._k / m_eff, -self._c / m_eff)
+        self._m.body_invweight0[self._body, 0] = 1.0 / m_eff  # Ã in R = (1-d)/d·Ã: the exact A
         if record:
             self._log.append({"t": t, "m_eff": m_eff, "k": self._k / m_eff})
 
