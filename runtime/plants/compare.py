@@ -18,7 +18,7 @@ from runtime.experiment.reproduce import check_claims, plant_description, run_gr
 from runtime.experiment.run import RunResult, force_norm, model_for
 from runtime.experiment.scenario import PAPER_ALPHAS_DEG, STRATEGIES, Scenario
 from runtime.plants import require_mujoco
-from runtime.plants.mujoco_plant import MujocoSimulator
+from runtime.plants.mujoco_plant import CONTACT_IMPEDANCE, MujocoSimulator
 from runtime.reports.outputs import prepare_out_dir, save_figure, write_json, write_text
 from runtime.reports.plots import _new_axes, _time_axes
 
@@ -152,7 +152,8 @@ def compare_markdown(base: Scenario, by_model: dict[str, list[RunPair]], claims:
         lines += [f"- **{c.verdict}**: {c.text}  \n  Measured: {c.evidence}" for c in claims[model]]
         if model == "mujoco":
             m_effs = [p.m_eff_first for p in pairs if p.m_eff_first]
-            lines += ["", f"Native contact stiffness: k = K_s/m_eff with m_eff = 1/(nᵀΛ⁻¹n) at the first substep the "
+            lines += ["", f"Native contact: impedance d = {CONTACT_IMPEDANCE:g} (the share of the controller's push it "
+                      f"cancels at once), stiffness k = K_s/m_eff and MuJoCo's Ã = 1/m_eff, m_eff = 1/(nᵀΛ⁻¹n) at the first substep the "
                       f"contact is listed (within 1 mm of the wall), again at each new contact; at the first contacts "
                       f"m_eff ranged {min(m_effs):.3f} to {max(m_effs):.3f} kg."]
         lines.append("")
