@@ -3,7 +3,8 @@
 MuJoCo's mass matrix (its own CRBA on the generated MJCF) against the project's M;
 the penalty wall (the project's spring law inside MuJoCo's RK4) against the embedded
 plant on the paper's α = 45° run; MuJoCo's native contact at the wall line with the
-stiffness K_s, at rest and through the first impact; and the refusal, with a one-line install hint, when MuJoCo is missing.
+stiffness K_s, at rest and through the first impact; and the refusal, with a one-line
+install hint, when MuJoCo is missing.
 """
 
 from __future__ import annotations
@@ -127,9 +128,10 @@ def _first_episode_stiffness(res, sc: Scenario) -> tuple[float, float]:
 def test_native_wall_is_ks_through_the_first_impact(embedded_run):
     """α = 45°, the paper's method, through the first episode: MuJoCo's contact force against the
     penetration has the slope K_s (the spring wall's, exactly K_s by construction) and the tip goes
-    as deep as into the embedded wall (no leak). The residual is the push share d = 1e-4 (measured
-    slope +8e-6, depth −1e-6); 1e-3 catches the old d = 0.9999 (slope +9…28%, depth −1…7%), a
-    stiffness k = K_s/(d·m_eff) (slope 1/d) and MuJoCo's own Ã (slope off by Ã/A)."""
+    as deep as into the embedded wall (no leak). The residual is the push share d = 1e-4
+    (measured slope +1.2e-5, depth −1e-6, peak +8e-6); 1e-3 catches the old d = 0.9999
+    (slope +9…28%, depth −1…7%), a stiffness k = K_s/(d·m_eff) (slope 1/d) and MuJoCo's own Ã
+    (slope off by Ã/A)."""
     sc = replace(NATIVE, timing=replace(NATIVE.timing, duration=0.76))
     mj = run_scenario(sc)
     assert mj.raw.status == "ok" and mj.episodes

@@ -108,7 +108,7 @@ def test_penalty_wall_agrees_with_the_embedded_plant_on_panda(panda_model, panda
 def test_native_contact_first_peak_matches_on_panda(panda_runs):
     """MuJoCo's soft contact with k = K_s/m_eff and impedance d = 1e-4: the issue's target is 10% on
     the first peak; the residual is the share d of the controller's push the contact cancels
-    (measured +5e-6 at α = 45°, +4.9% at the old d = 0.9999; README "Plants"), so 1e-3. The approach
+    (measured +3e-6 at α = 45°, +4.9% at the old d = 0.9999; README "Plants"), so 1e-3. The approach
     is the penalty one (contact off until the sphere touches), so pre-impact agreement is the same."""
     embedded, runs = panda_runs
     native = runs["mujoco"]
