@@ -27,6 +27,7 @@ from .arm import build_arm, chain_forward_dynamics, chain_motion, impact_index
 from .manifest import BuildOptions
 from .models.interface import ModelExpressions, forward_dynamics, kinetic_energy
 from .models.spatial import body_points, build_spatial
+from .models.spatial_aba import plant_dynamics
 from .models.urdf_chain import SpatialChain
 from .params import Layout, control_layout, memory_layout, substep_layout, theta_layout
 from .robot import RobotSpec
@@ -97,18 +98,18 @@ def _planar_kit(spec: RobotSpec) -> ModelKit:
 
 
 def _spatial_kit(chain: SpatialChain) -> ModelKit:
-    """Plant q̈ = M⁻¹(τ + JᵀF − h − g) by CRBA and the unrolled LDLᵀ (interface.py)."""
+    """Plant q̈ = M⁻¹(τ + JᵀF − h − g) by the articulated-body algorithm in body frames
+    (models/spatial_aba.py: a third of the operations of CRBA + LDLᵀ, the same dynamics)."""
     model = build_spatial(chain)
-    tau_s, force_s = ca.SX.sym("tau", chain.n), ca.SX.sym("F", 3)
-    kin = ca.Function("kin", [model.q, model.qd], [model.p, model.J @ model.qd])
-    plant = ca.Function(
-        "plant", [model.q, model.qd, tau_s, force_s], [forward_dynamics(model, tau_s, force_s)]
-    )
+    plant = plant_dynamics(chain)
+    fk = ca.Function("fk", [model.q], [model.p])  # for the log row only (the plant needs no world pose)
 
     def dynamics(q, qd, tau, th):
-        p, pdot = kin(q, qd)
-        force = _wall(p, pdot, th)
-        return plant(q, qd, tau, force), p, force
+        def magnitude(gap, speed):
+            return contact.normal_force(gap, speed, th["wall_stiffness"], th["wall_damping"])
+
+        qdd, force = plant(q, qd, tau, th["wall_normal"], th["wall_point"], magnitude)
+        return qdd, fk(q), force
 
     gravity = any(chain.gravity)
     efforts = tuple(float(j.effort) for j in chain.joints)
@@ -172,7 +173,7 @@ def build_functions(spec: Robot, options: BuildOptions, prefix: str) -> dict[str
         ["q"],
         ["Z", "Jsharp", "Zhat", "cond_ja", "cond_linv"],
     )
-    flows = []
+    flows = {}
     for name, flow in kdjsd.flows_for(arm).items():
         kernel = fn(
             f"null_{name}",
@@ -182,7 +183,7 @@ def build_functions(spec: Robot, options: BuildOptions, prefix: str) -> dict[str
             NULL_OUTPUTS,
         )
         out[f"null_{name}"] = kernel
-        flows.append(kernel)
+        flows[name] = kernel
     out["null_terms"] = _null_terms(out["null_paper"], n, m, prefix)
     if "null_stable" in out:
         out["null_terms_stable"] = _null_terms_stable(out["null_stable"], n, m, prefix)
@@ -199,7 +200,7 @@ def build_functions(spec: Robot, options: BuildOptions, prefix: str) -> dict[str
     )
     out["control_law"] = _control_law(kit, th, theta, u, t, prefix)
     out["rk4_step"] = _rk4_step(kit, options.substeps, prefix)
-    out["control"] = _control(out["control_law"], flows, kit, prefix)
+    out["control"] = _control(out["control_law"], flows, kit, prefix, fuse=isinstance(spec, SpatialChain))
     out["rk4_period"] = _rk4_period(out["rk4_step"], kit, options.substeps, prefix)
     out["period"] = _period(out, kit, prefix)
     out["chunk"] = _chunk(out["period"], kit, options.chunk, prefix)
@@ -259,19 +260,40 @@ def _control_law(kit: ModelKit, th: dict, theta, u, t, prefix: str) -> ca.Functi
     )
 
 
-def _control(law: ca.Function, flows: list[ca.Function], kit: ModelKit, prefix: str) -> ca.Function:
-    """MX: the null kernel that theta's `null_flow` selects (only that one runs), then the law."""
+def _fused_control(law: ca.Function, flow: ca.Function, kit: ModelKit, name: str) -> ca.Function:
+    """Kernel: one flow's null terms and the law as one SX function, so that M, J, Z, J# and
+    their factorisations are computed once for both (12 934 against 14 246 operations, Panda)."""
+    q, qd = kit.model.q, kit.model.qd
+    t, u = ca.SX.sym("t"), ca.SX.sym("u", kit.m)
+    theta = ca.SX.sym("theta", kit.theta.size)
+    th = kit.theta.split(theta)
+    null = flow(q, qd, u, th["kappa"], th["dt"])
+    tau, row = law(q, qd, t, u, theta, *null[:LAW_INPUTS])
+    return _function(name, [q, qd, t, u, theta], [tau, row], ["q", "qd", "t", "u", "theta"], ["tau", "log_ctrl"])
+
+
+def _control(law: ca.Function, flows: dict[str, ca.Function], kit: ModelKit, prefix: str, fuse: bool) -> ca.Function:
+    """MX: the null terms of the flow theta's `null_flow` selects (only that one runs), then the law.
+
+    `fuse` (spatial arms): each flow's null terms and the law as one fused kernel, which saves
+    9% of the controller's operations; a planar library keeps the separate kernels, whose C is
+    smaller (it has two flows, and its period's cost is not in the controller).
+    """
     n = kit.n
     q, qd, t, u = ca.MX.sym("q", n), ca.MX.sym("qd", n), ca.MX.sym("t"), ca.MX.sym("u", kit.m)
     theta = ca.MX.sym("theta", kit.theta.size)
     th = kit.theta.split(theta)
-    if len(flows) == 1:
-        select = flows[0]
+    if fuse:
+        kernels = [_fused_control(law, flow, kit, f"{prefix}_control_{name}") for name, flow in flows.items()]
+        args = [q, qd, t, u, theta]
+    else:
+        kernels = list(flows.values())
+        args = [q, qd, u, th["kappa"], th["dt"]]
+    if len(kernels) == 1:
+        res = kernels[0](*args)
     else:  # a C switch on the code; codes past the last select the last flow
-        select = ca.Function.conditional(f"{prefix}_null_flow", flows[:-1], flows[-1])
-    args = [q, qd, u, th["kappa"], th["dt"]]
-    null = select(th["null_flow"], *args) if len(flows) > 1 else select(*args)
-    tau, row = law(q, qd, t, u, theta, *null[:LAW_INPUTS])
+        res = ca.Function.conditional(f"{prefix}_null_flow", kernels[:-1], kernels[-1])(th["null_flow"], *args)
+    tau, row = res if fuse else law(q, qd, t, u, theta, *res[:LAW_INPUTS])
     return ca.Function(
         f"{prefix}_control", [q, qd, t, u, theta], [tau, row], ["q", "qd", "t", "u", "theta"], ["tau", "log_ctrl"]
     )

@@ -1,13 +1,17 @@
 """Exact kinematics and rigid-body dynamics of a spatial serial chain, as CasADi SX.
 
-All spatial vectors are Plücker coordinates in the base frame about the base origin
-(angular part first), so that composite inertias are plain sums:
+Spatial vectors are Plücker coordinates (angular part first), either in the base frame about the
+base origin (J, g: S_i = (w_i, o_i × w_i), w_i joint i's world axis, o_i its origin) or in each
+body's own frame about its origin (M, h, J̇q̇: S_i = (a_i, 0), a constant axis):
 
-- joint i's motion subspace S_i = (w_i, o_i × w_i), w_i its world axis, o_i its origin;
-- M by the composite-rigid-body algorithm: M_ij = S_iᵀ I^c_j S_j (i ≤ j), I^c_j = Σ_{k ≥ j} I_k;
-- h by recursive Newton–Euler with q̈ = 0 and no gravity; g = S_iᵀ I^c_i (0, −gravity)
-  (RNEA with q̇ = q̈ = 0, which needs only the composites);
-- J̇q̇ is the classical acceleration of the tool point at q̈ = 0, from the same forward pass.
+- M by the composite-rigid-body algorithm in body frames (`_mass_matrix`): there the joint axes
+  and the URDF origins are constants and a joint rotation is sparse, so M costs 632 SX
+  instructions for Panda against 1659 for the same algorithm in world coordinates, and
+  everything differentiated through M (Λ⁻¹, ∇m, the null terms) shrinks with it;
+- h by recursive Newton–Euler with q̈ = 0 and no gravity, in body frames too; J̇q̇ is the
+  classical acceleration of the tool point at q̈ = 0, from the same forward pass;
+- g = S_iᵀ I^c_i (0, −gravity) in world coordinates (RNEA with q̇ = q̈ = 0, which needs only the
+  composite masses and first moments).
 """
 
 from __future__ import annotations
@@ -59,22 +63,26 @@ def _const(a: np.ndarray) -> ca.DM:
 
 
 def _rot(axis: np.ndarray, angle: ca.SX) -> ca.SX:
-    """Rodrigues rotation about a constant unit axis."""
+    """Rodrigues rotation about a constant unit axis a: cos·(1 − a aᵀ) + sin·[a]× + a aᵀ.
+
+    (The form 1 + sin K + (1 − cos) K² is the same matrix; this one leaves exactly cos, ±sin
+    and 1 in the entries of an axis-aligned joint, with no 1 − (1 − cos) to evaluate.)
+    """
     x, y, z = axis
     K = np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]])
-    return _const(np.eye(3)) + ca.sin(angle) * _const(K) + (1 - ca.cos(angle)) * _const(K @ K)
+    aa = np.outer(axis, axis)
+    return ca.cos(angle) * _const(np.eye(3) - aa) + ca.sin(angle) * _const(K) + _const(aa)
 
 
 @dataclass
 class _Body:
-    """World-frame kinematics of one moving body and its spatial inertia about the origin."""
+    """World-frame kinematics of one moving body, its mass and first moment."""
 
     w: ca.SX  # joint axis (world)
     o: ca.SX  # joint origin (world)
     R: ca.SX  # body orientation
     mass: float
     s: ca.SX  # first moment m·c (world)
-    I_O: ca.SX  # rotational inertia about the world origin
 
 
 def _bodies(chain: SpatialChain, q: ca.SX) -> list[_Body]:
@@ -89,32 +97,77 @@ def _bodies(chain: SpatialChain, q: ca.SX) -> list[_Body]:
         R = R_joint @ _rot(axis, q[i])
         body = joint.body
         c = o + R @ _const(np.array(body.com))
-        I_c = R @ _const(np.array(body.inertia)) @ R.T
-        I_O = I_c + body.mass * (ca.dot(c, c) * ca.SX.eye(3) - c @ c.T)
-        out.append(_Body(w=w, o=o, R=R, mass=body.mass, s=body.mass * c, I_O=I_O))
+        out.append(_Body(w=w, o=o, R=R, mass=body.mass, s=body.mass * c))
     return out
 
 
 def _apply(mass, s, I_O, m_ang: ca.SX, m_lin: ca.SX) -> tuple[ca.SX, ca.SX]:
-    """Spatial inertia (about the origin) times a motion vector: (I_O w + s × v, m v − s × w)."""
+    """Spatial inertia (about the frame origin) times a motion vector: (I_O w + s × v, m v − s × w)."""
     return I_O @ m_ang + ca.cross(s, m_lin), mass * m_lin - ca.cross(s, m_ang)
 
 
-def _mass_matrix(bodies: list[_Body], S: list[tuple[ca.SX, ca.SX]]) -> tuple[ca.SX, list]:
-    n = len(bodies)
+def local_transforms(chain: SpatialChain, q: ca.SX) -> list[tuple[ca.SX, ca.SX]]:
+    """(R_i, p_i) per joint: body i's orientation and origin in its parent body's frame."""
+    out = []
+    for i, joint in enumerate(chain.joints):
+        origin = np.array(joint.origin)
+        out.append((_const(origin[:3, :3]) @ _rot(np.array(joint.axis), q[i]), _const(origin[:3, 3])))
+    return out
+
+
+def inertia_about_origin(body) -> np.ndarray:
+    """A body's rotational inertia about its frame origin (body frame): I_c + m(c·c 1 − c cᵀ)."""
+    c = np.array(body.com)
+    return np.array(body.inertia) + body.mass * (c @ c * np.eye(3) - np.outer(c, c))
+
+
+def symmetric(S: ca.SX) -> ca.SX:
+    """S with its lower triangle taken from the upper one: the congruences R S Rᵀ here are
+    symmetric in exact arithmetic, and computing each pair once saves a third of their products."""
+    return ca.vertcat(*[ca.horzcat(*[S[min(i, j), max(i, j)] for j in range(3)]) for i in range(3)])
+
+
+def _mass_matrix(chain: SpatialChain, local: list[tuple[ca.SX, ca.SX]]) -> ca.SX:
+    """CRBA in body frames: composites (m, s = m c, I about the origin) from the tip inwards,
+    then M_ij = a_iᵀ n_i for the force (n, f) = I^c_j S_j carried from body j down to body i."""
+    n = chain.n
     composites = [None] * n
-    mass, s, I_O = 0.0, ca.SX.zeros(3), ca.SX.zeros(3, 3)
-    for j in reversed(range(n)):
-        b = bodies[j]
-        mass, s, I_O = mass + b.mass, s + b.s, I_O + b.I_O
-        composites[j] = (mass, s, I_O)
+    m, s, I = 0.0, ca.SX.zeros(3), ca.SX.zeros(3, 3)
+    for i in reversed(range(n)):
+        body = chain.joints[i].body
+        m, s, I = m + body.mass, s + _const(body.mass * np.array(body.com)), I + _const(inertia_about_origin(body))
+        composites[i] = (s, I)
+        if i == 0:
+            break
+        R, p = local[i]  # into the parent's frame: rotate, then the parallel-axis shift by p
+        s = R @ s
+        I = symmetric(R @ I @ R.T)
+        P = np.array(p).ravel()
+        I = symmetric(I + (2 * ca.dot(p, s) + m * float(P @ P)) * ca.SX.eye(3)
+                      - s @ p.T - p @ s.T - m * _const(np.outer(P, P)))
+        s = s + m * p
     M = ca.SX.zeros(n, n)
+    axes = [_const(np.array(j.axis)) for j in chain.joints]
     for j in range(n):
-        n_j, f_j = _apply(*composites[j], *S[j])
-        for i in range(j + 1):
-            M[i, j] = ca.dot(S[i][0], n_j) + ca.dot(S[i][1], f_j)
-            M[j, i] = M[i, j]
-    return M, composites
+        s, I = composites[j]
+        n_j, f_j = I @ axes[j], ca.cross(axes[j], s)
+        M[j, j] = ca.dot(axes[j], n_j)
+        for i in reversed(range(j)):
+            R, p = local[i + 1]
+            f_j = R @ f_j
+            n_j = R @ n_j + ca.cross(p, f_j)
+            M[i, j] = M[j, i] = ca.dot(axes[i], n_j)
+    return M
+
+
+def _composite_first_moments(bodies: list[_Body]) -> list[tuple[float, ca.SX]]:
+    """(mass, first moment) of each body and those beyond it (world frame), for g."""
+    out = [None] * len(bodies)
+    mass, s = 0.0, ca.SX.zeros(3)
+    for j in reversed(range(len(bodies))):
+        mass, s = mass + bodies[j].mass, s + bodies[j].s
+        out[j] = (mass, s)
+    return out
 
 
 def _gravity(S, composites, gravity: np.ndarray) -> ca.SX:
@@ -122,36 +175,44 @@ def _gravity(S, composites, gravity: np.ndarray) -> ca.SX:
         return ca.SX.zeros(len(S))
     a0_lin = _const(-gravity)
     out = []
-    for (w, v), (mass, s, _) in zip(S, composites):
+    for (w, v), (mass, s) in zip(S, composites):
         out.append(ca.dot(w, ca.cross(s, a0_lin)) + mass * ca.dot(v, a0_lin))
     return ca.vertcat(*out)
 
 
-def _rnea_velocity(bodies, S, qd, tool: ca.SX):
-    """h (q̈ = 0, no gravity) and the tool point's classical acceleration at q̈ = 0."""
-    n = len(bodies)
-    om, vo = ca.SX.zeros(3), ca.SX.zeros(3)  # spatial velocity (ω, v at the origin)
+def _rnea_velocity(chain: SpatialChain, local, qd, R_last: ca.SX):
+    """h (q̈ = 0, no gravity) by RNEA in body frames, and the tool point's classical acceleration
+    at q̈ = 0 (world coordinates; R_last is the last body's world orientation)."""
+    n = chain.n
+    om, v = ca.SX.zeros(3), ca.SX.zeros(3)  # spatial velocity (ω, v at the body origin)
     al, ao = ca.SX.zeros(3), ca.SX.zeros(3)  # spatial acceleration
     forces = []
     for i in range(n):
-        w, u = S[i]
-        om, vo = om + w * qd[i], vo + u * qd[i]
+        R, p = local[i]
+        a = _const(np.array(chain.joints[i].axis))
+        al, ao = R.T @ al, R.T @ (ao + ca.cross(al, p))
+        om, v = R.T @ om, R.T @ (v + ca.cross(om, p))
+        om = om + a * qd[i]
         # a_i = a_{i-1} + v_i ×_m S_i q̇_i
-        al = al + ca.cross(om, w) * qd[i]
-        ao = ao + (ca.cross(om, u) + ca.cross(vo, w)) * qd[i]
-        b = bodies[i]
-        ia_n, ia_f = _apply(b.mass, b.s, b.I_O, al, ao)
-        iv_n, iv_f = _apply(b.mass, b.s, b.I_O, om, vo)
+        al, ao = al + ca.cross(om, a) * qd[i], ao + ca.cross(v, a) * qd[i]
+        body = chain.joints[i].body
+        args = (body.mass, _const(body.mass * np.array(body.com)), _const(inertia_about_origin(body)))
+        ia_n, ia_f = _apply(*args, al, ao)
+        iv_n, iv_f = _apply(*args, om, v)
         # f_i = I a + v ×_f I v
-        forces.append((ia_n + ca.cross(om, iv_n) + ca.cross(vo, iv_f), ia_f + ca.cross(om, iv_f)))
+        forces.append((ia_n + ca.cross(om, iv_n) + ca.cross(v, iv_f), ia_f + ca.cross(om, iv_f)))
     tau = [None] * n
     fn, ff = ca.SX.zeros(3), ca.SX.zeros(3)
     for i in reversed(range(n)):
         fn, ff = fn + forces[i][0], ff + forces[i][1]
-        tau[i] = ca.dot(S[i][0], fn) + ca.dot(S[i][1], ff)
-    pdot = vo + ca.cross(om, tool)
+        tau[i] = ca.dot(_const(np.array(chain.joints[i].axis)), fn)
+        R, p = local[i]
+        ff = R @ ff
+        fn = R @ fn + ca.cross(p, ff)
+    tool = _const(np.array(chain.tool_point))
+    pdot = v + ca.cross(om, tool)
     tool_acc = ao + ca.cross(al, tool) + ca.cross(om, pdot)
-    return ca.vertcat(*tau), tool_acc
+    return ca.vertcat(*tau), R_last @ tool_acc
 
 
 def tool_jacobian(chain: SpatialChain) -> tuple[ca.SX, ca.SX]:
@@ -182,8 +243,9 @@ def build_spatial(chain: SpatialChain) -> SpatialExpressions:
     bodies = _bodies(chain, q)
     S = [(b.w, ca.cross(b.o, b.w)) for b in bodies]
     p, J = _tool_point_jacobian(chain, bodies)
-    M, composites = _mass_matrix(bodies, S)
-    g = _gravity(S, composites, np.array(chain.gravity))
-    h, Jdot_qd = _rnea_velocity(bodies, S, qd, p)
+    local = local_transforms(chain, q)
+    M = _mass_matrix(chain, local)
+    g = _gravity(S, _composite_first_moments(bodies), np.array(chain.gravity))
+    h, Jdot_qd = _rnea_velocity(chain, local, qd, bodies[-1].R)
     Minv_JT, Linv = inverse_task_inertia(J, M)
     return SpatialExpressions(chain, q, qd, p, J, Jdot_qd, M, h, g, Minv_JT, Linv)
