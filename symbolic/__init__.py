@@ -1,6 +1,6 @@
 """Build-time half of nullimpact: the exact symbolic model (CasADi) and its code generation.
 
-Importing this package does not import CasADi; `symbolic.arm`, `kdjsd`,
+Importing this package does not import CasADi; `symbolic.models.planar`, `kdjsd`,
 `functions` and `codegen` do. The CasADi-free modules (`robot`, `manifest`,
 `validation`, `errors`) are shared with the runtime.
 """

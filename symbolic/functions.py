@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import casadi as ca
 
 from . import contact, kdjsd, trajectory
-from .arm import build_arm, chain_forward_dynamics, chain_motion, impact_index
+from .models.planar import build_arm, chain_forward_dynamics, chain_motion, impact_index
 from .manifest import BuildOptions
 from .models.interface import ModelExpressions, forward_dynamics, kinetic_energy
 from .models.spatial import body_points, build_spatial

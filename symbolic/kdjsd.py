@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from .arm import ArmExpressions, impact_index
+from .models.planar import ArmExpressions, impact_index
 from .models.interface import spd_solve
 from .robot import RobotSpec
 

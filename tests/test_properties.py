@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 from runtime.experiment.scenario import scenario_from_dict
 from runtime.sweeps.spec import sweep_from_dict
 from symbolic import kdjsd
-from symbolic.arm import build_arm, impact_index
+from symbolic.models.planar import build_arm, impact_index
 from symbolic.errors import ConfigError
 from symbolic.robot import Link, RobotSpec, robot_from_dict
 

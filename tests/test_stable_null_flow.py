@@ -140,7 +140,7 @@ def _rates_at(spec, q: np.ndarray, u: np.ndarray, kappa: float, dt: float) -> tu
     import casadi as ca
 
     from symbolic import kdjsd
-    from symbolic.arm import build_arm
+    from symbolic.models.planar import build_arm
 
     arm = build_arm(spec)
     dec = kdjsd.decompose(arm)

@@ -122,7 +122,7 @@ def _solve(solver, seed: np.ndarray, par: np.ndarray, **bounds) -> tuple[np.ndar
 
 @lru_cache(maxsize=16)
 def _solver(spec: RobotSpec):
-    from symbolic.arm import build_arm, impact_index
+    from symbolic.models.planar import build_arm, impact_index
 
     return _index_max_solver(build_arm(spec), impact_index, "q0_index_max", 1e-12)
 

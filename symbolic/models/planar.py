@@ -10,9 +10,9 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from .models import interface
-from .models.interface import kinetic_energy, spd_solve  # noqa: F401 (kinetic_energy re-exported)
-from .robot import TASK_DIM, RobotSpec
+from . import interface
+from .interface import kinetic_energy, spd_solve  # noqa: F401 (kinetic_energy re-exported)
+from ..robot import TASK_DIM, RobotSpec
 
 
 @dataclass(frozen=True)
