@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import casadi as ca
 
 from . import contact, kdjsd, trajectory
-from .models.planar import build_arm, chain_forward_dynamics, chain_motion, impact_index
+from .models.planar import build_arm, impact_index, planar_plant
 from .manifest import BuildOptions
 from .models.interface import ModelExpressions, forward_dynamics, kinetic_energy
 from .models.spatial import body_points, build_spatial
@@ -90,9 +90,7 @@ def _planar_kit(spec: RobotSpec) -> ModelKit:
     arm = build_arm(spec)
 
     def dynamics(q, qd, tau, th):
-        motion = chain_motion(spec, q, qd)
-        force = _wall(motion.p, motion.pdot, th)
-        return chain_forward_dynamics(spec, motion, q, qd, tau, force), motion.p, force
+        return planar_plant(spec, q, qd, tau, lambda p, pdot: _wall(p, pdot, th))
 
     return ModelKit(arm, kdjsd.decompose(arm), theta_layout(2), memory_layout(2), dynamics, False)
 

@@ -195,22 +195,100 @@ def tip_jacobian(motion: ChainMotion) -> ca.SX:
 
 
 ABA_FROM_LINKS = 7
-"""From this many links on, forward dynamics uses the articulated-body algorithm."""
+"""From this many links on, the controller's M⁻¹Jᵀ and index use the articulated-body algorithm."""
 
 
-def chain_forward_dynamics(
-    spec: RobotSpec, motion: ChainMotion, q: ca.SX, qd: ca.SX, tau: ca.SX, tip_force: ca.SX
-) -> ca.SX:
-    """q̈ = M⁻¹(τ + Jᵀ F − h), by whichever exact method takes fewer operations for this n.
+@dataclass(frozen=True)
+class AbsoluteMotion:
+    """cos and sin of the absolute link angles θ_l = q_1 + … + q_l, their rates ω_l, and the tip's
+    position and velocity: the O(n) forward pass of the plant."""
 
-    Short chains: M by CRBA, h by Newton–Euler and an unrolled LDLᵀ (208 operations at n = 3
-    against 254 for ABA); from ABA_FROM_LINKS on the O(n) articulated-body algorithm (the
-    LDLᵀ route is O(n³) and already larger at n = 7).
+    cos: list[ca.SX]
+    sin: list[ca.SX]
+    rates: list[ca.SX]
+    p: ca.SX
+    pdot: ca.SX
+
+
+def absolute_motion(spec: RobotSpec, q: ca.SX, qd: ca.SX) -> AbsoluteMotion:
+    """p = Σ L_l (cos θ_l, sin θ_l) and ṗ = Σ L_l ω_l (−sin θ_l, cos θ_l)."""
+    cos, sin, rates = [], [], []
+    theta, omega = 0, 0
+    p, pdot = ca.SX.zeros(TASK_DIM), ca.SX.zeros(TASK_DIM)
+    for i, link in enumerate(spec.links):
+        theta, omega = theta + q[i], omega + qd[i]
+        c, s = ca.cos(theta), ca.sin(theta)
+        cos.append(c)
+        sin.append(s)
+        rates.append(omega)
+        p = p + link.length * ca.vertcat(c, s)
+        pdot = pdot + link.length * omega * ca.vertcat(-s, c)
+    return AbsoluteMotion(cos, sin, rates, p, pdot)
+
+
+def _pair_inertias(spec: RobotSpec) -> list[list[float]]:
+    """B_ll' = Σ_{k ≥ max(l, l')} m_k a_kl a_kl', with a_kl = L_l for l < k and the COM distance for l = k.
+
+    The COM of link k is Σ_{l<k} L_l e(θ_l) + c_k e(θ_k), so the kinetic energy in the absolute
+    angles is ½ Σ B_ll' cos(θ_l − θ_l') ω_l ω_l' + ½ Σ I_l ω_l²: plain numbers times one cosine.
     """
-    if spec.n >= ABA_FROM_LINKS:
-        return articulated_body(spec, motion, qd, tau, tip_force)
-    rhs = tau + tip_jacobian(motion).T @ tip_force - bias_torque(spec, q, qd)
-    return spd_solve(mass_matrix(spec, motion), rhs)
+    links, n = spec.links, spec.n
+
+    def arm(k: int, l: int) -> float:
+        return links[l].length if l < k else links[k].com
+
+    return [[sum(links[k].mass * arm(k, l) * arm(k, j) for k in range(max(l, j), n)) for j in range(n)]
+            for l in range(n)]
+
+
+def absolute_angle_dynamics(spec: RobotSpec, motion: AbsoluteMotion, tau: ca.SX, tip_force: ca.SX) -> ca.SX:
+    """q̈ = M⁻¹(τ + JᵀF − h), solved in the absolute angles θ = T q (T lower triangular ones).
+
+    There M becomes A = T⁻ᵀ M T⁻¹ with A_ll = B_ll + I_l and A_ll' = B_ll' cos(θ_l − θ_l'), and
+    the velocity terms are centripetal only, Σ_l' B_ll' sin(θ_l − θ_l') ω_l'²; the joint torques
+    enter as τ_l − τ_(l+1), the tip force as L_l e⊥(θ_l)·F. So A θ̈ = T⁻ᵀ(τ + JᵀF) − h_θ is one
+    unrolled LDLᵀ solve and q̈ = T⁻¹θ̈ a difference. The same dynamics as CRBA + Newton–Euler
+    (tests/test_dynamics*.py), in 119 against 208 operations at n = 3 (906 against 955 for
+    the articulated-body algorithm at n = 8).
+    """
+    n = spec.n
+    c, s, omega = motion.cos, motion.sin, motion.rates
+    B = _pair_inertias(spec)
+    A = ca.SX.zeros(n, n)
+    centripetal = [ca.SX(0.0)] * n
+    for l in range(n):
+        A[l, l] = B[l][l] + spec.links[l].inertia
+        for j in range(l + 1, n):
+            A[l, j] = A[j, l] = B[l][j] * (c[l] * c[j] + s[l] * s[j])
+            coupling = B[l][j] * (s[l] * c[j] - c[l] * s[j])  # B_lj sin(θ_l − θ_j)
+            centripetal[l] = centripetal[l] + coupling * omega[j] ** 2
+            centripetal[j] = centripetal[j] - coupling * omega[l] ** 2
+    rhs = []
+    for l, link in enumerate(spec.links):
+        torque = tau[l] - tau[l + 1] if l + 1 < n else tau[l]
+        rhs.append(torque + link.length * (c[l] * tip_force[1] - s[l] * tip_force[0]) - centripetal[l])
+    theta_dd = spd_solve(A, ca.vertcat(*rhs))
+    return ca.vertcat(theta_dd[0], *[theta_dd[i] - theta_dd[i - 1] for i in range(1, n)])
+
+
+ABA_PLANT_FROM = 9
+"""From this many links on, the plant uses the articulated-body algorithm (the absolute-angle
+form's A is dense and its LDLᵀ O(n³): 1177 against 1095 operations at n = 9)."""
+
+
+def planar_plant(spec: RobotSpec, q: ca.SX, qd: ca.SX, tau: ca.SX, wall) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """(q̈, p, F) of the plant, F = wall(p, ṗ) the tip force; whichever exact method is cheaper for n.
+
+    Short chains: the absolute-angle form above; from ABA_PLANT_FROM links on the O(n)
+    articulated-body algorithm (the tip position and velocity from the same forward pass).
+    """
+    if spec.n >= ABA_PLANT_FROM:
+        motion = chain_motion(spec, q, qd)
+        force = wall(motion.p, motion.pdot)
+        return articulated_body(spec, motion, qd, tau, force), motion.p, force
+    motion = absolute_motion(spec, q, qd)
+    force = wall(motion.p, motion.pdot)
+    return absolute_angle_dynamics(spec, motion, tau, force), motion.p, force
 
 
 def build_arm(spec: RobotSpec) -> ArmExpressions:
