@@ -198,7 +198,8 @@ def build_functions(spec: Robot, options: BuildOptions, prefix: str) -> dict[str
     )
     out["control_law"] = _control_law(kit, th, theta, u, t, prefix)
     out["rk4_step"] = _rk4_step(kit, options.substeps, prefix)
-    out["control"] = _control(out["control_law"], flows, kit, prefix, fuse=isinstance(spec, SpatialChain))
+    fused = tuple(flows) if isinstance(spec, SpatialChain) else FUSED_PLANAR_FLOWS
+    out["control"] = _control(out["control_law"], flows, kit, prefix, fused)
     out["rk4_period"] = _rk4_period(out["rk4_step"], kit, options.substeps, prefix)
     out["period"] = _period(out, kit, prefix)
     out["chunk"] = _chunk(out["period"], kit, options.chunk, prefix)
@@ -270,31 +271,38 @@ def _fused_control(law: ca.Function, flow: ca.Function, kit: ModelKit, name: str
     return _function(name, [q, qd, t, u, theta], [tau, row], ["q", "qd", "t", "u", "theta"], ["tau", "log_ctrl"])
 
 
-def _control(law: ca.Function, flows: dict[str, ca.Function], kit: ModelKit, prefix: str, fuse: bool) -> ca.Function:
-    """MX: the null terms of the flow theta's `null_flow` selects (only that one runs), then the law.
+FUSED_PLANAR_FLOWS = ("paper",)
+"""Flows whose null terms a planar library fuses with the law (a spatial library fuses every flow)."""
 
-    `fuse` (spatial arms): each flow's null terms and the law as one fused kernel, which saves
-    9% of the controller's operations; a planar library keeps the separate kernels, whose C is
-    smaller (it has two flows, and its period's cost is not in the controller).
+
+def _control(law: ca.Function, flows: dict[str, ca.Function], kit: ModelKit, prefix: str,
+             fused: tuple[str, ...]) -> ca.Function:
+    """MX: the control of the flow theta's `null_flow` selects (only that one runs).
+
+    A flow in `fused` runs as one SX kernel of its null terms and the law, so M, J, Z, J# and
+    their factorisations are computed once for both: 9% fewer operations for the Panda's
+    controller, 11% for the 3-link paper flow (17% less time, 6% of a period). Any other flow
+    calls its null kernel, then `control_law`: the planar stable flow, whose kernel is eight
+    times the paper flow's, so that fusing it would double the C for a flow that is rarely run.
     """
     n = kit.n
     q, qd, t, u = ca.MX.sym("q", n), ca.MX.sym("qd", n), ca.MX.sym("t"), ca.MX.sym("u", kit.m)
     theta = ca.MX.sym("theta", kit.theta.size)
     th = kit.theta.split(theta)
-    if fuse:
-        kernels = [_fused_control(law, flow, kit, f"{prefix}_control_{name}") for name, flow in flows.items()]
-        args = [q, qd, t, u, theta]
-    else:
-        kernels = list(flows.values())
-        args = [q, qd, u, th["kappa"], th["dt"]]
+    args, names = [q, qd, t, u, theta], ["q", "qd", "t", "u", "theta"]
+
+    def composed(name: str, flow: ca.Function) -> ca.Function:
+        null = flow(q, qd, u, th["kappa"], th["dt"])
+        tau, row = law(q, qd, t, u, theta, *null[:LAW_INPUTS])
+        return ca.Function(f"{prefix}_control_{name}", args, [tau, row], names, ["tau", "log_ctrl"])
+
+    kernels = [_fused_control(law, flow, kit, f"{prefix}_control_{name}") if name in fused else composed(name, flow)
+               for name, flow in flows.items()]
     if len(kernels) == 1:
-        res = kernels[0](*args)
+        tau, row = kernels[0](*args)
     else:  # a C switch on the code; codes past the last select the last flow
-        res = ca.Function.conditional(f"{prefix}_null_flow", kernels[:-1], kernels[-1])(th["null_flow"], *args)
-    tau, row = res if fuse else law(q, qd, t, u, theta, *res[:LAW_INPUTS])
-    return ca.Function(
-        f"{prefix}_control", [q, qd, t, u, theta], [tau, row], ["q", "qd", "t", "u", "theta"], ["tau", "log_ctrl"]
-    )
+        tau, row = ca.Function.conditional(f"{prefix}_null_flow", kernels[:-1], kernels[-1])(th["null_flow"], *args)
+    return ca.Function(f"{prefix}_control", args, [tau, row], names, ["tau", "log_ctrl"])
 
 
 def _rk4_step(kit: ModelKit, substeps: int, prefix: str) -> ca.Function:

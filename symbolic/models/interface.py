@@ -40,18 +40,22 @@ class ModelExpressions(Protocol):
     def task_dim(self) -> int: ...
 
 
-def ldl_factor(M: ca.SX) -> tuple[ca.SX, ca.SX]:
+def ldl_factor(M: ca.SX, reciprocal: bool = False) -> tuple[ca.SX, ca.SX]:
     """Unrolled M = L D Lᵀ (L unit lower triangular, D = diag(d)) of a symmetric PD matrix.
 
-    No pivoting: M is SPD, so every d_j > 0. Returns (L, d).
+    No pivoting: M is SPD, so every d_j > 0. Returns (L, d). `reciprocal`: divide by d_j as
+    one division and products (n divisions instead of n(n−1)/2, a constant pivot none; the
+    same factor to rounding).
     """
     n = M.shape[0]
     L = [[ca.SX(1.0) if i == j else ca.SX(0.0) for j in range(n)] for i in range(n)]
     d = [None] * n
     for j in range(n):
         d[j] = M[j, j] - sum((L[j][k] ** 2 * d[k] for k in range(j)), ca.SX(0.0))
+        inv = 1 / d[j] if reciprocal else None
         for i in range(j + 1, n):
-            L[i][j] = (M[i, j] - sum((L[i][k] * L[j][k] * d[k] for k in range(j)), ca.SX(0.0))) / d[j]
+            rest = M[i, j] - sum((L[i][k] * L[j][k] * d[k] for k in range(j)), ca.SX(0.0))
+            L[i][j] = rest * inv if reciprocal else rest / d[j]
     return ca.vertcat(*[ca.horzcat(*row) for row in L]), ca.vertcat(*d)
 
 
@@ -78,16 +82,17 @@ def _backward(L: ca.SX, B: ca.SX) -> ca.SX:
     return ca.vertcat(*rows)
 
 
-def ldl_solve(L: ca.SX, d: ca.SX, B: ca.SX) -> ca.SX:
-    """X = M⁻¹B for M = L diag(d) Lᵀ."""
+def ldl_solve(L: ca.SX, d: ca.SX, B: ca.SX, reciprocal: bool = False) -> ca.SX:
+    """X = M⁻¹B for M = L diag(d) Lᵀ (`reciprocal`: times 1/d_j, the factor's own reciprocals)."""
     Y = _forward(L, B)
-    return _backward(L, Y / ca.repmat(d, 1, B.shape[1]))
+    scale = ca.repmat(d, 1, B.shape[1])
+    return _backward(L, Y * (1 / scale) if reciprocal else Y / scale)
 
 
-def spd_solve(M: ca.SX, B: ca.SX) -> ca.SX:
-    """M⁻¹B for a symmetric positive definite M, by the unrolled LDLᵀ."""
-    L, d = ldl_factor(M)
-    return ldl_solve(L, d, B)
+def spd_solve(M: ca.SX, B: ca.SX, reciprocal: bool = False) -> ca.SX:
+    """M⁻¹B for a symmetric positive definite M, by the unrolled LDLᵀ (`reciprocal`: see `ldl_factor`)."""
+    L, d = ldl_factor(M, reciprocal)
+    return ldl_solve(L, d, B, reciprocal)
 
 
 def inverse_task_inertia(J: ca.SX, M: ca.SX) -> tuple[ca.SX, ca.SX]:

@@ -267,7 +267,7 @@ def absolute_angle_dynamics(spec: RobotSpec, motion: AbsoluteMotion, tau: ca.SX,
     for l, link in enumerate(spec.links):
         torque = tau[l] - tau[l + 1] if l + 1 < n else tau[l]
         rhs.append(torque + link.length * (c[l] * tip_force[1] - s[l] * tip_force[0]) - centripetal[l])
-    theta_dd = spd_solve(A, ca.vertcat(*rhs))
+    theta_dd = spd_solve(A, ca.vertcat(*rhs), reciprocal=True)
     return ca.vertcat(theta_dd[0], *[theta_dd[i] - theta_dd[i - 1] for i in range(1, n)])
 
 
