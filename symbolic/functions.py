@@ -8,7 +8,9 @@ each generated once, and thin MX functions that call them (the calls stay calls 
 - `control_law`: task PD + null velocity loop → τ and the control-log row, given the null terms;
 - `contact_force`: the wall force at the sample;
 - `rk4_step`: one RK4 substep with τ held: four forward dynamics, the log row;
-- `control` (MX) = selected null kernel + `control_law`; `rk4_period` (MX) = `substeps`
+- `control` (MX) = the control of the flow theta selects: one fused SX kernel of its null
+  terms and the law (`control_<flow>`: the spatial flows, the planar paper flow up to
+  `FUSED_PLANAR_UP_TO` links), or its null kernel, then `control_law`; `rk4_period` (MX) = `substeps`
   calls of `rk4_step`; `period` (MX) = sense, switch (eq. 18), control, integrate; `chunk` = K periods.
 
 So the C grows with one copy of each kernel, not with substeps × stages, and gcc's time
@@ -198,7 +200,10 @@ def build_functions(spec: Robot, options: BuildOptions, prefix: str) -> dict[str
     )
     out["control_law"] = _control_law(kit, th, theta, u, t, prefix)
     out["rk4_step"] = _rk4_step(kit, options.substeps, prefix)
-    fused = tuple(flows) if isinstance(spec, SpatialChain) else FUSED_PLANAR_FLOWS
+    if isinstance(spec, SpatialChain):
+        fused = tuple(flows)
+    else:
+        fused = FUSED_PLANAR_FLOWS if n <= FUSED_PLANAR_UP_TO else ()
     out["control"] = _control(out["control_law"], flows, kit, prefix, fused)
     out["rk4_period"] = _rk4_period(out["rk4_step"], kit, options.substeps, prefix)
     out["period"] = _period(out, kit, prefix)
@@ -273,6 +278,11 @@ def _fused_control(law: ca.Function, flow: ca.Function, kit: ModelKit, name: str
 
 FUSED_PLANAR_FLOWS = ("paper",)
 """Flows whose null terms a planar library fuses with the law (a spatial library fuses every flow)."""
+
+FUSED_PLANAR_UP_TO = 6
+"""Planar chains up to this many links fuse `FUSED_PLANAR_FLOWS`. Beyond, the null kernel is the
+largest part of the C (n = 12: 15k of 41k instructions) and a fused copy would add 17k more:
+codegen from clean took 28 s against 11–16 s, for a few per cent of a period."""
 
 
 def _control(law: ca.Function, flows: dict[str, ca.Function], kit: ModelKit, prefix: str,

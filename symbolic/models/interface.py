@@ -43,9 +43,10 @@ class ModelExpressions(Protocol):
 def ldl_factor(M: ca.SX, reciprocal: bool = False) -> tuple[ca.SX, ca.SX]:
     """Unrolled M = L D Lᵀ (L unit lower triangular, D = diag(d)) of a symmetric PD matrix.
 
-    No pivoting: M is SPD, so every d_j > 0. Returns (L, d). `reciprocal`: divide by d_j as
-    one division and products (n divisions instead of n(n−1)/2, a constant pivot none; the
-    same factor to rounding).
+    No pivoting: M is SPD, so every d_j > 0. Returns (L, d). `reciprocal`: multiply by 1/d_j
+    instead of dividing by d_j. CasADi turns x·(1/d) back into x/d for a symbolic pivot, so what
+    changes is a constant pivot (the first of the planar plant's absolute-angle form): its
+    divisions become products, which gcc may not do itself (the same factor to rounding).
     """
     n = M.shape[0]
     L = [[ca.SX(1.0) if i == j else ca.SX(0.0) for j in range(n)] for i in range(n)]
