@@ -68,7 +68,7 @@ class BuildOptions:
     """What besides the robot shapes the generated library."""
 
     substeps: int = 5  # RK4 substeps per control period
-    chunk: int = 25  # control periods per `chunk` call (25: −4% against 10 on the 3-link run)
+    chunk: int = 50  # control periods per `chunk` call (3-link run: 25 was −4% against 10, 50 −1.6% against 25)
     compiler: str | None = None  # None: $NULLIMPACT_CC, else "gcc"
     flags: tuple[str, ...] = DEFAULT_FLAGS
 
