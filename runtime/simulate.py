@@ -16,6 +16,7 @@ import numpy as np
 
 from symbolic.errors import ConfigError
 from symbolic.params import control_layout, memory_layout, substep_layout
+from symbolic.robot import STABLE_MAX_JOINTS
 
 from runtime.budget import check_memory
 from runtime.model import Model
@@ -32,7 +33,7 @@ def scenario_theta(model: Model, sc: Scenario) -> np.ndarray:
     extra = {"torque_clip": 1.0 if sc.limits.clip_torques else 0.0} if model.spatial else {}
     if f"null_{sc.gains.null_flow}" not in model.library.functions:
         raise ConfigError(f"gains.null_flow = {sc.gains.null_flow!r}: not built for {model.robot.name} (n = {model.n}); "
-                          f"the stable flow's kernel is built for planar arms of up to 6 joints: use \"paper\"")
+                          f"the stable flow's kernels are built for arms of up to {STABLE_MAX_JOINTS} joints: use \"paper\"")
     return model.theta(
         **extra,
         start=sc.trajectory.start,

@@ -23,6 +23,7 @@ from filelock import FileLock
 from .child import run_tied
 from .errors import BuildError
 from .functions import Robot, build_functions, layouts
+from .large_kernels import cheapen_large_kernels
 from .manifest import (
     MANIFEST_NAME,
     BuildOptions,
@@ -37,6 +38,7 @@ from .manifest import (
     verify_build,
     writable_root,
 )
+from .stable_kernels import KERNELS
 from .validation import clip_text
 
 HEADER = """/*
@@ -146,6 +148,9 @@ def _generate(spec: Robot, options: BuildOptions, key: dict, digest: str, workdi
     finally:
         os.chdir(cwd)
     c_file = workdir / f"{prefix}.c"
+    stable = [f"{prefix}_null_stable_{kernel}" for kernel in KERNELS]
+    source, _ = cheapen_large_kernels(c_file.read_text(), stable)
+    c_file.write_text(source)
     header = HEADER.format(casadi=ca.__version__, robot=spec.name, digest=digest)
     for path in (c_file, workdir / f"{prefix}.h"):
         path.write_text(header + path.read_text())

@@ -32,6 +32,7 @@ from .models.urdf_chain import SpatialChain
 from .params import Layout, control_layout, memory_layout, substep_layout, theta_layout
 from .robot import RobotSpec
 from .sensing import index_switch
+from .stable_kernels import stable_flow_function
 
 
 def _gains(th: dict) -> kdjsd.Gains:
@@ -175,13 +176,16 @@ def build_functions(spec: Robot, options: BuildOptions, prefix: str) -> dict[str
     )
     flows = {}
     for name, flow in kdjsd.flows_for(arm).items():
-        kernel = fn(
-            f"null_{name}",
-            [q, qd, u, kappa, dt],
-            _null_outputs(flow(arm, dec, u, kappa, dt), n),
-            ["q", "qd", "u", "kappa", "dt"],
-            NULL_OUTPUTS,
-        )
+        if flow is kdjsd.stable_null_terms:  # small kernels that call each other (stable_kernels.py)
+            kernel = stable_flow_function(arm, dec, fn, f"null_{name}", _null_outputs, NULL_OUTPUTS, prefix)
+        else:
+            kernel = fn(
+                f"null_{name}",
+                [q, qd, u, kappa, dt],
+                _null_outputs(flow(arm, dec, u, kappa, dt), n),
+                ["q", "qd", "u", "kappa", "dt"],
+                NULL_OUTPUTS,
+            )
         out[f"null_{name}"] = kernel
         flows[name] = kernel
     out["null_terms"] = _null_terms(out["null_paper"], n, m, prefix)
@@ -272,6 +276,17 @@ def _fused_control(law: ca.Function, flow: ca.Function, kit: ModelKit, name: str
     return _function(name, [q, qd, t, u, theta], [tau, row], ["q", "qd", "t", "u", "theta"], ["tau", "log_ctrl"])
 
 
+def _called_control(law: ca.Function, flow: ca.Function, kit: ModelKit, name: str) -> ca.Function:
+    """MX: a flow's kernel, then the law, as two calls (for an MX flow, which fusing would inline)."""
+    n = kit.n
+    q, qd, t, u = ca.MX.sym("q", n), ca.MX.sym("qd", n), ca.MX.sym("t"), ca.MX.sym("u", kit.m)
+    theta = ca.MX.sym("theta", kit.theta.size)
+    th = kit.theta.split(theta)
+    null = flow(q, qd, u, th["kappa"], th["dt"])
+    tau, row = law(q, qd, t, u, theta, *null[:LAW_INPUTS])
+    return ca.Function(name, [q, qd, t, u, theta], [tau, row], ["q", "qd", "t", "u", "theta"], ["tau", "log_ctrl"])
+
+
 def _control(law: ca.Function, flows: dict[str, ca.Function], kit: ModelKit, prefix: str, fuse: bool) -> ca.Function:
     """MX: the null terms of the flow theta's `null_flow` selects (only that one runs), then the law.
 
@@ -283,8 +298,9 @@ def _control(law: ca.Function, flows: dict[str, ca.Function], kit: ModelKit, pre
     q, qd, t, u = ca.MX.sym("q", n), ca.MX.sym("qd", n), ca.MX.sym("t"), ca.MX.sym("u", kit.m)
     theta = ca.MX.sym("theta", kit.theta.size)
     th = kit.theta.split(theta)
-    if fuse:
-        kernels = [_fused_control(law, flow, kit, f"{prefix}_control_{name}") for name, flow in flows.items()]
+    if fuse:  # an MX flow (the stable one) is called, not fused: fusing would inline its kernels
+        kernels = [_fused_control(law, flow, kit, f"{prefix}_control_{name}") if flow.is_a("SXFunction")
+                   else _called_control(law, flow, kit, f"{prefix}_control_{name}") for name, flow in flows.items()]
         args = [q, qd, t, u, theta]
     else:
         kernels = list(flows.values())

@@ -14,7 +14,7 @@ import casadi as ca
 
 from .models.planar import ArmExpressions, impact_index
 from .models.interface import spd_solve
-from .robot import RobotSpec
+from .robot import STABLE_MAX_JOINTS, RobotSpec
 
 
 def inv2(A: ca.SX) -> ca.SX:
@@ -192,6 +192,24 @@ def null_projector(arm: ArmExpressions, dec: Decomposition) -> ca.SX:
     return ca.SX.eye(arm.n) - dec.Jsharp @ arm.J
 
 
+def stable_base(arm: ArmExpressions, dec: Decomposition, u: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
+    """(m, ∇m, P, V₀ = P M⁻¹∇m): the unscaled stable flow, the same for every null basis."""
+    index = impact_index(arm, u)
+    grad = ca.gradient(index, arm.q)
+    P = null_projector(arm, dec)
+    return index, grad, P, P @ spd_solve(arm.M, grad)
+
+
+def stable_rate_sq(K: ca.SX, M: ca.SX, gain: ca.SX) -> ca.SX:
+    """ρ̄² = gain² tr(K M⁻¹ Kᵀ M): the M-metric Frobenius norm of the flow's rate operator K."""
+    return gain**2 * ca.trace(K @ spd_solve(M, K.T) @ M)
+
+
+def stable_scale(rate_sq: ca.SX, dt: ca.SX) -> ca.SX:
+    """s = 1/√(1 + (ρ̄ dt/β)²), so that s·ρ̄·dt < β for every ρ̄."""
+    return 1.0 / ca.sqrt(1.0 + rate_sq * (dt / STABLE_RATE_MARGIN) ** 2)
+
+
 def stable_null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX,
                       dt: ca.SX) -> NullTerms:
     """Steepest ascent of m on the self-motion manifold in the kinetic-energy metric, rate-bounded.
@@ -201,16 +219,16 @@ def stable_null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: 
     κ I_ref ‖K‖ in the M-metric Frobenius norm, ρ̄² = (κ I_ref)² tr(K M⁻¹ Kᵀ M) (smooth,
     basis-free, the exact rate for r = 1). V = κ I_ref s V₀ with s = 1/√(1 + (ρ̄ dt/β)²),
     so the scaled rate s·ρ̄ stays below β/dt. README: "The stable null-space flow".
+
+    This is the flow as one inlined graph: the definition, which tests compare with the
+    generated kernel (`stable_kernels`: the same pieces as small kernels that call each other).
     """
-    q, qd, M = arm.q, arm.qd, arm.M
-    index = impact_index(arm, u)
-    grad = ca.gradient(index, q)
-    P = null_projector(arm, dec)
-    V0 = P @ spd_solve(M, grad)
+    q, qd = arm.q, arm.qd
+    index, grad, P, V0 = stable_base(arm, dec, u)
     K = P @ ca.jtimes(V0, q, P)
     gain = kappa * model_reference_inertia(arm)
-    rate_sq = gain**2 * ca.trace(K @ spd_solve(M, K.T) @ M)
-    scale = 1.0 / ca.sqrt(1.0 + rate_sq * (dt / STABLE_RATE_MARGIN) ** 2)
+    rate_sq = stable_rate_sq(K, arm.M, gain)
+    scale = stable_scale(rate_sq, dt)
     V = gain * scale * V0
     V_dot = ca.jtimes(V, q, qd)
     Pqd = P @ qd
@@ -231,17 +249,10 @@ NULL_FLOWS: dict[str, Callable[..., NullTerms]] = {"paper": paper_null_terms, "s
 Each gets its own generated kernel `null_<name>`; `period` runs only the selected one."""
 
 
-STABLE_MAX_JOINTS = 6
-"""Largest arm that carries the stable flow's kernel for now: its rate bound's exact time
-derivative (third derivatives of m) grows fast with n; a planar 7-link kernel has 257,081
-operations and took gcc over 25 minutes and 7 GB (issue 11's report), a 7-joint spatial one
-over 8 GB."""
-
-
 def flows_for(arm: ArmExpressions) -> dict[str, Callable[..., NullTerms]]:
-    """The flows a model's library carries: all of NULL_FLOWS for planar arms of up to
+    """The flows a model's library carries: all of NULL_FLOWS for arms of up to
     STABLE_MAX_JOINTS joints, else the paper's only."""
-    if arm.task_dim == 2 and arm.n <= STABLE_MAX_JOINTS:
+    if arm.n <= STABLE_MAX_JOINTS:
         return NULL_FLOWS
     return {"paper": NULL_FLOWS["paper"]}
 

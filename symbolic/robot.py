@@ -26,6 +26,12 @@ MAX_LINKS = 20
 kernel is O(n²) instructions with about n live values per row of Ẑ): n = 20 builds within
 120 s and about 1 GB; longer chains are refused before any work instead of compiling for minutes."""
 
+STABLE_MAX_JOINTS = 12
+"""The largest arm (planar or spatial) whose library carries the stable null flow. Its kernels
+cost about n Hessian-vector products and their time derivatives per period (symbolic/
+stable_kernels.py), so the per-period cost grows about as n³; a larger arm carries the
+paper's flow only, and asking it for "stable" is refused with this limit."""
+
 
 @dataclass(frozen=True)
 class Link:

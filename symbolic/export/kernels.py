@@ -60,6 +60,17 @@ DIAG = Layout((("index", 1), ("cond_ja", 1), ("cond_linv", 1), ("force_norm", 1)
 """Diagnostics of one step: m(q; u), the two condition numbers, ‖F‖."""
 
 
+EXPORT_STABLE_MAX_JOINTS = 6
+"""The export inlines each flow into one step kernel; the stable flow's inlined graph is too big
+for gcc past 6 joints (`stable_kernels`), so larger arms export the paper's flow only."""
+
+
+def exported_flows(arm) -> dict:
+    """The flows the exported package carries, in the order of `kdjsd.NULL_FLOWS`."""
+    flows = kdjsd.flows_for(arm)
+    return flows if arm.n <= EXPORT_STABLE_MAX_JOINTS else {"paper": flows["paper"]}
+
+
 def controller_functions(kit: ModelKit) -> dict[str, ca.Function]:
     """The kernels of the exported package keyed by C symbol: p(q), then one step kernel
     per null flow, in the order of `kdjsd.NULL_FLOWS` (the C code of the flow).
@@ -79,7 +90,7 @@ def controller_functions(kit: ModelKit) -> dict[str, ca.Function]:
     p_d, pd_dot, pd_ddot = trajectory.desired(t, p["start"], p["direction"], p["speed"], p["ramp_time"])
     cond_ja, cond_linv = kdjsd.condition(dec.Ja), kdjsd.condition(arm.Linv)
     out = {FK: _function(FK, [arm.q], [arm.p], ["q"], ["p"])}
-    for name, flow in kdjsd.flows_for(arm).items():
+    for name, flow in exported_flows(arm).items():
         null = flow(arm, dec, u, p["kappa"], p["dt"])
         law = kdjsd.control_law(arm, dec, gains, u, p_d, pd_dot, pd_ddot, null)
         diag = ca.vertcat(null.index, cond_ja, cond_linv, fnorm)

@@ -24,6 +24,7 @@ from .kernels import (
     DIAG,
     STEP,
     controller_functions,
+    exported_flows,
     controller_params,
     flow_identifier,
     memory_layout,
@@ -183,7 +184,7 @@ def export_package(spec: Robot, out: Path, params: Mapping[str, object], params_
     kit = model_kit(spec)
     m = kit.m
     kernels = controller_functions(kit)
-    flows = tuple(kdjsd.flows_for(kit.model))
+    flows = tuple(exported_flows(kit.model))
     dispatch = (STEP, [step_symbol(name) for name in flows])
     work = generate_kernels(kernels, dispatch, out, spec.name)
     header = HEADER.format(casadi=ca.__version__, robot=spec.name)
