@@ -336,7 +336,7 @@ def default_scenario(robot: RobotSpec | SpatialChain | None = None) -> Scenario:
         robot=robot,
         wall=Wall(point=tuple((start + spatial_setup.WALL_AHEAD * inward).tolist()), normal=tuple((-inward).tolist())),
         trajectory=Trajectory(start=tuple(start.tolist()), alpha_deg=45.0),
-        # the spatial libraries carry the paper flow only, for now (kdjsd.STABLE_MAX_JOINTS)
+        # paper: the stable flow costs 5x per run on a 7-joint arm (README, "The stable null-space flow")
         gains=Gains(kp=(d.kp,) * 3, kd=(d.kd,) * 3, kn=d.kn, kappa=d.kappa, null_flow="paper"),
         q0_seed=d.seed,
     )
