@@ -68,3 +68,47 @@ def test_stable_flow_never_diverges_on_other_robots(name, cache):
         else:
             assert result.episodes, (name, strategy, "no impact: the scenario does not reach the wall")
     assert "ok" in statuses.values(), statuses
+
+
+def test_stable_flow_beyond_its_limit_is_refused_with_the_limit(cache):
+    """One joint past STABLE_MAX_JOINTS the library carries the paper flow only, and a scenario
+    asking for the stable one gets one ConfigError that names the key, the value and the limit."""
+    from runtime.simulate import scenario_theta
+    from symbolic.errors import ConfigError
+    from symbolic.robot import STABLE_MAX_JOINTS, tapered_arm
+
+    spec = tapered_arm(STABLE_MAX_JOINTS + 1)
+    model = load_model(spec, options=BuildOptions(flags=SPATIAL_TEST_FLAGS), root=cache)
+    assert "null_paper" in model.library.functions and "null_stable" not in model.library.functions
+    sc = Scenario(robot=spec, gains=replace(Gains(), null_flow="stable"))
+    with pytest.raises(ConfigError, match=rf"gains\.null_flow = 'stable'.*up to {STABLE_MAX_JOINTS} joints"):
+        scenario_theta(model, sc)
+    scenario_theta(model, replace(sc, gains=replace(sc.gains, null_flow="paper")))  # the paper flow runs
+
+
+def test_largest_stable_arm_builds_and_its_flow_matches_the_definition(cache):
+    """The planar STABLE_MAX_JOINTS-link arm's library carries the stable flow, and its compiled
+    kernels agree with the flow's definition as one inlined graph (CasADi's interpreter)."""
+    import casadi as ca
+
+    from symbolic import kdjsd
+    from symbolic.functions import NULL_OUTPUTS, _null_outputs, model_kit
+    from symbolic.robot import STABLE_MAX_JOINTS, tapered_arm
+
+    spec = tapered_arm(STABLE_MAX_JOINTS)
+    model = load_model(spec, options=BuildOptions(flags=SPATIAL_TEST_FLAGS), root=cache)
+    kit = model_kit(spec)
+    arm = kit.model
+    u, kappa, dt = ca.SX.sym("u", 2), ca.SX.sym("kappa"), ca.SX.sym("dt")
+    inlined = ca.Function("inlined", [arm.q, arm.qd, u, kappa, dt],
+                          _null_outputs(kdjsd.stable_null_terms(arm, kit.dec, u, kappa, dt), arm.n))
+    compiled = model.function("null_stable")
+    rng = np.random.default_rng(11)
+    for _ in range(2):
+        q, qd = rng.uniform(-1.0, 1.0, spec.n), rng.uniform(-1.0, 1.0, spec.n)
+        args = (q, qd, np.array([0.6, 0.8]), 30.0, 0.01)
+        for name, a, b in zip(NULL_OUTPUTS, compiled(*args), inlined(*args)):
+            b = np.asarray(b).ravel()
+            assert np.all(np.isfinite(b))
+            # ~10⁶ operations in another order; entries O(1): 1e-9 relative to the largest entry
+            assert np.abs(np.asarray(a).ravel() - b).max() <= 1e-9 * max(np.abs(b).max(), 1e-12), name
