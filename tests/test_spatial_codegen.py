@@ -74,8 +74,13 @@ def test_generated_functions_match_casadi_and_pinocchio(built):
             "null_terms": (q, qd, u, 1.5), "contact_force": (q, qd, theta),
             "forward_dynamics": (q, qd, tau, theta), "control": (q, qd, 0.1, u, theta),
             "rk4_step": (x, tau, 0.1, theta), "period": (x, z, theta), "chunk": (x, z, theta),
+            "null_stable": (q, qd, u, 1.5, 1e-3),
         }
-        for name, args in calls.items():
+        stable = theta.copy()  # the stable flow's kernels through the period's switch on null_flow
+        stable[slice(*layout["theta"].offsets()["null_flow"])] = 1
+        calls.update({"control@stable": (q, qd, 0.1, u, stable), "period@stable": (x, z, stable)})
+        for key, args in calls.items():
+            name = key.split("@")[0]
             ours = lib[name](*args)
             theirs = ref[name](*args)
             ours = ours if isinstance(ours, (list, tuple)) else [ours]
