@@ -34,6 +34,7 @@ from .models.urdf_chain import SpatialChain
 from .params import Layout, control_layout, memory_layout, substep_layout, theta_layout
 from .robot import RobotSpec
 from .sensing import index_switch
+from .stable_kernels import stable_flow_function
 
 
 def _gains(th: dict) -> kdjsd.Gains:
@@ -175,13 +176,16 @@ def build_functions(spec: Robot, options: BuildOptions, prefix: str) -> dict[str
     )
     flows = {}
     for name, flow in kdjsd.flows_for(arm).items():
-        kernel = fn(
-            f"null_{name}",
-            [q, qd, u, kappa, dt],
-            _null_outputs(flow(arm, dec, u, kappa, dt), n),
-            ["q", "qd", "u", "kappa", "dt"],
-            NULL_OUTPUTS,
-        )
+        if flow is kdjsd.stable_null_terms:  # small kernels that call each other (stable_kernels.py)
+            kernel = stable_flow_function(arm, dec, fn, f"null_{name}", _null_outputs, NULL_OUTPUTS, prefix)
+        else:
+            kernel = fn(
+                f"null_{name}",
+                [q, qd, u, kappa, dt],
+                _null_outputs(flow(arm, dec, u, kappa, dt), n),
+                ["q", "qd", "u", "kappa", "dt"],
+                NULL_OUTPUTS,
+            )
         out[f"null_{name}"] = kernel
         flows[name] = kernel
     out["null_terms"] = _null_terms(out["null_paper"], n, m, prefix)
@@ -276,8 +280,19 @@ def _fused_control(law: ca.Function, flow: ca.Function, kit: ModelKit, name: str
     return _function(name, [q, qd, t, u, theta], [tau, row], ["q", "qd", "t", "u", "theta"], ["tau", "log_ctrl"])
 
 
+def _called_control(law: ca.Function, flow: ca.Function, kit: ModelKit, name: str) -> ca.Function:
+    """MX: a flow's kernel, then the law, as two calls (for an MX flow, which fusing would inline)."""
+    n = kit.n
+    q, qd, t, u = ca.MX.sym("q", n), ca.MX.sym("qd", n), ca.MX.sym("t"), ca.MX.sym("u", kit.m)
+    theta = ca.MX.sym("theta", kit.theta.size)
+    th = kit.theta.split(theta)
+    null = flow(q, qd, u, th["kappa"], th["dt"])
+    tau, row = law(q, qd, t, u, theta, *null[:LAW_INPUTS])
+    return ca.Function(name, [q, qd, t, u, theta], [tau, row], ["q", "qd", "t", "u", "theta"], ["tau", "log_ctrl"])
+
+
 FUSED_PLANAR_FLOWS = ("paper",)
-"""Flows whose null terms a planar library fuses with the law (a spatial library fuses every flow)."""
+"""Flows whose null terms a planar library fuses with the law (a spatial library fuses every SX flow)."""
 
 FUSED_PLANAR_UP_TO = 6
 """Planar chains up to this many links fuse `FUSED_PLANAR_FLOWS`. Beyond, the null kernel is the
@@ -289,24 +304,19 @@ def _control(law: ca.Function, flows: dict[str, ca.Function], kit: ModelKit, pre
              fused: tuple[str, ...]) -> ca.Function:
     """MX: the control of the flow theta's `null_flow` selects (only that one runs).
 
-    A flow in `fused` runs as one SX kernel of its null terms and the law, so M, J, Z, J# and
-    their factorisations are computed once for both: 9% fewer operations for the Panda's
-    controller, 11% for the 3-link paper flow (17% less time, 6% of a period). Any other flow
-    calls its null kernel, then `control_law`: the planar stable flow, whose kernel is eight
-    times the paper flow's, so that fusing it would double the C for a flow that is rarely run.
+    A flow in `fused` whose kernel is SX runs as one SX kernel of its null terms and the law, so
+    M, J, Z, J# and their factorisations are computed once for both: 9% fewer operations for the
+    Panda's controller, 11% for the 3-link paper flow (17% less time, 6% of a period). Any other
+    flow calls its null kernel, then `control_law`: an MX flow (the stable one, whose kernels
+    fusing would inline), and on planar arms every flow but the paper's.
     """
     n = kit.n
     q, qd, t, u = ca.MX.sym("q", n), ca.MX.sym("qd", n), ca.MX.sym("t"), ca.MX.sym("u", kit.m)
     theta = ca.MX.sym("theta", kit.theta.size)
     th = kit.theta.split(theta)
     args, names = [q, qd, t, u, theta], ["q", "qd", "t", "u", "theta"]
-
-    def composed(name: str, flow: ca.Function) -> ca.Function:
-        null = flow(q, qd, u, th["kappa"], th["dt"])
-        tau, row = law(q, qd, t, u, theta, *null[:LAW_INPUTS])
-        return ca.Function(f"{prefix}_control_{name}", args, [tau, row], names, ["tau", "log_ctrl"])
-
-    kernels = [_fused_control(law, flow, kit, f"{prefix}_control_{name}") if name in fused else composed(name, flow)
+    kernels = [_fused_control(law, flow, kit, f"{prefix}_control_{name}")
+               if name in fused and flow.is_a("SXFunction") else _called_control(law, flow, kit, f"{prefix}_control_{name}")
                for name, flow in flows.items()]
     if len(kernels) == 1:
         tau, row = kernels[0](*args)
