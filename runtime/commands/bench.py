@@ -105,6 +105,12 @@ def _c_floor(case: _Case):
     fn = whole.library["chunk"]
 
     def once() -> tuple[float, np.ndarray]:
+        # its own buffers: when the run is one default-size chunk, this is the Simulator's
+        # library, whose pointer tables the Simulator moved to its logs
+        for i, buf in enumerate(fn.inputs):
+            fn.bind_input(i, buf.ctypes.data)
+        for i, buf in enumerate(fn.outputs):
+            fn.bind_output(i, buf.ctypes.data)
         fn.inputs[0][:, 0] = case.x0
         fn.inputs[1][:, 0] = case.z0
         fn.inputs[2][:, 0] = case.theta
