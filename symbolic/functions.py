@@ -295,9 +295,10 @@ FUSED_PLANAR_FLOWS = ("paper",)
 """Flows whose null terms a planar library fuses with the law (a spatial library fuses every SX flow)."""
 
 FUSED_PLANAR_UP_TO = 6
-"""Planar chains up to this many links fuse `FUSED_PLANAR_FLOWS`. Beyond, the null kernel is the
-largest part of the C (n = 12: 15k of 41k instructions) and a fused copy would add 17k more:
-codegen from clean took 28 s against 11–16 s, for a few per cent of a period."""
+"""Planar chains up to this many links fuse `FUSED_PLANAR_FLOWS`. Beyond, the paper flow's null
+kernel is one of the largest parts of the C (n = 12: 15k instructions) and a fused copy adds 17k
+more: codegen from clean took 28 s against 11–16 s (n = 12, paper flow only), for a few per cent
+of a period, and the n = 8 and 12 builds are close to their time targets already."""
 
 
 def _control(law: ca.Function, flows: dict[str, ca.Function], kit: ModelKit, prefix: str,
