@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 
 from runtime.commands.cli import main
-from runtime.commands.export import control_samples, probe_samples, scenario_params, write_samples_csv
+from runtime.commands.export import control_samples, scenario_params, write_samples_csv
 from runtime.experiment.run import model_for, run_scenario
 from runtime.experiment.scenario import Scenario
-from symbolic.export.package import params_text, reference_configuration, spatial_example_params
+from symbolic.export.package import params_text
 
 HERE = Path(__file__).parent
 TOOLCHAIN = ("make", "cc", "gcc", "ar", "as", "ld")
@@ -211,40 +211,56 @@ def panda_package(tmp_path_factory, toolchain) -> Path:
     return _export_and_build(tmp_path_factory, toolchain, "panda")  # the slowest build here
 
 
-def test_panda_replay_matches_the_runtime_control_law(panda_package, tmp_path):
-    """Spatial scenarios do not run yet, so the reference is the runtime's own `control`
-    function (CasADi's interpreter, not the exported C) on probe samples, with the eq. 18
-    switch done here in numpy. Tolerance as for DDArm-II: round-off of two evaluations of one
-    law (cond(J_a) stays below ~20 on these samples), against O(1) for any modelling slip.
-    """
-    from symbolic.functions import build_functions
-    from symbolic.manifest import BuildOptions
-    from symbolic.models.spatial_robot import resolve_chain
-    from symbolic.params import theta_layout
+@pytest.fixture(scope="module")
+def panda_run(panda_model):
+    """The default Panda scenario (spatial_setup) on the session's Panda library: 1.5 s at
+    α = 45°, velocity+force, the wall 0.15 m ahead (first contact near 0.63 s)."""
+    from runtime.experiment.scenario import default_scenario
 
-    chain = resolve_chain("panda")
-    params = spatial_example_params(chain)
-    samples = probe_samples(reference_configuration(chain), params["direction"], params["wall_normal"])
+    return run_scenario(default_scenario(panda_model.robot))
+
+
+def test_panda_replay_matches_a_runtime_run(panda_package, panda_model, panda_run, tmp_path):
+    """example_replay on the samples of a real runtime Panda run gives the runtime's τ at every
+    period, across the eq. 18 switch at the first impact.
+
+    Norm: per period, max_i |Δτ_i| / max_i |τ_i|. Round-off in the law's sums scales with the
+    largest terms, which are of the size of the period's largest torque (gravity alone keeps it
+    above ~10 N m here), whereas a per-joint ratio would blow up where one τ_i crosses zero.
+    Both sides evaluate one symbolic law in IEEE doubles (the runtime's fused kernel at -O0,
+    the package at -O2, no -ffast-math), so they differ by reassociation at most: 1e-12 leaves
+    three decades over ε·cond (cond(J_a) ≲ 20 on this path) and catches any missing term or a
+    switch one sample late, which are O(1e-3) or more (checked below against a run without it).
+    """
+    res = panda_run
+    assert res.raw.status == "ok" and res.raw.ctrl.shape[0] == 1500
+    samples = control_samples(res)
     _no_paths_of_this_machine(panda_package)
+    params = scenario_params(res.scenario)
     code, out = _replay(panda_package, tmp_path, params, samples, n=7, m=3)
-    assert code == 0 and np.all(out[:, 8] == 0)
-    control = build_functions(chain, BuildOptions(), "ref")["control"]
-    layout = theta_layout(3)
-    values = {**{k: params[k] for k in ("start", "direction", "speed", "ramp_time", "kp", "kd", "kn", "kappa", "dt")},
-              "wall_point": [0, 0, 0], "wall_normal": params["wall_normal"], "wall_stiffness": 1.0, "wall_damping": 0.0,
-              "threshold": params["impact_threshold"], "force_switch": 1.0, "null_flow": 0.0,
-              "torque_clip": 0.0}  # the plant's drive saturation: not part of the control law
-    theta = np.concatenate([np.atleast_1d(np.asarray(values[name], float)) for name, _ in layout.fields])
-    u = np.asarray(params["direction"], float)
-    worst, first = 0.0, None
-    for k, row in enumerate(samples):
-        t, q, qd, f = row[0], row[1:8], row[8:15], row[15:18]
-        if np.linalg.norm(f) > params["impact_threshold"]:
-            u = f / np.linalg.norm(f)
-            first = k if first is None else first
-        tau = np.asarray(control(q, qd, t, u, theta)[0]).ravel()
-        worst = max(worst, np.max(np.abs(out[k, 1:8] - tau)) / np.max(np.abs(tau)))
-        assert np.max(np.abs(out[k, 9:12] - u)) <= 1e-15  # the same division of the same doubles
-    print(f"panda: worst relative torque difference {worst:.2e}")
-    assert worst <= 1e-12, worst
-    assert first is not None and int(np.argmax(out[:, 12] > 0.5)) == first
+    assert code == 0 and np.all(out[:, 8] == 0), "every sample NI_OK"
+    offs = panda_model.control_layout.offsets()
+    tau, u = res.raw.ctrl[:, slice(*offs["tau"])], res.raw.ctrl[:, slice(*offs["u"])]
+    rel = np.max(np.abs(out[:, 1:8] - tau), axis=1) / np.max(np.abs(tau), axis=1)
+    print(f"panda: worst relative torque difference {rel.max():.2e} (period {int(rel.argmax())})")
+    assert rel.max() <= 1e-12, f"worst period {int(rel.argmax())}: {rel.max():.3e}"
+    assert np.max(np.abs(out[:, 9:12] - u)) <= 1e-15  # the same division of the same doubles
+
+    # the switch really happens in this run, at the first sample whose sensed force exceeds the threshold
+    fnorm = np.linalg.norm(samples[:, 15:18], axis=1)
+    above = np.flatnonzero(fnorm > res.scenario.impact_threshold)
+    assert above.size and res.episodes, "the default Panda scenario hits the wall"
+    first = int(above[0])
+    assert 0.3 < samples[first, 0] < 1.4, "the impact lies inside the run, with periods on both sides"
+    impacted = res.raw.z[:, panda_model.memory_layout.offsets()["impacted"][0]] > 0.5
+    assert int(np.argmax(impacted)) == first and not impacted[:first].any()
+    assert res.first_impact_time == pytest.approx(samples[first, 0], abs=1e-9)  # 3-D memory layout
+    assert int(np.argmax(out[:, 12] > 0.5)) == first and not (out[:first, 12] > 0.5).any()
+    v = res.scenario.direction
+    assert np.all(u[:first] == v) and np.linalg.norm(u[first] - v) > 0.5  # u jumps from v to F/‖F‖
+    np.testing.assert_array_equal(out[first, 9:12], samples[first, 15:18] / fnorm[first])
+    # without the switch (strategy velocity) the package's τ leaves the runtime's after `first`
+    # only: so the 1e-12 agreement above does test the switch
+    _, off = _replay(panda_package, tmp_path, {**params, "strategy": "velocity"}, samples, n=7, m=3)
+    rel_off = np.max(np.abs(off[:, 1:8] - tau), axis=1) / np.max(np.abs(tau), axis=1)
+    assert rel_off[:first].max() <= 1e-12 and rel_off[first:].max() > 1e-3, rel_off[first:].max()

@@ -11,6 +11,7 @@ import numpy as np
 
 from symbolic.errors import ConfigError
 from symbolic.manifest import BuildOptions
+from symbolic.params import memory_layout
 
 from runtime.experiment.episodes import Episode, find_episodes, row_norm
 from runtime.experiment.initial import check_reachable, optimal_q0, optimal_q0_spatial, paper_q0
@@ -42,7 +43,8 @@ class RunResult:
 
     @property
     def first_impact_time(self) -> float | None:
-        hit = np.flatnonzero(self.raw.z[:, 2] > 0.5)
+        m = len(self.scenario.trajectory.start)  # task dimension: the flag follows u (m entries)
+        hit = np.flatnonzero(self.raw.z[:, memory_layout(m).offsets()["impacted"][0]] > 0.5)
         return float(self.raw.t_ctrl[hit[0]]) if hit.size else None
 
     def summary(self) -> dict:
