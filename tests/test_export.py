@@ -174,14 +174,20 @@ def test_two_controllers_and_error_contract_in_c(package, paper_run, tmp_path, t
     assert res.stdout.count("ok ") >= 15
 
 
-def test_builds_with_clang_when_installed(package, tmp_path):
+def test_builds_with_clang_when_installed(package, paper_run, tmp_path):
+    """The package warning-free under clang's -Werror too, and its replay the runtime's τ
+    (1e-12 relative, as with gcc: the same C, another compiler's instruction choice)."""
     clang = shutil.which("clang")
     if clang is None:
-        pytest.skip("clang is not installed: the package was compiled with gcc only")
+        pytest.skip("clang is not installed: the package was compiled with gcc only (apt-get install clang)")
     copy = tmp_path / "clang"
     shutil.copytree(package, copy)
     subprocess.run(["make", "-C", str(copy), "clean"], check=True, capture_output=True)
-    _make(copy, os.environ["PATH"], f"CC={clang}")
+    res = _make(copy, os.environ["PATH"], f"CC={clang}")
+    assert "clang -std=c99" in res.stdout  # the Makefile took CC: the objects are clang's
+    code, out = _replay(copy, tmp_path, paper_run.scenario, control_samples(paper_run))
+    tau = paper_run.raw.ctrl[:, slice(*model_for(paper_run.scenario).control_layout.offsets()["tau"])]
+    assert code == 0 and np.max(np.abs(out[:, 1:4] - tau) / np.max(np.abs(tau), axis=1)[:, None]) <= 1e-12
 
 
 def test_planar_robot_file_exports_and_builds(tmp_path, toolchain):
