@@ -41,6 +41,7 @@ from symbolic.robot import RobotSpec, tapered_arm
 from runtime.experiment.run import model_for, resolve_q0
 from runtime.loader import load_model
 from runtime.experiment.scenario import PAPER_SCENARIO, Scenario
+from runtime.commands.export_bench import export_bench
 from runtime.commands.spatial_bench import format_spatial, spatial_row
 from runtime.simulate import Simulator, scenario_theta
 
@@ -351,82 +352,6 @@ def format_bench(rec: dict) -> str:
     a = rec["agreement"]
     lines.append(f"\nagreement with project log: c_floor max |Δ| = {a['c_floor_max_abs_diff']:.1e}, "
                  f"casadi_call max |Δ| = {a['casadi_call_max_abs_diff']:.1e}, numpy max rel = {a['numpy_max_rel_diff']:.1e}")
-    lines.append("floor p99.9: the same machine's tail for a plain loop as long as the median call "
-                 "(what interrupts and the scheduler add; a real-time core with isolcpus/nohz_full removes it)")
-    return "\n".join(lines)
-
-
-EXPORT_TARGETS_US = {"panda": {"median_us": 10.0, "p999_us": 20.0}}
-"""ni_step budgets (µs) per robot: ≤ 2% of a 1 kHz period at the 99.9th percentile."""
-
-EXPORT_OPT = "-O3 -march=native"
-"""Optimisation the bench builds the package with (the package's default is -O2)."""
-
-
-def _export_case(robot: str) -> tuple[object, dict, np.ndarray]:
-    """(robot, ni_params, samples): the paper's run for DDArm-II, probe samples for a spatial arm."""
-    from symbolic.export.package import reference_configuration, spatial_example_params
-    from symbolic.models.spatial_robot import resolve_chain
-
-    from runtime.commands.export import control_samples, probe_samples, scenario_params
-    from runtime.experiment.run import run_scenario
-
-    if robot == "DDArm-II":
-        sc = PAPER_SCENARIO
-        return sc.robot, scenario_params(sc), control_samples(run_scenario(sc))
-    chain = resolve_chain(robot)
-    params = spatial_example_params(chain)
-    return chain, params, probe_samples(reference_configuration(chain), params["direction"], params["wall_normal"])
-
-
-def export_bench(robots: tuple[str, ...] = ("DDArm-II", "panda", "iiwa14"), calls: int = 100_000, echo=print) -> dict:
-    """Time `calls` single ni_step calls of the exported package per robot (bench_step.c).
-
-    The inputs cycle through 1,500 samples with an impact in the middle, so both sides of the
-    eq. 18 switch are timed. Each call is timed alone with clock_gettime, in C.
-    """
-    from symbolic.export import export_package
-    from symbolic.export.package import params_text
-
-    from runtime.commands.export import write_samples_csv
-
-    out = {}
-    for name in robots:
-        spec, params, samples = _export_case(name)
-        with tempfile.TemporaryDirectory() as tmp:
-            pkg = Path(tmp) / "pkg"
-            export_package(spec, pkg, params, "bench")
-            subprocess.run(["make", "-C", str(pkg), f"OPT={EXPORT_OPT}"], check=True, capture_output=True)
-            write_samples_csv(pkg / "samples.csv", samples, spec.n, samples.shape[1] - 1 - 2 * spec.n)
-            (pkg / "params.txt").write_text(params_text(params, "bench"))
-            row = {"opt": EXPORT_OPT, "library_bytes": (pkg / "libnullimpact_controller.a").stat().st_size}
-            for mode in ("", "rt"):  # as scheduled, then SCHED_FIFO (as a real-time loop runs) if permitted
-                cmd = [str(pkg / "bench_step"), str(pkg / "params.txt"), str(pkg / "samples.csv"), str(calls), mode]
-                line = subprocess.run([c for c in cmd if c], check=True, capture_output=True, text=True).stdout.split()
-                timing = {key: float(value) for key, value in zip(line[::2], line[1::2])}
-                row["fifo" if mode else "normal"] = timing
-            best = row["fifo"] if row["fifo"]["rt"] else row["normal"]
-            row.update(calls=best["calls"], median_us=best["median_us"], p999_us=best["p999_us"],
-                       max_us=best["max_us"], floor_p999_us=best["floor_p999_us"], sched_fifo=bool(best["rt"]))
-        targets = EXPORT_TARGETS_US.get(name.lower(), {})
-        row["targets"] = {k: {"target": f"<= {lim:g}", "value": row[k], "met": row[k] <= lim} for k, lim in targets.items()}
-        out[name] = row
-    echo(format_export_bench(out))
-    return out
-
-
-def format_export_bench(rec: dict) -> str:
-    lines = ["", f"exported C controller: single ni_step calls (bench_step.c, clock_gettime, OPT={EXPORT_OPT})",
-             f"{'robot':<12} {'scheduling':<13} {'calls':>8} {'median µs':>10} {'p99.9 µs':>9} {'max µs':>9} "
-             f"{'floor p99.9':>11} {'lib KiB':>8}"]
-    for name, r in rec.items():
-        for mode in ("normal", "fifo"):
-            t = r[mode]
-            label = mode if mode == "normal" or t["rt"] else "fifo (denied)"
-            lines.append(f"{name:<12} {label:<13} {int(t['calls']):>8} {t['median_us']:>10.3f} {t['p999_us']:>9.3f} "
-                         f"{t['max_us']:>9.1f} {t['floor_p999_us']:>11.3f} {r['library_bytes'] / 1024:>8.1f}")
-        for k, t in r["targets"].items():
-            lines.append(f"{'PASS' if t['met'] else 'FAIL'}  {name} {k:<10} {t['value']:>8.3f}   target {t['target']}")
     lines.append("floor p99.9: the same machine's tail for a plain loop as long as the median call "
                  "(what interrupts and the scheduler add; a real-time core with isolcpus/nohz_full removes it)")
     return "\n".join(lines)

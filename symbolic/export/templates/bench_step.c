@@ -1,32 +1,48 @@
 /*
- * bench_step: wall time of single ni_step calls (clock_gettime, CLOCK_MONOTONIC).
+ * bench_step: wall time of single ni_step calls (clock_gettime, CLOCK_MONOTONIC), set up as
+ * a real-time loop sets itself up, with the machine's own tail measured in the same run.
  *
  *   bench_step PARAMS.txt IN.csv [CALLS [rt]]
  *
- * Cycles through the samples of IN.csv (the example_replay input format) for CALLS calls
- * (default 100000) after 1000 untimed warm-up calls, timing each call alone, and prints
- *   calls N median_us M p999_us P max_us X rt R floor_median_us FM floor_p999_us FP
- * With `rt`, the process first asks for SCHED_FIFO (as a real-time control loop runs), so
- * other processes do not preempt it; R = 1 if it got it, 0 if not (then timed as usual).
- * The floor is the machine's own: a plain arithmetic loop calibrated to ni_step's median,
- * timed the same way; its tail is what interrupts and the scheduler add to any work that long.
+ * Set-up (each reported, none hides cost): mlockall (no page faults later), a pre-faulted
+ * stack, with `rt` SCHED_FIFO (other processes cannot preempt the loop); 1000 warm-up calls,
+ * timed and reported but not counted (cold caches, first touches of the work arrays).
+ * Then CALLS rounds (default 100000), cycling through the samples of IN.csv (the
+ * example_replay input format); each round times, alone and in this order:
+ *   - one ni_step call;
+ *   - the floor: a plain arithmetic loop calibrated to ni_step's warm median, i.e. the same
+ *     time on the CPU without ni_step's memory traffic; its tail is what interrupts, the
+ *     hypervisor and the scheduler add to any work that long;
+ *   - an empty call (two clock reads): the timer's own cost and tail.
+ * Every timing is kept (no outlier dropped). One line on stdout, key value pairs:
+ *   calls N median_us M p999_us P max_us X rt R locked L first_us F warmup_max_us W
+ *   floor_median_us FM floor_p999_us FP floor_max_us FX empty_median_us EM empty_p999_us EP
+ *   slow_frac S floor_slow_frac FS minflt A majflt B nivcsw C
+ * slow_frac (floor_slow_frac) is the fraction of ni_step (floor) timings above their median
+ * + 5 us, i.e. hit by an interruption; minflt, majflt and nivcsw (involuntary context
+ * switches) are getrusage's counts over the timed rounds.
  */
-#define _POSIX_C_SOURCE 199309L
+#define _POSIX_C_SOURCE 200112L
 
 #include <sched.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/mman.h>
+#include <sys/resource.h>
 #include <time.h>
 
 #include "example_samples.h"
 #include "nullimpact_controller.h"
 
-#define MAX_ROWS 100000
-#define MAX_CALLS 1000000
+#define MAX_ROWS 10000
+#define MAX_CALLS 200000
+#define WARMUP 1000
+#define STACK_PREFAULT (256 * 1024)
+#define SLOW_US 5.0
 
 static double rows[MAX_ROWS][NI_COLUMNS];
-static double elapsed_us[MAX_CALLS];
+static double step_us[MAX_CALLS], floor_us[MAX_CALLS], empty_us[MAX_CALLS], warm_us[WARMUP];
 
 static double elapsed(const struct timespec *t0, const struct timespec *t1)
 {
@@ -49,14 +65,68 @@ static int compare(const void *a, const void *b)
     return (x > y) - (x < y);
 }
 
+/* Sort x[0..n) and return its median; *p999 and *worst get the 99.9th percentile and the max. */
+static double quantiles(double *x, long n, double *p999, double *worst)
+{
+    qsort(x, (size_t) n, sizeof x[0], compare);
+    *p999 = x[(long) (0.999 * (double) (n - 1))];
+    *worst = x[n - 1];
+    return x[n / 2];
+}
+
+static double slow_fraction(const double *sorted, long n, double median)
+{
+    long i = n;
+    while (i > 0 && sorted[i - 1] > median + SLOW_US) {
+        --i;
+    }
+    return (double) (n - i) / (double) n;
+}
+
+/* Touch the stack the loop will use, so its pages are mapped (and locked) before timing. */
+static double prefault_stack(void)
+{
+    volatile unsigned char page[STACK_PREFAULT];
+    size_t i;
+    for (i = 0; i < sizeof page; i += 512) {
+        page[i] = (unsigned char) i;
+    }
+    return (double) page[sizeof page / 2];
+}
+
+/* Iterations of busy() that take `target_us`, from the least disturbed of 20 timings. */
+static long calibrate(double target_us, double *sink)
+{
+    struct timespec t0, t1;
+    double shortest = 1e30;
+    long iterations, i;
+    for (iterations = 16; iterations < (1L << 30); iterations *= 2) {
+        clock_gettime(CLOCK_MONOTONIC, &t0);
+        *sink += busy(iterations);
+        clock_gettime(CLOCK_MONOTONIC, &t1);
+        if (elapsed(&t0, &t1) >= target_us) {
+            break;
+        }
+    }
+    for (i = 0; i < 20; ++i) {
+        clock_gettime(CLOCK_MONOTONIC, &t0);
+        *sink += busy(iterations);
+        clock_gettime(CLOCK_MONOTONIC, &t1);
+        shortest = elapsed(&t0, &t1) < shortest ? elapsed(&t0, &t1) : shortest;
+    }
+    return (long) ((double) iterations * target_us / shortest) + 1;
+}
+
 int main(int argc, char **argv)
 {
-    double tau[NI_N_JOINTS], sink = 0.0, median, p999, worst, shortest;
+    double tau[NI_N_JOINTS], sink = 0.0, median, p999, worst, f_median, f_p999, f_worst, e_median, e_p999, e_worst;
+    double first, w_median, w_p999, w_worst;
     ni_params params;
     ni_state state;
     struct timespec t0, t1;
+    struct rusage before, after;
     long calls = 100000, i, iterations;
-    int n_rows, k = 0, rt = 0;
+    int n_rows, k = 0, rt = 0, locked;
     if (argc < 3 || argc > 5 || (argc == 5 && strcmp(argv[4], "rt") != 0)) {
         fprintf(stderr, "usage: %s PARAMS.txt IN.csv [CALLS [rt]]\n", argv[0]);
         return 2;
@@ -76,57 +146,56 @@ int main(int argc, char **argv)
         fprintf(stderr, "%s: no usable samples (or ni_init failed at the first)\n", argv[2]);
         return 2;
     }
+    sink += prefault_stack();
+    locked = mlockall(MCL_CURRENT | MCL_FUTURE) == 0;
     if (argc == 5) {
         struct sched_param sp;
         sp.sched_priority = sched_get_priority_min(SCHED_FIFO) + 10;
         rt = sched_setscheduler(0, SCHED_FIFO, &sp) == 0;
     }
-    for (i = 0; i < 1000; ++i) { /* warm-up: caches, branch predictors, page faults */
+    for (i = 0; i < WARMUP; ++i) { /* timed, reported, not counted */
         const double *r = rows[i % n_rows];
+        clock_gettime(CLOCK_MONOTONIC, &t0);
         sink += (double) ni_step(&state, &params, r[0], r + 1, r + 1 + NI_N_JOINTS, r + 1 + 2 * NI_N_JOINTS, tau);
+        clock_gettime(CLOCK_MONOTONIC, &t1);
+        warm_us[i] = elapsed(&t0, &t1);
     }
+    first = warm_us[0];
+    w_median = quantiles(warm_us + WARMUP / 2, WARMUP / 2, &w_p999, &w_worst); /* the warm half */
+    qsort(warm_us, WARMUP, sizeof warm_us[0], compare);
+    iterations = calibrate(w_median, &sink);
     ni_init(&state, &params, rows[0] + 1);
+    getrusage(RUSAGE_SELF, &before);
     for (i = 0; i < calls; ++i) {
         const double *r = rows[k];
         int status;
         clock_gettime(CLOCK_MONOTONIC, &t0);
         status = ni_step(&state, &params, r[0], r + 1, r + 1 + NI_N_JOINTS, r + 1 + 2 * NI_N_JOINTS, tau);
         clock_gettime(CLOCK_MONOTONIC, &t1);
-        elapsed_us[i] = elapsed(&t0, &t1);
+        step_us[i] = elapsed(&t0, &t1);
         sink += tau[0] + (double) status;
+        clock_gettime(CLOCK_MONOTONIC, &t0);
+        sink += busy(iterations);
+        clock_gettime(CLOCK_MONOTONIC, &t1);
+        floor_us[i] = elapsed(&t0, &t1);
+        clock_gettime(CLOCK_MONOTONIC, &t0);
+        clock_gettime(CLOCK_MONOTONIC, &t1);
+        empty_us[i] = elapsed(&t0, &t1);
         if (++k == n_rows) {
             k = 0;
             ni_init(&state, &params, rows[0] + 1);
         }
     }
-    qsort(elapsed_us, (size_t) calls, sizeof elapsed_us[0], compare);
-    median = elapsed_us[calls / 2];
-    p999 = elapsed_us[(long) (0.999 * (double) (calls - 1))];
-    worst = elapsed_us[calls - 1];
-    /* the floor: calibrate the loop to the median, then time it like ni_step */
-    for (iterations = 16; iterations < (1L << 30); iterations *= 2) {
-        clock_gettime(CLOCK_MONOTONIC, &t0);
-        sink += busy(iterations);
-        clock_gettime(CLOCK_MONOTONIC, &t1);
-        if (elapsed(&t0, &t1) >= median) {
-            break;
-        }
-    }
-    for (i = 0, shortest = 1e30; i < 20; ++i) { /* the least disturbed of 20 timings */
-        clock_gettime(CLOCK_MONOTONIC, &t0);
-        sink += busy(iterations);
-        clock_gettime(CLOCK_MONOTONIC, &t1);
-        shortest = elapsed(&t0, &t1) < shortest ? elapsed(&t0, &t1) : shortest;
-    }
-    iterations = (long) ((double) iterations * median / shortest) + 1;
-    for (i = 0; i < calls; ++i) {
-        clock_gettime(CLOCK_MONOTONIC, &t0);
-        sink += busy(iterations);
-        clock_gettime(CLOCK_MONOTONIC, &t1);
-        elapsed_us[i] = elapsed(&t0, &t1);
-    }
-    qsort(elapsed_us, (size_t) calls, sizeof elapsed_us[0], compare);
-    printf("calls %ld median_us %.4f p999_us %.4f max_us %.4f rt %d floor_median_us %.4f floor_p999_us %.4f\n",
-           calls, median, p999, worst, rt, elapsed_us[calls / 2], elapsed_us[(long) (0.999 * (double) (calls - 1))]);
+    getrusage(RUSAGE_SELF, &after);
+    median = quantiles(step_us, calls, &p999, &worst);
+    f_median = quantiles(floor_us, calls, &f_p999, &f_worst);
+    e_median = quantiles(empty_us, calls, &e_p999, &e_worst);
+    printf("calls %ld median_us %.4f p999_us %.4f max_us %.4f rt %d locked %d first_us %.4f warmup_max_us %.4f "
+           "floor_median_us %.4f floor_p999_us %.4f floor_max_us %.4f empty_median_us %.4f empty_p999_us %.4f "
+           "slow_frac %.6f floor_slow_frac %.6f minflt %ld majflt %ld nivcsw %ld\n",
+           calls, median, p999, worst, rt, locked, first, warm_us[WARMUP - 1], f_median, f_p999, f_worst,
+           e_median, e_p999, slow_fraction(step_us, calls, median), slow_fraction(floor_us, calls, f_median),
+           after.ru_minflt - before.ru_minflt, after.ru_majflt - before.ru_majflt,
+           after.ru_nivcsw - before.ru_nivcsw);
     return sink == sink ? 0 : 1; /* keeps the calls from being optimised away */
 }

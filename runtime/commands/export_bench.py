@@ -1,0 +1,122 @@
+"""`make bench`, section *exported C controller*: single `ni_step` calls of the exported package.
+
+Each robot's package is exported, built with `EXPORT_OPT` and run by its own `bench_step`
+(bench_step.c: mlockall, a pre-faulted stack, warm-up calls reported apart, each call timed
+alone with CLOCK_MONOTONIC), once as scheduled and once under SCHED_FIFO, pinned to the last
+CPU as a real-time loop pins itself. The inputs are the samples of a real runtime run (the
+paper's for DDArm-II, the default spatial scenario's for Panda and iiwa14), so the eq. 18
+switch is timed on both sides. In the same rounds, bench_step times a plain arithmetic loop
+as long as ni_step's median and an empty call: the machine's own tail for work that long.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+EXPORT_TARGETS_US = {"panda": {"median_us": 10.0, "p999_us": 20.0}}
+"""ni_step budgets (µs) per robot: ≤ 2% of a 1 kHz period at the 99.9th percentile."""
+
+EXPORT_OPT = "-O3 -march=native -ffp-contract=fast"
+"""Optimisation the bench builds the package with (the package's default is -O2). FMA
+contraction is IEEE arithmetic with one rounding less (not -ffast-math: NaN checks stay);
+it cuts Panda's ni_step by ~14% and the replay still agrees with the runtime to ~2e-13."""
+
+
+def _export_case(robot: str) -> tuple[object, dict, np.ndarray]:
+    """(robot, ni_params, samples) of a real runtime run: the paper's for DDArm-II, the
+    default spatial scenario's (1.5 s, first impact near 0.6 s) for a spatial arm."""
+    from symbolic.models.spatial_robot import resolve_chain
+
+    from runtime.commands.export import control_samples, scenario_params
+    from runtime.experiment.run import run_scenario
+    from runtime.experiment.scenario import PAPER_SCENARIO, default_scenario
+
+    sc = PAPER_SCENARIO if robot == "DDArm-II" else default_scenario(resolve_chain(robot))
+    result = run_scenario(sc)
+    return sc.robot, scenario_params(sc), control_samples(result)
+
+
+def _pinned(cpu: int):
+    """preexec_fn: the child runs on `cpu` only (os.sched_setaffinity; a no-op where missing)."""
+
+    def pin() -> None:
+        if hasattr(os, "sched_setaffinity"):
+            os.sched_setaffinity(0, {cpu})
+
+    return pin
+
+
+def bench_cpu() -> int:
+    """The CPU the bench pins bench_step to: the last one this process may use."""
+    return max(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 0
+
+
+def parse_bench_step(line: str) -> dict[str, float]:
+    """bench_step's one line of `key value` pairs."""
+    words = line.split()
+    return {key: float(value) for key, value in zip(words[::2], words[1::2])}
+
+
+def export_bench(robots: tuple[str, ...] = ("DDArm-II", "panda", "iiwa14"), calls: int = 100_000, echo=print) -> dict:
+    """Time `calls` single ni_step calls of the exported package per robot (bench_step.c)."""
+    from symbolic.export import export_package
+    from symbolic.export.package import params_text
+
+    from runtime.commands.export import write_samples_csv
+
+    out, cpu = {}, bench_cpu()
+    for name in robots:
+        spec, params, samples = _export_case(name)
+        with tempfile.TemporaryDirectory() as tmp:
+            pkg = Path(tmp) / "pkg"
+            export_package(spec, pkg, params, "bench")
+            subprocess.run(["make", "-C", str(pkg), f"OPT={EXPORT_OPT}"], check=True, capture_output=True)
+            write_samples_csv(pkg / "samples.csv", samples, spec.n, samples.shape[1] - 1 - 2 * spec.n)
+            (pkg / "params.txt").write_text(params_text(params, "bench"))
+            row = {"opt": EXPORT_OPT, "cpu": cpu, "library_bytes": (pkg / "libnullimpact_controller.a").stat().st_size}
+            for mode in ("", "rt"):  # as scheduled, then SCHED_FIFO (as a real-time loop runs) if permitted
+                cmd = [str(pkg / "bench_step"), str(pkg / "params.txt"), str(pkg / "samples.csv"), str(calls), mode]
+                res = subprocess.run([c for c in cmd if c], check=True, capture_output=True, text=True,
+                                     preexec_fn=_pinned(cpu))
+                row["fifo" if mode else "normal"] = parse_bench_step(res.stdout)
+            best = row["fifo"] if row["fifo"]["rt"] else row["normal"]
+            row.update(calls=best["calls"], median_us=best["median_us"], p999_us=best["p999_us"],
+                       max_us=best["max_us"], floor_p999_us=best["floor_p999_us"], sched_fifo=bool(best["rt"]))
+        targets = EXPORT_TARGETS_US.get(name.lower(), {})
+        row["targets"] = {k: {"target": f"<= {lim:g}", "value": row[k], "met": row[k] <= lim} for k, lim in targets.items()}
+        out[name] = row
+    echo(format_export_bench(out))
+    return out
+
+
+def format_export_bench(rec: dict) -> str:
+    """The section's table: per robot and scheduling, ni_step against the floor of the same run."""
+    cpu = next(iter(rec.values()))["cpu"] if rec else 0
+    lines = ["", f"exported C controller: single ni_step calls (bench_step.c, CLOCK_MONOTONIC, OPT={EXPORT_OPT}, "
+                 f"pinned to CPU {cpu})",
+             f"{'robot':<9} {'scheduling':<13} {'calls':>7} {'median µs':>9} {'p99.9 µs':>8} {'max µs':>8} "
+             f"{'hit %':>6} │ {'floor p50':>9} {'p99.9':>7} {'hit %':>6} │ {'empty p99.9':>11} "
+             f"{'1st µs':>7} {'faults':>6} {'preempt':>7} {'lib KiB':>7}"]
+    for name, r in rec.items():
+        for mode in ("normal", "fifo"):
+            t = r[mode]
+            label = mode if mode == "normal" or t["rt"] else "fifo (denied)"
+            lines.append(
+                f"{name:<9} {label:<13} {int(t['calls']):>7} {t['median_us']:>9.3f} {t['p999_us']:>8.2f} {t['max_us']:>8.1f} "
+                f"{100 * t['slow_frac']:>6.3f} │ {t['floor_median_us']:>9.3f} {t['floor_p999_us']:>7.2f} "
+                f"{100 * t['floor_slow_frac']:>6.3f} │ {t['empty_p999_us']:>11.3f} {t['first_us']:>7.1f} "
+                f"{int(t['minflt'] + t['majflt']):>6} {int(t['nivcsw']):>7} {r['library_bytes'] / 1024:>7.1f}")
+        for k, t in r["targets"].items():
+            lines.append(f"{'PASS' if t['met'] else 'FAIL'}  {name} {k:<10} {t['value']:>8.3f}   target {t['target']}")
+    lines += [
+        "hit %: calls above their median + 5 µs (an interruption landed in them); floor: a plain arithmetic loop",
+        "as long as ni_step's median, timed in the same rounds: its tail is what interrupts, the hypervisor and",
+        "the scheduler add to any work that long. faults: page faults, preempt: involuntary context switches,",
+        "both over the timed rounds; 1st µs: the first (cold) call, a warm-up call not counted.",
+    ]
+    return "\n".join(lines)
