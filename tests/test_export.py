@@ -12,6 +12,7 @@ import subprocess
 from dataclasses import replace
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -19,6 +20,7 @@ from runtime.commands.cli import main
 from runtime.commands.export import control_samples, scenario_params, write_samples_csv
 from runtime.experiment.run import model_for, run_scenario
 from runtime.experiment.scenario import Scenario
+from symbolic import kdjsd
 from symbolic.export.package import params_text
 
 HERE = Path(__file__).parent
@@ -66,7 +68,8 @@ def package(tmp_path_factory, toolchain) -> Path:
 
 @pytest.fixture(scope="module")
 def paper_run():
-    """The paper's 1.5 s run (α = 45°, velocity+force) on the runtime."""
+    """The default DDArm-II scenario on the runtime: the paper's 1.5 s run (α = 45°,
+    velocity+force) with the default (stable) null flow."""
     return run_scenario(Scenario())
 
 
@@ -100,6 +103,10 @@ def test_package_layout_and_generated_headers(package):
 
 
 def test_library_has_no_heap_no_mutable_globals_and_prefixed_symbols(package):
+    _check_library_symbols(package)
+
+
+def _check_library_symbols(package: Path) -> None:
     """nm of the static library: nothing but ni_* defined, only libm/libc math undefined."""
     nm = shutil.which("nm")
     if nm is None:
@@ -114,7 +121,10 @@ def test_library_has_no_heap_no_mutable_globals_and_prefixed_symbols(package):
     assert not mutable, sorted(mutable)
     assert not undefined & {"malloc", "calloc", "realloc", "free", "printf", "fopen"}, sorted(undefined)
     libm = {"sin", "cos", "sincos", "sqrt", "fabs", "fmax", "fmin", "tan", "atan2", "exp", "log", "pow"}
-    assert undefined <= libm | {"_GLOBAL_OFFSET_TABLE_"}, sorted(undefined - libm)
+    # the compiler may turn a copy or clearing loop (CasADi's MX helpers) into these: GCC needs
+    # them from even a freestanding C environment, so they are no dependency beyond libm
+    builtins = {"memset", "memcpy", "memmove"}
+    assert undefined <= libm | builtins | {"_GLOBAL_OFFSET_TABLE_"}, sorted(undefined - libm)
 
 
 @pytest.mark.parametrize("strategy", ["velocity+force", "normal"])
@@ -145,6 +155,47 @@ def test_replay_matches_runtime_torques(package, paper_run, tmp_path, strategy):
         assert np.allclose(out[:first, 5:7], v, atol=0) and not np.allclose(out[first, 5:7], v, atol=1e-3)
     else:  # the oracle's u never leaves the wall normal
         assert np.all(out[:, 5:7] == np.asarray(result.scenario.wall.normal))
+
+
+def _mx_flow(flow, arm) -> ca.Function:
+    """`flow` as an MX Function (q, qd, u, κ, dt) → NULL_OUTPUTS that calls two SX sub-kernels:
+    the shape of a flow kernel built from small pieces (the stable flow's, for long chains)."""
+    from symbolic.functions import _null_outputs
+
+    n, m = arm.n, arm.task_dim
+    ins = [arm.q, arm.qd, ca.SX.sym("u", m), ca.SX.sym("kappa"), ca.SX.sym("dt")]
+    outs = [ca.densify(o) for o in _null_outputs(flow(arm, kdjsd.decompose(arm), *ins[2:]), n)]
+    first, rest = ca.Function("sub_first", ins, outs[:4]), ca.Function("sub_rest", ins, outs[4:])
+    mx = [ca.MX.sym(name, x.shape[0]) for name, x in zip(("q", "qd", "u", "kappa", "dt"), ins)]
+    return ca.Function("null_paper_mx", mx, [*first(*mx), *rest(*mx)])
+
+
+def test_flow_kernel_given_as_an_mx_function(tmp_path, toolchain, monkeypatch):
+    """A flow that is an MX Function with calls goes into an MX step kernel (switch → flow →
+    law) whose C keeps the package's rules (strict build, ni_* symbols only, no mutable data)
+    and gives the runtime's τ to 1e-12 relative (as the fused kernel: the same law in doubles,
+    only M, J and their factorisations computed once more), the switch included."""
+    from runtime.experiment.scenario import PAPER_SCENARIO
+    from symbolic.export import export_package
+    from symbolic.robot import DDARM_II
+
+    paper_run = run_scenario(PAPER_SCENARIO)  # the paper's flow (the default scenario runs the stable one)
+    paper = kdjsd.NULL_FLOWS["paper"]
+    monkeypatch.setattr(kdjsd, "flows_for", lambda arm: {"paper": _mx_flow(paper, arm)})
+    pkg = tmp_path / "pkg"
+    export_package(DDARM_II, pkg, scenario_params(paper_run.scenario), "test")
+    _make(pkg, toolchain)
+    _check_library_symbols(pkg)
+    kernels = (pkg / "ni_kernels.c").read_text()
+    assert kernels.count("/* sub_first:") == 1 and kernels.count("/* sub_rest:") == 1  # the calls' own C
+    code, out = _replay(pkg, tmp_path, paper_run.scenario, control_samples(paper_run))
+    offs = model_for(paper_run.scenario).control_layout.offsets()
+    tau, u = paper_run.raw.ctrl[:, slice(*offs["tau"])], paper_run.raw.ctrl[:, slice(*offs["u"])]
+    assert code == 0 and np.all(out[:, 4] == 0)
+    rel = np.max(np.abs(out[:, 1:4] - tau), axis=1) / np.max(np.abs(tau), axis=1)
+    print(f"MX flow kernel: worst relative torque difference {rel.max():.2e}")
+    assert rel.max() <= 1e-12, f"worst period {int(rel.argmax())}: {rel.max():.3e}"
+    assert np.max(np.abs(out[:, 5:7] - u)) <= 1e-12 and not np.allclose(u[-1], u[0])  # past the switch
 
 
 def test_nonfinite_sample_gives_error_status_and_zero_torque(package, paper_run, tmp_path):
