@@ -261,6 +261,10 @@ def test_export_errors_are_one_line(tmp_path, capsys):
     (tmp_path / "busy" / "mine.txt").write_text("keep")
     assert main(["export", "--out", str(tmp_path / "busy")]) == 2
     assert "--force" in capsys.readouterr().err
+    (tmp_path / "planar.toml").write_text('strategy = "normal"\n')
+    assert main(["export", "--robot", "panda", "--config", str(tmp_path / "planar.toml"), "--out", str(tmp_path / "y")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "planar.toml" in err and "panda" in err, err
 
 
 @pytest.fixture(scope="module")
@@ -294,6 +298,9 @@ def test_panda_replay_matches_a_runtime_run(panda_package, panda_model, panda_ru
     samples = control_samples(res)
     _no_paths_of_this_machine(panda_package)
     params = scenario_params(res.scenario)
+    # the CLI wrote the same scenario's parameters into the package's example_params.txt
+    example = dict(line.split(" ", 1) for line in (panda_package / "example_params.txt").read_text().splitlines()[1:])
+    assert example["start"] == " ".join(repr(x) for x in params["start"]) and example["kd"] == "25.0 25.0 25.0"
     code, out = _replay(panda_package, tmp_path, params, samples, n=7, m=3)
     assert code == 0 and np.all(out[:, 8] == 0), "every sample NI_OK"
     offs = panda_model.control_layout.offsets()

@@ -96,24 +96,24 @@ def write_samples_csv(path: Path, samples: np.ndarray, n: int, m: int) -> None:
 
 def _cmd_export(args: argparse.Namespace) -> int:
     from symbolic.export import PACKAGE_FILES, export_package
-    from symbolic.export.package import reference_configuration, spatial_example_params
 
-    from runtime.experiment.scenario import Scenario, load_scenario
+    from runtime.experiment.scenario import default_scenario, load_scenario
     from runtime.reports.outputs import prepare_out_dir
 
-    sc = load_scenario(args.config) if args.config else Scenario()
+    sc = load_scenario(args.config) if args.config else default_scenario()
     spec = resolve_export_robot(args.robot, sc)
     out = prepare_out_dir(Path(args.out), set(PACKAGE_FILES), args.force)
-    if isinstance(spec, RobotSpec):
-        source = f"scenario {args.config}" if args.config else "the default scenario (the paper's section 5)"
-        params = scenario_params(sc)
-    else:  # scenarios are planar so far: an example at the middle of the joint ranges
-        if args.config:
-            raise ConfigError(f"--config {args.config}: scenarios are planar; {spec.name} is spatial (drop --config)")
-        q_ref = reference_configuration(spec)
-        source = f"the spatial example (q0 = the middle of the joint ranges = {[round(x, 6) for x in q_ref]})"
-        params = spatial_example_params(spec)
-    files = export_package(spec, out, params, source)
+    if args.config:
+        planar = isinstance(spec, RobotSpec)
+        if planar != isinstance(sc.robot, RobotSpec) or (not planar and spec.name != sc.robot.name):
+            raise ConfigError(f"--config {args.config}: its robot is {sc.robot.name}, not --robot {spec.name}")
+        source = f"scenario {args.config}"
+    elif isinstance(spec, RobotSpec):
+        source = "the default scenario (the paper's section 5)"
+    else:
+        sc = default_scenario(spec)
+        source = f"the default {spec.name} scenario (`nullimpact run --robot {spec.name}`)"
+    files = export_package(spec, out, scenario_params(sc), source)
     print(f"{spec.name} (n={spec.n}): wrote {len(files)} files to {out}/; build with: make -C {out}")
     return 0
 
@@ -124,28 +124,7 @@ def add_export_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--robot", default=None,
                    help="built-in robot (DDArm-II, panda, iiwa14), planar robot TOML or .urdf (default: the scenario's)")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory for the package")
-    p.add_argument("--config", metavar="FILE.toml", help="scenario whose parameters go into example_params.txt")
+    p.add_argument("--config", metavar="FILE.toml",
+                   help="scenario whose parameters go into example_params.txt (default: the robot's default scenario)")
     p.add_argument("--force", action="store_true", help="write into a directory that holds other files")
     p.set_defaults(func=_cmd_export)
-
-
-def probe_samples(q0, direction, normal, periods: int = 1500, dt: float = 1e-3) -> np.ndarray:
-    """Samples (t, q, q̇, f) without a simulator, for robots that have no scenario yet.
-
-    q(t) = q0 + a small sinusoid per joint (q(0) = q0, exact q̇), no force for the first half,
-    then a force along `normal` with a sideways part that turns, so the eq. 18 switch is
-    exercised at the first sample above 1 N and u keeps following the force after it.
-    """
-    import numpy as np
-
-    q0 = np.asarray(q0, float)
-    n, m = q0.size, len(normal)
-    t = np.arange(periods) * dt
-    w = 2 * np.pi * (0.5 + 0.25 * np.arange(n))  # rad/s, one frequency per joint
-    q = q0 + 0.05 * np.sin(np.outer(t, w))
-    qd = 0.05 * w * np.cos(np.outer(t, w))
-    side = np.asarray(direction, float) - np.dot(direction, normal) * np.asarray(normal, float)
-    side = side / np.linalg.norm(side) if np.linalg.norm(side) > 1e-9 else np.roll(normal, 1)
-    ramp = np.clip((t - t[periods // 2]) / 0.02, 0.0, None)  # N per 1/50 s: crosses 1 N after a few samples
-    f = 40 * np.minimum(ramp, 1.0)[:, None] * np.asarray(normal, float) + (5 * np.sin(20 * t) * (ramp > 0))[:, None] * side
-    return np.column_stack([t, q, qd, f[:, :m]])

@@ -7,6 +7,8 @@ CPU as a real-time loop pins itself. The inputs are the samples of a real runtim
 paper's for DDArm-II, the default spatial scenario's for Panda and iiwa14), so the eq. 18
 switch is timed on both sides. In the same rounds, bench_step times a plain arithmetic loop
 as long as ni_step's median and an empty call: the machine's own tail for work that long.
+A third, shorter run (`PACED_CALLS`, SCHED_FIFO) sleeps to each 1 ms tick before the call, as a
+1 kHz loop does: there ni_step starts with the caches the sleep left it.
 """
 
 from __future__ import annotations
@@ -25,6 +27,14 @@ EXPORT_OPT = "-O3 -march=native -ffp-contract=fast"
 """Optimisation the bench builds the package with (the package's default is -O2). FMA
 contraction is IEEE arithmetic with one rounding less (not -ffast-math: NaN checks stay);
 it cuts Panda's ni_step by ~14% and the replay still agrees with the runtime to ~2e-13."""
+
+
+PACED_CALLS = 5_000
+"""Calls of the paced run: 5 s of a 1 kHz loop."""
+
+MODES = {"normal": (), "fifo": ("rt",), "paced": ("rt", "paced")}
+"""bench_step runs per robot: back to back as scheduled, back to back under SCHED_FIFO, and
+paced at 1 kHz under SCHED_FIFO (each falls back to normal scheduling where FIFO is denied)."""
 
 
 def _export_case(robot: str) -> tuple[object, dict, np.ndarray]:
@@ -79,14 +89,15 @@ def export_bench(robots: tuple[str, ...] = ("DDArm-II", "panda", "iiwa14"), call
             write_samples_csv(pkg / "samples.csv", samples, spec.n, samples.shape[1] - 1 - 2 * spec.n)
             (pkg / "params.txt").write_text(params_text(params, "bench"))
             row = {"opt": EXPORT_OPT, "cpu": cpu, "library_bytes": (pkg / "libnullimpact_controller.a").stat().st_size}
-            for mode in ("", "rt"):  # as scheduled, then SCHED_FIFO (as a real-time loop runs) if permitted
-                cmd = [str(pkg / "bench_step"), str(pkg / "params.txt"), str(pkg / "samples.csv"), str(calls), mode]
-                res = subprocess.run([c for c in cmd if c], check=True, capture_output=True, text=True,
-                                     preexec_fn=_pinned(cpu))
-                row["fifo" if mode else "normal"] = parse_bench_step(res.stdout)
+            for mode, words in MODES.items():
+                count = PACED_CALLS if "paced" in words else calls
+                cmd = [str(pkg / "bench_step"), str(pkg / "params.txt"), str(pkg / "samples.csv"), str(count), *words]
+                res = subprocess.run(cmd, check=True, capture_output=True, text=True, preexec_fn=_pinned(cpu))
+                row[mode] = parse_bench_step(res.stdout)
             best = row["fifo"] if row["fifo"]["rt"] else row["normal"]
             row.update(calls=best["calls"], median_us=best["median_us"], p999_us=best["p999_us"],
-                       max_us=best["max_us"], floor_p999_us=best["floor_p999_us"], sched_fifo=bool(best["rt"]))
+                       max_us=best["max_us"], floor_p999_us=best["floor_p999_us"], sched_fifo=bool(best["rt"]),
+                       paced_median_us=row["paced"]["median_us"], paced_p999_us=row["paced"]["p999_us"])
         targets = EXPORT_TARGETS_US.get(name.lower(), {})
         row["targets"] = {k: {"target": f"<= {lim:g}", "value": row[k], "met": row[k] <= lim} for k, lim in targets.items()}
         out[name] = row
@@ -103,9 +114,9 @@ def format_export_bench(rec: dict) -> str:
              f"{'hit %':>6} │ {'floor p50':>9} {'p99.9':>7} {'hit %':>6} │ {'empty p99.9':>11} "
              f"{'1st µs':>7} {'faults':>6} {'preempt':>7} {'lib KiB':>7}"]
     for name, r in rec.items():
-        for mode in ("normal", "fifo"):
+        for mode in MODES:
             t = r[mode]
-            label = mode if mode == "normal" or t["rt"] else "fifo (denied)"
+            label = mode if mode == "normal" or t["rt"] else f"{mode} (no FIFO)"
             lines.append(
                 f"{name:<9} {label:<13} {int(t['calls']):>7} {t['median_us']:>9.3f} {t['p999_us']:>8.2f} {t['max_us']:>8.1f} "
                 f"{100 * t['slow_frac']:>6.3f} │ {t['floor_median_us']:>9.3f} {t['floor_p999_us']:>7.2f} "
@@ -117,6 +128,8 @@ def format_export_bench(rec: dict) -> str:
         "hit %: calls above their median + 5 µs (an interruption landed in them); floor: a plain arithmetic loop",
         "as long as ni_step's median, timed in the same rounds: its tail is what interrupts, the hypervisor and",
         "the scheduler add to any work that long. faults: page faults, preempt: involuntary context switches,",
-        "both over the timed rounds; 1st µs: the first (cold) call, a warm-up call not counted.",
+        "both over the timed rounds; 1st µs: the first (cold) call, a warm-up call not counted. paced: one call",
+        f"per 1 ms tick ({PACED_CALLS} calls, FIFO), after a sleep: the caches as a 1 kHz loop leaves them (the",
+        "targets are for the back-to-back calls; on a shared core the paced median is the cold-cache cost).",
     ]
     return "\n".join(lines)

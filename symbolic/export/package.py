@@ -157,25 +157,6 @@ def _frames(spec: Robot) -> str:
     return _spatial_frames(spec) if isinstance(spec, SpatialChain) else _planar_frames(spec)
 
 
-def reference_configuration(chain: SpatialChain) -> list[float]:
-    """The middle of every joint's range (0 for a continuous joint): the spatial example's q0."""
-    return [0.5 * (j.lower + j.upper) if math.isfinite(j.lower + j.upper) else 0.0 for j in chain.joints]
-
-
-def spatial_example_params(chain: SpatialChain) -> dict[str, object]:
-    """Example ni_params for a spatial arm: start = p(q_ref) at `reference_configuration`,
-    straight down (−z of the base frame) onto a table whose normal is +z; the paper's gains."""
-    kit = model_kit(chain)
-    fk = ca.Function("fk", [kit.model.q], [kit.model.p])
-    start = [float(x) for x in ca.DM(fk(reference_configuration(chain))).full().ravel()]
-    return {
-        "start": start, "direction": [0.0, 0.0, -1.0], "speed": 0.4, "ramp_time": 0.2,
-        "kp": [150.0] * 3, "kd": [30.0] * 3, "kn": 50.0, "kappa": 30.0, "null_flow": "paper",
-        "impact_threshold": 1.0, "strategy": "velocity+force", "wall_normal": [0.0, 0.0, 1.0],
-        "dt": 0.001, "max_condition": 1000.0,
-    }
-
-
 def export_package(spec: Robot, out: Path, params: Mapping[str, object], params_source: str) -> list[str]:
     """Generate and write the package for `spec` into `out`; returns the file names written."""
     out = Path(out)

@@ -1,7 +1,7 @@
 # nullimpact exported controller: a static library and the example programs.
 # Needs only a C99 compiler, ar and make (no Python). `make WERROR=-Werror` makes warnings
-# fatal; `make OPT="-O3 -march=native"` tunes for the machine that builds it (not -ffast-math:
-# it would drop the NaN checks).
+# fatal; `make OPT="-O3 -march=native -ffp-contract=fast"` tunes for the machine that builds it
+# (fused multiply-adds; not -ffast-math: it would drop the NaN checks).
 CC      ?= cc
 AR      ?= ar
 OPT     ?= -O2

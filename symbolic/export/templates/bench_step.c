@@ -2,7 +2,7 @@
  * bench_step: wall time of single ni_step calls (clock_gettime, CLOCK_MONOTONIC), set up as
  * a real-time loop sets itself up, with the machine's own tail measured in the same run.
  *
- *   bench_step PARAMS.txt IN.csv [CALLS [rt]]
+ *   bench_step PARAMS.txt IN.csv [CALLS [rt] [paced]]
  *
  * Set-up (each reported, none hides cost): mlockall (no page faults later), a pre-faulted
  * stack, with `rt` SCHED_FIFO (other processes cannot preempt the loop); 1000 warm-up calls,
@@ -14,8 +14,10 @@
  *     time on the CPU without ni_step's memory traffic; its tail is what interrupts, the
  *     hypervisor and the scheduler add to any work that long;
  *   - an empty call (two clock reads): the timer's own cost and tail.
+ * With `paced`, each round first sleeps to the next 1 ms tick (clock_nanosleep, absolute
+ * time), as a 1 kHz loop does: ni_step then starts with whatever the sleep left in the caches.
  * Every timing is kept (no outlier dropped). One line on stdout, key value pairs:
- *   calls N median_us M p999_us P max_us X rt R locked L first_us F warmup_max_us W
+ *   paced D calls N median_us M p999_us P max_us X rt R locked L first_us F warmup_max_us W
  *   floor_median_us FM floor_p999_us FP floor_max_us FX empty_median_us EM empty_p999_us EP
  *   slow_frac S floor_slow_frac FS minflt A majflt B nivcsw C
  * slow_frac (floor_slow_frac) is the fraction of ni_step (floor) timings above their median
@@ -125,10 +127,15 @@ int main(int argc, char **argv)
     ni_state state;
     struct timespec t0, t1;
     struct rusage before, after;
+    struct timespec tick;
     long calls = 100000, i, iterations;
-    int n_rows, k = 0, rt = 0, locked;
-    if (argc < 3 || argc > 5 || (argc == 5 && strcmp(argv[4], "rt") != 0)) {
-        fprintf(stderr, "usage: %s PARAMS.txt IN.csv [CALLS [rt]]\n", argv[0]);
+    int n_rows, k = 0, rt = 0, locked, want_rt = 0, paced = 0, a;
+    for (a = 4; a < argc; ++a) {
+        want_rt |= strcmp(argv[a], "rt") == 0;
+        paced |= strcmp(argv[a], "paced") == 0;
+    }
+    if (argc < 3 || argc > 6 || argc - 4 > want_rt + paced) {
+        fprintf(stderr, "usage: %s PARAMS.txt IN.csv [CALLS [rt] [paced]]\n", argv[0]);
         return 2;
     }
     if (argc >= 4) {
@@ -148,7 +155,7 @@ int main(int argc, char **argv)
     }
     sink += prefault_stack();
     locked = mlockall(MCL_CURRENT | MCL_FUTURE) == 0;
-    if (argc == 5) {
+    if (want_rt) {
         struct sched_param sp;
         sp.sched_priority = sched_get_priority_min(SCHED_FIFO) + 10;
         rt = sched_setscheduler(0, SCHED_FIFO, &sp) == 0;
@@ -166,9 +173,19 @@ int main(int argc, char **argv)
     iterations = calibrate(w_median, &sink);
     ni_init(&state, &params, rows[0] + 1);
     getrusage(RUSAGE_SELF, &before);
+    clock_gettime(CLOCK_MONOTONIC, &tick);
     for (i = 0; i < calls; ++i) {
         const double *r = rows[k];
         int status;
+        if (paced) { /* sleep to the next period's start */
+            tick.tv_nsec += 1000000L;
+            if (tick.tv_nsec >= 1000000000L) {
+                tick.tv_nsec -= 1000000000L;
+                ++tick.tv_sec;
+            }
+            while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &tick, NULL) != 0) {
+            }
+        }
         clock_gettime(CLOCK_MONOTONIC, &t0);
         status = ni_step(&state, &params, r[0], r + 1, r + 1 + NI_N_JOINTS, r + 1 + 2 * NI_N_JOINTS, tau);
         clock_gettime(CLOCK_MONOTONIC, &t1);
@@ -190,10 +207,10 @@ int main(int argc, char **argv)
     median = quantiles(step_us, calls, &p999, &worst);
     f_median = quantiles(floor_us, calls, &f_p999, &f_worst);
     e_median = quantiles(empty_us, calls, &e_p999, &e_worst);
-    printf("calls %ld median_us %.4f p999_us %.4f max_us %.4f rt %d locked %d first_us %.4f warmup_max_us %.4f "
+    printf("paced %d calls %ld median_us %.4f p999_us %.4f max_us %.4f rt %d locked %d first_us %.4f warmup_max_us %.4f "
            "floor_median_us %.4f floor_p999_us %.4f floor_max_us %.4f empty_median_us %.4f empty_p999_us %.4f "
            "slow_frac %.6f floor_slow_frac %.6f minflt %ld majflt %ld nivcsw %ld\n",
-           calls, median, p999, worst, rt, locked, first, warm_us[WARMUP - 1], f_median, f_p999, f_worst,
+           paced, calls, median, p999, worst, rt, locked, first, warm_us[WARMUP - 1], f_median, f_p999, f_worst,
            e_median, e_p999, slow_fraction(step_us, calls, median), slow_fraction(floor_us, calls, f_median),
            after.ru_minflt - before.ru_minflt, after.ru_majflt - before.ru_majflt,
            after.ru_nivcsw - before.ru_nivcsw);
