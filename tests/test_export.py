@@ -272,18 +272,21 @@ def panda_package(tmp_path_factory, toolchain) -> Path:
     return _export_and_build(tmp_path_factory, toolchain, "panda")  # the slowest build here
 
 
-@pytest.fixture(scope="module")
-def panda_run(panda_model):
-    """The default Panda scenario (spatial_setup) on the session's Panda library: 1.5 s at
-    α = 45°, velocity+force, the wall 0.15 m ahead (first contact near 0.63 s)."""
+@pytest.fixture(scope="module", params=["paper", "stable"])
+def panda_run(request, panda_model):
+    """The default Panda scenario (spatial_setup) on the session's Panda library, with each
+    null flow the package carries: 1.5 s at α = 45°, velocity+force, the wall 0.15 m ahead
+    (first contact at 0.631 s)."""
     from runtime.experiment.scenario import default_scenario
 
-    return run_scenario(default_scenario(panda_model.robot))
+    sc = default_scenario(panda_model.robot)
+    return run_scenario(replace(sc, gains=replace(sc.gains, null_flow=request.param)))
 
 
 def test_panda_replay_matches_a_runtime_run(panda_package, panda_model, panda_run, tmp_path):
     """example_replay on the samples of a real runtime Panda run gives the runtime's τ at every
-    period, across the eq. 18 switch at the first impact.
+    period, across the eq. 18 switch at the first impact, with the paper's flow (one fused SX
+    kernel) and the stable one (an MX step kernel calling the flow's small SX kernels).
 
     Norm: per period, max_i |Δτ_i| / max_i |τ_i|. Round-off in the law's sums scales with the
     largest terms, which are of the size of the period's largest torque (gravity alone keeps it
@@ -306,7 +309,7 @@ def test_panda_replay_matches_a_runtime_run(panda_package, panda_model, panda_ru
     offs = panda_model.control_layout.offsets()
     tau, u = res.raw.ctrl[:, slice(*offs["tau"])], res.raw.ctrl[:, slice(*offs["u"])]
     rel = np.max(np.abs(out[:, 1:8] - tau), axis=1) / np.max(np.abs(tau), axis=1)
-    print(f"panda: worst relative torque difference {rel.max():.2e} (period {int(rel.argmax())})")
+    print(f"panda, {params['null_flow']} flow: worst relative torque difference {rel.max():.2e} (period {int(rel.argmax())})")
     assert rel.max() <= 1e-12, f"worst period {int(rel.argmax())}: {rel.max():.3e}"
     assert np.max(np.abs(out[:, 9:12] - u)) <= 1e-15  # the same division of the same doubles
 

@@ -13,7 +13,9 @@ import casadi as ca
 
 from .. import kdjsd, trajectory
 from ..errors import BuildError
-from ..functions import LAW_INPUTS, NULL_OUTPUTS, ModelKit
+from ..functions import LAW_INPUTS, NULL_OUTPUTS, ModelKit, _null_outputs
+from ..stable_kernels import KERNELS as STABLE_KERNELS
+from ..stable_kernels import stable_flow_function
 from ..params import Layout
 from ..sensing import index_switch
 
@@ -80,12 +82,13 @@ def controller_functions(kit: ModelKit) -> dict[str, ca.Function]:
     u, impacted, fnorm = _switch(force, mem, p)
     out = {FK: _function(FK, [arm.q], [arm.p], ["q"], ["p"])}
     ins, in_names = [arm.q, arm.qd, t, force, mem, par], ["q", "qd", "t", "f", "mem", "par"]
-    for name, flow in kdjsd.flows_for(arm).items():
-        terms = flow if isinstance(flow, ca.Function) else flow(arm, dec, u, p["kappa"], p["dt"])
+    for name, flow in exported_flows(arm).items():
         symbol = step_symbol(name)
-        if isinstance(terms, ca.Function):
-            out[symbol] = _composed_step(kit, symbol, terms)
+        kernel = flow_kernel(kit, name, flow)
+        if kernel is not None:
+            out[symbol] = _composed_step(kit, symbol, kernel)
             continue
+        terms = flow(arm, dec, u, p["kappa"], p["dt"])
         tau, cond_ja, cond_linv = _law(kit, t, u, p, terms)
         out[symbol] = _function(symbol, ins, [tau, ca.vertcat(u, impacted), _diag(terms.index, cond_ja, cond_linv, fnorm)],
                                 in_names, STEP_OUTPUTS)
@@ -93,6 +96,35 @@ def controller_functions(kit: ModelKit) -> dict[str, ca.Function]:
 
 
 STEP_OUTPUTS = ["tau", "mem_next", "diag"]
+
+
+def exported_flows(arm) -> dict:
+    """The flows the exported package carries, in the order of `kdjsd.NULL_FLOWS`: those of
+    the runtime's library (`kdjsd.flows_for`), so a scenario's `null_flow` exports as it runs."""
+    return kdjsd.flows_for(arm)
+
+
+def flow_kernel(kit: ModelKit, name: str, flow) -> ca.Function | None:
+    """The flow as a CasADi Function (q, q̇, u, κ, dt) → NULL_OUTPUTS when it comes as one:
+    a Function itself, or the stable flow, which the runtime's library builds as small SX
+    kernels under an MX function (`stable_kernels`; inlined, it is ~342k operations for the
+    Panda). None: a flow of SX null terms, which the caller fuses with the law."""
+    if isinstance(flow, ca.Function):
+        return flow
+    if flow is kdjsd.stable_null_terms:
+        return stable_flow_function(kit.model, kit.dec, _function, _flow_name(name), _null_outputs, NULL_OUTPUTS)
+    return None
+
+
+def _flow_name(name: str) -> str:
+    return f"{STEP}_null_{flow_identifier(name)}"
+
+
+def cheap_kernels(flows: dict) -> list[str]:
+    """Names of the stable flow's sub-kernels among `flows`: off the paper's hot path and large,
+    so cgen compiles them as the runtime's library does (`large_kernels`: gcc time linear)."""
+    return [f"{_flow_name(name)}_{k}" for name, flow in flows.items() if flow is kdjsd.stable_null_terms
+            for k in STABLE_KERNELS]
 
 
 def _switch(force, mem, p: dict) -> tuple:

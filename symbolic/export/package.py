@@ -14,7 +14,6 @@ from string import Template
 
 import casadi as ca
 
-from .. import kdjsd
 from ..functions import Robot, model_kit
 from ..params import Layout
 from ..models.urdf_chain import SpatialChain
@@ -23,7 +22,9 @@ from .cgen import HEADER, KERNELS, generate_kernels
 from .kernels import (
     DIAG,
     STEP,
+    cheap_kernels,
     controller_functions,
+    exported_flows,
     controller_params,
     flow_identifier,
     memory_layout,
@@ -164,9 +165,10 @@ def export_package(spec: Robot, out: Path, params: Mapping[str, object], params_
     kit = model_kit(spec)
     m = kit.m
     kernels = controller_functions(kit)
-    flows = tuple(kdjsd.flows_for(kit.model))
+    carried = exported_flows(kit.model)
+    flows = tuple(carried)
     dispatch = (STEP, [step_symbol(name) for name in flows])
-    work = generate_kernels(kernels, dispatch, out, spec.name)
+    work = generate_kernels(kernels, dispatch, out, spec.name, cheap_kernels(carried))
     header = HEADER.format(casadi=ca.__version__, robot=spec.name)
     (out / "ni_config.h").write_text(header + _config_header(spec, m, work, flows))
     for name in COPIED:
