@@ -83,6 +83,18 @@ def _replay(pkg: Path, tmp: Path, sc: Scenario | dict, samples: np.ndarray, n: i
     return res.returncode, np.loadtxt(tmp / "torques.csv", delimiter=",", skiprows=1, ndmin=2)
 
 
+def _torque_error(out_tau: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """Per period, max_i |Δτ_i| over the run's largest |τ_i|: the norm of every replay check.
+
+    Round-off in the law's sums scales with its terms (M q̈*, h, J#·a, the null terms), whose
+    size is the run's torque scale, not the period's own τ: DDArm-II starts at rest at the
+    index maximum, where τ(0) is itself a round-off residue (2e-11 N m) and an FMA build of
+    the package differs from the runtime there by 5e-14 N m (relative to τ(0): 2e-3). A
+    per-joint ratio would blow up wherever one τ_i crosses zero.
+    """
+    return np.max(np.abs(out_tau - tau), axis=1) / np.max(np.abs(tau))
+
+
 def _no_paths_of_this_machine(pkg: Path) -> None:
     repo = str(HERE.parent)
     for f in pkg.iterdir():
@@ -132,9 +144,9 @@ def test_replay_matches_runtime_torques(package, paper_run, tmp_path, strategy):
     """example_replay on the runtime's samples gives the runtime's torques at every period.
 
     Both come from the same symbolic law through two code generators (the runtime's fused
-    period, the export's kernels), so they differ by round-off at most; 1e-12 relative to
-    the period's largest torque leaves three decades for reassociated sums (cond ≤ 20 here)
-    and still catches any missing term or a switch one sample late (O(1) differences).
+    period, the export's kernels), so they differ by round-off at most; 1e-12 in the norm of
+    `_torque_error` leaves three decades for reassociated sums (cond ≤ 20 here) and still
+    catches any missing term or a switch one sample late (O(1e-3) differences or more).
     """
     result = paper_run if strategy == "velocity+force" else run_scenario(replace(Scenario(), strategy=strategy))
     assert result.raw.status == "ok" and result.raw.ctrl.shape[0] == 1500
@@ -143,7 +155,7 @@ def test_replay_matches_runtime_torques(package, paper_run, tmp_path, strategy):
     offs = model_for(result.scenario).control_layout.offsets()
     tau = result.raw.ctrl[:, slice(*offs["tau"])]
     u = result.raw.ctrl[:, slice(*offs["u"])]
-    rel = np.max(np.abs(out[:, 1:4] - tau), axis=1) / np.max(np.abs(tau), axis=1)
+    rel = _torque_error(out[:, 1:4], tau)
     assert rel.max() <= 1e-12, f"worst period {int(rel.argmax())}: {rel.max():.3e}"
     assert np.max(np.abs(out[:, 5:7] - u)) <= 1e-12
     impacted = out[:, 7] > 0.5
@@ -192,7 +204,7 @@ def test_flow_kernel_given_as_an_mx_function(tmp_path, toolchain, monkeypatch):
     offs = model_for(paper_run.scenario).control_layout.offsets()
     tau, u = paper_run.raw.ctrl[:, slice(*offs["tau"])], paper_run.raw.ctrl[:, slice(*offs["u"])]
     assert code == 0 and np.all(out[:, 4] == 0)
-    rel = np.max(np.abs(out[:, 1:4] - tau), axis=1) / np.max(np.abs(tau), axis=1)
+    rel = _torque_error(out[:, 1:4], tau)
     print(f"MX flow kernel: worst relative torque difference {rel.max():.2e}")
     assert rel.max() <= 1e-12, f"worst period {int(rel.argmax())}: {rel.max():.3e}"
     assert np.max(np.abs(out[:, 5:7] - u)) <= 1e-12 and not np.allclose(u[-1], u[0])  # past the switch
@@ -238,7 +250,7 @@ def test_builds_with_clang_when_installed(package, paper_run, tmp_path):
     assert "clang -std=c99" in res.stdout  # the Makefile took CC: the objects are clang's
     code, out = _replay(copy, tmp_path, paper_run.scenario, control_samples(paper_run))
     tau = paper_run.raw.ctrl[:, slice(*model_for(paper_run.scenario).control_layout.offsets()["tau"])]
-    assert code == 0 and np.max(np.abs(out[:, 1:4] - tau) / np.max(np.abs(tau), axis=1)[:, None]) <= 1e-12
+    assert code == 0 and _torque_error(out[:, 1:4], tau).max() <= 1e-12
 
 
 def test_planar_robot_file_exports_and_builds(tmp_path, toolchain):
@@ -288,11 +300,9 @@ def test_panda_replay_matches_a_runtime_run(panda_package, panda_model, panda_ru
     period, across the eq. 18 switch at the first impact, with the paper's flow (one fused SX
     kernel) and the stable one (an MX step kernel calling the flow's small SX kernels).
 
-    Norm: per period, max_i |Δτ_i| / max_i |τ_i|. Round-off in the law's sums scales with the
-    largest terms, which are of the size of the period's largest torque (gravity alone keeps it
-    above ~10 N m here), whereas a per-joint ratio would blow up where one τ_i crosses zero.
-    Both sides evaluate one symbolic law in IEEE doubles (the runtime's fused kernel at -O0,
-    the package at -O2, no -ffast-math), so they differ by reassociation at most: 1e-12 leaves
+    Norm: `_torque_error` at every period. Both sides evaluate one symbolic law in IEEE
+    doubles (the runtime's kernels at -O0, the package at -O2, no -ffast-math), so they
+    differ by reassociation at most (an FMA build: 1.7e-13 per period's τ): 1e-12 leaves
     three decades over ε·cond (cond(J_a) ≲ 20 on this path) and catches any missing term or a
     switch one sample late, which are O(1e-3) or more (checked below against a run without it).
     """
@@ -308,7 +318,7 @@ def test_panda_replay_matches_a_runtime_run(panda_package, panda_model, panda_ru
     assert code == 0 and np.all(out[:, 8] == 0), "every sample NI_OK"
     offs = panda_model.control_layout.offsets()
     tau, u = res.raw.ctrl[:, slice(*offs["tau"])], res.raw.ctrl[:, slice(*offs["u"])]
-    rel = np.max(np.abs(out[:, 1:8] - tau), axis=1) / np.max(np.abs(tau), axis=1)
+    rel = _torque_error(out[:, 1:8], tau)
     print(f"panda, {params['null_flow']} flow: worst relative torque difference {rel.max():.2e} (period {int(rel.argmax())})")
     assert rel.max() <= 1e-12, f"worst period {int(rel.argmax())}: {rel.max():.3e}"
     assert np.max(np.abs(out[:, 9:12] - u)) <= 1e-15  # the same division of the same doubles
@@ -329,5 +339,5 @@ def test_panda_replay_matches_a_runtime_run(panda_package, panda_model, panda_ru
     # without the switch (strategy velocity) the package's τ leaves the runtime's after `first`
     # only: so the 1e-12 agreement above does test the switch
     _, off = _replay(panda_package, tmp_path, {**params, "strategy": "velocity"}, samples, n=7, m=3)
-    rel_off = np.max(np.abs(off[:, 1:8] - tau), axis=1) / np.max(np.abs(tau), axis=1)
+    rel_off = _torque_error(off[:, 1:8], tau)
     assert rel_off[:first].max() <= 1e-12 and rel_off[first:].max() > 1e-3, rel_off[first:].max()

@@ -16,6 +16,7 @@ from __future__ import annotations
 import os
 import subprocess
 import tempfile
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -37,18 +38,35 @@ MODES = {"normal": (), "fifo": ("rt",), "paced": ("rt", "paced")}
 paced at 1 kHz under SCHED_FIFO (each falls back to normal scheduling where FIFO is denied)."""
 
 
-def _export_case(robot: str) -> tuple[object, dict, np.ndarray]:
-    """(robot, ni_params, samples) of a real runtime run: the paper's for DDArm-II, the
-    default spatial scenario's (1.5 s, first impact near 0.6 s) for a spatial arm."""
+FLOWS = ("paper", "stable")
+"""Null flows timed per robot (every package carries both): the paper's is the default
+scenario's for the spatial arms and the one the targets are for."""
+
+
+def _export_case(robot: str, flow: str):
+    """(scenario, its run) for `robot` with null flow `flow`: the paper's scenario for
+    DDArm-II, the default spatial scenario (1.5 s, first contact at ~0.63 s) for a spatial arm."""
     from symbolic.models.spatial_robot import resolve_chain
 
-    from runtime.commands.export import control_samples, scenario_params
     from runtime.experiment.run import run_scenario
     from runtime.experiment.scenario import PAPER_SCENARIO, default_scenario
 
-    sc = PAPER_SCENARIO if robot == "DDArm-II" else default_scenario(resolve_chain(robot))
-    result = run_scenario(sc)
-    return sc.robot, scenario_params(sc), control_samples(result)
+    base = PAPER_SCENARIO if robot == "DDArm-II" else default_scenario(resolve_chain(robot))
+    sc = replace(base, gains=replace(base.gains, null_flow=flow))
+    return sc, run_scenario(sc)
+
+
+def replay_agreement(pkg: Path, result) -> float:
+    """example_replay against the run's log: max over periods and joints of |Δτ_i| over the
+    run's largest |τ_i| (the scale of the law's terms; tests/test_export.py `_torque_error`)."""
+    from runtime.experiment.run import model_for
+
+    subprocess.run([str(pkg / "example_replay"), str(pkg / "params.txt"), str(pkg / "samples.csv"),
+                    str(pkg / "torques.csv")], check=True, capture_output=True)
+    out = np.loadtxt(pkg / "torques.csv", delimiter=",", skiprows=1, ndmin=2)
+    tau = result.raw.ctrl[:, slice(*model_for(result.scenario).control_layout.offsets()["tau"])]
+    n = tau.shape[1]
+    return float(np.max(np.abs(out[:, 1:1 + n] - tau)) / np.max(np.abs(tau)))
 
 
 def _pinned(cpu: int):
@@ -73,34 +91,40 @@ def parse_bench_step(line: str) -> dict[str, float]:
 
 
 def export_bench(robots: tuple[str, ...] = ("DDArm-II", "panda", "iiwa14"), calls: int = 100_000, echo=print) -> dict:
-    """Time `calls` single ni_step calls of the exported package per robot (bench_step.c)."""
+    """Time `calls` single ni_step calls of the exported package per robot and null flow
+    (bench_step.c), and replay each run through example_replay (`agreement_rel`)."""
     from symbolic.export import export_package
     from symbolic.export.package import params_text
 
-    from runtime.commands.export import write_samples_csv
+    from runtime.commands.export import control_samples, scenario_params, write_samples_csv
 
     out, cpu = {}, bench_cpu()
     for name in robots:
-        spec, params, samples = _export_case(name)
         with tempfile.TemporaryDirectory() as tmp:
             pkg = Path(tmp) / "pkg"
-            export_package(spec, pkg, params, "bench")
-            subprocess.run(["make", "-C", str(pkg), f"OPT={EXPORT_OPT}"], check=True, capture_output=True)
-            write_samples_csv(pkg / "samples.csv", samples, spec.n, samples.shape[1] - 1 - 2 * spec.n)
-            (pkg / "params.txt").write_text(params_text(params, "bench"))
-            row = {"opt": EXPORT_OPT, "cpu": cpu, "library_bytes": (pkg / "libnullimpact_controller.a").stat().st_size}
-            for mode, words in MODES.items():
-                count = PACED_CALLS if "paced" in words else calls
-                cmd = [str(pkg / "bench_step"), str(pkg / "params.txt"), str(pkg / "samples.csv"), str(count), *words]
-                res = subprocess.run(cmd, check=True, capture_output=True, text=True, preexec_fn=_pinned(cpu))
-                row[mode] = parse_bench_step(res.stdout)
-            best = row["fifo"] if row["fifo"]["rt"] else row["normal"]
-            row.update(calls=best["calls"], median_us=best["median_us"], p999_us=best["p999_us"],
-                       max_us=best["max_us"], floor_p999_us=best["floor_p999_us"], sched_fifo=bool(best["rt"]),
-                       paced_median_us=row["paced"]["median_us"], paced_p999_us=row["paced"]["p999_us"])
-        targets = EXPORT_TARGETS_US.get(name.lower(), {})
-        row["targets"] = {k: {"target": f"<= {lim:g}", "value": row[k], "met": row[k] <= lim} for k, lim in targets.items()}
-        out[name] = row
+            for flow in FLOWS:
+                sc, result = _export_case(name, flow)
+                if not (pkg / "bench_step").exists():
+                    export_package(sc.robot, pkg, scenario_params(sc), "bench")
+                    subprocess.run(["make", "-C", str(pkg), f"OPT={EXPORT_OPT}"], check=True, capture_output=True)
+                write_samples_csv(pkg / "samples.csv", control_samples(result), sc.robot.n, len(sc.direction))
+                (pkg / "params.txt").write_text(params_text(scenario_params(sc), "bench"))
+                row = {"opt": EXPORT_OPT, "cpu": cpu, "flow": flow, "run_status": result.raw.status,
+                       "library_bytes": (pkg / "libnullimpact_controller.a").stat().st_size,
+                       "agreement_rel": replay_agreement(pkg, result)}
+                for mode, words in MODES.items():
+                    count = PACED_CALLS if "paced" in words else calls
+                    cmd = [str(pkg / "bench_step"), str(pkg / "params.txt"), str(pkg / "samples.csv"), str(count), *words]
+                    res = subprocess.run(cmd, check=True, capture_output=True, text=True, preexec_fn=_pinned(cpu))
+                    row[mode] = parse_bench_step(res.stdout)
+                best = row["fifo"] if row["fifo"]["rt"] else row["normal"]
+                row.update(calls=best["calls"], median_us=best["median_us"], p999_us=best["p999_us"],
+                           max_us=best["max_us"], floor_p999_us=best["floor_p999_us"], sched_fifo=bool(best["rt"]),
+                           paced_median_us=row["paced"]["median_us"], paced_p999_us=row["paced"]["p999_us"])
+                targets = EXPORT_TARGETS_US.get(name.lower(), {}) if flow == FLOWS[0] else {}
+                row["targets"] = {k: {"target": f"<= {lim:g}", "value": row[k], "met": row[k] <= lim}
+                                  for k, lim in targets.items()}
+                out[name if flow == FLOWS[0] else f"{name}/{flow}"] = row
     echo(format_export_bench(out))
     return out
 
@@ -110,7 +134,7 @@ def format_export_bench(rec: dict) -> str:
     cpu = next(iter(rec.values()))["cpu"] if rec else 0
     lines = ["", f"exported C controller: single ni_step calls (bench_step.c, CLOCK_MONOTONIC, OPT={EXPORT_OPT}, "
                  f"pinned to CPU {cpu})",
-             f"{'robot':<9} {'scheduling':<13} {'calls':>7} {'median µs':>9} {'p99.9 µs':>8} {'max µs':>8} "
+             f"{'robot':<15} {'scheduling':<13} {'calls':>7} {'median µs':>9} {'p99.9 µs':>8} {'max µs':>8} "
              f"{'hit %':>6} │ {'floor p50':>9} {'p99.9':>7} {'hit %':>6} │ {'empty p99.9':>11} "
              f"{'1st µs':>7} {'faults':>6} {'preempt':>7} {'lib KiB':>7}"]
     for name, r in rec.items():
@@ -118,10 +142,12 @@ def format_export_bench(rec: dict) -> str:
             t = r[mode]
             label = mode if mode == "normal" or t["rt"] else f"{mode} (no FIFO)"
             lines.append(
-                f"{name:<9} {label:<13} {int(t['calls']):>7} {t['median_us']:>9.3f} {t['p999_us']:>8.2f} {t['max_us']:>8.1f} "
+                f"{name:<15} {label:<13} {int(t['calls']):>7} {t['median_us']:>9.3f} {t['p999_us']:>8.2f} {t['max_us']:>8.1f} "
                 f"{100 * t['slow_frac']:>6.3f} │ {t['floor_median_us']:>9.3f} {t['floor_p999_us']:>7.2f} "
                 f"{100 * t['floor_slow_frac']:>6.3f} │ {t['empty_p999_us']:>11.3f} {t['first_us']:>7.1f} "
                 f"{int(t['minflt'] + t['majflt']):>6} {int(t['nivcsw']):>7} {r['library_bytes'] / 1024:>7.1f}")
+        lines.append(f"{name:<15} replay of the run ({r['run_status']}) against the runtime's τ: "
+                     f"max relative difference {r['agreement_rel']:.1e}")
         for k, t in r["targets"].items():
             lines.append(f"{'PASS' if t['met'] else 'FAIL'}  {name} {k:<10} {t['value']:>8.3f}   target {t['target']}")
     lines += [
