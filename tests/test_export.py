@@ -210,6 +210,19 @@ def test_flow_kernel_given_as_an_mx_function(tmp_path, toolchain, monkeypatch):
     assert np.max(np.abs(out[:, 5:7] - u)) <= 1e-12 and not np.allclose(u[-1], u[0])  # past the switch
 
 
+def test_flow_kernel_of_the_wrong_shape_is_refused(monkeypatch):
+    from symbolic.errors import BuildError
+    from symbolic.export.kernels import controller_functions
+    from symbolic.functions import model_kit
+    from symbolic.robot import DDARM_II
+
+    q = ca.MX.sym("q", 3)
+    monkeypatch.setattr(kdjsd, "flows_for", lambda arm: {"paper": ca.Function("bad_flow", [q], [q])})
+    with pytest.raises(BuildError, match=r"bad_flow: expected inputs \(q, qd, u, kappa, dt\)") as err:
+        controller_functions(model_kit(DDARM_II))
+    assert "\n" not in str(err.value)
+
+
 def test_nonfinite_sample_gives_error_status_and_zero_torque(package, paper_run, tmp_path):
     samples = control_samples(paper_run)[:10].copy()
     samples[4, 2] = np.nan
