@@ -14,7 +14,6 @@ from string import Template
 
 import casadi as ca
 
-from .. import kdjsd
 from ..functions import Robot, model_kit
 from ..params import Layout
 from ..models.urdf_chain import SpatialChain
@@ -23,6 +22,7 @@ from .cgen import HEADER, KERNELS, generate_kernels
 from .kernels import (
     DIAG,
     STEP,
+    cheap_kernels,
     controller_functions,
     exported_flows,
     controller_params,
@@ -158,25 +158,6 @@ def _frames(spec: Robot) -> str:
     return _spatial_frames(spec) if isinstance(spec, SpatialChain) else _planar_frames(spec)
 
 
-def reference_configuration(chain: SpatialChain) -> list[float]:
-    """The middle of every joint's range (0 for a continuous joint): the spatial example's q0."""
-    return [0.5 * (j.lower + j.upper) if math.isfinite(j.lower + j.upper) else 0.0 for j in chain.joints]
-
-
-def spatial_example_params(chain: SpatialChain) -> dict[str, object]:
-    """Example ni_params for a spatial arm: start = p(q_ref) at `reference_configuration`,
-    straight down (−z of the base frame) onto a table whose normal is +z; the paper's gains."""
-    kit = model_kit(chain)
-    fk = ca.Function("fk", [kit.model.q], [kit.model.p])
-    start = [float(x) for x in ca.DM(fk(reference_configuration(chain))).full().ravel()]
-    return {
-        "start": start, "direction": [0.0, 0.0, -1.0], "speed": 0.4, "ramp_time": 0.2,
-        "kp": [150.0] * 3, "kd": [30.0] * 3, "kn": 50.0, "kappa": 30.0, "null_flow": "paper",
-        "impact_threshold": 1.0, "strategy": "velocity+force", "wall_normal": [0.0, 0.0, 1.0],
-        "dt": 0.001, "max_condition": 1000.0,
-    }
-
-
 def export_package(spec: Robot, out: Path, params: Mapping[str, object], params_source: str) -> list[str]:
     """Generate and write the package for `spec` into `out`; returns the file names written."""
     out = Path(out)
@@ -184,9 +165,10 @@ def export_package(spec: Robot, out: Path, params: Mapping[str, object], params_
     kit = model_kit(spec)
     m = kit.m
     kernels = controller_functions(kit)
-    flows = tuple(exported_flows(kit.model))
+    carried = exported_flows(kit.model)
+    flows = tuple(carried)
     dispatch = (STEP, [step_symbol(name) for name in flows])
-    work = generate_kernels(kernels, dispatch, out, spec.name)
+    work = generate_kernels(kernels, dispatch, out, spec.name, cheap_kernels(carried))
     header = HEADER.format(casadi=ca.__version__, robot=spec.name)
     (out / "ni_config.h").write_text(header + _config_header(spec, m, work, flows))
     for name in COPIED:
