@@ -12,14 +12,16 @@ import subprocess
 from dataclasses import replace
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 import pytest
 
 from runtime.commands.cli import main
-from runtime.commands.export import control_samples, probe_samples, scenario_params, write_samples_csv
+from runtime.commands.export import control_samples, scenario_params, write_samples_csv
 from runtime.experiment.run import model_for, run_scenario
 from runtime.experiment.scenario import Scenario
-from symbolic.export.package import params_text, reference_configuration, spatial_example_params
+from symbolic import kdjsd
+from symbolic.export.package import params_text
 
 HERE = Path(__file__).parent
 TOOLCHAIN = ("make", "cc", "gcc", "ar", "as", "ld")
@@ -66,7 +68,8 @@ def package(tmp_path_factory, toolchain) -> Path:
 
 @pytest.fixture(scope="module")
 def paper_run():
-    """The paper's 1.5 s run (α = 45°, velocity+force) on the runtime."""
+    """The default DDArm-II scenario on the runtime: the paper's 1.5 s run (α = 45°,
+    velocity+force) with the default (stable) null flow."""
     return run_scenario(Scenario())
 
 
@@ -78,6 +81,18 @@ def _replay(pkg: Path, tmp: Path, sc: Scenario | dict, samples: np.ndarray, n: i
     res = subprocess.run([str(pkg / "example_replay"), str(tmp / "params.txt"), str(tmp / "samples.csv"),
                           str(tmp / "torques.csv")], capture_output=True, text=True)
     return res.returncode, np.loadtxt(tmp / "torques.csv", delimiter=",", skiprows=1, ndmin=2)
+
+
+def _torque_error(out_tau: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """Per period, max_i |Δτ_i| over the run's largest |τ_i|: the norm of every replay check.
+
+    Round-off in the law's sums scales with its terms (M q̈*, h, J#·a, the null terms), whose
+    size is the run's torque scale, not the period's own τ: DDArm-II starts at rest at the
+    index maximum, where τ(0) is itself a round-off residue (2e-11 N m) and an FMA build of
+    the package differs from the runtime there by 5e-14 N m (relative to τ(0): 2e-3). A
+    per-joint ratio would blow up wherever one τ_i crosses zero.
+    """
+    return np.max(np.abs(out_tau - tau), axis=1) / np.max(np.abs(tau))
 
 
 def _no_paths_of_this_machine(pkg: Path) -> None:
@@ -100,6 +115,10 @@ def test_package_layout_and_generated_headers(package):
 
 
 def test_library_has_no_heap_no_mutable_globals_and_prefixed_symbols(package):
+    _check_library_symbols(package)
+
+
+def _check_library_symbols(package: Path) -> None:
     """nm of the static library: nothing but ni_* defined, only libm/libc math undefined."""
     nm = shutil.which("nm")
     if nm is None:
@@ -114,7 +133,10 @@ def test_library_has_no_heap_no_mutable_globals_and_prefixed_symbols(package):
     assert not mutable, sorted(mutable)
     assert not undefined & {"malloc", "calloc", "realloc", "free", "printf", "fopen"}, sorted(undefined)
     libm = {"sin", "cos", "sincos", "sqrt", "fabs", "fmax", "fmin", "tan", "atan2", "exp", "log", "pow"}
-    assert undefined <= libm | {"_GLOBAL_OFFSET_TABLE_"}, sorted(undefined - libm)
+    # the compiler may turn a copy or clearing loop (CasADi's MX helpers) into these: GCC needs
+    # them from even a freestanding C environment, so they are no dependency beyond libm
+    builtins = {"memset", "memcpy", "memmove"}
+    assert undefined <= libm | builtins | {"_GLOBAL_OFFSET_TABLE_"}, sorted(undefined - libm)
 
 
 @pytest.mark.parametrize("strategy", ["velocity+force", "normal"])
@@ -122,9 +144,9 @@ def test_replay_matches_runtime_torques(package, paper_run, tmp_path, strategy):
     """example_replay on the runtime's samples gives the runtime's torques at every period.
 
     Both come from the same symbolic law through two code generators (the runtime's fused
-    period, the export's kernels), so they differ by round-off at most; 1e-12 relative to
-    the period's largest torque leaves three decades for reassociated sums (cond ≤ 20 here)
-    and still catches any missing term or a switch one sample late (O(1) differences).
+    period, the export's kernels), so they differ by round-off at most; 1e-12 in the norm of
+    `_torque_error` leaves three decades for reassociated sums (cond ≤ 20 here) and still
+    catches any missing term or a switch one sample late (O(1e-3) differences or more).
     """
     result = paper_run if strategy == "velocity+force" else run_scenario(replace(Scenario(), strategy=strategy))
     assert result.raw.status == "ok" and result.raw.ctrl.shape[0] == 1500
@@ -133,7 +155,7 @@ def test_replay_matches_runtime_torques(package, paper_run, tmp_path, strategy):
     offs = model_for(result.scenario).control_layout.offsets()
     tau = result.raw.ctrl[:, slice(*offs["tau"])]
     u = result.raw.ctrl[:, slice(*offs["u"])]
-    rel = np.max(np.abs(out[:, 1:4] - tau), axis=1) / np.max(np.abs(tau), axis=1)
+    rel = _torque_error(out[:, 1:4], tau)
     assert rel.max() <= 1e-12, f"worst period {int(rel.argmax())}: {rel.max():.3e}"
     assert np.max(np.abs(out[:, 5:7] - u)) <= 1e-12
     impacted = out[:, 7] > 0.5
@@ -145,6 +167,60 @@ def test_replay_matches_runtime_torques(package, paper_run, tmp_path, strategy):
         assert np.allclose(out[:first, 5:7], v, atol=0) and not np.allclose(out[first, 5:7], v, atol=1e-3)
     else:  # the oracle's u never leaves the wall normal
         assert np.all(out[:, 5:7] == np.asarray(result.scenario.wall.normal))
+
+
+def _mx_flow(flow, arm) -> ca.Function:
+    """`flow` as an MX Function (q, qd, u, κ, dt) → NULL_OUTPUTS that calls two SX sub-kernels:
+    the shape of a flow kernel built from small pieces (the stable flow's, for long chains)."""
+    from symbolic.functions import _null_outputs
+
+    n, m = arm.n, arm.task_dim
+    ins = [arm.q, arm.qd, ca.SX.sym("u", m), ca.SX.sym("kappa"), ca.SX.sym("dt")]
+    outs = [ca.densify(o) for o in _null_outputs(flow(arm, kdjsd.decompose(arm), *ins[2:]), n)]
+    first, rest = ca.Function("sub_first", ins, outs[:4]), ca.Function("sub_rest", ins, outs[4:])
+    mx = [ca.MX.sym(name, x.shape[0]) for name, x in zip(("q", "qd", "u", "kappa", "dt"), ins)]
+    return ca.Function("null_paper_mx", mx, [*first(*mx), *rest(*mx)])
+
+
+def test_flow_kernel_given_as_an_mx_function(tmp_path, toolchain, monkeypatch):
+    """A flow that is an MX Function with calls goes into an MX step kernel (switch → flow →
+    law) whose C keeps the package's rules (strict build, ni_* symbols only, no mutable data)
+    and gives the runtime's τ to 1e-12 relative (as the fused kernel: the same law in doubles,
+    only M, J and their factorisations computed once more), the switch included."""
+    from runtime.experiment.scenario import PAPER_SCENARIO
+    from symbolic.export import export_package
+    from symbolic.robot import DDARM_II
+
+    paper_run = run_scenario(PAPER_SCENARIO)  # the paper's flow (the default scenario runs the stable one)
+    paper = kdjsd.NULL_FLOWS["paper"]
+    monkeypatch.setattr(kdjsd, "flows_for", lambda arm: {"paper": _mx_flow(paper, arm)})
+    pkg = tmp_path / "pkg"
+    export_package(DDARM_II, pkg, scenario_params(paper_run.scenario), "test")
+    _make(pkg, toolchain)
+    _check_library_symbols(pkg)
+    kernels = (pkg / "ni_kernels.c").read_text()
+    assert kernels.count("/* sub_first:") == 1 and kernels.count("/* sub_rest:") == 1  # the calls' own C
+    code, out = _replay(pkg, tmp_path, paper_run.scenario, control_samples(paper_run))
+    offs = model_for(paper_run.scenario).control_layout.offsets()
+    tau, u = paper_run.raw.ctrl[:, slice(*offs["tau"])], paper_run.raw.ctrl[:, slice(*offs["u"])]
+    assert code == 0 and np.all(out[:, 4] == 0)
+    rel = _torque_error(out[:, 1:4], tau)
+    print(f"MX flow kernel: worst relative torque difference {rel.max():.2e}")
+    assert rel.max() <= 1e-12, f"worst period {int(rel.argmax())}: {rel.max():.3e}"
+    assert np.max(np.abs(out[:, 5:7] - u)) <= 1e-12 and not np.allclose(u[-1], u[0])  # past the switch
+
+
+def test_flow_kernel_of_the_wrong_shape_is_refused(monkeypatch):
+    from symbolic.errors import BuildError
+    from symbolic.export.kernels import controller_functions
+    from symbolic.functions import model_kit
+    from symbolic.robot import DDARM_II
+
+    q = ca.MX.sym("q", 3)
+    monkeypatch.setattr(kdjsd, "flows_for", lambda arm: {"paper": ca.Function("bad_flow", [q], [q])})
+    with pytest.raises(BuildError, match=r"bad_flow: expected inputs \(q, qd, u, kappa, dt\)") as err:
+        controller_functions(model_kit(DDARM_II))
+    assert "\n" not in str(err.value)
 
 
 def test_nonfinite_sample_gives_error_status_and_zero_torque(package, paper_run, tmp_path):
@@ -174,14 +250,20 @@ def test_two_controllers_and_error_contract_in_c(package, paper_run, tmp_path, t
     assert res.stdout.count("ok ") >= 15
 
 
-def test_builds_with_clang_when_installed(package, tmp_path):
+def test_builds_with_clang_when_installed(package, paper_run, tmp_path):
+    """The package warning-free under clang's -Werror too, and its replay the runtime's τ
+    (1e-12 relative, as with gcc: the same C, another compiler's instruction choice)."""
     clang = shutil.which("clang")
     if clang is None:
-        pytest.skip("clang is not installed: the package was compiled with gcc only")
+        pytest.skip("clang is not installed: the package was compiled with gcc only (apt-get install clang)")
     copy = tmp_path / "clang"
     shutil.copytree(package, copy)
     subprocess.run(["make", "-C", str(copy), "clean"], check=True, capture_output=True)
-    _make(copy, os.environ["PATH"], f"CC={clang}")
+    res = _make(copy, os.environ["PATH"], f"CC={clang}")
+    assert "clang -std=c99" in res.stdout  # the Makefile took CC: the objects are clang's
+    code, out = _replay(copy, tmp_path, paper_run.scenario, control_samples(paper_run))
+    tau = paper_run.raw.ctrl[:, slice(*model_for(paper_run.scenario).control_layout.offsets()["tau"])]
+    assert code == 0 and _torque_error(out[:, 1:4], tau).max() <= 1e-12
 
 
 def test_planar_robot_file_exports_and_builds(tmp_path, toolchain):
@@ -204,6 +286,10 @@ def test_export_errors_are_one_line(tmp_path, capsys):
     (tmp_path / "busy" / "mine.txt").write_text("keep")
     assert main(["export", "--out", str(tmp_path / "busy")]) == 2
     assert "--force" in capsys.readouterr().err
+    (tmp_path / "planar.toml").write_text('strategy = "normal"\n')
+    assert main(["export", "--robot", "panda", "--config", str(tmp_path / "planar.toml"), "--out", str(tmp_path / "y")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "planar.toml" in err and "panda" in err, err
 
 
 @pytest.fixture(scope="module")
@@ -211,40 +297,60 @@ def panda_package(tmp_path_factory, toolchain) -> Path:
     return _export_and_build(tmp_path_factory, toolchain, "panda")  # the slowest build here
 
 
-def test_panda_replay_matches_the_runtime_control_law(panda_package, tmp_path):
-    """Spatial scenarios do not run yet, so the reference is the runtime's own `control`
-    function (CasADi's interpreter, not the exported C) on probe samples, with the eq. 18
-    switch done here in numpy. Tolerance as for DDArm-II: round-off of two evaluations of one
-    law (cond(J_a) stays below ~20 on these samples), against O(1) for any modelling slip.
-    """
-    from symbolic.functions import build_functions
-    from symbolic.manifest import BuildOptions
-    from symbolic.models.spatial_robot import resolve_chain
-    from symbolic.params import theta_layout
+@pytest.fixture(scope="module", params=["paper", "stable"])
+def panda_run(request, panda_model):
+    """The default Panda scenario (spatial_setup) on the session's Panda library, with each
+    null flow the package carries: 1.5 s at α = 45°, velocity+force, the wall 0.15 m ahead
+    (first contact at 0.631 s)."""
+    from runtime.experiment.scenario import default_scenario
 
-    chain = resolve_chain("panda")
-    params = spatial_example_params(chain)
-    samples = probe_samples(reference_configuration(chain), params["direction"], params["wall_normal"])
+    sc = default_scenario(panda_model.robot)
+    return run_scenario(replace(sc, gains=replace(sc.gains, null_flow=request.param)))
+
+
+def test_panda_replay_matches_a_runtime_run(panda_package, panda_model, panda_run, tmp_path):
+    """example_replay on the samples of a real runtime Panda run gives the runtime's τ at every
+    period, across the eq. 18 switch at the first impact, with the paper's flow (one fused SX
+    kernel) and the stable one (an MX step kernel calling the flow's small SX kernels).
+
+    Norm: `_torque_error` at every period. Both sides evaluate one symbolic law in IEEE
+    doubles (the runtime's kernels at -O0, the package at -O2, no -ffast-math), so they
+    differ by reassociation at most (an FMA build: 1.7e-13 per period's τ): 1e-12 leaves
+    three decades over ε·cond (cond(J_a) ≲ 20 on this path) and catches any missing term or a
+    switch one sample late, which are O(1e-3) or more (checked below against a run without it).
+    """
+    res = panda_run
+    assert res.raw.status == "ok" and res.raw.ctrl.shape[0] == 1500
+    samples = control_samples(res)
     _no_paths_of_this_machine(panda_package)
+    params = scenario_params(res.scenario)
+    # the CLI wrote the same scenario's parameters into the package's example_params.txt
+    example = dict(line.split(" ", 1) for line in (panda_package / "example_params.txt").read_text().splitlines()[1:])
+    assert example["start"] == " ".join(repr(x) for x in params["start"]) and example["kd"] == "25.0 25.0 25.0"
     code, out = _replay(panda_package, tmp_path, params, samples, n=7, m=3)
-    assert code == 0 and np.all(out[:, 8] == 0)
-    control = build_functions(chain, BuildOptions(), "ref")["control"]
-    layout = theta_layout(3)
-    values = {**{k: params[k] for k in ("start", "direction", "speed", "ramp_time", "kp", "kd", "kn", "kappa", "dt")},
-              "wall_point": [0, 0, 0], "wall_normal": params["wall_normal"], "wall_stiffness": 1.0, "wall_damping": 0.0,
-              "threshold": params["impact_threshold"], "force_switch": 1.0, "null_flow": 0.0,
-              "torque_clip": 0.0}  # the plant's drive saturation: not part of the control law
-    theta = np.concatenate([np.atleast_1d(np.asarray(values[name], float)) for name, _ in layout.fields])
-    u = np.asarray(params["direction"], float)
-    worst, first = 0.0, None
-    for k, row in enumerate(samples):
-        t, q, qd, f = row[0], row[1:8], row[8:15], row[15:18]
-        if np.linalg.norm(f) > params["impact_threshold"]:
-            u = f / np.linalg.norm(f)
-            first = k if first is None else first
-        tau = np.asarray(control(q, qd, t, u, theta)[0]).ravel()
-        worst = max(worst, np.max(np.abs(out[k, 1:8] - tau)) / np.max(np.abs(tau)))
-        assert np.max(np.abs(out[k, 9:12] - u)) <= 1e-15  # the same division of the same doubles
-    print(f"panda: worst relative torque difference {worst:.2e}")
-    assert worst <= 1e-12, worst
-    assert first is not None and int(np.argmax(out[:, 12] > 0.5)) == first
+    assert code == 0 and np.all(out[:, 8] == 0), "every sample NI_OK"
+    offs = panda_model.control_layout.offsets()
+    tau, u = res.raw.ctrl[:, slice(*offs["tau"])], res.raw.ctrl[:, slice(*offs["u"])]
+    rel = _torque_error(out[:, 1:8], tau)
+    print(f"panda, {params['null_flow']} flow: worst relative torque difference {rel.max():.2e} (period {int(rel.argmax())})")
+    assert rel.max() <= 1e-12, f"worst period {int(rel.argmax())}: {rel.max():.3e}"
+    assert np.max(np.abs(out[:, 9:12] - u)) <= 1e-15  # the same division of the same doubles
+
+    # the switch really happens in this run, at the first sample whose sensed force exceeds the threshold
+    fnorm = np.linalg.norm(samples[:, 15:18], axis=1)
+    above = np.flatnonzero(fnorm > res.scenario.impact_threshold)
+    assert above.size and res.episodes, "the default Panda scenario hits the wall"
+    first = int(above[0])
+    assert 0.3 < samples[first, 0] < 1.4, "the impact lies inside the run, with periods on both sides"
+    impacted = res.raw.z[:, panda_model.memory_layout.offsets()["impacted"][0]] > 0.5
+    assert int(np.argmax(impacted)) == first and not impacted[:first].any()
+    assert res.first_impact_time == pytest.approx(samples[first, 0], abs=1e-9)  # 3-D memory layout
+    assert int(np.argmax(out[:, 12] > 0.5)) == first and not (out[:first, 12] > 0.5).any()
+    v = res.scenario.direction
+    assert np.all(u[:first] == v) and np.linalg.norm(u[first] - v) > 0.5  # u jumps from v to F/‖F‖
+    np.testing.assert_array_equal(out[first, 9:12], samples[first, 15:18] / fnorm[first])
+    # without the switch (strategy velocity) the package's τ leaves the runtime's after `first`
+    # only: so the 1e-12 agreement above does test the switch
+    _, off = _replay(panda_package, tmp_path, {**params, "strategy": "velocity"}, samples, n=7, m=3)
+    rel_off = _torque_error(off[:, 1:8], tau)
+    assert rel_off[:first].max() <= 1e-12 and rel_off[first:].max() > 1e-3, rel_off[first:].max()

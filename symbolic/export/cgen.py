@@ -10,11 +10,13 @@ from __future__ import annotations
 import os
 import re
 import tempfile
+from collections.abc import Iterable
 from pathlib import Path
 
 import casadi as ca
 
 from ..errors import BuildError
+from ..large_kernels import cheapen_large_kernels
 
 KERNELS = "ni_kernels"
 """Base name of the generated C file; CasADi prefixes its own exported helpers with it."""
@@ -74,10 +76,12 @@ def _dispatcher(symbol: str, kernels: list[str]) -> tuple[str, str]:
 
 
 def generate_kernels(
-    functions: dict[str, ca.Function], dispatch: tuple[str, list[str]], out: Path, robot: str
+    functions: dict[str, ca.Function], dispatch: tuple[str, list[str]], out: Path, robot: str,
+    cheap: Iterable[str] = (),
 ) -> dict[str, int]:
     """Write ni_kernels.c/.h into `out` with the dispatcher `dispatch` = (symbol, kernels);
-    return the work sizes (max over the kernels)."""
+    return the work sizes (max over the kernels). The called kernels named in `cheap` (and any
+    very large one) are written for a gcc time linear in their size (`large_kernels`)."""
     header = HEADER.format(casadi=ca.__version__, robot=robot)
     gen = ca.CodeGenerator(f"{KERNELS}.c", {"with_header": True, "casadi_int": "int"})
     for f in functions.values():
@@ -91,7 +95,7 @@ def generate_kernels(
     for name, text in ((f"{KERNELS}.c", c_text), (f"{KERNELS}.h", h_text)):
         if text.count(closing) != 1:
             raise BuildError(f"{name}: CasADi's output has no single closing extern \"C\" block to add {dispatch[0]} before")
-    c_text = _void_unused(c_text).replace(closing, source + "\n" + closing)
+    c_text = _void_unused(cheapen_large_kernels(c_text, cheap)[0]).replace(closing, source + "\n" + closing)
     h_text = h_text.replace(closing, declaration + "\n" + closing)
     _check_no_mutable_statics(c_text, f"{KERNELS}.c")
     (out / f"{KERNELS}.c").write_text(header + c_text)
