@@ -8,7 +8,9 @@ each generated once, and thin MX functions that call them (the calls stay calls 
 - `control_law`: task PD + null velocity loop → τ and the control-log row, given the null terms;
 - `contact_force`: the wall force at the sample;
 - `rk4_step`: one RK4 substep with τ held: four forward dynamics, the log row;
-- `control` (MX) = selected null kernel + `control_law`; `rk4_period` (MX) = `substeps`
+- `control` (MX) = the control of the flow theta selects: one fused SX kernel of its null
+  terms and the law (`control_<flow>`: the spatial flows, the planar paper flow up to
+  `FUSED_PLANAR_UP_TO` links), or its null kernel, then `control_law`; `rk4_period` (MX) = `substeps`
   calls of `rk4_step`; `period` (MX) = sense, switch (eq. 18), control, integrate; `chunk` = K periods.
 
 So the C grows with one copy of each kernel, not with substeps × stages, and gcc's time
@@ -23,7 +25,7 @@ from dataclasses import dataclass
 import casadi as ca
 
 from . import contact, kdjsd, trajectory
-from .models.planar import build_arm, chain_forward_dynamics, chain_motion, impact_index
+from .models.planar import build_arm, impact_index, planar_plant
 from .manifest import BuildOptions
 from .models.interface import ModelExpressions, forward_dynamics, kinetic_energy
 from .models.spatial import body_points, build_spatial
@@ -91,9 +93,7 @@ def _planar_kit(spec: RobotSpec) -> ModelKit:
     arm = build_arm(spec)
 
     def dynamics(q, qd, tau, th):
-        motion = chain_motion(spec, q, qd)
-        force = _wall(motion.p, motion.pdot, th)
-        return chain_forward_dynamics(spec, motion, q, qd, tau, force), motion.p, force
+        return planar_plant(spec, q, qd, tau, lambda p, pdot: _wall(p, pdot, th))
 
     return ModelKit(arm, kdjsd.decompose(arm), theta_layout(2), memory_layout(2), dynamics, False)
 
@@ -204,7 +204,11 @@ def build_functions(spec: Robot, options: BuildOptions, prefix: str) -> dict[str
     )
     out["control_law"] = _control_law(kit, th, theta, u, t, prefix)
     out["rk4_step"] = _rk4_step(kit, options.substeps, prefix)
-    out["control"] = _control(out["control_law"], flows, kit, prefix, fuse=isinstance(spec, SpatialChain))
+    if isinstance(spec, SpatialChain):
+        fused = tuple(flows)
+    else:
+        fused = FUSED_PLANAR_FLOWS if n <= FUSED_PLANAR_UP_TO else ()
+    out["control"] = _control(out["control_law"], flows, kit, prefix, fused)
     out["rk4_period"] = _rk4_period(out["rk4_step"], kit, options.substeps, prefix)
     out["period"] = _period(out, kit, prefix)
     out["chunk"] = _chunk(out["period"], kit, options.chunk, prefix)
@@ -287,32 +291,39 @@ def _called_control(law: ca.Function, flow: ca.Function, kit: ModelKit, name: st
     return ca.Function(name, [q, qd, t, u, theta], [tau, row], ["q", "qd", "t", "u", "theta"], ["tau", "log_ctrl"])
 
 
-def _control(law: ca.Function, flows: dict[str, ca.Function], kit: ModelKit, prefix: str, fuse: bool) -> ca.Function:
-    """MX: the null terms of the flow theta's `null_flow` selects (only that one runs), then the law.
+FUSED_PLANAR_FLOWS = ("paper",)
+"""Flows whose null terms a planar library fuses with the law (a spatial library fuses every SX flow)."""
 
-    `fuse` (spatial arms): each flow's null terms and the law as one fused kernel, which saves
-    9% of the controller's operations; a planar library keeps the separate kernels, whose C is
-    smaller (it has two flows, and its period's cost is not in the controller).
+FUSED_PLANAR_UP_TO = 6
+"""Planar chains up to this many links fuse `FUSED_PLANAR_FLOWS`. Beyond, the paper flow's null
+kernel is one of the largest parts of the C (n = 12: 15k instructions) and a fused copy adds 17k
+more: codegen from clean took 28 s against 11–16 s (n = 12, paper flow only), for a few per cent
+of a period, and the n = 8 and 12 builds are close to their time targets already."""
+
+
+def _control(law: ca.Function, flows: dict[str, ca.Function], kit: ModelKit, prefix: str,
+             fused: tuple[str, ...]) -> ca.Function:
+    """MX: the control of the flow theta's `null_flow` selects (only that one runs).
+
+    A flow in `fused` whose kernel is SX runs as one SX kernel of its null terms and the law, so
+    M, J, Z, J# and their factorisations are computed once for both: 9% fewer operations for the
+    Panda's controller, 11% for the 3-link paper flow (17% less time, 6% of a period). Any other
+    flow calls its null kernel, then `control_law`: an MX flow (the stable one, whose kernels
+    fusing would inline), and on planar arms every flow but the paper's.
     """
     n = kit.n
     q, qd, t, u = ca.MX.sym("q", n), ca.MX.sym("qd", n), ca.MX.sym("t"), ca.MX.sym("u", kit.m)
     theta = ca.MX.sym("theta", kit.theta.size)
     th = kit.theta.split(theta)
-    if fuse:  # an MX flow (the stable one) is called, not fused: fusing would inline its kernels
-        kernels = [_fused_control(law, flow, kit, f"{prefix}_control_{name}") if flow.is_a("SXFunction")
-                   else _called_control(law, flow, kit, f"{prefix}_control_{name}") for name, flow in flows.items()]
-        args = [q, qd, t, u, theta]
-    else:
-        kernels = list(flows.values())
-        args = [q, qd, u, th["kappa"], th["dt"]]
+    args, names = [q, qd, t, u, theta], ["q", "qd", "t", "u", "theta"]
+    kernels = [_fused_control(law, flow, kit, f"{prefix}_control_{name}")
+               if name in fused and flow.is_a("SXFunction") else _called_control(law, flow, kit, f"{prefix}_control_{name}")
+               for name, flow in flows.items()]
     if len(kernels) == 1:
-        res = kernels[0](*args)
+        tau, row = kernels[0](*args)
     else:  # a C switch on the code; codes past the last select the last flow
-        res = ca.Function.conditional(f"{prefix}_null_flow", kernels[:-1], kernels[-1])(th["null_flow"], *args)
-    tau, row = res if fuse else law(q, qd, t, u, theta, *res[:LAW_INPUTS])
-    return ca.Function(
-        f"{prefix}_control", [q, qd, t, u, theta], [tau, row], ["q", "qd", "t", "u", "theta"], ["tau", "log_ctrl"]
-    )
+        tau, row = ca.Function.conditional(f"{prefix}_null_flow", kernels[:-1], kernels[-1])(th["null_flow"], *args)
+    return ca.Function(f"{prefix}_control", args, [tau, row], names, ["tau", "log_ctrl"])
 
 
 def _rk4_step(kit: ModelKit, substeps: int, prefix: str) -> ca.Function:
