@@ -168,3 +168,16 @@ def test_study_with_both_null_flows_pairs_them(tmp_path):
     summary = (out / "summary.md").read_text()
     assert "## Null-space flows side by side" in summary and "ok / runs, stable" in summary
     assert "| velocity+force (stable) |" in summary  # status counts per strategy and flow
+
+
+def test_mujoco_sweep_without_mujoco_is_refused_before_any_run(monkeypatch, tmp_path):
+    """A sweep on the MuJoCo plant with MuJoCo missing stops with one ConfigError up front
+    (not one failed row per run), and leaves no chunk behind."""
+    from dataclasses import replace
+
+    monkeypatch.setitem(sys.modules, "mujoco", None)  # `import mujoco` raises ImportError
+    spec = small_spec(samples=2)
+    spec = replace(spec, base=replace(spec.base, plant="mujoco"))
+    with pytest.raises(ConfigError, match=r"plant = 'mujoco' needs the MuJoCo Python package"):
+        run_sweep(spec, tmp_path / "out", workers=1, progress=False, echo=lambda *_: None)
+    assert not list((tmp_path / "out" / "chunks").glob("chunk-*"))

@@ -323,6 +323,19 @@ def _execute_dask(tasks: list[list[dict]], address: str, on_done: Callable[[list
         client.close()
 
 
+def _require_plants(spec: SweepSpec) -> None:
+    """Refuse up front (one ConfigError) a sweep whose runs need MuJoCo where it is missing,
+    instead of failing every run."""
+    plants = {spec.base.plant}
+    for dim in spec.dimensions:
+        if dim.path == "plant" and dim.values is not None:
+            plants.update(dim.values)
+    if "mujoco" in plants:
+        from runtime.plants import require_mujoco
+
+        require_mujoco()
+
+
 def run_sweep(
     spec: SweepSpec,
     out: Path,
@@ -358,6 +371,7 @@ def _run_locked(spec: SweepSpec, out: Path, workers: int | None, scheduler: str 
     chunks_dir = out / "chunks"
     clean_leftovers(chunks_dir)
     start = time.perf_counter()
+    _require_plants(spec)
     runs = plan_runs(spec)
     identity = sweep_identity(spec, len(runs) // (len(spec.strategies) * len(spec.flows)))
     chunk_files = sorted(chunks_dir.glob("chunk-*.csv"))
