@@ -38,7 +38,7 @@ from .manifest import (
     verify_build,
     writable_root,
 )
-from .stable_kernels import KERNELS
+from .stable_kernels import kernel_names
 from .validation import clip_text
 
 HEADER = """/*
@@ -148,8 +148,7 @@ def _generate(spec: Robot, options: BuildOptions, key: dict, digest: str, workdi
     finally:
         os.chdir(cwd)
     c_file = workdir / f"{prefix}.c"
-    stable = [f"{prefix}_null_stable_{kernel}" for kernel in KERNELS]
-    source, _ = cheapen_large_kernels(c_file.read_text(), stable)
+    source, _ = cheapen_large_kernels(c_file.read_text(), kernel_names(f"{prefix}_null_stable"))
     c_file.write_text(source)
     header = HEADER.format(casadi=ca.__version__, robot=spec.name, digest=digest)
     for path in (c_file, workdir / f"{prefix}.h"):

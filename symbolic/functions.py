@@ -268,27 +268,18 @@ def _control_law(kit: ModelKit, th: dict, theta, u, t, prefix: str) -> ca.Functi
     )
 
 
-def _fused_control(law: ca.Function, flow: ca.Function, kit: ModelKit, name: str) -> ca.Function:
-    """Kernel: one flow's null terms and the law as one SX function, so that M, J, Z, J# and
-    their factorisations are computed once for both (12 934 against 14 246 operations, Panda)."""
-    q, qd = kit.model.q, kit.model.qd
-    t, u = ca.SX.sym("t"), ca.SX.sym("u", kit.m)
-    theta = ca.SX.sym("theta", kit.theta.size)
+def _flow_then_law(law: ca.Function, flow: ca.Function, kit: ModelKit, name: str, fuse: bool) -> ca.Function:
+    """A flow's null terms, then the law. `fuse`: one SX kernel, so that M, J, Z, J# and their
+    factorisations are computed once for both (12 934 against 14 246 operations, Panda); else an
+    MX function of two calls (for an MX flow, whose kernels fusing would inline)."""
+    sym = ca.SX if fuse else ca.MX
+    q, qd, t, u = sym.sym("q", kit.n), sym.sym("qd", kit.n), sym.sym("t"), sym.sym("u", kit.m)
+    theta = sym.sym("theta", kit.theta.size)
     th = kit.theta.split(theta)
     null = flow(q, qd, u, th["kappa"], th["dt"])
     tau, row = law(q, qd, t, u, theta, *null[:LAW_INPUTS])
-    return _function(name, [q, qd, t, u, theta], [tau, row], ["q", "qd", "t", "u", "theta"], ["tau", "log_ctrl"])
-
-
-def _called_control(law: ca.Function, flow: ca.Function, kit: ModelKit, name: str) -> ca.Function:
-    """MX: a flow's kernel, then the law, as two calls (for an MX flow, which fusing would inline)."""
-    n = kit.n
-    q, qd, t, u = ca.MX.sym("q", n), ca.MX.sym("qd", n), ca.MX.sym("t"), ca.MX.sym("u", kit.m)
-    theta = ca.MX.sym("theta", kit.theta.size)
-    th = kit.theta.split(theta)
-    null = flow(q, qd, u, th["kappa"], th["dt"])
-    tau, row = law(q, qd, t, u, theta, *null[:LAW_INPUTS])
-    return ca.Function(name, [q, qd, t, u, theta], [tau, row], ["q", "qd", "t", "u", "theta"], ["tau", "log_ctrl"])
+    make = _function if fuse else ca.Function
+    return make(name, [q, qd, t, u, theta], [tau, row], ["q", "qd", "t", "u", "theta"], ["tau", "log_ctrl"])
 
 
 FUSED_PLANAR_FLOWS = ("paper",)
@@ -316,8 +307,7 @@ def _control(law: ca.Function, flows: dict[str, ca.Function], kit: ModelKit, pre
     theta = ca.MX.sym("theta", kit.theta.size)
     th = kit.theta.split(theta)
     args, names = [q, qd, t, u, theta], ["q", "qd", "t", "u", "theta"]
-    kernels = [_fused_control(law, flow, kit, f"{prefix}_control_{name}")
-               if name in fused and flow.is_a("SXFunction") else _called_control(law, flow, kit, f"{prefix}_control_{name}")
+    kernels = [_flow_then_law(law, flow, kit, f"{prefix}_control_{name}", name in fused and flow.is_a("SXFunction"))
                for name, flow in flows.items()]
     if len(kernels) == 1:
         tau, row = kernels[0](*args)

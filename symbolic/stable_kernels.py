@@ -30,6 +30,11 @@ KernelFactory = Callable[[str, list, list, list, list], ca.Function]
 KERNELS = ("base", "direction", "assemble")
 """The kernels `<name>_<kernel>` that `stable_flow_function` makes (codegen compiles them cheaply)."""
 
+
+def kernel_names(name: str) -> list[str]:
+    """The C names of the kernels of the stable flow function named `name` (prefix included)."""
+    return [f"{name}_{kernel}" for kernel in KERNELS]
+
 BASE_OUTPUTS = ["index", "V0", "V0_dot", "P", "P_dot", "M", "M_dot", "Zhat", "Zhat_dot"]
 
 
@@ -61,7 +66,7 @@ def stable_flow_function(arm: ModelExpressions, dec: kdjsd.Decomposition, fn: Ke
            [("qd", (n, 1)), ("V0", (n, 1)), ("V0_dot", (n, 1)), ("P", (n, n)), ("P_dot", (n, n)),
             ("C", (n, n)), ("C_dot", (n, n)), ("M", (n, n)), ("M_dot", (n, n)),
             ("Zhat", (r, n)), ("Zhat_dot", (r, n)), ("kappa", (1, 1)), ("dt", (1, 1))]}
-    s = sym
+    s = sym  # short: the formulas below read as the math
     K = s["P"] @ s["C"]
     K_dot = s["P_dot"] @ s["C"] + s["P"] @ s["C_dot"]
     gain = s["kappa"] * kdjsd.model_reference_inertia(arm)

@@ -14,8 +14,7 @@ import casadi as ca
 from .. import kdjsd, trajectory
 from ..errors import BuildError
 from ..functions import LAW_INPUTS, NULL_OUTPUTS, ModelKit, _null_outputs
-from ..stable_kernels import KERNELS as STABLE_KERNELS
-from ..stable_kernels import stable_flow_function
+from ..stable_kernels import kernel_names, stable_flow_function
 from ..params import Layout
 from ..sensing import index_switch
 
@@ -82,7 +81,7 @@ def controller_functions(kit: ModelKit) -> dict[str, ca.Function]:
     u, impacted, fnorm = _switch(force, mem, p)
     out = {FK: _function(FK, [arm.q], [arm.p], ["q"], ["p"])}
     ins, in_names = [arm.q, arm.qd, t, force, mem, par], ["q", "qd", "t", "f", "mem", "par"]
-    for name, flow in exported_flows(arm).items():
+    for name, flow in kdjsd.flows_for(arm).items():  # the library's flows: null_flow exports as it runs
         symbol = step_symbol(name)
         kernel = flow_kernel(kit, name, flow)
         if kernel is not None:
@@ -96,12 +95,6 @@ def controller_functions(kit: ModelKit) -> dict[str, ca.Function]:
 
 
 STEP_OUTPUTS = ["tau", "mem_next", "diag"]
-
-
-def exported_flows(arm) -> dict:
-    """The flows the exported package carries, in the order of `kdjsd.NULL_FLOWS`: those of
-    the runtime's library (`kdjsd.flows_for`), so a scenario's `null_flow` exports as it runs."""
-    return kdjsd.flows_for(arm)
 
 
 def flow_kernel(kit: ModelKit, name: str, flow) -> ca.Function | None:
@@ -123,8 +116,7 @@ def _flow_name(name: str) -> str:
 def cheap_kernels(flows: dict) -> list[str]:
     """Names of the stable flow's sub-kernels among `flows`: off the paper's hot path and large,
     so cgen compiles them as the runtime's library does (`large_kernels`: gcc time linear)."""
-    return [f"{_flow_name(name)}_{k}" for name, flow in flows.items() if flow is kdjsd.stable_null_terms
-            for k in STABLE_KERNELS]
+    return [k for name, flow in flows.items() if flow is kdjsd.stable_null_terms for k in kernel_names(_flow_name(name))]
 
 
 def _switch(force, mem, p: dict) -> tuple:

@@ -14,6 +14,7 @@ from string import Template
 
 import casadi as ca
 
+from .. import kdjsd
 from ..functions import Robot, model_kit
 from ..params import Layout
 from ..models.urdf_chain import SpatialChain
@@ -24,7 +25,6 @@ from .kernels import (
     STEP,
     cheap_kernels,
     controller_functions,
-    exported_flows,
     controller_params,
     flow_identifier,
     memory_layout,
@@ -165,7 +165,7 @@ def export_package(spec: Robot, out: Path, params: Mapping[str, object], params_
     kit = model_kit(spec)
     m = kit.m
     kernels = controller_functions(kit)
-    carried = exported_flows(kit.model)
+    carried = kdjsd.flows_for(kit.model)
     flows = tuple(carried)
     dispatch = (STEP, [step_symbol(name) for name in flows])
     work = generate_kernels(kernels, dispatch, out, spec.name, cheap_kernels(carried))
