@@ -163,8 +163,21 @@ def _with_derivatives(arm: ArmExpressions, dec: Decomposition, nu_d: ca.SX, inde
     )
 
 
-STABLE_RATE_MARGIN = 0.5
-"""β: the stable flow's rate times dt stays below β (the held-torque limit is 2)."""
+STABLE_RATE_MARGIN = 0.8
+"""β: the stable flow's rate times dt stays below β: the sampled mode's pole 1 − ρ_eff·dt stays in
+(1 − β, 1), monotone, 20% inside the deadbeat point 1 and 2.5× inside the held-torque limit 2."""
+
+STABLE_STEP = 0.1
+"""Δ (rad): the stable flow moves the joints by less than Δ per control period (‖V‖·dt < Δ, a
+trust radius). The rate bound holds at the index maximum; far from it, after eq. 18 turns u,
+the scale's own variation along the flow adds about |∇ ln ρ̄|·‖V‖·dt to the rate, which this
+keeps below Δ·|∇ ln ρ̄| (0.2 where ρ̄ changes by e over half a radian). The model's only
+nonlinearity, sin and cos of joint angles, moves by at most Δ in one held period."""
+
+STABLE_KNEE = 4
+"""p of the scale s = (1 + x^p + y^p)^(−1/p), x = ρ̄·dt/β, y = ‖κ I_ref V₀‖·dt/Δ: s ≥ 0.98 while
+x, y ≤ 0.45 (0.99 if one is 0; the flow is left alone where it is neither too fast nor too stiff), and s·x, s·y
+→ 1 from below where it is (a smooth min of 1, β/(ρ̄·dt) and Δ/(speed·dt))."""
 
 
 def reference_inertia(spec: RobotSpec) -> float:
@@ -205,9 +218,15 @@ def stable_rate_sq(K: ca.SX, M: ca.SX, gain: ca.SX) -> ca.SX:
     return gain**2 * ca.trace(K @ spd_solve(M, K.T) @ M)
 
 
-def stable_scale(rate_sq: ca.SX, dt: ca.SX) -> ca.SX:
-    """s = 1/√(1 + (ρ̄ dt/β)²), so that s·ρ̄·dt < β for every ρ̄."""
-    return 1.0 / ca.sqrt(1.0 + rate_sq * (dt / STABLE_RATE_MARGIN) ** 2)
+def stable_scale(rate_sq: ca.SX, speed_sq: ca.SX, dt: ca.SX) -> ca.SX:
+    """s = (1 + x^p + y^p)^(−1/p) (p = STABLE_KNEE, even: a polynomial in ρ̄² and ‖V‖², smooth,
+    so the flow's time derivative stays exact), so that s·ρ̄·dt < β and s·speed·dt < Δ always.
+
+    `rate_sq` = ρ̄², `speed_sq` = ‖κ I_ref V₀‖² (the unscaled flow's joint speed, rad²/s²)."""
+    x_sq = rate_sq * (dt / STABLE_RATE_MARGIN) ** 2  # (ρ̄ dt/β)²
+    y_sq = speed_sq * (dt / STABLE_STEP) ** 2  # (speed·dt/Δ)²
+    half = STABLE_KNEE // 2
+    return (1.0 + x_sq**half + y_sq**half) ** (-1.0 / STABLE_KNEE)
 
 
 def stable_null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX,
@@ -217,8 +236,9 @@ def stable_null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: 
     V₀ = Z(ZᵀMZ)⁻¹Zᵀ∇m = P M⁻¹∇m is the same for every null basis (P = I − J#J). Its rate
     is the operator K = P(∂V₀/∂q)P on the null space (n Hessian-vector products); ρ̄ =
     κ I_ref ‖K‖ in the M-metric Frobenius norm, ρ̄² = (κ I_ref)² tr(K M⁻¹ Kᵀ M) (smooth,
-    basis-free, the exact rate for r = 1). V = κ I_ref s V₀ with s = 1/√(1 + (ρ̄ dt/β)²),
-    so the scaled rate s·ρ̄ stays below β/dt. README: "The stable null-space flow".
+    basis-free, the exact rate for r = 1). V = κ I_ref s V₀ with s = (1 + x^p + y^p)^(−1/p),
+    x = ρ̄ dt/β, y = ‖κ I_ref V₀‖ dt/Δ, so the scaled rate s·ρ̄ stays below β/dt and the joints
+    move less than Δ per period. README: "The stable null-space flow".
 
     This is the flow as one inlined graph: the definition, which tests compare with the
     generated kernel (`stable_kernels`: the same pieces as small kernels that call each other).
@@ -228,7 +248,7 @@ def stable_null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: 
     K = P @ ca.jtimes(V0, q, P)
     gain = kappa * model_reference_inertia(arm)
     rate_sq = stable_rate_sq(K, arm.M, gain)
-    scale = stable_scale(rate_sq, dt)
+    scale = stable_scale(rate_sq, gain**2 * ca.sumsqr(V0), dt)
     V = gain * scale * V0
     V_dot = ca.jtimes(V, q, qd)
     Pqd = P @ qd

@@ -10,7 +10,7 @@ for one such function. Split, the C holds one copy of each kernel whatever n is:
   d/dt[D(q) w(t)], one Hessian-vector product and its forward derivative. The MX function maps
   it over the n columns w = P e_i (ẇ = Ṗ e_i), a loop in C that gives C = D P and Ċ;
 - `stable_assemble(...)`: K = P C, ρ̄² = (κ I_ref)² tr(K M⁻¹ Kᵀ M) and its exact derivative
-  (forward mode over K, M), s, V = κ I_ref s V₀, V̇, the tracking terms and the logged ν, ν_d.
+  (forward mode over K, M, V₀), s, V = κ I_ref s V₀, V̇, the tracking terms and the logged ν, ν_d.
 
 The arithmetic is the inlined graph's, reordered (tests/test_stable_kernels.py compares them).
 """
@@ -71,8 +71,9 @@ def stable_flow_function(arm: ModelExpressions, dec: kdjsd.Decomposition, fn: Ke
     K_dot = s["P_dot"] @ s["C"] + s["P"] @ s["C_dot"]
     gain = s["kappa"] * kdjsd.model_reference_inertia(arm)
     rate_sq = kdjsd.stable_rate_sq(K, s["M"], gain)
-    scale = kdjsd.stable_scale(rate_sq, s["dt"])
-    scale_dot = ca.jtimes(scale, _vec(s["P"], s["C"], s["M"]), _vec(s["P_dot"], s["C_dot"], s["M_dot"]))
+    scale = kdjsd.stable_scale(rate_sq, gain**2 * ca.sumsqr(s["V0"]), s["dt"])
+    scale_dot = ca.jtimes(scale, _vec(s["P"], s["C"], s["M"], s["V0"]),
+                          _vec(s["P_dot"], s["C_dot"], s["M_dot"], s["V0_dot"]))
     V = gain * scale * s["V0"]
     V_dot = gain * (scale_dot * s["V0"] + scale * s["V0_dot"])
     Pqd = s["P"] @ s["qd"]

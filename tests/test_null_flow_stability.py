@@ -18,6 +18,7 @@ from runtime.experiment.diagnosis import HELD_INPUT_STABILITY_LIMIT, STIFF_NULL_
 from runtime.experiment.run import NullimpactWarning, run_scenario
 from runtime.experiment.scenario import PAPER_SCENARIO, Scenario, scenario_from_dict
 from runtime.simulate import scenario_theta
+from symbolic.kdjsd import STABLE_RATE_MARGIN
 
 # sample 23 of `nullimpact study unknown-wall` (seed 2026): the velocity strategy diverges at
 # t = 0.219 s while cond(J_a) is below 11; q0 is the IPOPT maximiser, given so no solver runs
@@ -165,7 +166,7 @@ def test_stable_flow_keeps_the_diverging_sample_stable(model):
     assert res.raw.status == "ok", res.raw.message
     scale_rate = [model.stable_null_terms(res.raw.sub[k * model.substeps, :3], np.zeros(3), res.raw.ctrl[k, 3:5],
                                           sc.gains.kappa, sc.timing.dt) for k in range(0, len(res.raw.t_ctrl), 25)]
-    assert max(o["scale"] * o["rate_bound"] for o in scale_rate) * sc.timing.dt < 0.5  # β = STABLE_RATE_MARGIN
+    assert max(o["scale"] * o["rate_bound"] for o in scale_rate) * sc.timing.dt < STABLE_RATE_MARGIN
     assert _free_motion_radii(model, sc, res).max() < 1.0
 
 

@@ -3,7 +3,7 @@
 The paper's α = 45° scenario (κ = 30, kn = 50, dt = 1 ms) moved to a start point that every
 arm reaches, (0, 0.45) m, with the wall 0.18 m ahead along the paper's normal. With the paper's
 flow the 5-link arm diverges at its optimal q0 (ρ·dt = 2.73) and the 6-, 7- and 8-link arms
-within 10 ms; the stable flow's rate bound keeps ρ_eff·dt < 0.5 whatever the arm, so each run
+within 10 ms; the stable flow's rate bound keeps ρ_eff·dt < β = 0.8 whatever the arm, so each run
 must end `ok`, or stop on cond(J M⁻¹ Jᵀ) at the workspace boundary, never `diverged`. A run that
 ends `ok` must also have hit the wall (else the test would say nothing about the contact).
 """

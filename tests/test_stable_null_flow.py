@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from _common import paper_theta, unit
-from symbolic.kdjsd import STABLE_RATE_MARGIN
+from symbolic.kdjsd import STABLE_KNEE, STABLE_RATE_MARGIN, STABLE_STEP
 
 KAPPA, DT = 30.0, 1e-3
 RTOL = 1e-9  # products of ~10 well-conditioned (cond <= 1e3) factors, each exact to ~1e-15
@@ -64,8 +64,34 @@ def test_flow_is_the_basis_free_ascent_scaled_by_the_rate_bound(model, configs):
         rate = gain * abs(z @ M @ dV) / (z @ M @ z)
         assert out["rate_bound"] == pytest.approx(rate, rel=FD_RTOL)
         s = out["scale"]
-        assert s == pytest.approx(1 / math.sqrt(1 + (out["rate_bound"] * DT / STABLE_RATE_MARGIN) ** 2), rel=1e-12)
+        x = out["rate_bound"] * DT / STABLE_RATE_MARGIN
+        y = gain * np.linalg.norm(V0) * DT / STABLE_STEP  # V₀ from the minors null vector, not from P
+        assert s == pytest.approx((1 + x**STABLE_KNEE + y**STABLE_KNEE) ** (-1 / STABLE_KNEE), rel=RTOL)
         assert s * out["rate_bound"] * DT < STABLE_RATE_MARGIN
+        assert np.linalg.norm(out["flow"]) * DT < STABLE_STEP
+
+
+def test_scale_leaves_a_slow_flow_alone_and_caps_a_fast_one():
+    """s from the generated kernels' own formula, as a function of the unscaled rate ρ̄ and speed:
+    ≥ 0.99 while ρ̄·dt ≤ 0.36 or speed·dt ≤ 0.045 rad (no needless slowing), the scaled rate
+    and step increasing and below β and Δ for any input (the caps), and smooth (finite)."""
+    import casadi as ca
+
+    from symbolic.kdjsd import stable_scale
+
+    r, v = ca.SX.sym("r"), ca.SX.sym("v")
+    f = ca.Function("s", [r, v], [stable_scale(r**2, v**2, DT)])
+    grid = np.geomspace(1e-3, 30.0, 400) / DT  # ρ̄·dt (or speed·dt) from 1e-3 to 30
+    for cap, column in ((STABLE_RATE_MARGIN, 0), (STABLE_STEP, 1)):
+        s = np.array([float(f(*((x, 0.0) if column == 0 else (0.0, x)))) for x in grid])
+        eff = s * grid * DT
+        assert s[grid * DT <= 0.45 * cap].min() >= 0.99
+        assert np.all(np.diff(eff) > 0) and eff.max() < cap
+        assert eff[-1] > cap * (1 - 1e-5)  # the cap is β (Δ) itself, not lower
+        huge = 1e8 / DT  # rounding may reach the cap, never pass it
+        assert float(f(*((huge, 0.0) if column == 0 else (0.0, huge)))) * huge * DT <= cap * (1 + 1e-15)
+    both = float(f(0.45 * STABLE_RATE_MARGIN / DT, 0.45 * STABLE_STEP / DT))
+    assert both >= 0.98
 
 
 def test_time_derivatives_are_exact(model, configs):
@@ -159,7 +185,7 @@ def _rates_at(spec, q: np.ndarray, u: np.ndarray, kappa: float, dt: float) -> tu
 @given(spec=robots(), kappa=st.floats(1.0, 1e4), angle=st.floats(0.0, 2 * math.pi))
 def test_random_robot_stable_flow_rate_stays_inside_the_margin(spec, kappa, angle):
     """At the index maximum on the self-motion manifold (IPOPT, as for q0 = "optimal") the
-    stable flow's rate times dt stays below β = 0.5 for any bounded robot and any κ, while the
+    stable flow's rate times dt stays below β (STABLE_RATE_MARGIN) for any bounded robot and any κ, while the
     paper's flow's rate scales with κ without bound (pole 1 − ρ·dt leaves the unit circle past 2)."""
     from runtime.experiment.initial import optimal_q0
     from symbolic.errors import NullimpactError
