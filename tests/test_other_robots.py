@@ -44,6 +44,12 @@ ROBOTS = {
 }
 
 
+def _scenario(spec, strategy: str) -> Scenario:
+    normal = np.array(Wall().normal)
+    return Scenario(robot=spec, strategy=strategy, trajectory=Trajectory(start=tuple(START), alpha_deg=45.0),
+                    wall=Wall(point=tuple(START - WALL_AHEAD * normal)), gains=replace(Gains(), null_flow="stable"))
+
+
 @pytest.fixture(scope="module")
 def cache(tmp_path_factory):
     return tmp_path_factory.mktemp("other_robots")
@@ -54,11 +60,9 @@ def test_stable_flow_never_diverges_on_other_robots(name, cache):
     spec = ROBOTS[name]
     model = load_model(spec, options=BuildOptions(flags=SPATIAL_TEST_FLAGS), root=cache)  # -O0: seconds of gcc
     use_model(model)
-    normal = np.array(Wall().normal)
     statuses = {}
     for strategy in ("normal", "velocity", "velocity+force"):
-        sc = Scenario(robot=spec, strategy=strategy, trajectory=Trajectory(start=tuple(START), alpha_deg=45.0),
-                      wall=Wall(point=tuple(START - WALL_AHEAD * normal)), gains=replace(Gains(), null_flow="stable"))
+        sc = _scenario(spec, strategy)
         result = run_scenario(sc)
         status = result.raw.status
         statuses[strategy] = status
@@ -68,6 +72,35 @@ def test_stable_flow_never_diverges_on_other_robots(name, cache):
         else:
             assert result.episodes, (name, strategy, "no impact: the scenario does not reach the wall")
     assert "ok" in statuses.values(), statuses
+
+
+def test_stable_flow_stays_slow_and_contractive_after_the_switch(cache):
+    """Just after eq. 18 turns u on the 4-link arm the unscaled flow asks for ~1000 rad/s. The
+    trust radius keeps the joints' step per period below Δ, and the flow's rate on the manifold,
+    with the scale's own variation included, well below the held-torque limit 2: the eigenvalues
+    of Ẑ(∂V/∂q)Z by central differences (h = 1e-7 rad: truncation ~h²·|∂³V| ≪ the 0.1 margin)."""
+    from symbolic.kdjsd import STABLE_STEP
+
+    spec = ROBOTS["equal-4"]
+    model = load_model(spec, options=BuildOptions(flags=SPATIAL_TEST_FLAGS), root=cache)
+    use_model(model)
+    sc = _scenario(spec, "velocity+force")
+    res = run_scenario(sc)
+    assert res.raw.status == "ok", res.raw.message
+    n, dt, k0 = model.n, sc.timing.dt, int(round(res.first_impact_time / sc.timing.dt))
+    u_slice = slice(*model.control_layout.offsets()["u"])
+    rates = []
+    for k in range(k0, k0 + 10):
+        x = res.raw.sub[k * model.substeps]
+        q, qd, u = x[:n], x[n : 2 * n], res.raw.ctrl[k, u_slice]
+        flow = lambda qq: np.ravel(model.stable_null_terms(qq, qd, u, sc.gains.kappa, dt)["flow"])  # noqa: E731
+        assert np.linalg.norm(flow(q)) * dt < STABLE_STEP
+        Z, M = np.reshape(model.decomposition(q)["Z"], (n, n - 2)), model.mass_matrix(q)
+        Zhat = np.linalg.solve(Z.T @ M @ Z, Z.T @ M)
+        h = 1e-7
+        D = np.column_stack([(flow(q + h * Z[:, j]) - flow(q - h * Z[:, j])) / (2 * h) for j in range(n - 2)])
+        rates.append(np.abs(np.linalg.eigvals(Zhat @ D)).max() * dt)
+    assert max(rates) < 1.0, rates  # the previous scale reached 2.25 here
 
 
 def test_stable_flow_beyond_its_limit_is_refused_with_the_limit(cache):
