@@ -2,7 +2,9 @@
 
 Solves  max_q m(q; u)  s.t.  p(q) = p(0)  with CasADi's IPOPT and exact derivatives
 (CasADi differentiates the symbolic model). The solver is built once per robot,
-with p(0) and u as parameters, so sweeps pay only the solve.
+with p(0) and u as parameters, so sweeps pay only the solve. A solution is accepted on
+IPOPT's success, or, when IPOPT stops without it, on an independent check of the first- and
+second-order optimality conditions (optimality.py).
 """
 
 from __future__ import annotations
@@ -13,10 +15,13 @@ import re
 import signal
 import threading
 from contextlib import contextmanager, redirect_stderr, redirect_stdout
+from dataclasses import dataclass
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 
+from runtime.experiment.optimality import certify_maximum
 from symbolic.errors import NullimpactError
 from symbolic.robot import DDARM_II, PAPER_Q0, RobotSpec
 
@@ -89,14 +94,28 @@ def _first_warning(text: str) -> str:
     return f" (CasADi: {match[1][:160]})" if match else ""
 
 
-def _index_max_solver(model, impact_index, name: str, tol: float):
-    """IPOPT for max m(q; u) s.t. p(q) = p0, with p0 and u (m each) as the parameter vector."""
+@dataclass(frozen=True)
+class IndexMaxProblem:
+    """IPOPT for max m(q; u) s.t. p(q) = p0, and the exact terms that certify its answer."""
+
+    solver: Any  # CasADi nlpsol: x0, p = (p0, u), lbg = ubg = 0 (lbx, ubx) -> x, g
+    terms: Any  # CasADi Function (q, par, λ) -> (∇m, J, p(q) − p0, ∇²(m − λᵀ(p − p0)))
+
+
+def _index_max_problem(model, impact_index, name: str, tol: float) -> IndexMaxProblem:
+    """The problem with p0 and u (m each) as the parameter vector."""
     import casadi as ca
 
     m = model.p.shape[0]
     par = ca.SX.sym("par", 2 * m)  # p0 (m), u (m)
     u = par[m:] / ca.norm_2(par[m:])
-    nlp = {"x": model.q, "p": par, "f": -impact_index(model, u), "g": model.p - par[:m]}
+    index, constraint = impact_index(model, u), model.p - par[:m]
+    lam = ca.SX.sym("lam", m)
+    lagrangian_hessian = ca.hessian(index - ca.dot(lam, constraint), model.q)[0]
+    terms = ca.Function(
+        f"{name}_terms", [model.q, par, lam], [ca.gradient(index, model.q), model.J, constraint, lagrangian_hessian]
+    )
+    nlp = {"x": model.q, "p": par, "f": -index, "g": constraint}
     opts = {
         "ipopt.print_level": 0,
         "ipopt.tol": tol,
@@ -105,7 +124,7 @@ def _index_max_solver(model, impact_index, name: str, tol: float):
         "ipopt.sb": "yes",
         "print_time": False,
     }
-    return ca.nlpsol(name, "ipopt", nlp, opts)
+    return IndexMaxProblem(ca.nlpsol(name, "ipopt", nlp, opts), terms)
 
 
 def _solve(solver, seed: np.ndarray, par: np.ndarray, **bounds) -> tuple[np.ndarray, float, dict, str]:
@@ -120,11 +139,19 @@ def _solve(solver, seed: np.ndarray, par: np.ndarray, **bounds) -> tuple[np.ndar
     return q, residual, stats if ok else {**stats, "failed": True}, _first_warning(casadi_says.getvalue())
 
 
+def _refusal(problem: IndexMaxProblem, q: np.ndarray, par: np.ndarray, stats: dict, **bounds) -> str:
+    """Why q is refused ("" when accepted): IPOPT succeeded, or the optimality check passes."""
+    if not stats.get("failed"):
+        return ""
+    failure = certify_maximum(problem.terms, q, par, bounds.get("lbx"), bounds.get("ubx")).failure(RESIDUAL_TOL)
+    return failure and f"; independent optimality check: {failure}"
+
+
 @lru_cache(maxsize=16)
-def _solver(spec: RobotSpec):
+def _problem(spec: RobotSpec) -> IndexMaxProblem:
     from symbolic.models.planar import build_arm, impact_index
 
-    return _index_max_solver(build_arm(spec), impact_index, "q0_index_max", 1e-12)
+    return _index_max_problem(build_arm(spec), impact_index, "q0_index_max", 1e-12)
 
 
 def optimal_q0(
@@ -134,25 +161,28 @@ def optimal_q0(
     point = np.asarray(point, float)
     check_reachable(spec, point)
     seed = seed_configuration(spec, point) if seed is None else np.asarray(seed, float)
-    q, residual, stats, warning = _solve(_solver(spec), seed, np.concatenate([point, u]))
-    if stats.get("failed"):
+    problem, par = _problem(spec), np.concatenate([point, u])
+    q, residual, stats, warning = _solve(problem.solver, seed, par)
+    q = (q + np.pi) % (2 * np.pi) - np.pi  # checked as returned: IPOPT may end many turns away
+    refusal = _refusal(problem, q, par, stats)
+    if refusal:
         raise InitialConfigError(
             f"IPOPT could not place the tip at ({point[0]:g}, {point[1]:g}) while maximising the "
             f"index: status {stats.get('return_status')!r}, residual |p(q) - p0| = {residual:.3e} m"
-            + warning
+            + refusal + warning
         )
-    return (q + np.pi) % (2 * np.pi) - np.pi
+    return q
 
 
 LIMIT_MARGIN = 0.05  # rad kept from each joint limit by IPOPT's bounds (a run starts inside its range)
 
 
 @lru_cache(maxsize=8)
-def _spatial_solver(chain):
+def _spatial_problem(chain) -> IndexMaxProblem:
     from symbolic.models.interface import impact_index
     from symbolic.models.spatial import build_spatial
 
-    return _index_max_solver(build_spatial(chain), impact_index, "q0_index_max_spatial", 1e-10)
+    return _index_max_problem(build_spatial(chain), impact_index, "q0_index_max_spatial", 1e-10)
 
 
 def spatial_bounds(chain) -> tuple[np.ndarray, np.ndarray]:
@@ -167,11 +197,13 @@ def optimal_q0_spatial(chain, point: np.ndarray, u: np.ndarray, seed: np.ndarray
     point = np.asarray(point, float)
     lower, upper = spatial_bounds(chain)
     seed = np.clip(np.asarray(seed, float), lower, upper)
-    q, residual, stats, warning = _solve(_spatial_solver(chain), seed, np.concatenate([point, u]), lbx=lower, ubx=upper)
-    if stats.get("failed"):
+    problem, par, bounds = _spatial_problem(chain), np.concatenate([point, u]), {"lbx": lower, "ubx": upper}
+    q, residual, stats, warning = _solve(problem.solver, seed, par, **bounds)
+    refusal = _refusal(problem, q, par, stats, **bounds)
+    if refusal:
         raise InitialConfigError(
             f"IPOPT could not place the tool point at {np.round(point, 4).tolist()} within the joint "
             f"limits from the seed {np.round(seed, 3).tolist()} (q0_seed): status "
-            f"{stats.get('return_status')!r}, residual |p(q) - p0| = {residual:.3e} m" + warning
+            f"{stats.get('return_status')!r}, residual |p(q) - p0| = {residual:.3e} m" + refusal + warning
         )
     return q
