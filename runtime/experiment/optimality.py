@@ -1,19 +1,22 @@
-"""An independent certificate that q is a strict local maximiser of m(q; u) on p(q) = p0.
+"""An independent check that q is a local maximiser of m(q; u) on p(q) = p0 (within joint bounds).
 
 IPOPT's `success` flag is one way to accept the initial configuration; when IPOPT stops without
 it (a step below what double precision resolves, an iteration limit, …), the point may still be
 the maximiser. This module decides from the optimality conditions themselves, evaluated with
-exact derivatives (a CasADi Function the caller builds once per robot, numbers only here):
+exact derivatives (a CasADi Function the caller builds once per robot; numbers only here):
 
-- first order: p(q) = p0, and ∇m = Jᵀλ + ν, i.e. the index gradient has no component along
-  the self-motion manifold of the free joints, and a joint held at a bound (ν ≠ 0) is held
-  against the pull of the index (the bound's multiplier has the sign of a maximum);
-- second order: the Lagrangian's Hessian ∇²m − Σ λ_i ∇²p_i, reduced to that manifold's tangent
-  space Z, is negative definite (the sufficient condition for a strict local maximum; a
-  minimum or a saddle along the manifold has a non-negative eigenvalue).
+- first order (KKT): p(q) = p0 and ∇m = Jᵀλ + ν. The index gradient has no component along
+  the self-motion manifold of the free joints; a joint at (or within BOUND_ZONE of) a bound
+  may carry a multiplier ν only of the sign that holds it against the index's pull, and only
+  as much as its gap to the bound allows (complementarity, ν·gap ≈ 0);
+- second order: the Lagrangian's Hessian ∇²m − Σ λ_i ∇²p_i, reduced to the free joints'
+  tangent space Z, is negative semidefinite (the necessary condition of a local maximum, to
+  rounding): a minimum or a saddle along the manifold has a positive eigenvalue. Semidefinite,
+  not definite: a joint that moves neither the tool point nor the index (a spatial arm's last
+  axis through the tool point) is an exactly flat direction of every maximum.
 
-Joints at a bound whose multiplier is ≈ 0 stay free in both tests (their critical directions
-are checked on the whole tangent space, a stronger test than needed, so still sufficient).
+A joint near a bound whose multiplier is ≈ 0 stays free in both tests (its directions are
+checked on the whole tangent space, a stronger test than needed).
 """
 
 from __future__ import annotations
@@ -25,23 +28,32 @@ import numpy as np
 
 REDUCED_GRADIENT_TOL = 1e-6
 """|Zᵀ∇m| / |∇m| above this is not a stationary point. The floor set by double precision is
-‖∇²m‖·ulp(|q|) / |∇m|: 2e-8 for the unknown-wall sample (seed 11, #1831) IPOPT left at
-|q| ≈ 2e5 rad (|∇m| = 4.5e-4, ‖H‖ = 2.8); 1e-6 leaves a factor 50 above it. Accepting r costs
-at most ½ r²|∇m|²/|κ| of index (second order in r, < 1e-16 there), and it is the default
-`acceptable_tol` IPOPT itself would stop at."""
+‖∇²m‖·ulp(|q|) / |∇m|: 2e-8 for the unknown-wall sample (seed 11, #1831) that IPOPT left at
+|q| ≈ 2e5 rad (|∇m| = 4.5e-4, ‖∇²L‖ = 2.8); IPOPT's own converged answers reach 1e-8 over
+10,000 planar samples. Accepting r costs at most ½ r²|∇m|²/|κ| of index (second order in r),
+and 1e-6 is IPOPT's default `acceptable_tol`. The same bound limits a wrong-signed multiplier."""
 
 CURVATURE_TOL = 1e-6
-"""The reduced Hessian's largest eigenvalue must be below −CURVATURE_TOL·‖∇²L‖ (definite, not
-merely semidefinite): an eigenvalue that small can be rounding or the point's distance from the
-maximiser (both ≲ REDUCED_GRADIENT_TOL), so it certifies nothing."""
+"""The reduced Hessian's largest eigenvalue may exceed 0 by CURVATURE_TOL·‖∇²L‖: the eigenvalues
+move by the Hessian's error (Weyl), rounding (1e-15 relative) plus the point's distance from the
+stationary point times ∇³L (≲ REDUCED_GRADIENT_TOL relative). A minimum or saddle is far above:
+at DDArm-II's maxima over 10,000 unknown-wall samples the eigenvalue is below −0.047·‖∇²L‖."""
 
 RANK_TOL = 1e-6
 """σ_min/σ_max of the free joints' J below this: the null basis from the SVD is off by
 ≈ ε/(σ_min/σ_max) (Wedin), which must stay far below REDUCED_GRADIENT_TOL; LICQ fails anyway."""
 
-ACTIVE_BOUND_TOL = 1e-7
-"""rad: a joint this close to a bound (or past it) is at it. IPOPT relaxes bounds by
-1e-8·max(1, |bound|) ≤ 6.3e-8 rad for bounds within ±2π."""
+BOUND_ZONE = 1e-2
+"""rad: a joint this close to a bound (or past it) may be held by it. IPOPT's interior point
+stops μ/ν short of a bound that pulls with ν (μ ≈ tol): 6.7e-5 and 1.7e-3 rad on Panda
+unknown-wall samples with weak pulls, where the unaccounted pull shows as a reduced gradient
+μ/(gap·|∇m|), 3e-7 at 1.7e-3 rad; beyond 1e-2 rad it stays below 1e-7 for |∇m| ≥ 1e-2.
+1e-2 rad is a fifth of LIMIT_MARGIN. Whether a gap is small enough for its pull is the
+complementarity test's to decide."""
+
+COMPLEMENTARITY_TOL = 1e-6
+"""rad: ν·gap / |∇m|, the index that closing the gap would gain, over |∇m|; at most what a
+reduced gradient at REDUCED_GRADIENT_TOL gains over one radian (IPOPT's sample: 7e-10 rad)."""
 
 Terms = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple]
 """(q, par, λ) -> (∇m, J, p(q) − p0, ∇²L) with L = m − λᵀ(p(q) − p0): exact derivatives."""
@@ -49,16 +61,16 @@ Terms = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple]
 
 @dataclass(frozen=True)
 class Optimality:
-    """The measured optimality of one point; `failure` says what is wrong ("" when certified)."""
+    """The measured optimality of one point; `failure` says what is wrong ("" when it passes)."""
 
     residual: float  # |p(q) − p0|, m
     reduced_gradient: float  # |Zᵀ∇m| / |∇m| over the free joints
-    curvature: float  # largest eigenvalue of ZᵀHZ / ‖H‖ (-inf: no free direction)
+    curvature: float  # largest eigenvalue of ZᵀHZ / ‖H‖, ≤ 0 at a maximum (-inf: no free direction)
     rank_ratio: float  # σ_min/σ_max of J over the free joints
-    wrong_bounds: tuple[str, ...] = ()  # "joint 3 (upper)": held at a bound the index pulls it off
+    bound_failures: tuple[str, ...] = ()  # joints a bound cannot hold, each said why
 
     def failure(self, residual_tol: float) -> str:
-        """The tests that fail, one phrase each ("" when q is a certified strict local maximum)."""
+        """The tests that fail, one phrase each ("" when q passes as a local maximum)."""
         if not np.all(np.isfinite([self.residual, self.reduced_gradient, self.rank_ratio])) or np.isnan(self.curvature):
             return "non-finite q or derivatives"
         reasons = []
@@ -68,16 +80,18 @@ class Optimality:
             reasons.append(f"J rank-deficient (σ_min/σ_max = {self.rank_ratio:.1e})")
         if self.reduced_gradient > REDUCED_GRADIENT_TOL:
             reasons.append(f"reduced gradient {self.reduced_gradient:.1e} of |∇m| (tolerance {REDUCED_GRADIENT_TOL:g})")
-        if self.curvature >= -CURVATURE_TOL:
+        if self.curvature > CURVATURE_TOL:
             reasons.append(
-                f"reduced Hessian eigenvalue {self.curvature:+.1e} of |∇²L| (not a strict maximum along p(q) = p0)"
+                f"reduced Hessian eigenvalue {self.curvature:+.1e} of |∇²L| (a minimum or saddle along p(q) = p0)"
             )
-        if self.wrong_bounds:
-            reasons.append(f"held at a bound the index pulls it away from: {', '.join(self.wrong_bounds)}")
+        reasons.extend(self.bound_failures)
         return ", ".join(reasons)
 
 
-def _reduced(J: np.ndarray, grad: np.ndarray, free: np.ndarray):
+NOT_FINITE = Optimality(np.nan, np.nan, np.nan, np.nan)
+
+
+def _reduced(J: np.ndarray, grad: np.ndarray, free: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     """(λ, Z over all joints, σ_min/σ_max) for the free columns of J (Z is zero on fixed joints)."""
     Jf = J[:, free]
     rows = J.shape[0]
@@ -91,6 +105,23 @@ def _reduced(J: np.ndarray, grad: np.ndarray, free: np.ndarray):
     return lam, Z, ratio
 
 
+def _bound_gaps(q: np.ndarray, lower: np.ndarray | None, upper: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """(gap to the nearer bound in rad, < 0 past it; +1 where that is the upper bound, −1 the lower)."""
+    to_upper = upper - q if upper is not None else np.full(q.size, np.inf)
+    to_lower = q - lower if lower is not None else np.full(q.size, np.inf)
+    return np.minimum(to_upper, to_lower), np.where(to_upper <= to_lower, 1.0, -1.0)
+
+
+def _bound_failures(held: np.ndarray, gap: np.ndarray, side: np.ndarray, fixed: np.ndarray, wrong: np.ndarray):
+    """One phrase per joint whose bound multiplier has the wrong sign or exceeds what its gap allows."""
+    name = {1.0: "upper", -1.0: "lower"}
+    out = [f"joint {i + 1} at its {name[side[i]]} bound is pulled off it ({-held[i]:.1e} of |∇m|)" for i in np.flatnonzero(wrong)]
+    closing_gain = np.where(fixed, held * np.clip(gap, 0.0, BOUND_ZONE), 0.0)  # ν·gap / |∇m|, rad (fixed: gap ≤ zone)
+    for i in np.flatnonzero(closing_gain > COMPLEMENTARITY_TOL):
+        out.append(f"joint {i + 1} stops {gap[i]:.1e} rad short of its {name[side[i]]} bound against a pull of {held[i]:.1e} of |∇m|")
+    return tuple(out)
+
+
 def certify_maximum(
     terms: Terms,
     q: np.ndarray,
@@ -99,30 +130,27 @@ def certify_maximum(
     upper: np.ndarray | None = None,
 ) -> Optimality:
     """Measure the first- and second-order optimality of q for max m s.t. p(q) = p0 (lower ≤ q ≤ upper)."""
-    n = q.size
     grad, J, g, _ = (np.array(x, float) for x in terms(q, par, np.zeros(len(par) // 2)))  # par = (p0, u)
     grad, g = grad.ravel(), g.ravel()
     if not (np.all(np.isfinite(q)) and np.all(np.isfinite(grad)) and np.all(np.isfinite(J))):
-        return Optimality(np.nan, np.nan, np.nan, np.nan)
+        return NOT_FINITE
     scale = max(float(np.linalg.norm(grad)), np.finfo(float).tiny)
-    at_upper = q >= upper - ACTIVE_BOUND_TOL if upper is not None else np.zeros(n, bool)
-    at_lower = q <= lower + ACTIVE_BOUND_TOL if lower is not None else np.zeros(n, bool)
-    # ν = ∇m − Jᵀλ on a joint at a bound, signed so that > 0 means "the bound holds it against the index"
-    lam, _, _ = _reduced(J, grad, ~(at_upper | at_lower))
-    held = (grad - J.T @ lam) * np.where(at_upper, 1.0, -1.0) / scale
-    wrong = (at_upper | at_lower) & (held < -REDUCED_GRADIENT_TOL)
-    fixed = (at_upper | at_lower) & (held > REDUCED_GRADIENT_TOL)  # strongly active; weakly active stay free
+    gap, side = _bound_gaps(q, lower, upper)
+    near = gap <= BOUND_ZONE
+    lam, _, _ = _reduced(J, grad, ~near)
+    held = side * (grad - J.T @ lam) / scale  # ν / |∇m|, > 0 where the bound holds the joint against the index
+    wrong = near & (held < -REDUCED_GRADIENT_TOL)
+    fixed = near & (held > REDUCED_GRADIENT_TOL)  # held; a joint with ν ≈ 0 stays free
     lam, Z, ratio = _reduced(J, grad, ~fixed)
     H = np.array(terms(q, par, lam)[3], float)
-    reduced_hessian = Z.T @ H @ Z
     if not np.all(np.isfinite(H)):
-        return Optimality(np.nan, np.nan, np.nan, np.nan)
+        return NOT_FINITE
     h_scale = max(float(np.linalg.norm(H, 2)), np.finfo(float).tiny)
-    curvature = float(np.linalg.eigvalsh(reduced_hessian).max()) / h_scale if Z.shape[1] else -np.inf
+    curvature = float(np.linalg.eigvalsh(Z.T @ H @ Z).max()) / h_scale if Z.shape[1] else -np.inf
     return Optimality(
         residual=float(np.linalg.norm(g)),
         reduced_gradient=float(np.linalg.norm(Z.T @ grad)) / scale,
         curvature=curvature,
         rank_ratio=ratio,
-        wrong_bounds=tuple(f"joint {i + 1} ({'upper' if at_upper[i] else 'lower'})" for i in np.flatnonzero(wrong)),
+        bound_failures=_bound_failures(held, gap, side, fixed, wrong),
     )
