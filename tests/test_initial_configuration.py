@@ -156,6 +156,13 @@ def test_a_bound_must_hold_the_joint_against_the_index(model):
     assert held == ""
     assert "pulled off it" in pulled
 
+    # the holding bound 1 mrad beyond q1: m still rises towards it, so q is short of the maximum
+    toward = -t_down if rate_down < 0 else t_down
+    assert model.index(_along(model, q, point, 1e-4, toward), u) > model.index(q, u)
+    beyond = at_q1 + np.array([1e-3 if rate_down < 0 else -1e-3, 0.0, 0.0])
+    bounds = {"lower": -inf, "upper": beyond} if rate_down < 0 else {"lower": beyond * [1, -1, -1], "upper": inf}
+    assert "short of its" in certify_maximum(problem.terms, q, par, **bounds).failure(RESIDUAL_TOL)
+
 
 def test_a_refused_point_keeps_the_one_line_error_and_says_why(model, monkeypatch):
     point, u = _sample(11, 1831)
