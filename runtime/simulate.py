@@ -277,3 +277,13 @@ def finish_run(
         message=message,
         wall_time_s=wall,
     )
+
+
+def stopped_earlier(m: Model, sc: Scenario, raw: RawRun, cut: int, status: str, message: str) -> RawRun:
+    """`raw` cut to its first `cut` control periods, with a new verdict (a post-hoc guard)."""
+    N, dt = m.substeps, sc.timing.dt
+    n_sub = cut * N
+    x_final = raw.sub[n_sub, : 2 * m.n].copy() if n_sub < len(raw.sub) else raw.x_final.copy()
+    return RawRun(t_sub=_times(n_sub, dt / N), sub=raw.sub[:n_sub].copy(), t_ctrl=_times(cut, dt),
+                  ctrl=raw.ctrl[:cut].copy(), z=raw.z[:cut].copy(), x_final=x_final, status=status,
+                  message=message, wall_time_s=raw.wall_time_s)

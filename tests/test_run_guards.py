@@ -87,6 +87,30 @@ def test_singularity_stops_with_condition_and_q():
     assert np.all(np.isfinite(res.raw.sub))
 
 
+def test_singularity_crossed_between_samples_stops_the_run_there():
+    """Study sample 651 (seed 3), `none` with the stable flow: pushed along a shallow wall the arm
+    folds (q₂ → −π, links aligned) and crosses the singularity of J M⁻¹ Jᵀ between two control
+    samples (cond 143 at one sample, ~10⁴ between, 16 at the next), then the joint speeds blow
+    up. The guard must stop it `singular` where cond first passes the limit, not `diverged`."""
+    from runtime.experiment.run import model_for
+    from runtime.sweeps.spec import apply_parameters, unknown_wall_spec
+
+    sample = {"wall.angle_deg": -19.364035220555387, "wall.distance": 0.11775288423787414,
+              "trajectory.alpha_deg": -40.872649114096966}
+    sc = apply_parameters(unknown_wall_spec(1).base.to_dict(), sample)
+    sc = replace(sc, strategy="none", gains=replace(sc.gains, null_flow="stable"))
+    res = run_scenario(sc)
+    s = res.summary()
+    assert s["status"] == "singular", s["message"]
+    assert "between two control samples: cond(J M^-1 J^T)" in s["message"] and "it then diverged" in s["message"]
+    model = model_for(sc)
+    q = np.array(s["message"].split("at q = ")[1].split("]")[0].strip("[").split(", "), float)
+    assert np.linalg.cond(model.inverse_task_inertia(q)) > 1e3  # independent: numpy's cond of Λ⁻¹ there
+    kept = res.raw.sub
+    assert np.all(np.isfinite(kept)) and np.abs(kept[:, 3:6]).max() <= sc.limits.max_joint_speed
+    assert res.raw.t_ctrl[-1] < float(s["message"].split("t = ")[1].split(" s")[0])
+
+
 def test_cli_run_writes_partial_log_of_a_diverged_run(tmp_path):
     cfg = tmp_path / "bad_gains.toml"
     cfg.write_text("[gains]\nkp = [1e8, 1e8]\n")

@@ -19,7 +19,7 @@ import numpy as np
 
 from runtime.model import Model
 from runtime.experiment.scenario import Scenario
-from runtime.simulate import RawRun
+from runtime.simulate import STATUS_SINGULAR, RawRun, stopped_earlier
 
 HELD_INPUT_STABILITY_LIMIT = 2.0
 """|λ|·dt bound for a first-order mode driven by a zero-order-hold input."""
@@ -29,6 +29,9 @@ STIFF_NULL_FLOW = "null-space gradient flow too stiff for the control period"
 
 WINDOW_PERIODS = 300
 """How far before the divergence to look (s = WINDOW_PERIODS · dt)."""
+
+CROSSING_PERIODS = 10
+"""How many control periods before a divergence to search for a singularity crossed between samples."""
 
 COARSE_STRIDE = 10
 """The rate changes by a few % per period, so scan every 10th sample, then refine."""
@@ -129,3 +132,31 @@ def switch_runaway(model: Model, raw: RawRun, sc: Scenario) -> str | None:
 def diagnose(model: Model, raw: RawRun, sc: Scenario) -> str | None:
     """Why a diverged run diverged, when one of the known causes explains it."""
     return stiff_null_flow(model, raw, sc) or switch_runaway(model, raw, sc)
+
+
+def singular_crossing(model: Model, raw: RawRun, sc: Scenario) -> RawRun | None:
+    """The run as the condition guard would have stopped it, had it looked between two samples.
+
+    The guard reads cond(J M⁻¹ Jᵀ) (and cond(J_a) for the laws that use it) at the control
+    samples. An arm pushed along the wall into a fold (e.g. q₂ → −π with the links aligned) can
+    cross the singular configuration inside a few ms: cond goes 19 → 143 → singular → 16 from
+    one sample to the next, the task inverse blows the joint speeds up, and the run ends
+    `diverged`. This searches the substeps of the last CROSSING_PERIODS periods before the
+    divergence; the first one past limits.max_condition makes the run `singular` there.
+    """
+    n, N, limit = model.n, model.substeps, sc.limits.max_condition
+    end = len(raw.sub)
+    for row in range(max(0, end - CROSSING_PERIODS * N), end):
+        q = raw.sub[row, :n]
+        d = model.decomposition(q)
+        conds = {"J M^-1 J^T": float(np.squeeze(d["cond_linv"]))}
+        if sc.uses_partition:
+            conds["J_a"] = float(np.squeeze(d["cond_ja"]))
+        which, worst = max(conds.items(), key=lambda kv: kv[1])
+        if not worst <= limit:
+            t = row * sc.timing.dt / N
+            message = (f"stopped at t = {t:.5f} s, between two control samples: cond({which}) = {worst:.3e} "
+                       f"exceeds limits.max_condition = {limit:g} at q = {np.round(q, 6).tolist()} (the arm "
+                       f"crossed a singular configuration within a period; it then {raw.message})")
+            return stopped_earlier(model, sc, raw, row // N, STATUS_SINGULAR, message)
+    return None

@@ -19,7 +19,7 @@ from runtime.loader import load_model
 from runtime.model import Model
 from runtime.experiment.scenario import Scenario, default_scenario
 from runtime.reports.schema import SCHEMA_VERSION
-from runtime.experiment.diagnosis import diagnose, initial_null_flow_note
+from runtime.experiment.diagnosis import diagnose, initial_null_flow_note, singular_crossing
 from runtime.plants import plant_name, simulator_for
 from runtime.simulate import STATUS_DIVERGED, RawRun, Simulator, scenario_theta
 
@@ -200,6 +200,8 @@ def run_scenario(sc: Scenario, simulator: Simulator | None = None, q0: np.ndarra
     diagnosis = diagnose(model, raw, sc) if raw.status == STATUS_DIVERGED else None
     if diagnosis:
         raw = replace(raw, message=f"{raw.message}; cause: {diagnosis}")
+    elif raw.status == STATUS_DIVERGED:  # no known cause: was a singularity crossed between samples?
+        raw = singular_crossing(model, raw, sc) or raw
     episodes = find_episodes(
         model, raw.t_sub, raw.sub, np.asarray(sc.wall.normal), sc.wall.stiffness, sc.direction, sc.impact_threshold
     )
