@@ -14,13 +14,16 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, assume, given, settings
 
 from conftest import SPATIAL_TEST_FLAGS
 from runtime import load_model
+from runtime.experiment.initial import InitialConfigError, check_reachable
 from runtime.experiment.run import run_scenario, use_model
 from runtime.experiment.scenario import Gains, Scenario, Trajectory, Wall
 from symbolic.manifest import BuildOptions
 from symbolic.robot import robot_from_dict
+from test_properties import robots
 
 START = np.array([0.0, 0.45])
 WALL_AHEAD = 0.18  # m
@@ -44,10 +47,29 @@ ROBOTS = {
 }
 
 
-def _scenario(spec, strategy: str) -> Scenario:
+def _scenario(spec, strategy: str, start: np.ndarray = START, ahead: float = WALL_AHEAD) -> Scenario:
+    """The paper's α = 45° scenario from `start`, the wall `ahead` m away along the paper's normal."""
     normal = np.array(Wall().normal)
-    return Scenario(robot=spec, strategy=strategy, trajectory=Trajectory(start=tuple(START), alpha_deg=45.0),
-                    wall=Wall(point=tuple(START - WALL_AHEAD * normal)), gains=replace(Gains(), null_flow="stable"))
+    return Scenario(robot=spec, strategy=strategy, trajectory=Trajectory(start=tuple(start), alpha_deg=45.0),
+                    wall=Wall(point=tuple(start - ahead * normal)), gains=replace(Gains(), null_flow="stable"))
+
+
+def _assert_never_diverges(spec, cache, start: np.ndarray = START, ahead: float = WALL_AHEAD) -> dict[str, str]:
+    """Run normal, velocity and velocity+force: each ends ok (having hit the wall) or stops on
+    cond(J M⁻¹ Jᵀ) at the workspace boundary, never `diverged`. Returns the statuses."""
+    model = load_model(spec, options=BuildOptions(flags=SPATIAL_TEST_FLAGS), root=cache)  # -O0: seconds of gcc
+    use_model(model)
+    statuses = {}
+    for strategy in ("normal", "velocity", "velocity+force"):
+        result = run_scenario(_scenario(spec, strategy, start, ahead))
+        status = result.raw.status
+        statuses[strategy] = status
+        assert status in ("ok", "singular"), (spec, strategy, status, result.raw.message)
+        if status == "singular":  # only where J M⁻¹ Jᵀ itself is ill-conditioned, never on J_a
+            assert "cond(J M^-1 J^T)" in result.raw.message, result.raw.message
+        else:
+            assert result.episodes, (spec, strategy, "no impact: the scenario does not reach the wall")
+    return statuses
 
 
 @pytest.fixture(scope="module")
@@ -57,21 +79,23 @@ def cache(tmp_path_factory):
 
 @pytest.mark.parametrize("name", list(ROBOTS))
 def test_stable_flow_never_diverges_on_other_robots(name, cache):
-    spec = ROBOTS[name]
-    model = load_model(spec, options=BuildOptions(flags=SPATIAL_TEST_FLAGS), root=cache)  # -O0: seconds of gcc
-    use_model(model)
-    statuses = {}
-    for strategy in ("normal", "velocity", "velocity+force"):
-        sc = _scenario(spec, strategy)
-        result = run_scenario(sc)
-        status = result.raw.status
-        statuses[strategy] = status
-        assert status in ("ok", "singular"), (name, strategy, status, result.raw.message)
-        if status == "singular":  # only where J M⁻¹ Jᵀ itself is ill-conditioned, never on J_a
-            assert "cond(J M^-1 J^T)" in result.raw.message, result.raw.message
-        else:
-            assert result.episodes, (name, strategy, "no impact: the scenario does not reach the wall")
+    statuses = _assert_never_diverges(ROBOTS[name], cache)
     assert "ok" in statuses.values(), statuses
+
+
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(spec=robots())
+def test_random_robot_never_diverges_with_the_stable_flow(spec, cache):
+    """The same for the bounded random robots of the robot property (n = 3..6, links 0.05–1 m,
+    0.1–20 kg): start (0, 0.45 reach), the wall 0.18 m ahead (0.18 reach for arms shorter than
+    1 m), the 1 m arms' geometry. Each example builds its own library (-O0, ~3 s), so 6 examples
+    here; 40 passed when the test was written."""
+    start, ahead = np.array([0.0, 0.45 * spec.reach]), 0.18 * min(spec.reach, 1.0)
+    try:
+        check_reachable(spec, start)
+    except InitialConfigError:  # inside this robot's inner hole: not a start point in its workspace
+        assume(False)
+    _assert_never_diverges(spec, cache, start, ahead)
 
 
 def test_stable_flow_stays_slow_and_contractive_after_the_switch(cache):
