@@ -29,6 +29,8 @@ from .manifest import (
     BuildOptions,
     CorruptBuild,
     build_key,
+    compile_flags,
+    compiler_identity,
     cache_roots,
     file_sha256,
     find_build,
@@ -156,7 +158,9 @@ def _generate(spec: Robot, options: BuildOptions, key: dict, digest: str, workdi
     with open(c_file, "a") as fh:
         fh.write(ABI_PROBE.format(prefix=prefix))
     lib = workdir / f"lib{prefix}.so"
-    _compile(options.resolved_compiler(), options.flags, c_file, lib)
+    compiler = options.resolved_compiler()
+    flags = compile_flags(options, compiler_identity(compiler))
+    _compile(compiler, flags, c_file, lib)
     probe = _probe(functions)
     n = spec.n
     return {
@@ -172,6 +176,7 @@ def _generate(spec: Robot, options: BuildOptions, key: dict, digest: str, workdi
         "chunk": options.chunk,
         "layouts": {name: layout.to_manifest() for name, layout in layouts(spec).items()},
         "abi": {"int_size": 8, "real_size": 8},
+        "compile_flags": list(flags),  # options.flags plus what compile_flags adds (e.g. parallel LTO)
         "functions": {
             name: {"symbol": f.name(), **_io_spec(f)} for name, f in functions.items()
         },

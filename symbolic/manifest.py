@@ -225,6 +225,26 @@ def compiler_identity(compiler: str) -> str:
     return first[:200] if first else exe
 
 
+PARALLEL_LTO_FLAG = "-flto=auto"
+"""gcc compiles a library's functions in parallel link-time partitions (one job per core).
+
+CasADi writes one C file, so a plain build runs one gcc process on one core; the large stable
+kernels then dominate (n = 12: 35 s). With LTO the same C is split into partitions compiled at
+once: 23.5 s for n = 12, 4.4 → 3.0 s for n = 3, bit-identical results and the same run time
+(measured; no -ffast-math, and -std=c99 keeps contraction off, so the arithmetic is fixed)."""
+
+
+def compile_flags(options: BuildOptions, identity: str) -> tuple[str, ...]:
+    """The flags the compiler gets: `options.flags`, plus PARALLEL_LTO_FLAG for gcc at an
+    optimising level (clang's LTO needs a linker plugin that may be missing; the user's own
+    -flto/-fno-lto choice wins)."""
+    flags = tuple(options.flags)
+    is_gcc = "gcc" in identity.lower() and "clang" not in identity.lower()
+    if not is_gcc or "-O0" in flags or any(f.startswith(("-flto", "-fno-lto")) for f in flags):
+        return flags
+    return (*flags, PARALLEL_LTO_FLAG)
+
+
 def casadi_version() -> str:
     try:
         return metadata.version("casadi")

@@ -173,3 +173,24 @@ def test_corrupted_library_is_detected_and_rebuilt(base_build, tmp_path, model):
         verify_build(directory, manifest["hash"])
     message = _assert_rebuilt_and_correct(root, directory, manifest, model, file_sha256(lib))
     assert "checksum" in message
+
+
+def test_parallel_lto_only_for_gcc_at_an_optimising_level_and_never_over_the_users_choice():
+    """gcc gets -flto=auto (its partitions compile in parallel); clang, -O0 builds and a user's own
+    -flto / -fno-lto keep exactly the flags they asked for."""
+    from symbolic.manifest import DEFAULT_FLAGS, PARALLEL_LTO_FLAG, compile_flags
+
+    gcc = "gcc (Debian 12.2.0-14+deb12u1) 12.2.0"
+    clang = "Debian clang version 14.0.6"
+    default = BuildOptions()
+    assert compile_flags(default, gcc) == (*DEFAULT_FLAGS, PARALLEL_LTO_FLAG)
+    assert compile_flags(default, clang) == DEFAULT_FLAGS
+    for flags in (("-O0", "-fPIC", "-shared"), (*DEFAULT_FLAGS, "-fno-lto"), (*DEFAULT_FLAGS, "-flto=4")):
+        assert compile_flags(BuildOptions(flags=flags), gcc) == flags
+
+
+def test_the_built_library_records_the_flags_it_was_compiled_with(base_build):
+    from symbolic.manifest import compile_flags, compiler_identity
+
+    compiler = BuildOptions().resolved_compiler()
+    assert base_build.manifest["compile_flags"] == list(compile_flags(BuildOptions(), compiler_identity(compiler)))
