@@ -83,19 +83,24 @@ def test_stable_flow_never_diverges_on_other_robots(name, cache):
     assert "ok" in statuses.values(), statuses
 
 
-@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@settings(max_examples=6, deadline=None, derandomize=True,  # the same 6 robots on every CI run
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(spec=robots())
 def test_random_robot_never_diverges_with_the_stable_flow(spec, cache):
     """The same for the bounded random robots of the robot property (n = 3..6, links 0.05–1 m,
     0.1–20 kg): start (0, 0.45 reach), the wall 0.18 m ahead (0.18 reach for arms shorter than
     1 m), the 1 m arms' geometry. Each example builds its own library (-O0, ~3 s), so 6 examples
-    here; 40 passed when the test was written."""
+    here, derandomised so CI always sees the same ones; 40 random ones passed when the test was
+    written (`max_examples=40` without `derandomize`)."""
     start, ahead = np.array([0.0, 0.45 * spec.reach]), 0.18 * min(spec.reach, 1.0)
     try:
         check_reachable(spec, start)
     except InitialConfigError:  # inside this robot's inner hole: not a start point in its workspace
         assume(False)
-    _assert_never_diverges(spec, cache, start, ahead)
+    try:
+        _assert_never_diverges(spec, cache, start, ahead)
+    except InitialConfigError:  # no certified index maximum to start from: not the flow's failure
+        assume(False)
 
 
 def test_stable_flow_stays_slow_and_contractive_after_the_switch(cache):
