@@ -147,6 +147,19 @@ def test_torque_ratio_and_clipping_in_the_plant(panda_model, base):
                                (np.abs(free.raw.ctrl[:, tau_slice]) / effort).max(), rtol=1e-15)
 
 
+def test_speed_ratio_is_the_largest_joint_speed_over_its_urdf_limit(panda_model, base):
+    """Per joint max |q̇_i|/q̇_max,i over the logged substeps; the impact drives some joint past
+    its limit (the simulation does not enforce joint speeds, the summary says so)."""
+    res = run_scenario(_impact_soon(base, clip=False))
+    ratio = res.summary()["speed_ratio"]
+    assert list(ratio) == list(panda_model.robot.joint_names)
+    n = panda_model.n
+    qd = res.raw.sub[:, n : 2 * n]  # the substep row is (q, q̇, …): the state at each substep's start
+    limits = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])  # Franka's datasheet, rad/s
+    np.testing.assert_allclose(list(ratio.values()), np.abs(qd).max(axis=0) / limits, rtol=1e-12)
+    assert max(ratio.values()) > 1, ratio
+
+
 def test_arm_figure_3d_artists(panda_model, base):
     from matplotlib.figure import Figure
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection

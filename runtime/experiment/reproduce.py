@@ -171,7 +171,8 @@ def report_markdown(results: dict, claims: list[Claim], wall_s: float, figures: 
            f"the law); wall plane through {[round(x, 4) for x in sc.wall.point]} with normal {list(sc.wall.normal)}; "
            f"β = {sc.trajectory.beta_deg:g}° from {list(sc.trajectory.azimuth_reference)}; gains kp = {list(sc.gains.kp)}, "
            f"kd = {list(sc.gains.kd)}, kn = {sc.gains.kn:g}, κ = {sc.gains.kappa:g}; largest |τ_i|/τ_max,i over all "
-           f"runs: {max_torque_ratio(results)}.", ""] if sc.spatial else []),
+           f"runs: {max_limit_ratio(results)}; largest |q̇_i|/q̇_max,i (URDF velocity limit, not enforced): "
+           f"{max_limit_ratio(results, 'speed_ratio')}.", ""] if sc.spatial else []),
         f"{len(results)} runs (α ∈ {{{', '.join(f'{a:g}' for a in sorted({a for a, _ in results}))}}}° × "
         f"{len({s for _, s in results})} strategies), 1 kHz control, RK4 at 5 substeps, "
         f"K_s = 2·10⁵ N/m; total wall time {wall_s:.2f} s.",
@@ -230,10 +231,11 @@ def impact_conditions(results: dict, claims: list[Claim]) -> list[str]:
     return lines + [""]
 
 
-def max_torque_ratio(results: dict) -> str:
-    """The largest demanded |τ_i|/τ_max,i of the study, with its run and joint (spatial arms)."""
-    best = max(((ratio, key, joint) for key, res in results.items()
-                for joint, ratio in res.spatial_summary().get("torque_ratio", {}).items()), default=None)
+def max_limit_ratio(results: dict, key: str = "torque_ratio") -> str:
+    """The largest `key` ratio of the spatial summaries (torque_ratio: demanded |τ_i|/τ_max,i;
+    speed_ratio: reached |q̇_i|/q̇_max,i), with its run and joint."""
+    best = max(((ratio, run, joint) for run, res in results.items()
+                for joint, ratio in res.spatial_summary().get(key, {}).items()), default=None)
     if best is None:
         return "—"
     ratio, (alpha, strategy), joint = best

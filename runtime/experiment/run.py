@@ -78,12 +78,15 @@ class RunResult:
         }
 
     def spatial_summary(self) -> dict:
-        """Spatial runs: β, the robot, and per joint the largest |τ_i|/τ_max,i the law demanded."""
+        """Spatial runs: β, the robot, and per joint the largest |τ_i|/τ_max,i the law demanded
+        and the largest |q̇_i|/q̇_max,i the arm reached (URDF effort and velocity limits)."""
         sc = self.scenario
         if not sc.spatial:
             return {}
+        names = sc.robot.joint_names
         return {"beta_deg": sc.trajectory.beta_deg, "robot": sc.robot.name,
-                "torque_ratio": dict(zip(sc.robot.joint_names, torque_ratios(self).tolist()))}
+                "torque_ratio": dict(zip(names, torque_ratios(self).tolist())),
+                "speed_ratio": dict(zip(names, speed_ratios(self).tolist()))}
 
 
 def force_norm(result: RunResult) -> np.ndarray:
@@ -93,12 +96,25 @@ def force_norm(result: RunResult) -> np.ndarray:
     return row_norm(f)
 
 
+def _limit_ratios(log: np.ndarray, columns: tuple[int, int], limits: list[float]) -> np.ndarray:
+    """max_t |x_i(t)| / limit_i per joint over the logged rows (0 for a joint without a limit)."""
+    values = log[:, slice(*columns)]
+    return np.abs(values).max(axis=0) / np.array(limits) if values.size else np.zeros(len(limits))
+
+
 def torque_ratios(result: RunResult) -> np.ndarray:
     """max_t |τ_i(t)| / τ_max,i per joint (τ as the law demanded it, before any clipping)."""
     model = model_for(result.scenario)
-    tau = result.raw.ctrl[:, slice(*model.control_layout.offsets()["tau"])]
-    effort = np.array([j.effort for j in result.scenario.robot.joints])
-    return np.abs(tau).max(axis=0) / effort if tau.size else np.zeros(model.n)
+    return _limit_ratios(result.raw.ctrl, model.control_layout.offsets()["tau"],
+                         [j.effort for j in result.scenario.robot.joints])
+
+
+def speed_ratios(result: RunResult) -> np.ndarray:
+    """max_t |q̇_i(t)| / q̇_max,i per joint, over the logged substeps: a real arm's drives would
+    refuse (or fault on) a ratio over 1; the simulation does not limit joint speeds."""
+    model = model_for(result.scenario)
+    return _limit_ratios(result.raw.sub, model.substep_layout.offsets()["qd"],
+                         [j.velocity for j in result.scenario.robot.joints])
 
 
 _MODELS: dict[tuple, Model] = {}
