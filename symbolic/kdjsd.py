@@ -231,7 +231,7 @@ def stable_scale(rate_sq: ca.SX, speed_sq: ca.SX, dt: ca.SX) -> ca.SX:
 
 def stable_null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX,
                       dt: ca.SX) -> NullTerms:
-    """Steepest ascent of m on the self-motion manifold in the kinetic-energy metric, rate-bounded.
+    """Steepest ascent of m on the self-motion manifold in the kinetic-energy metric, bounded in rate and step.
 
     V₀ = Z(ZᵀMZ)⁻¹Zᵀ∇m = P M⁻¹∇m is the same for every null basis (P = I − J#J). Its rate
     is the operator K = P(∂V₀/∂q)P on the null space (n Hessian-vector products); ρ̄ =

@@ -268,7 +268,7 @@ def _add_null_flow_arg(p: argparse.ArgumentParser, both: bool) -> None:
     choices = NULL_FLOWS + (("both",) if both else ())
     extra = "; both: every sample runs with each flow, paired" if both else ""
     p.add_argument("--null-flow", choices=choices,
-                   help=f"null-space flow: stable (basis-free, rate-bounded; default) or paper (eq. 17){extra}")
+                   help=f"null-space flow: stable (basis-free, bounded rate and step; default) or paper (eq. 17){extra}")
 
 
 def _add_execution_args(p: argparse.ArgumentParser, default_out: str) -> None:

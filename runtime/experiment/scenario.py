@@ -31,7 +31,7 @@ STRATEGIES = ("none", "normal", "velocity", "velocity+force")
 DEFAULT_STRATEGY = "velocity+force"
 NULL_FLOWS = ("paper", "stable")
 """Null-space flows, in the order of symbolic.kdjsd.NULL_FLOWS: eq. 17's ν_d = κZᵀ∇m, or the
-basis-free, rate-bounded ascent (README: the stable null-space flow)."""
+basis-free ascent, bounded in rate and step (README: the stable null-space flow)."""
 DEFAULT_NULL_FLOW = "stable"
 """The default for run, sweep and study (the study: README, where it fails); reproduce uses "paper"."""
 PAPER_ALPHAS_DEG = (0.0, 30.0, 45.0, 60.0)
