@@ -171,3 +171,33 @@ def test_cli_unusable_outputs_and_addresses_fail_before_any_work(tmp_path, comma
     import re
 
     assert re.search(match, proc.stderr), proc.stderr
+
+
+def test_sampled_pd_radius_matches_the_simulated_double_integrator():
+    """The ZOH task-loop radius against an independent simulation of ë = −k_d ė − k_p e held
+    per period and integrated exactly: growth over 200 periods follows radius^200."""
+    from runtime.experiment.diagnosis import sampled_pd_radius
+
+    dt = 1e-3
+    for kp, kd in ((150.0, 30.0), (1e7, 10.0), (4e6, 3000.0)):
+        e, v = 1.0, 0.0
+        for _ in range(200):
+            a = -kp * e - kd * v  # held over the period
+            e, v = e + v * dt + 0.5 * a * dt * dt, v + a * dt
+        growth = math.hypot(e, v * dt) ** (1 / 200)
+        radius = sampled_pd_radius(kp, kd, dt)
+        assert growth == pytest.approx(radius, rel=0.05), (kp, kd, growth, radius)
+    assert sampled_pd_radius(150.0, 30.0, dt) < 1 < sampled_pd_radius(1e8, 30.0, dt)
+
+
+def test_gains_unstable_under_the_held_torque_warn_and_name_the_cause():
+    """k_n·dt = 3: the null velocity loop's pole is −2 whatever the flow; the run is warned about
+    before it starts and its divergence is diagnosed with the gain, not left unexplained."""
+    sc = replace(BASE, gains=replace(BASE.gains, kn=3000.0))
+    with pytest.warns(NullimpactWarning, match=r"feedback loop unstable under the held torque: gains\.kn·dt = 3"):
+        res = run_scenario(sc)
+    assert res.raw.status == "diverged"
+    assert "cause: feedback loop unstable under the held torque: gains.kn·dt = 3 ≥ 2" in res.summary()["message"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", NullimpactWarning)  # the paper's gains raise no such warning
+        assert run_scenario(BASE).raw.status == "ok"

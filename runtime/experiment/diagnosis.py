@@ -60,6 +60,40 @@ def initial_null_flow_note(model: Model, sc: Scenario, q0: np.ndarray) -> str | 
             + (', or set gains.null_flow = "stable"' if sc.gains.null_flow == "paper" else ""))
 
 
+SAMPLED_LOOP_UNSTABLE = "feedback loop unstable under the held torque"
+"""Tag that starts the message for gains whose sampled loop diverges whatever the flow."""
+
+
+def sampled_pd_radius(kp: float, kd: float, dt: float) -> float:
+    """Spectral radius of the task loop ë = −k_d ė − k_p e with the command held for dt.
+
+    Inverse dynamics makes each task axis a double integrator; its exact zero-order-hold map is
+    [[1, dt], [0, 1]] + [dt²/2, dt]ᵀ [−k_p, −k_d]. Stable iff the radius is below 1.
+    """
+    A = np.array([[1.0 - 0.5 * kp * dt * dt, dt - 0.5 * kd * dt * dt], [-kp * dt, 1.0 - kd * dt]])
+    return float(np.abs(np.linalg.eigvals(A)).max())
+
+
+def unstable_gains(sc: Scenario) -> str | None:
+    """Gains whose sampled loop is unstable before any null-space flow acts (the null velocity
+    loop ν̇ = −k_n(ν − ν_d) held for dt has the pole 1 − k_n·dt; the task loop `sampled_pd_radius`)."""
+    dt = sc.timing.dt
+    problems = []
+    kn_dt = sc.gains.kn * dt
+    if kn_dt >= HELD_INPUT_STABILITY_LIMIT:
+        problems.append(f"gains.kn·dt = {kn_dt:.3g} ≥ {HELD_INPUT_STABILITY_LIMIT:g} (the null velocity loop's "
+                        f"pole 1 − kn·dt = {1 - kn_dt:.3g})")
+    for axis, (kp, kd) in enumerate(zip(sc.gains.kp, sc.gains.kd)):
+        radius = sampled_pd_radius(kp, kd, dt)
+        if radius >= 1.0:
+            problems.append(f"gains.kp[{axis}] = {kp:g}, gains.kd[{axis}] = {kd:g} at dt = {dt:g} s (the task "
+                            f"loop's sampled radius {radius:.3g} ≥ 1)")
+    if not problems:
+        return None
+    return (f"{SAMPLED_LOOP_UNSTABLE}: " + "; ".join(problems)
+            + "; lower the gains or timing.dt (no null-space flow can fix this)")
+
+
 def stiff_null_flow(model: Model, raw: RawRun, sc: Scenario) -> str | None:
     """If the gradient flow outran the control period before a divergence, say when and by how much."""
     kappa = sc.kappa_applied
@@ -131,7 +165,7 @@ def switch_runaway(model: Model, raw: RawRun, sc: Scenario) -> str | None:
 
 def diagnose(model: Model, raw: RawRun, sc: Scenario) -> str | None:
     """Why a diverged run diverged, when one of the known causes explains it."""
-    return stiff_null_flow(model, raw, sc) or switch_runaway(model, raw, sc)
+    return unstable_gains(sc) or stiff_null_flow(model, raw, sc) or switch_runaway(model, raw, sc)
 
 
 def singular_crossing(model: Model, raw: RawRun, sc: Scenario) -> RawRun | None:

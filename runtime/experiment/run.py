@@ -19,7 +19,7 @@ from runtime.loader import load_model
 from runtime.model import Model
 from runtime.experiment.scenario import Scenario, default_scenario
 from runtime.reports.schema import SCHEMA_VERSION
-from runtime.experiment.diagnosis import diagnose, initial_null_flow_note, singular_crossing
+from runtime.experiment.diagnosis import diagnose, initial_null_flow_note, singular_crossing, unstable_gains
 from runtime.plants import plant_name, simulator_for
 from runtime.simulate import STATUS_DIVERGED, RawRun, Simulator, scenario_theta
 
@@ -182,9 +182,9 @@ def preflight(model: Model, sc: Scenario, q0: np.ndarray) -> list[str]:
             f"only {per_contact:.1f} substeps fall in one contact half-period (π/ω = "
             f"{math.pi / omega * 1e3:.2f} ms); peaks and impulses will be coarse: raise timing.substeps"
         )
-    note = initial_null_flow_note(model, sc, q0)
-    if note:
-        notes.append(note)
+    for note in (unstable_gains(sc), initial_null_flow_note(model, sc, q0)):
+        if note:
+            notes.append(note)
     # does the commanded path reach the wall at all?
     v = sc.direction
     approach = -float(v @ n_w)

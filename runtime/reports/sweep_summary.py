@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from runtime.experiment.diagnosis import HELD_INPUT_STABILITY_LIMIT, STIFF_NULL_FLOW, SWITCH_RUNAWAY
+from runtime.experiment.diagnosis import HELD_INPUT_STABILITY_LIMIT, SAMPLED_LOOP_UNSTABLE, STIFF_NULL_FLOW, SWITCH_RUNAWAY
 
 BOOTSTRAP = 9999
 CONFIDENCE = 0.95
@@ -255,6 +255,10 @@ def summary_markdown(name: str, rows: list[dict], stats: list[StrategyStats], ru
         if runaway:
             lines += [f"{runaway} more were diagnosed as *{SWITCH_RUNAWAY}*: eq. 18 turned u far from the index "
                       "maximum and the paper's flow, whose speed grows with ‖Z‖², ran away.", ""]
+        loops = sum(SAMPLED_LOOP_UNSTABLE in str(r.get("message", "")) for r in diverged)
+        if loops:
+            lines += [f"{loops} ran with gains whose *{SAMPLED_LOOP_UNSTABLE}* (k_n·dt ≥ 2, or the task PD's "
+                      "sampled radius ≥ 1): no null-space flow can keep those stable.", ""]
     for fig in figures:
         lines += [f"![{fig}]({fig})", ""]
     return "\n".join(lines)
