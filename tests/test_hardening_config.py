@@ -140,7 +140,10 @@ def test_values_at_the_top_of_the_ranges_run_without_overflow():
 
     top = with_values(Scenario(), {"limits.max_joint_speed": 1e6, "limits.max_condition": 1e16,
                                    "gains.kp": [1e12, 1e12]}, "test")
-    res = run_scenario(top)
+    from runtime.experiment.run import NullimpactWarning
+
+    with pytest.warns(NullimpactWarning, match=r"task loop's sampled radius"):  # said before it runs
+        res = run_scenario(top)
     s = res.summary()
     # k_p = 1e12 with a held torque is far past the sampled loop's stability: it must diverge,
     # and be stopped by the speed guard (limit² = 1e12, no overflow), keeping a finite log

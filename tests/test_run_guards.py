@@ -61,7 +61,8 @@ def test_coarse_step_for_the_wall_stiffness_warns():
 def test_divergence_stops_with_step_time_joint_value():
     # k_p = 1e8 with a 1 ms zero-order hold is far beyond the sampled loop's stability
     sc = replace(BASE, gains=replace(BASE.gains, kp=(1e8, 1e8)))
-    res = run_scenario(sc)
+    with pytest.warns(NullimpactWarning, match=r"feedback loop unstable under the held torque: gains\.kp\[0\] = 1e\+08"):
+        res = run_scenario(sc)
     s = res.summary()
     assert s["status"] == "diverged"
     assert s["message"].startswith("diverged at substep ") and "qd[" in s["message"] and "rad/s" in s["message"]
