@@ -243,10 +243,7 @@ def finish_run(
         q = sub[first_cond * N, : m.n]
         which = "J_a" if sc.uses_partition and cond_ja[first_cond] > sc.limits.max_condition else "J M^-1 J^T"
         status = STATUS_SINGULAR
-        message = (
-            f"stopped at t = {first_cond * dt:.4f} s: cond({which}) = {cond[first_cond]:.3e} "
-            f"exceeds limits.max_condition = {sc.limits.max_condition:g} at q = {np.round(q, 6).tolist()}"
-        )
+        message = singular_message(f"{first_cond * dt:.4f} s", which, float(cond[first_cond]), sc, q)
     elif limit_hit is not None:
         row, j = limit_hit
         cut = row // N
@@ -265,25 +262,27 @@ def finish_run(
             f"diverged at substep {first_state} (t = {first_state * dt / N:.5f} s): "
             f"{names[col]} = {float(sub[first_state, col]):.6g} (must be finite, |qd| <= {speed_limit:g} rad/s)"
         )
+    x_final = xs[cut - 1] if cut > 0 else np.array(x0, dtype=float)
+    return _cut(sub_log, ctrl_log, zs, x_final, cut, N, dt, status, message, wall)
+
+
+def _cut(sub: np.ndarray, ctrl: np.ndarray, z: np.ndarray, x_final: np.ndarray, cut: int, N: int,
+         dt: float, status: str, message: str, wall: float) -> RawRun:
+    """The first `cut` control periods of the logs (copied out), with the run's verdict."""
     n_sub = cut * N
-    return RawRun(
-        t_sub=_times(n_sub, dt / N),
-        sub=sub_log[:n_sub].copy(),
-        t_ctrl=_times(cut, dt),
-        ctrl=ctrl_log[:cut].copy(),
-        z=zs[:cut].copy(),
-        x_final=xs[cut - 1].copy() if cut > 0 else np.array(x0, dtype=float),
-        status=status,
-        message=message,
-        wall_time_s=wall,
-    )
+    return RawRun(t_sub=_times(n_sub, dt / N), sub=sub[:n_sub].copy(), t_ctrl=_times(cut, dt),
+                  ctrl=ctrl[:cut].copy(), z=z[:cut].copy(), x_final=x_final.copy(), status=status,
+                  message=message, wall_time_s=wall)
+
+
+def singular_message(when: str, which: str, cond: float, sc: Scenario, q: np.ndarray) -> str:
+    """The `singular` verdict's message: when, which matrix, its condition and q."""
+    return (f"stopped at t = {when}: cond({which}) = {cond:.3e} exceeds limits.max_condition = "
+            f"{sc.limits.max_condition:g} at q = {np.round(q, 6).tolist()}")
 
 
 def stopped_earlier(m: Model, sc: Scenario, raw: RawRun, cut: int, status: str, message: str) -> RawRun:
     """`raw` cut to its first `cut` control periods, with a new verdict (a post-hoc guard)."""
-    N, dt = m.substeps, sc.timing.dt
-    n_sub = cut * N
-    x_final = raw.sub[n_sub, : 2 * m.n].copy() if n_sub < len(raw.sub) else raw.x_final.copy()
-    return RawRun(t_sub=_times(n_sub, dt / N), sub=raw.sub[:n_sub].copy(), t_ctrl=_times(cut, dt),
-                  ctrl=raw.ctrl[:cut].copy(), z=raw.z[:cut].copy(), x_final=x_final, status=status,
-                  message=message, wall_time_s=raw.wall_time_s)
+    n_sub = cut * m.substeps
+    x_final = raw.sub[n_sub, : 2 * m.n] if n_sub < len(raw.sub) else raw.x_final
+    return _cut(raw.sub, raw.ctrl, raw.z, x_final, cut, m.substeps, sc.timing.dt, status, message, raw.wall_time_s)

@@ -218,6 +218,11 @@ def stable_rate_sq(K: ca.SX, M: ca.SX, gain: ca.SX) -> ca.SX:
     return gain**2 * ca.trace(K @ spd_solve(M, K.T) @ M)
 
 
+def stable_speed_sq(V0: ca.SX, gain: ca.SX) -> ca.SX:
+    """‖κ I_ref V₀‖²: the unscaled flow's joint speed squared (rad²/s²), the trust radius's input."""
+    return gain**2 * ca.sumsqr(V0)
+
+
 def stable_scale(rate_sq: ca.SX, speed_sq: ca.SX, dt: ca.SX) -> ca.SX:
     """s = (1 + x^p + y^p)^(−1/p) (p = STABLE_KNEE, even: a polynomial in ρ̄² and ‖V‖², smooth,
     so the flow's time derivative stays exact), so that s·ρ̄·dt < β and s·speed·dt < Δ always.
@@ -248,7 +253,7 @@ def stable_null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: 
     K = P @ ca.jtimes(V0, q, P)
     gain = kappa * model_reference_inertia(arm)
     rate_sq = stable_rate_sq(K, arm.M, gain)
-    scale = stable_scale(rate_sq, gain**2 * ca.sumsqr(V0), dt)
+    scale = stable_scale(rate_sq, stable_speed_sq(V0, gain), dt)
     V = gain * scale * V0
     V_dot = ca.jtimes(V, q, qd)
     Pqd = P @ qd

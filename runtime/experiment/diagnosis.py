@@ -19,7 +19,7 @@ import numpy as np
 
 from runtime.model import Model
 from runtime.experiment.scenario import Scenario
-from runtime.simulate import STATUS_SINGULAR, RawRun, stopped_earlier
+from runtime.simulate import STATUS_SINGULAR, RawRun, singular_message, stopped_earlier
 
 HELD_INPUT_STABILITY_LIMIT = 2.0
 """|λ|·dt bound for a first-order mode driven by a zero-order-hold input."""
@@ -188,9 +188,8 @@ def singular_crossing(model: Model, raw: RawRun, sc: Scenario) -> RawRun | None:
             conds["J_a"] = float(np.squeeze(d["cond_ja"]))
         which, worst = max(conds.items(), key=lambda kv: kv[1])
         if not worst <= limit:
-            t = row * sc.timing.dt / N
-            message = (f"stopped at t = {t:.5f} s, between two control samples: cond({which}) = {worst:.3e} "
-                       f"exceeds limits.max_condition = {limit:g} at q = {np.round(q, 6).tolist()} (the arm "
-                       f"crossed a singular configuration within a period; it then {raw.message})")
+            when = f"{row * sc.timing.dt / N:.5f} s, between two control samples"
+            message = (singular_message(when, which, worst, sc, q)
+                       + f" (the arm crossed a singular configuration within a period; it then {raw.message})")
             return stopped_earlier(model, sc, raw, row // N, STATUS_SINGULAR, message)
     return None
