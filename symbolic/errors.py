@@ -8,6 +8,21 @@ CLI can print one clear line instead of a traceback.
 from __future__ import annotations
 
 
+def interrupt_behind(exc: BaseException) -> KeyboardInterrupt | None:
+    """The Ctrl-C behind `exc`: itself, or one a C extension re-raised as another error.
+
+    CasADi's Python wrappers, interrupted inside their own code, raise a SystemError
+    whose cause is the KeyboardInterrupt; the CLI must still treat it as Ctrl-C.
+    """
+    seen: set[int] = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return exc
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return None
+
+
 class NullimpactError(Exception):
     """Base class of every error nullimpact raises on purpose."""
 

@@ -11,8 +11,10 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from symbolic.errors import interrupt_behind
 from runtime.reports.outputs import OutputDirError, OutputWriteError, atomic_write, prepare_out_dir, write_json
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -101,3 +103,105 @@ def test_ctrl_c_during_reproduce_keeps_finished_runs(tmp_path):
     assert isinstance(kept, list) and 1 <= len(kept) < 16
     assert all(r["status"] in ("ok", "diverged", "singular") and "episodes" in r for r in kept)
     assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]
+
+
+class _InterruptingArray:
+    """A solver output whose conversion to numpy is hit by a Ctrl-C halfway, as CasADi's DM can be."""
+
+    def __init__(self, values):
+        self.values, self.converted = np.asarray(values, float), False
+
+    def __array__(self, dtype=None, copy=None):
+        os.kill(os.getpid(), signal.SIGINT)  # delivered now: Python runs handlers between bytecodes
+        out = self.values.copy()
+        self.converted = True
+        return out
+
+
+class _FakeSolver:
+    def __init__(self):
+        self.x, self.g = _InterruptingArray([0.1, 0.2, 0.3]), _InterruptingArray([0.0, 0.0])
+
+    def __call__(self, **_):
+        return {"x": self.x, "g": self.g}
+
+    def stats(self):
+        return {"success": True}
+
+
+def test_ctrl_c_in_the_solver_output_conversion_waits_until_it_returns():
+    # CASE: CI saw a Ctrl-C land inside CasADi's DM.__array__, which re-raised it as a SystemError.
+    from runtime.experiment.initial import _solve
+
+    solver = _FakeSolver()
+    with pytest.raises(KeyboardInterrupt):
+        _solve(solver, np.zeros(3), np.zeros(4))
+    assert solver.x.converted and solver.g.converted, "the interrupt was raised inside the conversion"
+
+
+def _interrupted_in_c():
+    """What CasADi raises when Ctrl-C lands inside one of its wrappers."""
+    try:
+        raise KeyboardInterrupt
+    except KeyboardInterrupt as exc:
+        raise SystemError("<method 'get' of 'dict' objects> returned a result with an exception set") from exc
+
+
+def test_interrupt_behind_finds_ctrl_c_through_causes_and_contexts():
+    with pytest.raises(SystemError) as caught:
+        _interrupted_in_c()
+    assert isinstance(interrupt_behind(caught.value), KeyboardInterrupt)
+    plain = KeyboardInterrupt("stopped")
+    assert interrupt_behind(plain) is plain
+    try:
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            raise RuntimeError("during handling")  # implicit chaining: __context__ only
+    except RuntimeError as exc:
+        assert isinstance(interrupt_behind(exc), KeyboardInterrupt)
+    looped = ValueError("a")
+    looped.__context__ = TypeError("b")
+    looped.__context__.__context__ = looped
+    assert interrupt_behind(looped) is None
+
+
+def test_an_interrupt_re_raised_by_casadi_still_exits_130_with_one_line(monkeypatch, capsys):
+    from runtime.commands import cli
+
+    monkeypatch.setattr(cli, "_cmd_reproduce", lambda args: _interrupted_in_c())
+    previous = signal.getsignal(signal.SIGINT)
+    try:
+        assert cli.main(["reproduce", "--out", "unused"]) == 130
+    finally:
+        signal.signal(signal.SIGINT, previous)  # main() ignores later Ctrl-Cs; pytest's must come back
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert err == ["nullimpact reproduce: interrupted"]
+
+
+def test_reproduce_keeps_finished_runs_when_casadi_re_raises_the_interrupt(tmp_path, monkeypatch):
+    from runtime.experiment import reproduce as rep
+
+    class Done:
+        def summary(self):
+            return {"status": "ok", "episodes": []}
+
+    def grid(base, progress):
+        progress(Done())
+        _interrupted_in_c()
+
+    monkeypatch.setattr(rep, "run_grid", grid)
+    with pytest.raises(KeyboardInterrupt, match="stopped after 1 of"):
+        rep.reproduce(tmp_path / "out")
+    assert json.loads((tmp_path / "out" / "summary.json").read_text()) == [{"status": "ok", "episodes": []}]
+
+
+def test_other_errors_are_not_taken_for_interrupts(monkeypatch):
+    from runtime.commands import cli
+
+    def broken(args):
+        raise SystemError("a real bug")
+
+    monkeypatch.setattr(cli, "_cmd_reproduce", broken)
+    with pytest.raises(SystemError, match="a real bug"):
+        cli.main(["reproduce", "--out", "unused"])

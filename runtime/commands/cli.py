@@ -13,7 +13,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from symbolic import validation as v
-from symbolic.errors import ConfigError, NullimpactError
+from symbolic.errors import ConfigError, NullimpactError, interrupt_behind
 
 
 def _option(option: str) -> str:
@@ -382,9 +382,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except NullimpactError as exc:
         print(f"nullimpact {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt as exc:
+    except BaseException as exc:
+        interrupt = interrupt_behind(exc)  # also one that CasADi re-raised as a SystemError
+        if interrupt is None:
+            raise
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # later Ctrl-Cs: as quiet as the first
-        detail = f": {exc}" if str(exc) else ""
+        detail = f": {interrupt}" if str(interrupt) else ""
         print(f"nullimpact {args.command}: interrupted{detail}", file=sys.stderr)
         return 130
 

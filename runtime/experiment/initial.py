@@ -70,10 +70,10 @@ def seed_configuration(spec: RobotSpec, point: np.ndarray) -> np.ndarray:
 
 @contextmanager
 def _deferred_interrupt():
-    """Hold Ctrl-C until IPOPT returns (a few ms), then raise it.
+    """Hold Ctrl-C until a CasADi exchange (an IPOPT solve, a few ms) returns, then raise it.
 
     CasADi would otherwise catch the KeyboardInterrupt inside the solve and report
-    it as a solver failure.
+    it as a solver failure, or re-raise it from its wrappers as a SystemError.
     """
     if threading.current_thread() is not threading.main_thread():
         yield
@@ -130,11 +130,12 @@ def _index_max_problem(model, impact_index, name: str, tol: float) -> IndexMaxPr
 def _solve(solver, seed: np.ndarray, par: np.ndarray, **bounds) -> tuple[np.ndarray, float, dict, str]:
     """(q, |p(q) − p0|, IPOPT stats, CasADi's first warning) of one solve, Ctrl-C held, output captured."""
     casadi_says = io.StringIO()  # CasADi's warning lines must not precede (or replace) our one line
-    with _deferred_interrupt(), redirect_stdout(casadi_says), redirect_stderr(casadi_says):
-        sol = solver(x0=seed, p=par, lbg=0, ubg=0, **bounds)
-    q = np.array(sol["x"]).ravel()
-    residual = float(np.linalg.norm(np.array(sol["g"]).ravel()))
-    stats = solver.stats()
+    with _deferred_interrupt():  # CasADi's own conversions turn a Ctrl-C into a SystemError too
+        with redirect_stdout(casadi_says), redirect_stderr(casadi_says):
+            sol = solver(x0=seed, p=par, lbg=0, ubg=0, **bounds)
+        q = np.array(sol["x"]).ravel()
+        residual = float(np.linalg.norm(np.array(sol["g"]).ravel()))
+        stats = solver.stats()
     ok = stats.get("success", False) and np.all(np.isfinite(q)) and residual <= RESIDUAL_TOL
     return q, residual, stats if ok else {**stats, "failed": True}, _first_warning(casadi_says.getvalue())
 
@@ -143,7 +144,9 @@ def _refusal(problem: IndexMaxProblem, q: np.ndarray, par: np.ndarray, stats: di
     """Why q is refused ("" when accepted): IPOPT succeeded, or the optimality check passes."""
     if not stats.get("failed"):
         return ""
-    failure = certify_maximum(problem.terms, q, par, bounds.get("lbx"), bounds.get("ubx")).failure(RESIDUAL_TOL)
+    with _deferred_interrupt():
+        certificate = certify_maximum(problem.terms, q, par, bounds.get("lbx"), bounds.get("ubx"))
+    failure = certificate.failure(RESIDUAL_TOL)
     return failure and f"; independent optimality check: {failure}"
 
 

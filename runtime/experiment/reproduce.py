@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from symbolic.errors import interrupt_behind
 from runtime.experiment.episodes import row_norm
 from runtime.experiment.run import RunResult, model_for, run_scenario
 from runtime.reports.outputs import prepare_out_dir, save_figure, write_json, write_text
@@ -257,7 +258,9 @@ def reproduce(out: Path, base: Scenario | None = None, force: bool = False, echo
 
     try:
         results = run_grid(base, progress=progress)
-    except KeyboardInterrupt:
+    except BaseException as exc:
+        if interrupt_behind(exc) is None:
+            raise
         raise KeyboardInterrupt(
             f"stopped after {len(done)} of {len(PAPER_ALPHAS_DEG) * len(STRATEGIES)} runs; "
             f"the finished ones are in {out / 'summary.json'}"

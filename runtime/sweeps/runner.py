@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 from filelock import FileLock, Timeout
 
-from symbolic.errors import NullimpactError
+from symbolic.errors import NullimpactError, interrupt_behind
 
 from runtime.reports.outputs import atomic_write, clean_leftovers, write_json
 from runtime.reports.schema import METADATA_KEY, SCHEMA_VERSION, TEXT_COLUMNS, column_type
@@ -408,7 +408,9 @@ def _run_locked(spec: SweepSpec, out: Path, workers: int | None, scheduler: str 
             _execute_dask(tasks, scheduler, on_done)
         else:
             _execute_local(tasks, workers, on_done)
-    except KeyboardInterrupt:
+    except BaseException as exc:
+        if interrupt_behind(exc) is None:
+            raise
         kept = written[0]
         raise KeyboardInterrupt(f"{kept} chunk files kept in {chunks_dir}; rerun with --resume to continue") from None
     finally:
