@@ -20,7 +20,7 @@ from runtime import load_study
 from runtime.commands.cli import main as cli_main
 from runtime.reports.schema import METADATA_KEY, SCHEMA_VERSION, json_schema
 from runtime.reports.study_loader import StudyLoadError
-from runtime.reports.sweep_summary import paired_reduction_ci, strategy_stats
+from runtime.reports.sweep_summary import median_ci, paired_reduction_ci, strategy_stats
 from runtime.sweeps.runner import COLUMNS, run_sweep
 from runtime.sweeps.spec import load_sweep, sample_parameters, sweep_from_dict
 
@@ -94,6 +94,17 @@ def test_the_readme_snippet_reproduces_the_main_table(studies, capsys):
         if s.mean_reduction is not None:
             assert red[s.strategy].mean() == pytest.approx(s.mean_reduction, rel=1e-12)
             assert red[s.strategy].gt(0).where(red[s.strategy].notna()).mean() == pytest.approx(s.share_beats_none)
+
+
+def test_summary_gives_the_gap_with_its_order_statistic_interval(studies):
+    rows = pq.read_table(studies["a"] / "runs.parquet").to_pylist()
+    peaks = {(r["sample"], r["strategy"]): r["peak1"] for r in rows if r["status"] == "ok" and r["peak1"] is not None}
+    gap = sorted(peaks[k, "velocity+force"] / peaks[k, "normal"] - 1
+                 for k in {s for s, _ in peaks} if (k, "velocity+force") in peaks and (k, "normal") in peaks)
+    assert len(gap) == 6  # n = 6: the 95% interval is (min, max), coverage 1 − 2/2⁶
+    row = next(line for line in (studies["a"] / "summary.md").read_text().splitlines()
+               if line.startswith("| velocity+force |"))
+    assert row.endswith(f"{100 * np.median(gap):+.1f}% [{100 * gap[0]:+.1f}, {100 * gap[-1]:+.1f}] |"), row
 
 
 def test_without_pandas_the_loader_says_how_to_install(studies, monkeypatch):
@@ -207,6 +218,29 @@ def test_bca_interval_covers_the_known_mean_95_percent_of_the_time():
     lo, hi = paired_reduction_ci(base * (1 - r), base, rng, n_resamples=999)
     coverage = np.mean((lo <= 2 / 7) & (2 / 7 <= hi))
     assert 0.93 <= coverage <= 0.97, coverage
+
+
+def test_median_interval_uses_the_textbook_order_statistics():
+    # Conover's table (and 50 ± 1.96·√100/2): n = 100 gives X_(40), X_(61), coverage 0.9648.
+    x = np.arange(1.0, 101.0)[::-1].copy()  # order of the input must not matter
+    assert median_ci(x) == (40.0, 61.0)
+    assert median_ci(np.arange(1.0, 6.0)) is None  # n = 5: even (X_(1), X_(5)) covers only 93.75%
+    assert median_ci(np.arange(1.0, 7.0)) == (1.0, 6.0)  # n = 6: 1 − 2/64 = 96.9%
+
+
+def test_median_interval_covers_the_known_median_of_a_skewed_distribution():
+    """2,000 synthetic studies of n = 100 gaps, lognormal (skewed like peak ratios) with a known
+    median; the exact coverage of (X_(40), X_(61)) for any continuous distribution is
+    1 − 2·P(Bin(100, ½) ≤ 39) = 0.9648, and 2,000 studies estimate it with a standard error of 0.4%:
+    the simulated coverage must be within 1.2% (3 SE) of it."""
+    from scipy.stats import binom
+
+    rng = np.random.default_rng(11)
+    gaps = np.exp(rng.normal(-3.0, 0.8, size=(2000, 100))) - 0.02
+    truth = np.exp(-3.0) - 0.02
+    hits = [lo <= truth <= hi for lo, hi in map(median_ci, gaps)]
+    exact = 1 - 2 * binom.cdf(39, 100, 0.5)
+    assert abs(np.mean(hits) - exact) <= 0.012, (np.mean(hits), exact)
 
 
 def test_paired_interval_of_an_exact_ratio_is_a_point():

@@ -31,6 +31,7 @@ class StrategyStats:
     reduction_ci: tuple[float, float] | None
     share_beats_none: float | None
     median_gap_to_oracle: float | None  # median of peak/peak_normal − 1
+    gap_ci: tuple[float, float] | None = None  # distribution-free interval of that median
 
 
 def _peaks_by_sample(rows: list[dict], strategy: str) -> dict[int, float]:
@@ -78,6 +79,19 @@ def mean_ci(values: np.ndarray, rng: np.random.Generator, n_resamples: int = BOO
     return float(lo), float(hi)
 
 
+def median_ci(values: np.ndarray, level: float = CONFIDENCE) -> tuple[float, float] | None:
+    """Distribution-free interval of a median: the order statistics X_(l), X_(n−l+1) that the sign
+    test inverts (coverage ≥ `level` for any continuous distribution, no resampling; a bootstrap
+    of the median, a non-smooth statistic, has no such guarantee). None when n is too small."""
+    from scipy.stats import binom
+
+    x = np.sort(np.asarray(values, float))
+    low = int(binom.ppf((1.0 - level) / 2.0, x.size, 0.5))  # P(B ≤ low − 1) < (1 − level)/2, B ~ Bin(n, ½)
+    if low < 1:
+        return None
+    return float(x[low - 1]), float(x[x.size - low])
+
+
 def strategy_stats(rows: list[dict], strategies: tuple[str, ...], seed: int = 0) -> list[StrategyStats]:
     rng = np.random.default_rng(seed)
     base = _peaks_by_sample(rows, "none")
@@ -106,6 +120,7 @@ def strategy_stats(rows: list[dict], strategies: tuple[str, ...], seed: int = 0)
             reduction_ci=paired_reduction_ci(mine_paired, base_paired, rng) if paired else None,
             share_beats_none=float((red > 0).mean()) if paired else None,
             median_gap_to_oracle=float(np.median(gap)) if s != "normal" and gap.size else None,
+            gap_ci=median_ci(gap) if s != "normal" and gap.size else None,
         ))
     return out
 
@@ -123,16 +138,24 @@ def _f(x, spec: str, scale: float = 1.0, suffix: str = "") -> str:
     return "—" if x is None else format(x * scale, spec) + suffix
 
 
+def _reduction_cell(s: StrategyStats) -> str:
+    ci = f" [{s.reduction_ci[0] * 100:.1f}, {s.reduction_ci[1] * 100:.1f}]" if s.reduction_ci else ""
+    return _f(s.mean_reduction, ".1f", 100, "%") + ci
+
+
+def _gap_cell(s: StrategyStats) -> str:
+    ci = f" [{s.gap_ci[0] * 100:+.1f}, {s.gap_ci[1] * 100:+.1f}]" if s.gap_ci else ""
+    return _f(s.median_gap_to_oracle, "+.1f", 100, "%") + ci
+
+
 def stats_table(stats: list[StrategyStats]) -> str:
     head = ("strategy", "ok / runs", "median peak 1 (N)", "p90 peak 1 (N)", "reduction vs none (mean, 95% CI)",
-            "beats none", "gap to oracle (median)")
+            "beats none", "gap to oracle (median, 95% CI)")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for s in stats:
-        ci = f" [{s.reduction_ci[0] * 100:.1f}, {s.reduction_ci[1] * 100:.1f}]" if s.reduction_ci else ""
         lines.append("| " + " | ".join([
             s.strategy, f"{s.ok} / {s.runs}", _f(s.median_peak, ".1f"), _f(s.p90_peak, ".1f"),
-            _f(s.mean_reduction, ".1f", 100, "%") + ci, _f(s.share_beats_none, ".1f", 100, "%"),
-            _f(s.median_gap_to_oracle, "+.1f", 100, "%"),
+            _reduction_cell(s), _f(s.share_beats_none, ".1f", 100, "%"), _gap_cell(s),
         ]) + " |")
     return "\n".join(lines) + "\n"
 
@@ -162,18 +185,16 @@ def flow_stats(rows: list[dict], strategies: tuple[str, ...], flows: tuple[str, 
 def side_by_side_table(by_flow: dict[str, list[StrategyStats]]) -> str:
     flows = list(by_flow)
     head = ["strategy"]
-    for label in ("ok / runs", "reduction vs none (mean, 95% CI)", "beats none", "gap to oracle (median)"):
+    for label in ("ok / runs", "reduction vs none (mean, 95% CI)", "beats none", "gap to oracle (median, 95% CI)"):
         head += [f"{label}, {f}" for f in flows]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for i, first in enumerate(by_flow[flows[0]]):
         per = [by_flow[f][i] for f in flows]
         cells = [first.strategy]
         cells += [f"{s.ok} / {s.runs}" for s in per]
-        cells += [_f(s.mean_reduction, ".1f", 100, "%")
-                  + (f" [{s.reduction_ci[0] * 100:.1f}, {s.reduction_ci[1] * 100:.1f}]" if s.reduction_ci else "")
-                  for s in per]
+        cells += [_reduction_cell(s) for s in per]
         cells += [_f(s.share_beats_none, ".1f", 100, "%") for s in per]
-        cells += [_f(s.median_gap_to_oracle, "+.1f", 100, "%") for s in per]
+        cells += [_gap_cell(s) for s in per]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -231,7 +252,8 @@ def summary_markdown(name: str, rows: list[dict], stats: list[StrategyStats], ru
         f"1 − peak/peak(none) on the same sample (paired), with a {INTERVAL_METHOD} bootstrap 95% interval "
         f"(scipy.stats.bootstrap, paired resampling of samples, {BOOTSTRAP} resamples); *beats none* is the share of those samples where the strategy's "
         "peak is lower; *gap to oracle* is the median of peak/peak(normal) − 1, the price of not "
-        "knowing the wall. Only runs that ended `ok` and hit the wall count.",
+        "knowing the wall, with the distribution-free 95% interval of a median (order statistics, the "
+        "sign test inverted). Only runs that ended `ok` and hit the wall count.",
         "",
         flows_section if flows_section else stats_table(stats),
         "## Run status",
