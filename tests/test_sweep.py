@@ -143,15 +143,20 @@ def test_scheduler_without_dask_says_how_to_install(monkeypatch, tmp_path):
         run_sweep(small_spec(samples=2), tmp_path, scheduler="tcp://127.0.0.1:1", progress=False, echo=lambda *_: None)
 
 
-def test_study_with_both_null_flows_pairs_them(tmp_path):
+def test_study_with_both_null_flows_pairs_them(tmp_path, capsys):
     """`study --null-flow both`: every sample runs every strategy with each flow on the same wall;
     the runs table has a null_flow column and summary.md shows the flows side by side."""
+    import re
+
     from runtime.commands.cli import main
     from runtime.sweeps.runner import read_rows_csv
 
     out = tmp_path / "study"
     assert main(["study", "unknown-wall", "--samples", "3", "--null-flow", "both", "--workers", "1",
                  "--out", str(out), "--no-progress"]) == 0
+    named = re.search(r"; table (\S+)", capsys.readouterr().out)[1]  # the staged table moved: name where it is
+    assert (out / "runs.parquet").exists() or (out / "runs.csv").exists()
+    assert named in (str(out / "runs.parquet"), str(out / "runs.csv")), named
     table = out / "runs.parquet"
     if table.exists():
         import pyarrow.parquet as pq

@@ -427,7 +427,7 @@ def _run_locked(spec: SweepSpec, out: Path, workers: int | None, scheduler: str 
         f"{'scheduler ' + scheduler if scheduler else f'{workers} worker' + 's' * (workers != 1)}): {counts['ok']} ok"
         + "".join(f", {v} {k}" for k, v in sorted(bad.items()))
         + (f"; {len(done)} already done" if done else "")
-        + f"; table {table}"
+        + f"; table {out / table.name}"  # where it ends up: a staged table moves into `out` with its report
     )
     return {"runs": len(todo), "skipped": len(runs) - len(todo), "seconds": elapsed, "counts": counts,
             "table": str(table), "rows": rows, "sampling": spec.sampling, "seed": spec.seed}
