@@ -81,6 +81,34 @@ def test_sample_1831_of_seed_11_is_accepted_as_the_local_maximum(model):
     _assert_local_max(model, q0, point, u)
 
 
+def test_a_refused_answer_many_turns_away_is_polished_from_its_wrapped_angles(tmp_path):
+    """A 5-link arm with 0.05 m links (inside the robot property's bounds): from the elbow-up seed
+    IPOPT drifts to |q| ≈ 5e3 rad and stops with 'Search_Direction_Becomes_Too_Small', its point
+    refused by the check (reduced gradient 2.2e-6 of |∇m| there). The same point with its angles
+    wrapped, solved again, is the local maximum by the independent test."""
+    from conftest import SPATIAL_TEST_FLAGS
+    from runtime import load_model
+    from symbolic.manifest import BuildOptions
+    from symbolic.robot import robot_from_dict
+
+    spec = robot_from_dict({"name": "odd-5", "links": [
+        {"length": 0.6, "com": 0.3, "mass": 5.0, "inertia": 0.2},
+        {"length": 0.05, "com": 0.02, "mass": 0.5, "inertia": 0.0005},
+        {"length": 0.6, "com": 0.3, "mass": 5.0, "inertia": 0.2},
+        {"length": 0.05, "com": 0.02, "mass": 0.5, "inertia": 0.0005},
+        {"length": 0.3, "com": 0.15, "mass": 1.0, "inertia": 0.01}]})
+    study = unknown_wall_spec(150, None, default_scenario(spec))  # its study's sample 64 (seed 2026)
+    sc = apply_parameters(study.base.to_dict(), {**sample_parameters(study)[64], "strategy": "velocity"})
+    point, u = np.asarray(sc.trajectory.start, float), sc.initial_index_direction()
+    problem, par = initial._problem(spec), np.concatenate([point, u])
+    q, _, stats, _ = initial._solve(problem.solver, initial.seed_configuration(spec, point), par)
+    assert stats.get("failed") and np.abs(q).max() > 100, "the regression case: IPOPT must end far away, unsuccessful"
+    assert initial._refusal(problem, (q + np.pi) % (2 * np.pi) - np.pi, par, stats), "…and its point must be refused"
+    q0 = optimal_q0(spec, point, u)
+    assert np.all(np.abs(q0) <= np.pi)
+    _assert_local_max(load_model(spec, options=BuildOptions(flags=SPATIAL_TEST_FLAGS), root=tmp_path), q0, point, u)
+
+
 def test_the_paper_scenario_keeps_ipopts_answer_bit_for_bit(model):
     """Where IPOPT succeeds nothing changes: optimal_q0 returns IPOPT's solution (wrapped to
     (−π, π]) exactly, and that solution is a local maximum by the independent test."""

@@ -174,3 +174,36 @@ def test_largest_stable_arm_builds_and_its_flow_matches_the_definition(cache):
             assert np.all(np.isfinite(b))
             # ~10⁶ operations in another order; entries O(1): 1e-9 relative to the largest entry
             assert np.abs(np.asarray(a).ravel() - b).max() <= 1e-9 * max(np.abs(b).max(), 1e-12), name
+
+
+def test_a_divergence_next_to_a_fold_is_named_and_a_lower_condition_limit_stops_it(cache):
+    """A light, short second and fourth link (0.05 m, 0.5 kg; inside the robot property's bounds):
+    with `none`, pushed along an unknown wall the arm folds (q₂ → −π) and, with cond(J M⁻¹ Jᵀ)
+    still under the limit of 1000, the held-torque loop blows up. The run must say so, with the
+    condition number it reached, and the limit it suggests must turn the run into a `singular` stop."""
+    from runtime.experiment.diagnosis import NEAR_SINGULAR, NEAR_SINGULAR_CONDITION
+    from runtime.sweeps.spec import apply_parameters, unknown_wall_spec
+
+    spec = robot_from_dict({"name": "odd-5", "links": [
+        {"length": 0.6, "com": 0.3, "mass": 5.0, "inertia": 0.2},
+        {"length": 0.05, "com": 0.02, "mass": 0.5, "inertia": 0.0005},
+        {"length": 0.6, "com": 0.3, "mass": 5.0, "inertia": 0.2},
+        {"length": 0.05, "com": 0.02, "mass": 0.5, "inertia": 0.0005},
+        {"length": 0.3, "com": 0.15, "mass": 1.0, "inertia": 0.01}]})
+    model = load_model(spec, options=BuildOptions(flags=SPATIAL_TEST_FLAGS), root=cache)
+    use_model(model)
+    base = replace(Scenario(robot=spec), gains=replace(Gains(), null_flow="stable"))
+    sample = {"wall.angle_deg": -47.10203613156811, "wall.distance": 0.20134588342744347,
+              "trajectory.alpha_deg": 6.945975404657929}  # its study's sample 18 (seed 2026)
+    sc = replace(apply_parameters(unknown_wall_spec(1, None, base).base.to_dict(), sample), strategy="none")
+    res = run_scenario(sc)
+    assert res.raw.status == "diverged" and res.diagnosis and res.diagnosis.startswith(NEAR_SINGULAR), res.raw.message
+    worst = float(res.diagnosis.split("reached ")[1].split(" at")[0])
+    t = float(res.diagnosis.split("at t = ")[1].split(" s")[0])
+    k = int(np.argmin(np.abs(res.raw.t_ctrl - t)))
+    q = res.raw.sub[k * model.substeps, :spec.n]  # the state at that control sample
+    assert np.linalg.cond(model.inverse_task_inertia(q)) == pytest.approx(worst, rel=2e-3)  # numpy, 3 digits shown
+    assert NEAR_SINGULAR_CONDITION <= worst < sc.limits.max_condition
+    stricter = replace(sc, limits=replace(sc.limits, max_condition=0.5 * worst))
+    again = run_scenario(stricter)
+    assert again.raw.status == "singular" and "cond(J M^-1 J^T)" in again.raw.message, again.raw.message

@@ -260,3 +260,16 @@ def test_table_and_report_are_replaced_as_one_set(studies, tmp_path):
     names = {p.name for p in out.iterdir() if p.name != ".sweep.lock"}  # the lock file stays, as filelock's do
     assert names == {"chunks", "sweep.json", "runs.csv", "runs.meta.json", "summary.md", "peaks.png", "misalignment.png"}
     assert "0 were already done" not in (out / "summary.md").read_text() and "stale" not in (out / "summary.md").read_text()
+
+
+def test_summary_counts_the_diverged_runs_by_their_diagnosed_cause():
+    from runtime.experiment.diagnosis import NEAR_SINGULAR, SAMPLED_LOOP_UNSTABLE, STIFF_NULL_FLOW
+    from runtime.reports.sweep_summary import summary_markdown
+
+    causes = [STIFF_NULL_FLOW, STIFF_NULL_FLOW, NEAR_SINGULAR, SAMPLED_LOOP_UNSTABLE, "no known cause"]
+    rows = [{"sample": i, "strategy": "velocity", "status": "diverged", "peak1": None,
+             "message": f"diverged at substep 9 (t = 0.1 s): qd[1] = 2e3; cause: {c}: details"} for i, c in enumerate(causes)]
+    rows.append({"sample": 9, "strategy": "velocity", "status": "ok", "peak1": 200.0, "message": ""})
+    text = summary_markdown("s", rows, strategy_stats(rows, ("velocity",)), {}, [])
+    assert "Of the 5 `diverged` runs, 2 (40%) were diagnosed as" in text
+    assert f"1 was *{NEAR_SINGULAR}*" in text and f"1 ran with gains whose *{SAMPLED_LOOP_UNSTABLE}*" in text

@@ -14,6 +14,7 @@ the Jacobian of the generated one-period map.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -163,9 +164,59 @@ def switch_runaway(model: Model, raw: RawRun, sc: Scenario) -> str | None:
             f"the joint-speed guard{fix}")
 
 
+NEAR_SINGULAR = "diverged near a singularity of J M⁻¹ Jᵀ"
+"""Tag of the third failure mode: the task law close to a singular arm, torque held for a period."""
+
+NEAR_SINGULAR_PERIODS = 50
+"""How far before the divergence (in control periods) a near-singular arm is looked for."""
+
+NEAR_SINGULAR_CONDITION = 100.0
+"""cond(J M⁻¹ Jᵀ) from which the arm counts as near-singular: the task law's joint accelerations
+along the weak direction are this many times those along the strong one. Over 1,195 runs of the
+unknown-wall study that ended ok, the largest value per run had a median of 3.6 and a 99th percentile
+of 38; 0.5% passed 100 (one reached 879) and still ended ok, so this names a likely cause."""
+
+
+def near_singularity(model: Model, raw: RawRun, sc: Scenario) -> str | None:
+    """If the arm was close to a singularity of J M⁻¹ Jᵀ shortly before the divergence, say so.
+
+    There the task law asks for joint accelerations that grow with the condition number, and
+    a torque held for one period no longer fits the arm that moves under it (q̈* changes within
+    the period by far more than the task's own dynamics), so the loop can blow up while the
+    sampled condition number is still below limits.max_condition: a light distal link pressed
+    into a fold reached 530 to 860 before its joint speeds passed 1000 rad/s.
+    """
+    offs = model.control_layout.offsets()
+    if "cond_linv" not in offs or not len(raw.t_ctrl):
+        return None
+    cond = raw.ctrl[-NEAR_SINGULAR_PERIODS:, offs["cond_linv"][0]]
+    k = int(np.argmax(cond))
+    worst = float(cond[k])
+    if not worst >= NEAR_SINGULAR_CONDITION:
+        return None
+    t = float(raw.t_ctrl[len(raw.t_ctrl) - len(cond) + k])
+    return (f"{NEAR_SINGULAR}: cond(J M^-1 J^T) reached {worst:.3g} at t = {t:.4f} s "
+            f"(limits.max_condition = {sc.limits.max_condition:g}); close to a singular arm the task law's "
+            f"joint accelerations grow with it and a torque held for a period no longer fits the moving arm; "
+            f"set limits.max_condition below {worst:.3g} to stop such runs as `singular` first")
+
+
 def diagnose(model: Model, raw: RawRun, sc: Scenario) -> str | None:
     """Why a diverged run diverged, when one of the known causes explains it."""
     return unstable_gains(sc) or stiff_null_flow(model, raw, sc) or switch_runaway(model, raw, sc)
+
+
+def explain_divergence(model: Model, raw: RawRun, sc: Scenario) -> tuple[RawRun, str | None]:
+    """(the run, why it diverged): a known cause; else a singularity crossed between two samples,
+    a fact, which makes the run `singular` there; else, the likely cause, a near-singular arm."""
+    cause = diagnose(model, raw, sc)
+    if cause:
+        return replace(raw, message=f"{raw.message}; cause: {cause}"), cause
+    crossed = singular_crossing(model, raw, sc)
+    if crossed is not None:
+        return crossed, None
+    cause = near_singularity(model, raw, sc)
+    return (replace(raw, message=f"{raw.message}; cause: {cause}"), cause) if cause else (raw, None)
 
 
 def singular_crossing(model: Model, raw: RawRun, sc: Scenario) -> RawRun | None:

@@ -157,6 +157,11 @@ def _problem(spec: RobotSpec) -> IndexMaxProblem:
     return _index_max_problem(build_arm(spec), impact_index, "q0_index_max", 1e-12)
 
 
+def _wrapped(q: np.ndarray) -> np.ndarray:
+    """The same configuration with every angle in [−π, π)."""
+    return (q + np.pi) % (2 * np.pi) - np.pi
+
+
 def optimal_q0(
     spec: RobotSpec, point: np.ndarray, u: np.ndarray, seed: np.ndarray | None = None
 ) -> np.ndarray:
@@ -166,8 +171,13 @@ def optimal_q0(
     seed = seed_configuration(spec, point) if seed is None else np.asarray(seed, float)
     problem, par = _problem(spec), np.concatenate([point, u])
     q, residual, stats, warning = _solve(problem.solver, seed, par)
-    q = (q + np.pi) % (2 * np.pi) - np.pi  # checked as returned: IPOPT may end many turns away
+    q = _wrapped(q)  # checked as returned: IPOPT may end many turns away
     refusal = _refusal(problem, q, par, stats)
+    if refusal:  # thousands of turns away sin and cos lose digits: polish once from the same point, wrapped
+        q_again, _, stats_again, _ = _solve(problem.solver, q, par)
+        q_again = _wrapped(q_again)
+        if not _refusal(problem, q_again, par, stats_again):
+            return q_again
     if refusal:
         raise InitialConfigError(
             f"IPOPT could not place the tip at ({point[0]:g}, {point[1]:g}) while maximising the "

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -19,7 +19,7 @@ from runtime.loader import load_model
 from runtime.model import Model
 from runtime.experiment.scenario import Scenario, default_scenario
 from runtime.reports.schema import SCHEMA_VERSION
-from runtime.experiment.diagnosis import diagnose, initial_null_flow_note, singular_crossing, unstable_gains
+from runtime.experiment.diagnosis import explain_divergence, initial_null_flow_note, unstable_gains
 from runtime.plants import plant_name, simulator_for
 from runtime.simulate import STATUS_DIVERGED, RawRun, Simulator, scenario_theta
 
@@ -213,11 +213,9 @@ def run_scenario(sc: Scenario, simulator: Simulator | None = None, q0: np.ndarra
     z0 = np.concatenate([sc.initial_index_direction(), [0.0, 0.0]])
     setup = time.perf_counter() - t0
     raw = sim.run(theta, x0, z0, sc.timing.n_periods, sc)
-    diagnosis = diagnose(model, raw, sc) if raw.status == STATUS_DIVERGED else None
-    if diagnosis:
-        raw = replace(raw, message=f"{raw.message}; cause: {diagnosis}")
-    elif raw.status == STATUS_DIVERGED:  # no known cause: was a singularity crossed between samples?
-        raw = singular_crossing(model, raw, sc) or raw
+    diagnosis = None
+    if raw.status == STATUS_DIVERGED:
+        raw, diagnosis = explain_divergence(model, raw, sc)
     episodes = find_episodes(
         model, raw.t_sub, raw.sub, np.asarray(sc.wall.normal), sc.wall.stiffness, sc.direction, sc.impact_threshold
     )

@@ -6,7 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from runtime.experiment.diagnosis import HELD_INPUT_STABILITY_LIMIT, SAMPLED_LOOP_UNSTABLE, STIFF_NULL_FLOW, SWITCH_RUNAWAY
+from runtime.experiment.diagnosis import (HELD_INPUT_STABILITY_LIMIT, NEAR_SINGULAR, NEAR_SINGULAR_CONDITION,
+                                         SAMPLED_LOOP_UNSTABLE, STIFF_NULL_FLOW, SWITCH_RUNAWAY)
 
 BOOTSTRAP = 9999
 CONFIDENCE = 0.95
@@ -281,6 +282,11 @@ def summary_markdown(name: str, rows: list[dict], stats: list[StrategyStats], ru
         if loops:
             lines += [f"{loops} ran with gains whose *{SAMPLED_LOOP_UNSTABLE}* (k_n·dt ≥ 2, or the task PD's "
                       "sampled radius ≥ 1): no null-space flow can keep those stable.", ""]
+        near = sum(NEAR_SINGULAR in str(r.get("message", "")) for r in diverged)
+        if near:
+            lines += [f"{near} {'was' if near == 1 else 'were'} *{NEAR_SINGULAR}* (cond ≥ "
+                      f"{NEAR_SINGULAR_CONDITION:g} but under limits.max_condition): a lower limit stops "
+                      "such runs as `singular` first.", ""]
     for fig in figures:
         lines += [f"![{fig}]({fig})", ""]
     return "\n".join(lines)
