@@ -223,15 +223,45 @@ def stable_speed_sq(V0: ca.SX, gain: ca.SX) -> ca.SX:
     return gain**2 * ca.sumsqr(V0)
 
 
-def stable_scale(rate_sq: ca.SX, speed_sq: ca.SX, dt: ca.SX) -> ca.SX:
-    """s = (1 + x^p + y^p)^(−1/p) (p = STABLE_KNEE, even: a polynomial in ρ̄² and ‖V‖², smooth,
-    so the flow's time derivative stays exact), so that s·ρ̄·dt < β and s·speed·dt < Δ always.
+def joint_speed_caps(arm: ArmExpressions) -> tuple[float, ...] | None:
+    """The joint speeds the stable flow must stay under: `null_speed_share` × each joint's velocity
+    limit on a URDF chain (inf where a joint has none), else None (the planar arms, or a share of 0).
+
+    A real drive faults past its limit, and the trust radius Δ/dt = 100 rad/s is far above any
+    real arm's; the rest of the limit is left for the task motion and what the impact adds (on the
+    Panda the task alone took a joint to 1.3 × its limit). README: "The stable null-space flow"."""
+    chain = getattr(arm, "chain", None)
+    share = float(getattr(chain, "null_speed_share", 0.0) or 0.0)
+    caps = tuple(share * float(j.velocity) for j in getattr(chain, "joints", ()))
+    return caps if share > 0.0 and any(0.0 < c < float("inf") for c in caps) else None
+
+
+def stable_limit_sq(V0: ca.SX, gain: ca.SX, caps: Sequence[float]) -> ca.SX:
+    """z² = Σ_i (κ I_ref V₀_i / cap_i)² over the joints with a finite cap: s·z < 1 keeps each |V_i| < cap_i."""
+    terms = [(gain * V0[i] / c) ** 2 for i, c in enumerate(caps) if 0.0 < c < float("inf")]
+    return sum(terms[1:], terms[0])
+
+
+def stable_scale(rate_sq: ca.SX, speed_sq: ca.SX, dt: ca.SX, limit_sq: ca.SX | None = None) -> ca.SX:
+    """s = (1 + x^p + y^p [+ z^p])^(−1/p) (p = STABLE_KNEE, even: a polynomial in ρ̄², ‖V‖² and z²,
+    smooth, so the flow's time derivative stays exact), so that s·ρ̄·dt < β, s·speed·dt < Δ and,
+    given z² (`stable_limit_sq`), every |V_i| under its cap (`joint_speed_caps`), always.
 
     `rate_sq` = ρ̄², `speed_sq` = ‖κ I_ref V₀‖² (the unscaled flow's joint speed, rad²/s²)."""
     x_sq = rate_sq * (dt / STABLE_RATE_MARGIN) ** 2  # (ρ̄ dt/β)²
     y_sq = speed_sq * (dt / STABLE_STEP) ** 2  # (speed·dt/Δ)²
     half = STABLE_KNEE // 2
-    return (1.0 + x_sq**half + y_sq**half) ** (-1.0 / STABLE_KNEE)
+    total = 1.0 + x_sq**half + y_sq**half
+    if limit_sq is not None:
+        total = total + limit_sq**half
+    return total ** (-1.0 / STABLE_KNEE)
+
+
+def stable_flow_scale(arm: ArmExpressions, rate_sq: ca.SX, V0: ca.SX, gain: ca.SX, dt: ca.SX) -> ca.SX:
+    """The stable flow's s for this model: with the joint-speed term where the joints have limits."""
+    caps = joint_speed_caps(arm)
+    limit_sq = stable_limit_sq(V0, gain, caps) if caps else None
+    return stable_scale(rate_sq, stable_speed_sq(V0, gain), dt, limit_sq)
 
 
 def stable_null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX,
@@ -243,7 +273,8 @@ def stable_null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: 
     κ I_ref ‖K‖ in the M-metric Frobenius norm, ρ̄² = (κ I_ref)² tr(K M⁻¹ Kᵀ M) (smooth,
     basis-free, the exact rate for r = 1). V = κ I_ref s V₀ with s = (1 + x^p + y^p)^(−1/p),
     x = ρ̄ dt/β, y = ‖κ I_ref V₀‖ dt/Δ, so the scaled rate s·ρ̄ stays below β/dt and the joints
-    move less than Δ per period. README: "The stable null-space flow".
+    move less than Δ per period; on an arm with joint velocity limits a term z^p keeps every
+    |V_i| below its share of the limit (`joint_speed_caps`). README: "The stable null-space flow".
 
     This is the flow as one inlined graph: the definition, which tests compare with the
     generated kernel (`stable_kernels`: the same pieces as small kernels that call each other).
@@ -253,7 +284,7 @@ def stable_null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: 
     K = P @ ca.jtimes(V0, q, P)
     gain = kappa * model_reference_inertia(arm)
     rate_sq = stable_rate_sq(K, arm.M, gain)
-    scale = stable_scale(rate_sq, stable_speed_sq(V0, gain), dt)
+    scale = stable_flow_scale(arm, rate_sq, V0, gain, dt)
     V = gain * scale * V0
     V_dot = ca.jtimes(V, q, qd)
     Pqd = P @ qd

@@ -71,7 +71,7 @@ def stable_flow_function(arm: ModelExpressions, dec: kdjsd.Decomposition, fn: Ke
     K_dot = s["P_dot"] @ s["C"] + s["P"] @ s["C_dot"]
     gain = s["kappa"] * kdjsd.model_reference_inertia(arm)
     rate_sq = kdjsd.stable_rate_sq(K, s["M"], gain)
-    scale = kdjsd.stable_scale(rate_sq, kdjsd.stable_speed_sq(s["V0"], gain), s["dt"])
+    scale = kdjsd.stable_flow_scale(arm, rate_sq, s["V0"], gain, s["dt"])
     scale_dot = ca.jtimes(scale, _vec(s["P"], s["C"], s["M"], s["V0"]),
                           _vec(s["P_dot"], s["C_dot"], s["M_dot"], s["V0_dot"]))
     V = gain * scale * s["V0"]

@@ -196,6 +196,7 @@ def test_arm_figure_3d_artists(panda_model, base):
         ({"q0_seed": [0.0] * 3}, "q0_seed"),
         ({"q0": "paper"}, "q0"),
         ({"robot": {"urdf": "panda", "tool_lnk": "x"}}, "robot.tool_lnk"),
+        ({"robot": {"urdf": "panda", "null_speed_share": 1.5}}, "robot.null_speed_share"),
         ({"wall": {"model": "mujoco"}}, "wall.model"),  # MuJoCo contact on the embedded plant
     ],
 )
@@ -205,6 +206,22 @@ def test_spatial_scenario_errors_name_the_key(patch, key):
         scenario_from_dict(data, "s.toml")
     message = str(err.value)
     assert key in message and "\n" not in message, message
+
+
+def test_null_speed_share_reaches_the_chain_and_zero_turns_the_cap_off():
+    from symbolic.kdjsd import joint_speed_caps
+    from symbolic.models.spatial import build_spatial
+
+    default = scenario_from_dict({"robot": "panda"}, "s.toml").robot
+    off = scenario_from_dict({"robot": {"urdf": "panda", "null_speed_share": 0.0}}, "s.toml").robot
+    assert default.null_speed_share == 0.5 and off.null_speed_share == 0.0
+    assert off.task_joints == default.task_joints  # the built-in split still applies
+    assert default.digest() != off.digest()  # another flow: another library
+    caps = joint_speed_caps(build_spatial(default))
+    assert caps == pytest.approx([0.5 * j.velocity for j in default.joints])
+    assert joint_speed_caps(build_spatial(off)) is None
+    again = type(default).from_dict(default.to_dict())
+    assert again.null_speed_share == 0.5 and again.digest() == default.digest()
 
 
 def test_planar_scenario_refuses_spatial_keys():

@@ -199,3 +199,33 @@ def test_random_robot_stable_flow_rate_stays_inside_the_margin(spec, kappa, angl
     paper, stable = _rates_at(spec, q, u, kappa, DT)
     assume(np.isfinite(paper) and np.isfinite(stable))
     assert stable * DT < STABLE_RATE_MARGIN * (1 + 1e-6), (paper * DT, stable * DT)
+
+
+def test_on_a_urdf_arm_the_flow_stays_under_its_share_of_each_velocity_limit(panda_model):
+    """Panda: the trust radius alone allows 100 rad/s, 40 × its joints' limits (2.2–2.6 rad/s). The
+    stable flow must ask each joint for less than null_speed_share × its URDF limit, leave a slow
+    flow alone, and keep its time derivative exact (central differences along q̇) with the cap on."""
+
+    model, chain = panda_model, panda_model.robot
+    caps = chain.null_speed_share * np.array([j.velocity for j in chain.joints])
+    assert 0 < chain.null_speed_share < 1 and np.all(np.isfinite(caps))
+    rng = np.random.default_rng(5)
+    capped = 0
+    for _ in range(12):
+        q = rng.uniform(chain.lower + 0.1, chain.upper - 0.1)
+        qd, u = rng.uniform(-0.5, 0.5, chain.n), unit(rng.normal(size=3))
+        out = model.stable_null_terms(q, qd, u, KAPPA, DT)
+        V = np.asarray(out["flow"], float).ravel()
+        assert np.all(np.abs(V) < caps), (np.abs(V) / caps).max()
+        # the unscaled flow's own joint speeds against the caps: where they are far under, s ≈ 1
+        unscaled = V / float(out["scale"])
+        z = np.linalg.norm(unscaled / caps)
+        capped += z > 1
+        if z < 0.3 and float(out["rate_bound"]) * DT < 0.3:
+            assert float(out["scale"]) > 0.99
+        plus = model.stable_null_terms(q + FD_STEP * qd, qd, u, KAPPA, DT)
+        minus = model.stable_null_terms(q - FD_STEP * qd, qd, u, KAPPA, DT)
+        fd = (np.ravel(plus["flow"]) - np.ravel(minus["flow"])) / (2 * FD_STEP)
+        scale = np.abs(fd).max() + np.abs(V).max()
+        assert np.allclose(np.ravel(out["flow_dot"]), fd, rtol=0, atol=FD_RTOL * scale)
+    assert capped >= 3, "the cap must be active on some of these samples, or the test says nothing"

@@ -24,7 +24,8 @@ from .. import validation as v
 from ..errors import ConfigError
 from .urdf_chain import TASK_DIM, SpatialChain, build_chain, check_task_joints
 
-ROBOT_KEYS = ("urdf", "name", "base_link", "tool_link", "tool_offset", "locked_joints", "task_joints", "gravity")
+ROBOT_KEYS = ("urdf", "name", "base_link", "tool_link", "tool_offset", "locked_joints", "task_joints", "gravity",
+              "null_speed_share")
 DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
 
 
@@ -102,13 +103,15 @@ def chain_from_mapping(
     )
     if "task_joints" in data:
         split = _task_joints(data["task_joints"], chain, source, f"{path}.task_joints")
-    elif builtin is not None and set(data) <= {"urdf", "name", "tool_offset", "gravity"} and not any(tool_offset):
+    elif builtin is not None and set(data) <= {"urdf", "name", "tool_offset", "gravity", "null_speed_share"} and not any(tool_offset):
         split = builtin.task_joints  # the kinematics it was measured on (gravity does not enter J)
     else:
         from .task_split import choose_task_joints  # build time only (CasADi)
 
         split = choose_task_joints(chain)
-    return dataclasses.replace(chain, task_joints=split)
+    share = v.number(data.get("null_speed_share", SpatialChain.null_speed_share), source, f"{path}.null_speed_share",
+                     ge=0, le=1)
+    return dataclasses.replace(chain, task_joints=split, null_speed_share=share)
 
 
 def is_spatial_robot(robot: Any) -> bool:

@@ -78,6 +78,7 @@ class SpatialChain:
     gravity: tuple[float, float, float]
     locked: tuple[tuple[str, float], ...] = ()
     task_joints: tuple[int, ...] | None = None  # 0-based; None: chosen by measurement
+    null_speed_share: float = 0.5  # the stable flow asks each joint for < this share of its velocity limit; 0: no cap
     urdf: str = field(default="", compare=False)  # the file it came from (messages, oracles); not part of identity
 
     @property
@@ -144,6 +145,7 @@ class SpatialChain:
             gravity=tuple(map(float, data["gravity"])),
             locked=tuple((str(k), float(v)) for k, v in data.get("locked", ())),
             task_joints=None if split is None else tuple(int(i) for i in split),
+            null_speed_share=float(data.get("null_speed_share", cls.null_speed_share)),
         )
 
     def digest(self) -> str:
