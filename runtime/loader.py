@@ -13,10 +13,11 @@ from typing import Any
 
 from symbolic.errors import NullimpactError
 from symbolic.manifest import BuildOptions, CorruptBuild, MissingBuild, build_key, cache_roots, find_build, key_hash
-from symbolic.models.chain_store import resolve_spatial
+from symbolic.models.chain_store import load_chain, resolve_spatial
 from symbolic.models.spatial_robot import is_spatial_robot
 from symbolic.models.urdf_chain import SpatialChain
-from symbolic.robot import RobotSpec, resolve_robot
+from symbolic.robot import RobotSpec, resolve_robot, robot_from_dict
+from symbolic.validation import read_toml
 
 from runtime.model import Model
 
@@ -34,9 +35,17 @@ Robot = RobotSpec | SpatialChain
 
 def resolve_any_robot(robot: Robot | str | Path | Mapping[str, Any] | None, base_dir: Path | None = None) -> Robot:
     """One dispatch for every `--robot`/`robot =`: planar (None, a spec, a TOML path, a [robot]
-    table with links) or spatial (a chain, panda, iiwa14, a .urdf path, a table with `urdf`)."""
+    table with links) or spatial (a chain, panda, iiwa14, a .urdf path, a table with `urdf`, or
+    a TOML file holding such a [robot] table, its `urdf` relative to that file)."""
     if is_spatial_robot(robot) or (isinstance(robot, Mapping) and "urdf" in robot):
         return resolve_spatial(robot, base_dir)
+    if isinstance(robot, (str, Path)) and Path(robot).suffix.lower() == ".toml":
+        path = Path(robot)
+        data = read_toml(path, "robot")
+        table = data.get("robot")
+        if isinstance(table, Mapping) and "urdf" in table:  # a file holding a spatial [robot] table
+            return load_chain(table, source=str(path), base_dir=path.parent)
+        return robot_from_dict(data, source=str(path))
     return resolve_robot(robot)
 
 

@@ -228,8 +228,9 @@ def joint_speed_caps(arm: ArmExpressions) -> tuple[float, ...] | None:
     limit on a URDF chain (inf where a joint has none), else None (the planar arms, or a share of 0).
 
     A real drive faults past its limit, and the trust radius Δ/dt = 100 rad/s is far above any
-    real arm's; the rest of the limit is left for the task motion and what the impact adds (on the
-    Panda the task alone took a joint to 1.3 × its limit). README: "The stable null-space flow"."""
+    real arm's. With the default share 1 the flow alone never asks a joint for more than its limit;
+    the task motion and the impact add to it (on the Panda the task alone took a joint to 1.3 × its
+    limit). README: "The stable null-space flow"."""
     chain = getattr(arm, "chain", None)
     share = float(getattr(chain, "null_speed_share", 0.0) or 0.0)
     caps = tuple(share * float(j.velocity) for j in getattr(chain, "joints", ()))

@@ -214,14 +214,14 @@ def test_null_speed_share_reaches_the_chain_and_zero_turns_the_cap_off():
 
     default = scenario_from_dict({"robot": "panda"}, "s.toml").robot
     off = scenario_from_dict({"robot": {"urdf": "panda", "null_speed_share": 0.0}}, "s.toml").robot
-    assert default.null_speed_share == 0.5 and off.null_speed_share == 0.0
+    assert default.null_speed_share == 1.0 and off.null_speed_share == 0.0
     assert off.task_joints == default.task_joints  # the built-in split still applies
     assert default.digest() != off.digest()  # another flow: another library
     caps = joint_speed_caps(build_spatial(default))
-    assert caps == pytest.approx([0.5 * j.velocity for j in default.joints])
+    assert caps == pytest.approx([j.velocity for j in default.joints])
     assert joint_speed_caps(build_spatial(off)) is None
     again = type(default).from_dict(default.to_dict())
-    assert again.null_speed_share == 0.5 and again.digest() == default.digest()
+    assert again.null_speed_share == 1.0 and again.digest() == default.digest()
 
 
 def test_planar_scenario_refuses_spatial_keys():
@@ -229,6 +229,22 @@ def test_planar_scenario_refuses_spatial_keys():
         scenario_from_dict({"trajectory": {"beta_deg": 10.0}}, "s.toml")
     with pytest.raises(ConfigError, match="q0_seed"):
         scenario_from_dict({"q0_seed": [0.0, 1.0, 1.0]}, "s.toml")
+
+
+def test_robot_option_takes_a_toml_file_holding_a_spatial_robot_table(tmp_path):
+    """`--robot my_arm.toml` with a [robot] table (`urdf` relative to that file), as a scenario has it."""
+    import shutil
+
+    from runtime.loader import resolve_any_robot
+    from symbolic.models.spatial_robot import builtin_urdf
+
+    shutil.copy(builtin_urdf("panda"), tmp_path / "arm.urdf")
+    (tmp_path / "arm.toml").write_text('[robot]\nurdf = "arm.urdf"\ntool_link = "panda_hand_tcp"\nnull_speed_share = 0.25\n')
+    chain = resolve_any_robot(str(tmp_path / "arm.toml"))
+    assert chain.n == 7 and chain.null_speed_share == 0.25 and chain.tool_link == "panda_hand_tcp"
+    (tmp_path / "bad.toml").write_text('[robot]\nurdf = "arm.urdf"\ntool_link = "panda_hand_tcp"\nnull_speed_share = -1\n')
+    with pytest.raises(ConfigError, match=r"bad\.toml: robot\.null_speed_share = -1"):
+        resolve_any_robot(str(tmp_path / "bad.toml"))
 
 
 def test_stored_chain_is_the_parsed_chain_without_reading_the_urdf(tmp_path):

@@ -208,7 +208,7 @@ def test_on_a_urdf_arm_the_flow_stays_under_its_share_of_each_velocity_limit(pan
 
     model, chain = panda_model, panda_model.robot
     caps = chain.null_speed_share * np.array([j.velocity for j in chain.joints])
-    assert 0 < chain.null_speed_share < 1 and np.all(np.isfinite(caps))
+    assert 0 < chain.null_speed_share <= 1 and np.all(np.isfinite(caps))
     rng = np.random.default_rng(5)
     capped = 0
     for _ in range(12):

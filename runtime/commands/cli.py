@@ -186,7 +186,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-ROBOT_HELP = "robot TOML file, a spatial built-in (panda, iiwa14) or a .urdf file"
+ROBOT_HELP = "robot TOML file (planar links, or a spatial [robot] table), a spatial built-in (panda, iiwa14) or a .urdf file"
 
 
 def max_workers() -> int:

@@ -78,7 +78,7 @@ class SpatialChain:
     gravity: tuple[float, float, float]
     locked: tuple[tuple[str, float], ...] = ()
     task_joints: tuple[int, ...] | None = None  # 0-based; None: chosen by measurement
-    null_speed_share: float = 0.5  # the stable flow asks each joint for < this share of its velocity limit; 0: no cap
+    null_speed_share: float = 1.0  # the stable flow asks each joint for < this share of its velocity limit; 0: no cap
     urdf: str = field(default="", compare=False)  # the file it came from (messages, oracles); not part of identity
 
     @property
