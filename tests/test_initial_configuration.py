@@ -222,3 +222,22 @@ def test_spatial_ipopt_answer_passes_the_check_and_a_failed_status_is_checked(mo
     monkeypatch.setattr(initial, "_solve", lambda *args, **kw: (q + 1e-4, 0.0, stats, ""))
     with pytest.raises(InitialConfigError, match="independent optimality check: residual"):
         optimal_q0_spatial(chain, point, u, seed)
+
+
+def test_a_local_infeasibility_is_retried_with_the_adaptive_barrier():
+    """iiwa14, its study's sample 57 (seed 2026): from the robot's seed, whose tool point is the
+    start, IPOPT's monotone barrier ends 'Infeasible_Problem_Detected' 0.23 m off the point. The
+    adaptive barrier from the same seed finds the constrained maximum, which the check accepts."""
+    from symbolic.models.spatial_robot import resolve_chain
+
+    chain = resolve_chain("iiwa14")
+    study = unknown_wall_spec(200, None, default_scenario(chain))
+    sc = apply_parameters(study.base.to_dict(), {**sample_parameters(study)[57], "strategy": "velocity"})
+    point, u, seed = np.asarray(sc.trajectory.start, float), sc.initial_index_direction(), np.asarray(sc.q0_seed)
+    lower, upper = initial.spatial_bounds(chain)
+    problem, par = initial._spatial_problem(chain), np.concatenate([point, u])
+    q, residual, stats, _ = initial._solve(problem.solver, np.clip(seed, lower, upper), par, lbx=lower, ubx=upper)
+    assert stats.get("failed") and residual > 0.1, "the regression case: the first solve must end infeasible"
+    q0 = optimal_q0_spatial(chain, point, u, seed)
+    assert np.all((lower <= q0) & (q0 <= upper))
+    assert certify_maximum(problem.terms, q0, par, lower, upper).failure(RESIDUAL_TOL) == ""

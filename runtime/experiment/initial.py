@@ -100,6 +100,7 @@ class IndexMaxProblem:
 
     solver: Any  # CasADi nlpsol: x0, p = (p0, u), lbg = ubg = 0 (lbx, ubx) -> x, g
     terms: Any  # CasADi Function (q, par, λ) -> (∇m, J, p(q) − p0, ∇²(m − λᵀ(p − p0)))
+    robust: Any  # the same NLP with IPOPT's adaptive barrier: the fallback when `solver`'s answer is refused
 
 
 def _index_max_problem(model, impact_index, name: str, tol: float) -> IndexMaxProblem:
@@ -124,7 +125,8 @@ def _index_max_problem(model, impact_index, name: str, tol: float) -> IndexMaxPr
         "ipopt.sb": "yes",
         "print_time": False,
     }
-    return IndexMaxProblem(ca.nlpsol(name, "ipopt", nlp, opts), terms)
+    robust = ca.nlpsol(f"{name}_adaptive", "ipopt", nlp, {**opts, "ipopt.mu_strategy": "adaptive"})
+    return IndexMaxProblem(ca.nlpsol(name, "ipopt", nlp, opts), terms, robust)
 
 
 def _solve(solver, seed: np.ndarray, par: np.ndarray, **bounds) -> tuple[np.ndarray, float, dict, str]:
@@ -138,6 +140,25 @@ def _solve(solver, seed: np.ndarray, par: np.ndarray, **bounds) -> tuple[np.ndar
         stats = solver.stats()
     ok = stats.get("success", False) and np.all(np.isfinite(q)) and residual <= RESIDUAL_TOL
     return q, residual, stats if ok else {**stats, "failed": True}, _first_warning(casadi_says.getvalue())
+
+
+def _certified_solve(problem: IndexMaxProblem, seed: np.ndarray, par: np.ndarray, wrap: bool,
+                     **bounds) -> tuple[np.ndarray | None, float, dict, str, str]:
+    """(q or None, and the first solve's residual, stats, warning and refusal): IPOPT's answer if
+    accepted, else the first accepted of two retries, the same solver from that answer (thousands
+    of turns away sin and cos lose digits: wrapped, it polishes), then IPOPT's adaptive barrier from
+    the seed (the monotone one can end in a local infeasibility, e.g. iiwa14 study sample 57)."""
+    q, residual, stats, warning = _solve(problem.solver, seed, par, **bounds)
+    q = _wrapped(q) if wrap else q  # checked as returned: IPOPT may end many turns away
+    refusal = _refusal(problem, q, par, stats, **bounds)
+    if not refusal:
+        return q, residual, stats, warning, ""
+    for solver, start in ((problem.solver, q), (problem.robust, seed)):
+        again, _, stats_again, _ = _solve(solver, start, par, **bounds)
+        again = _wrapped(again) if wrap else again
+        if not _refusal(problem, again, par, stats_again, **bounds):
+            return again, residual, stats, warning, ""
+    return None, residual, stats, warning, refusal
 
 
 def _refusal(problem: IndexMaxProblem, q: np.ndarray, par: np.ndarray, stats: dict, **bounds) -> str:
@@ -170,15 +191,8 @@ def optimal_q0(
     check_reachable(spec, point)
     seed = seed_configuration(spec, point) if seed is None else np.asarray(seed, float)
     problem, par = _problem(spec), np.concatenate([point, u])
-    q, residual, stats, warning = _solve(problem.solver, seed, par)
-    q = _wrapped(q)  # checked as returned: IPOPT may end many turns away
-    refusal = _refusal(problem, q, par, stats)
-    if refusal:  # thousands of turns away sin and cos lose digits: polish once from the same point, wrapped
-        q_again, _, stats_again, _ = _solve(problem.solver, q, par)
-        q_again = _wrapped(q_again)
-        if not _refusal(problem, q_again, par, stats_again):
-            return q_again
-    if refusal:
+    q, residual, stats, warning, refusal = _certified_solve(problem, seed, par, wrap=True)
+    if q is None:
         raise InitialConfigError(
             f"IPOPT could not place the tip at ({point[0]:g}, {point[1]:g}) while maximising the "
             f"index: status {stats.get('return_status')!r}, residual |p(q) - p0| = {residual:.3e} m"
@@ -211,9 +225,8 @@ def optimal_q0_spatial(chain, point: np.ndarray, u: np.ndarray, seed: np.ndarray
     lower, upper = spatial_bounds(chain)
     seed = np.clip(np.asarray(seed, float), lower, upper)
     problem, par, bounds = _spatial_problem(chain), np.concatenate([point, u]), {"lbx": lower, "ubx": upper}
-    q, residual, stats, warning = _solve(problem.solver, seed, par, **bounds)
-    refusal = _refusal(problem, q, par, stats, **bounds)
-    if refusal:
+    q, residual, stats, warning, refusal = _certified_solve(problem, seed, par, wrap=False, **bounds)
+    if q is None:
         raise InitialConfigError(
             f"IPOPT could not place the tool point at {np.round(point, 4).tolist()} within the joint "
             f"limits from the seed {np.round(seed, 3).tolist()} (q0_seed): status "
