@@ -16,7 +16,7 @@ from symbolic.manifest import BuildOptions, CorruptBuild, MissingBuild, build_ke
 from symbolic.models.chain_store import load_chain, resolve_spatial
 from symbolic.models.spatial_robot import is_spatial_robot
 from symbolic.models.urdf_chain import SpatialChain
-from symbolic.robot import RobotSpec, resolve_robot, robot_from_dict
+from symbolic.robot import RobotSpec, resolve_robot
 from symbolic.validation import read_toml
 
 from runtime.model import Model
@@ -40,12 +40,9 @@ def resolve_any_robot(robot: Robot | str | Path | Mapping[str, Any] | None, base
     if is_spatial_robot(robot) or (isinstance(robot, Mapping) and "urdf" in robot):
         return resolve_spatial(robot, base_dir)
     if isinstance(robot, (str, Path)) and Path(robot).suffix.lower() == ".toml":
-        path = Path(robot)
-        data = read_toml(path, "robot")
-        table = data.get("robot")
+        table = read_toml(robot, "robot").get("robot")
         if isinstance(table, Mapping) and "urdf" in table:  # a file holding a spatial [robot] table
-            return load_chain(table, source=str(path), base_dir=path.parent)
-        return robot_from_dict(data, source=str(path))
+            return load_chain(table, source=str(robot), base_dir=Path(robot).parent)
     return resolve_robot(robot)
 
 

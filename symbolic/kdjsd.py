@@ -223,23 +223,25 @@ def stable_speed_sq(V0: ca.SX, gain: ca.SX) -> ca.SX:
     return gain**2 * ca.sumsqr(V0)
 
 
-def joint_speed_caps(arm: ArmExpressions) -> tuple[float, ...] | None:
-    """The joint speeds the stable flow must stay under: `null_speed_share` × each joint's velocity
-    limit on a URDF chain (inf where a joint has none), else None (the planar arms, or a share of 0).
+def joint_speed_caps(arm: ArmExpressions) -> tuple[tuple[int, float], ...] | None:
+    """(joint index, cap) of the joints whose speed the stable flow must stay under:
+    `null_speed_share` × the joint's finite velocity limit on a URDF chain; None for the planar
+    arms, a share of 0, or a chain without limits.
 
     A real drive faults past its limit, and the trust radius Δ/dt = 100 rad/s is far above any
     real arm's. With the default share 1 the flow alone never asks a joint for more than its limit;
     the task motion and the impact add to it (on the Panda the task alone took a joint to 1.3 × its
     limit). README: "The stable null-space flow"."""
-    chain = getattr(arm, "chain", None)
-    share = float(getattr(chain, "null_speed_share", 0.0) or 0.0)
-    caps = tuple(share * float(j.velocity) for j in getattr(chain, "joints", ()))
-    return caps if share > 0.0 and any(0.0 < c < float("inf") for c in caps) else None
+    chain = getattr(arm, "chain", None)  # planar models have none
+    share = chain.null_speed_share if chain is not None else 0.0
+    caps = tuple((i, share * j.velocity) for i, j in enumerate(getattr(chain, "joints", ()))
+                 if 0.0 < share * j.velocity < float("inf"))
+    return caps or None
 
 
-def stable_limit_sq(V0: ca.SX, gain: ca.SX, caps: Sequence[float]) -> ca.SX:
-    """z² = Σ_i (κ I_ref V₀_i / cap_i)² over the joints with a finite cap: s·z < 1 keeps each |V_i| < cap_i."""
-    terms = [(gain * V0[i] / c) ** 2 for i, c in enumerate(caps) if 0.0 < c < float("inf")]
+def stable_limit_sq(V0: ca.SX, gain: ca.SX, caps: Sequence[tuple[int, float]]) -> ca.SX:
+    """z² = Σ_i (κ I_ref V₀_i / cap_i)² over `caps` (joint index, cap): s·z < 1 keeps each |V_i| < cap_i."""
+    terms = [(gain * V0[i] / c) ** 2 for i, c in caps]
     return sum(terms[1:], terms[0])
 
 

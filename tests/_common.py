@@ -43,3 +43,16 @@ def random_q(rng: np.random.Generator, n: int) -> np.ndarray:
 def unit(v) -> np.ndarray:
     v = np.asarray(v, dtype=float)
     return v / np.linalg.norm(v)
+
+
+def odd_five_link():
+    """A 5-link arm with short, light second and fourth links (0.05 m, 0.5 kg), inside the robot
+    property's bounds: it folds (q₂ → ±π) on shallow walls, and IPOPT drifts far on it."""
+    from symbolic.robot import robot_from_dict
+
+    return robot_from_dict({"name": "odd-5", "links": [
+        {"length": 0.6, "com": 0.3, "mass": 5.0, "inertia": 0.2},
+        {"length": 0.05, "com": 0.02, "mass": 0.5, "inertia": 0.0005},
+        {"length": 0.6, "com": 0.3, "mass": 5.0, "inertia": 0.2},
+        {"length": 0.05, "com": 0.02, "mass": 0.5, "inertia": 0.0005},
+        {"length": 0.3, "com": 0.15, "mass": 1.0, "inertia": 0.01}]})

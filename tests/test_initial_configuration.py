@@ -89,14 +89,9 @@ def test_a_refused_answer_many_turns_away_is_polished_from_its_wrapped_angles(tm
     from conftest import SPATIAL_TEST_FLAGS
     from runtime import load_model
     from symbolic.manifest import BuildOptions
-    from symbolic.robot import robot_from_dict
+    from _common import odd_five_link
 
-    spec = robot_from_dict({"name": "odd-5", "links": [
-        {"length": 0.6, "com": 0.3, "mass": 5.0, "inertia": 0.2},
-        {"length": 0.05, "com": 0.02, "mass": 0.5, "inertia": 0.0005},
-        {"length": 0.6, "com": 0.3, "mass": 5.0, "inertia": 0.2},
-        {"length": 0.05, "com": 0.02, "mass": 0.5, "inertia": 0.0005},
-        {"length": 0.3, "com": 0.15, "mass": 1.0, "inertia": 0.01}]})
+    spec = odd_five_link()
     study = unknown_wall_spec(150, None, default_scenario(spec))  # its study's sample 64 (seed 2026)
     sc = apply_parameters(study.base.to_dict(), {**sample_parameters(study)[64], "strategy": "velocity"})
     point, u = np.asarray(sc.trajectory.start, float), sc.initial_index_direction()

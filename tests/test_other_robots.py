@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
 
+from _common import odd_five_link
 from conftest import SPATIAL_TEST_FLAGS
 from runtime import load_model
 from runtime.experiment.initial import InitialConfigError, check_reachable
@@ -184,12 +185,7 @@ def test_a_divergence_next_to_a_fold_is_named_and_a_lower_condition_limit_stops_
     from runtime.experiment.diagnosis import NEAR_SINGULAR, NEAR_SINGULAR_CONDITION
     from runtime.sweeps.spec import apply_parameters, unknown_wall_spec
 
-    spec = robot_from_dict({"name": "odd-5", "links": [
-        {"length": 0.6, "com": 0.3, "mass": 5.0, "inertia": 0.2},
-        {"length": 0.05, "com": 0.02, "mass": 0.5, "inertia": 0.0005},
-        {"length": 0.6, "com": 0.3, "mass": 5.0, "inertia": 0.2},
-        {"length": 0.05, "com": 0.02, "mass": 0.5, "inertia": 0.0005},
-        {"length": 0.3, "com": 0.15, "mass": 1.0, "inertia": 0.01}]})
+    spec = odd_five_link()
     model = load_model(spec, options=BuildOptions(flags=SPATIAL_TEST_FLAGS), root=cache)
     use_model(model)
     base = replace(Scenario(robot=spec), gains=replace(Gains(), null_flow="stable"))

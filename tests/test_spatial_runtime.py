@@ -218,7 +218,8 @@ def test_null_speed_share_reaches_the_chain_and_zero_turns_the_cap_off():
     assert off.task_joints == default.task_joints  # the built-in split still applies
     assert default.digest() != off.digest()  # another flow: another library
     caps = joint_speed_caps(build_spatial(default))
-    assert caps == pytest.approx([j.velocity for j in default.joints])
+    assert [i for i, _ in caps] == list(range(default.n))
+    assert [c for _, c in caps] == pytest.approx([j.velocity for j in default.joints])
     assert joint_speed_caps(build_spatial(off)) is None
     again = type(default).from_dict(default.to_dict())
     assert again.null_speed_share == 1.0 and again.digest() == default.digest()
