@@ -88,16 +88,28 @@ def test_singularity_stops_with_condition_and_q():
     assert np.all(np.isfinite(res.raw.sub))
 
 
-def test_singularity_crossed_between_samples_stops_the_run_there():
-    """Study sample 651 (seed 3), `none` with the stable flow: pushed along a shallow wall the arm
-    folds (q₂ → −π, links aligned) and crosses the singularity of J M⁻¹ Jᵀ between two control
-    samples (cond 143 at one sample, ~10⁴ between, 16 at the next), then the joint speeds blow
-    up. The guard must stop it `singular` where cond first passes the limit, not `diverged`."""
+CROSSINGS = {
+    "seed 3, sample 651": {"wall.angle_deg": -19.364035220555387, "wall.distance": 0.11775288423787414,
+                           "trajectory.alpha_deg": -40.872649114096966},
+    "seed 7, sample 788": {"wall.angle_deg": -26.614353993050244, "wall.distance": 0.16729976803142443,
+                           "trajectory.alpha_deg": -32.74183844181413},
+}
+"""Unknown-wall study samples whose `none` run (stable flow) crosses a fold between two samples. At
+651 the joint speeds pass 1000 rad/s within 10 periods of the crossing; at 788 the arm flails at
+~400 rad/s for 14 periods first."""
+
+
+@pytest.mark.parametrize("name", sorted(CROSSINGS))
+def test_singularity_crossed_between_samples_stops_the_run_there(name):
+    """`none` with the stable flow: pushed along a shallow wall the arm folds (q₂ → −π, links
+    aligned) and crosses the singularity of J M⁻¹ Jᵀ between two control samples (at 651: cond
+    143 at one sample, ~10⁴ between, 16 at the next), then the joint speeds blow up, at 788 only
+    14 periods later. The guard must stop it `singular` where cond first passes the limit, not
+    `diverged`, however long the arm took to blow up."""
     from runtime.experiment.run import model_for
     from runtime.sweeps.spec import apply_parameters, unknown_wall_spec
 
-    sample = {"wall.angle_deg": -19.364035220555387, "wall.distance": 0.11775288423787414,
-              "trajectory.alpha_deg": -40.872649114096966}
+    sample = CROSSINGS[name]
     sc = apply_parameters(unknown_wall_spec(1).base.to_dict(), sample)
     sc = replace(sc, strategy="none", gains=replace(sc.gains, null_flow="stable"))
     res = run_scenario(sc)

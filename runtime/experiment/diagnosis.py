@@ -31,9 +31,6 @@ STIFF_NULL_FLOW = "null-space gradient flow too stiff for the control period"
 WINDOW_PERIODS = 300
 """How far before the divergence to look (s = WINDOW_PERIODS · dt)."""
 
-CROSSING_PERIODS = 10
-"""How many control periods before a divergence to search for a singularity crossed between samples."""
-
 COARSE_STRIDE = 10
 """The rate changes by a few % per period, so scan every 10th sample, then refine."""
 
@@ -226,12 +223,13 @@ def singular_crossing(model: Model, raw: RawRun, sc: Scenario) -> RawRun | None:
     samples. An arm pushed along the wall into a fold (e.g. q₂ → −π with the links aligned) can
     cross the singular configuration inside a few ms: cond goes 19 → 143 → singular → 16 from
     one sample to the next, the task inverse blows the joint speeds up, and the run ends
-    `diverged`. This searches the substeps of the last CROSSING_PERIODS periods before the
-    divergence; the first one past limits.max_condition makes the run `singular` there.
+    `diverged`, up to tens of periods later (14 on the unknown-wall study's seed 7, sample 788,
+    where the arm flailed at 400 rad/s before passing 1000). So this searches every substep of
+    the diverged run, from its start (~5 µs each, about ten times the cost of simulating it); the
+    first one past limits.max_condition makes the run `singular` there.
     """
     n, N, limit = model.n, model.substeps, sc.limits.max_condition
-    end = len(raw.sub)
-    for row in range(max(0, end - CROSSING_PERIODS * N), end):
+    for row in range(len(raw.sub)):
         q = raw.sub[row, :n]
         d = model.decomposition(q)
         conds = {"J M^-1 J^T": float(np.squeeze(d["cond_linv"]))}
