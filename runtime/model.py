@@ -145,22 +145,33 @@ class Model:
 
     def null_flow_rate(self, q: np.ndarray, u: np.ndarray, kappa: float, flow: str = "paper",
                        dt: float | None = None) -> float:
-        """Fastest rate (1/s) of the null-space flow: the spectral radius of (∂ν_d/∂q)Z.
+        """Fastest rate (1/s) of the null-space flow on the self-motion manifold.
 
-        The null velocity loop makes ν follow ν_d(q), so the self-motion obeys
+        The null velocity loop makes the self-motion follow the flow, so it obeys
         dν/dt ≈ (∂ν_d/∂q)Z ν. A torque held for dt keeps that mode stable only while
-        rate·dt < 2. ν̇_d is (∂ν_d/∂q)q̇ exactly, so column j comes from q̇ = Z e_j.
-        For the paper's flow ν_d = κZᵀ∇m; the stable flow (`flow="stable"`) needs `dt`.
+        rate·dt < 2. For the paper's flow ν_d = κZᵀ∇m the rate is the spectral radius of
+        (∂ν_d/∂q)Z, column j from ν̇_d at q̇ = Z e_j (exact). The stable flow (`flow="stable"`,
+        needs `dt`) is a joint velocity V(q) in the null space, tracked as such: its rate is the
+        spectral radius of Ẑ(∂V/∂q)Z, the same for every basis. Its logged ν_d = ẐV is not used:
+        (∂(ẐV)/∂q)Z adds (∂Ẑ/∂q)V, a term of the partition that grows with cond(J_a) (47/dt
+        where the flow itself ran at 0.8/dt, on a 4-link arm with cond(J_a) = 2e4).
         """
-        Z = np.reshape(self.decomposition(q)["Z"], (self.n, self.n - self.task_dim))
+        d = self.decomposition(q)
+        r = self.n - self.task_dim
+        Z = np.reshape(d["Z"], (self.n, r))
         if flow == "paper":
-            f, extra = self.library["null_terms"], ()
+            f, extra, slot, left = self.library["null_terms"], (), "nu_d_dot", None
         else:
-            f, extra = self.library["null_terms_stable"], (dt,)
-        slot = f.output_names.index("nu_d_dot")
-        if Z.shape[1] == 1:  # the 3-link arm: a scalar, no eigen-solver call
-            return abs(float(f(q, Z[:, 0], u, kappa, *extra)[slot]))
-        A = np.column_stack([np.atleast_1d(f(q, Z[:, j], u, kappa, *extra)[slot]) for j in range(Z.shape[1])])
+            f, extra, slot, left = self.library["null_terms_stable"], (dt,), "flow_dot", np.reshape(d["Zhat"], (r, self.n))
+        k = f.output_names.index(slot)
+
+        def column(j: int) -> np.ndarray:
+            out = np.ravel(f(q, Z[:, j], u, kappa, *extra)[k])
+            return out if left is None else left @ out
+
+        if r == 1:  # the 3-link arm: a scalar, no eigen-solver call
+            return abs(float(column(0)[0]))
+        A = np.column_stack([column(j) for j in range(r)])
         return float(np.abs(np.linalg.eigvals(A)).max())
 
     # control and integration

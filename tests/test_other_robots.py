@@ -133,6 +133,47 @@ def test_stable_flow_stays_slow_and_contractive_after_the_switch(cache):
     assert max(rates) < 1.0, rates  # the previous scale reached 2.25 here
 
 
+def test_stable_flow_rate_is_basis_free_where_the_partition_is_singular(cache):
+    """A random start and wall (one of 100 of a sweep): the 4-link arm, `velocity`, runs into a
+    fold where cond(J_a) reaches 2e4. The rate that the diagnosis reads for the stable flow must be
+    that of the tracked joint velocity V, ρ(Ẑ(∂V/∂q)Z), here by central differences with Ẑ from
+    M; the logged ν_d = ẐV adds (∂Ẑ/∂q)V, which made the run `diverged` with "flow too stiff"
+    (rate·dt = 47) while V's own rate·dt stayed under 1. The arm crossed the singularity of
+    J M⁻¹ Jᵀ between two samples, so the run stops `singular` there."""
+    from runtime.experiment.diagnosis import null_flow_rates
+    from runtime.sweeps.spec import apply_parameters, unknown_wall_spec
+
+    spec = ROBOTS["equal-4"]
+    model = load_model(spec, options=BuildOptions(flags=SPATIAL_TEST_FLAGS), root=cache)
+    use_model(model)
+    base = replace(Scenario(robot=spec), gains=replace(Gains(), null_flow="stable"))
+    sample = {"trajectory.alpha_deg": 40.20570363948778, "wall.angle_deg": -15.92874165132784,
+              "wall.distance": 0.20803519945090806, "trajectory.start[0]": -0.2263473139849636,
+              "trajectory.start[1]": 0.5728024302936015}
+    sc = replace(apply_parameters(unknown_wall_spec(1, None, base).base.to_dict(), sample), strategy="velocity")
+    res = run_scenario(sc)
+    assert res.raw.status == "singular" and "between two control samples" in res.raw.message, res.raw.message
+    n, dt, N = model.n, sc.timing.dt, model.substeps
+    u_slice = slice(*model.control_layout.offsets()["u"])
+    cond_ja = res.raw.ctrl[:, model.control_layout.offsets()["cond_ja"][0]]
+    k = int(np.argmax(cond_ja))
+    assert cond_ja[k] > 1e3  # the partition is near-singular here, J M⁻¹ Jᵀ is not yet
+    q, u = res.raw.sub[k * N, :n], res.raw.ctrl[k, u_slice]
+    f = model.library["null_terms_stable"]
+    flow = lambda qq: np.ravel(f(qq, np.zeros(n), u, sc.gains.kappa, dt)[f.output_names.index("flow")])  # noqa: E731
+    Z, M = np.reshape(model.decomposition(q)["Z"], (n, n - 2)), model.mass_matrix(q)
+    Zhat = np.linalg.solve(Z.T @ M @ Z, Z.T @ M)
+    h = 1e-7
+    D = np.column_stack([(flow(q + h * Z[:, j]) - flow(q - h * Z[:, j])) / (2 * h) for j in range(n - 2)])
+    want = np.abs(np.linalg.eigvals(Zhat @ D)).max()
+    got = float(null_flow_rates(model, res.raw, sc.gains.kappa, range(k, k + 1), "stable", dt)[0])
+    assert got == pytest.approx(want, rel=1e-4)
+    assert got * dt < 1.0
+    nu_d_dot = f.output_names.index("nu_d_dot")
+    partition = np.column_stack([np.ravel(f(q, Z[:, j], u, sc.gains.kappa, dt)[nu_d_dot]) for j in range(n - 2)])
+    assert np.abs(np.linalg.eigvals(partition)).max() * dt > 2.0  # what the old reading blamed
+
+
 def test_stable_flow_beyond_its_limit_is_refused_with_the_limit(cache):
     """One joint past STABLE_MAX_JOINTS the library carries the paper flow only, and a scenario
     asking for the stable one gets one ConfigError that names the key, the value and the limit."""

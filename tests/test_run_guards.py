@@ -43,6 +43,30 @@ def test_wall_never_reached_warns_and_records_no_impact():
     assert s["first_impact_time"] is None and "never reaches" in s["warnings"][0]
 
 
+def test_a_path_that_leaves_the_workspace_warns_when_and_where():
+    """The wall far off and a 4 s run: the desired path crosses the reach R = 0.96 m. The warning
+    must name the time of the crossing, here checked against the root of |start + s·v| = R
+    (s = 0.5·speed·ramp + speed·(t − ramp) past the ramp), to within the check's 400 samples."""
+    sc = replace(BASE, wall=replace(BASE.wall, point=(-3.0, 0.0)), timing=replace(BASE.timing, duration=4.0))
+    start, v, tr = np.asarray(sc.trajectory.start), sc.direction, sc.trajectory
+    b, c = float(start @ v), float(start @ start) - sc.robot.reach**2
+    s_cross = -b + math.sqrt(b * b - c)  # the positive root of s² + 2bs + c = 0 (|v| = 1)
+    t_cross = tr.ramp_time + (s_cross - 0.5 * tr.speed * tr.ramp_time) / tr.speed
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        res = run_scenario(sc)
+    notes = [str(w.message) for w in caught if "leaves the workspace" in str(w.message)]
+    assert len(notes) == 1 and notes[0] in res.warnings
+    t = float(notes[0].split("at t = ")[1].split(" s")[0])
+    assert abs(t - t_cross) <= sc.timing.duration / 399 + 1e-3, (t, t_cross)
+    assert "(reach 0.000 to 0.960 m)" in notes[0]
+    short = replace(sc, timing=replace(sc.timing, duration=0.9 * t_cross))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        run_scenario(short)
+    assert not [w for w in caught if "leaves the workspace" in str(w.message)]
+
+
 def test_step_unstable_for_the_wall_stiffness_is_refused():
     # h ω = 2e-4 · √(2e9 / 1.35) ≈ 7.7 > 2.785: RK4 is unstable on the contact oscillation
     sc = replace(BASE, wall=replace(BASE.wall, stiffness=2e9))

@@ -51,6 +51,28 @@ def check_reachable(spec: RobotSpec, point: np.ndarray, margin: float = 1e-6) ->
         )
 
 
+def path_arc_length(t: np.ndarray, speed: float, ramp: float) -> np.ndarray:
+    """Arc length s(t) of the desired path (the quintic blend of symbolic/trajectory.py, in numpy)."""
+    tau = np.clip(t / ramp, 0.0, 1.0)
+    return np.where(t >= ramp, 0.5 * speed * ramp + speed * (t - ramp), speed * ramp * tau**4 * (2.5 - 3 * tau + tau**2))
+
+
+def path_leaves_workspace(spec: RobotSpec, start: np.ndarray, direction: np.ndarray, speed: float, ramp: float,
+                          duration: float, wall_point: np.ndarray, wall_normal: np.ndarray,
+                          points: int = 400) -> tuple[float, float] | None:
+    """(t, distance from the base) where the point the task law pulls the tip to first leaves the
+    workspace annulus, or None: p_d(t), or past the wall its projection on the wall, where the
+    tip slides. Out there the arm can only stretch or fold into a singular configuration."""
+    inner, outer = workspace_bounds(spec)
+    t = np.linspace(0.0, duration, points)
+    p = start[None, :] + path_arc_length(t, speed, ramp)[:, None] * direction[None, :]
+    depth = (p - wall_point[None, :]) @ wall_normal
+    p = p - np.minimum(depth, 0.0)[:, None] * wall_normal[None, :]  # held on the wall's surface
+    dist = np.hypot(p[:, 0], p[:, 1])
+    out = np.flatnonzero((dist > outer) | (dist < inner))
+    return (float(t[out[0]]), float(dist[out[0]])) if out.size else None
+
+
 def paper_q0(spec: RobotSpec) -> np.ndarray:
     """The paper's q(0); defined for DDArm-II only."""
     if spec != DDARM_II:

@@ -14,7 +14,8 @@ from symbolic.manifest import BuildOptions
 from symbolic.params import memory_layout
 
 from runtime.experiment.episodes import Episode, find_episodes, row_norm
-from runtime.experiment.initial import check_reachable, optimal_q0, optimal_q0_spatial, paper_q0
+from runtime.experiment.initial import (check_reachable, optimal_q0, optimal_q0_spatial, paper_q0,
+                                         path_leaves_workspace, workspace_bounds)
 from runtime.loader import load_model
 from runtime.model import Model
 from runtime.experiment.scenario import Scenario, default_scenario
@@ -182,6 +183,18 @@ def preflight(model: Model, sc: Scenario, q0: np.ndarray) -> list[str]:
             f"only {per_contact:.1f} substeps fall in one contact half-period (π/ω = "
             f"{math.pi / omega * 1e3:.2f} ms); peaks and impulses will be coarse: raise timing.substeps"
         )
+    if not sc.spatial:
+        inner, outer = workspace_bounds(sc.robot)
+        tr = sc.trajectory
+        left = path_leaves_workspace(sc.robot, start, sc.direction, tr.speed, tr.ramp_time, sc.timing.duration,
+                                     np.asarray(sc.wall.point), n_w)
+        if left is not None:
+            notes.append(
+                f"the desired path (held on the wall past it) leaves the workspace of {sc.robot.name!r} "
+                f"(reach {inner:.3f} to {outer:.3f} m) at t = {left[0]:.3f} s ({left[1]:.3f} m from the base): "
+                f"the arm will be pulled into a stretched or folded singular configuration; expect a "
+                f"`singular` stop or a divergence near it; shorten timing.duration or move the start or the wall"
+            )
     for note in (unstable_gains(sc), initial_null_flow_note(model, sc, q0)):
         if note:
             notes.append(note)
