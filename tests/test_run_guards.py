@@ -43,6 +43,20 @@ def test_wall_never_reached_warns_and_records_no_impact():
     assert s["first_impact_time"] is None and "never reaches" in s["warnings"][0]
 
 
+def test_the_preflight_arc_length_is_the_generated_path_s():
+    """The numpy s(t) of the path check and the CasADi speed blend the library is generated from."""
+    import casadi as ca
+
+    from runtime.experiment.initial import path_arc_length
+    from symbolic.trajectory import speed_profile
+
+    t, v, r = ca.SX.sym("t"), ca.SX.sym("v"), ca.SX.sym("r")
+    f = ca.Function("s", [t, v, r], [speed_profile(t, v, r)[0]])
+    times = np.linspace(0.0, 1.5, 301)
+    want = np.array([float(f(x, 0.4, 0.2)) for x in times])
+    assert np.allclose(path_arc_length(times, 0.4, 0.2), want, rtol=1e-14, atol=1e-16)
+
+
 def test_a_path_that_leaves_the_workspace_warns_when_and_where():
     """The wall far off and a 4 s run: the desired path crosses the reach R = 0.96 m. The warning
     must name the time of the crossing, here checked against the root of |start + s·v| = R

@@ -52,7 +52,8 @@ def check_reachable(spec: RobotSpec, point: np.ndarray, margin: float = 1e-6) ->
 
 
 def path_arc_length(t: np.ndarray, speed: float, ramp: float) -> np.ndarray:
-    """Arc length s(t) of the desired path (the quintic blend of symbolic/trajectory.py, in numpy)."""
+    """Arc length s(t) of the desired path: `symbolic.trajectory.speed_profile` in numpy, for checks
+    before a run (tests/test_run_guards.py compares the two)."""
     tau = np.clip(t / ramp, 0.0, 1.0)
     return np.where(t >= ramp, 0.5 * speed * ramp + speed * (t - ramp), speed * ramp * tau**4 * (2.5 - 3 * tau + tau**2))
 
