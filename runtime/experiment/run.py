@@ -155,6 +155,22 @@ def resolve_q0(model: Model, sc: Scenario) -> np.ndarray:
     return q0
 
 
+def workspace_note(sc: Scenario) -> str | None:
+    """A preflight warning when a planar arm's desired path (held on the wall past it) leaves its reach."""
+    if sc.spatial:
+        return None
+    tr = sc.trajectory
+    left = path_leaves_workspace(sc.robot, np.asarray(tr.start), sc.direction, tr.speed, tr.ramp_time,
+                                 sc.timing.duration, np.asarray(sc.wall.point), np.asarray(sc.wall.normal))
+    if left is None:
+        return None
+    inner, outer = workspace_bounds(sc.robot)
+    return (f"the desired path (held on the wall past it) leaves the workspace of {sc.robot.name!r} "
+            f"(reach {inner:.3f} to {outer:.3f} m) at t = {left[0]:.3f} s ({left[1]:.3f} m from the base): "
+            f"the arm will be pulled into a stretched or folded singular configuration; expect a "
+            f"`singular` stop or a divergence near it; shorten timing.duration or move the start or the wall")
+
+
 def preflight(model: Model, sc: Scenario, q0: np.ndarray) -> list[str]:
     """Reject impossible set-ups, and return warnings for doubtful ones."""
     notes = []
@@ -183,19 +199,7 @@ def preflight(model: Model, sc: Scenario, q0: np.ndarray) -> list[str]:
             f"only {per_contact:.1f} substeps fall in one contact half-period (π/ω = "
             f"{math.pi / omega * 1e3:.2f} ms); peaks and impulses will be coarse: raise timing.substeps"
         )
-    if not sc.spatial:
-        inner, outer = workspace_bounds(sc.robot)
-        tr = sc.trajectory
-        left = path_leaves_workspace(sc.robot, start, sc.direction, tr.speed, tr.ramp_time, sc.timing.duration,
-                                     np.asarray(sc.wall.point), n_w)
-        if left is not None:
-            notes.append(
-                f"the desired path (held on the wall past it) leaves the workspace of {sc.robot.name!r} "
-                f"(reach {inner:.3f} to {outer:.3f} m) at t = {left[0]:.3f} s ({left[1]:.3f} m from the base): "
-                f"the arm will be pulled into a stretched or folded singular configuration; expect a "
-                f"`singular` stop or a divergence near it; shorten timing.duration or move the start or the wall"
-            )
-    for note in (unstable_gains(sc), initial_null_flow_note(model, sc, q0)):
+    for note in (workspace_note(sc), unstable_gains(sc), initial_null_flow_note(model, sc, q0)):
         if note:
             notes.append(note)
     # does the commanded path reach the wall at all?
