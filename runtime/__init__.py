@@ -1,12 +1,64 @@
-"""Run-time half of nullimpact: load the generated C library and drive it from numpy.
+"""nullimpact: gentle impacts on unknown walls by steering a redundant arm's null-space motion.
 
-The hot path imports only numpy and ctypes. CasADi is imported lazily, for two
-build-time jobs: building a missing library, and the IPOPT search for the
-initial configuration.
+The curated public API. Everything here runs without CasADi: models come from generated C
+libraries (built on first use, through the build-time subpackage `nullimpact.symbolic`).
+
+    import nullimpact
+    model = nullimpact.load_model("panda")
+    result = nullimpact.run_scenario(nullimpact.Scenario())
+
+Names are imported on first use, so `import nullimpact` stays cheap for the command line
+and for the build's child processes.
 """
 
-from runtime.loader import StaleLibraryError, load_model
-from runtime.model import Model
-from runtime.reports.study_loader import load_study  # pandas is imported when it is called
+from __future__ import annotations
 
-__all__ = ["Model", "StaleLibraryError", "load_model", "load_study"]
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from nullimpact.build.library import LibraryError
+    from nullimpact.description.robot import Robot, load_robot
+    from nullimpact.description.scenario import Scenario, default_scenario, load_scenario
+    from nullimpact.errors import BuildError, ConfigError, NullimpactError
+    from nullimpact.experiment.run import RunResult, run_scenario
+    from nullimpact.export import export_package
+    from nullimpact.loader import StaleLibraryError, load_model
+    from nullimpact.model import Model
+    from nullimpact.reports.study_loader import Study, StudyLoadError, load_study
+
+_HOMES = {
+    "BuildError": "nullimpact.errors",
+    "ConfigError": "nullimpact.errors",
+    "NullimpactError": "nullimpact.errors",
+    "LibraryError": "nullimpact.build.library",
+    "StaleLibraryError": "nullimpact.loader",
+    "StudyLoadError": "nullimpact.reports.study_loader",
+    "Model": "nullimpact.model",
+    "load_model": "nullimpact.loader",
+    "Robot": "nullimpact.description.robot",
+    "load_robot": "nullimpact.description.robot",
+    "Scenario": "nullimpact.description.scenario",
+    "default_scenario": "nullimpact.description.scenario",
+    "load_scenario": "nullimpact.description.scenario",
+    "RunResult": "nullimpact.experiment.run",
+    "run_scenario": "nullimpact.experiment.run",
+    "Study": "nullimpact.reports.study_loader",
+    "load_study": "nullimpact.reports.study_loader",
+    "export_package": "nullimpact.export",
+}
+
+__all__ = sorted(_HOMES)
+
+
+def __getattr__(name: str) -> Any:
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module 'nullimpact' has no attribute {name!r}")
+    value = getattr(importlib.import_module(home), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import os
 
-from symbolic import validation as v
-from symbolic.errors import ConfigError
+from nullimpact.description import validation as v
+from nullimpact.errors import ConfigError
 
 ENV = "NULLIMPACT_MAX_MEMORY"
 DEFAULT_GB = 2.0

@@ -1,25 +1,24 @@
 """Find, verify and load the generated library for a robot; build it only when asked.
 
-The build-time layer (`symbolic.codegen`, which imports CasADi) is imported only
+The build-time layer (`nullimpact.symbolic.codegen`, which imports CasADi) is imported only
 when a library is missing or corrupt and `build=True`.
 """
 
 from __future__ import annotations
 
 import logging
+from functools import lru_cache
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from symbolic.errors import NullimpactError
-from symbolic.manifest import BuildOptions, CorruptBuild, MissingBuild, build_key, cache_roots, find_build, key_hash
-from symbolic.models.chain_store import load_chain, resolve_spatial
-from symbolic.models.spatial_robot import is_spatial_robot
-from symbolic.models.urdf_chain import SpatialChain
-from symbolic.robot import RobotSpec, resolve_robot
-from symbolic.validation import read_toml
+from nullimpact.errors import NullimpactError
+from nullimpact.build.cache import cache_roots, find_build
+from nullimpact.build.key import BuildOptions, build_key, key_hash
+from nullimpact.build.manifest import CorruptBuild, MissingBuild
+from nullimpact.description.robot import Robot, load_robot
 
-from runtime.model import Model
+from nullimpact.model import Model
 
 log = logging.getLogger("nullimpact")
 
@@ -30,22 +29,6 @@ class StaleLibraryError(NullimpactError):
     """No valid library for these inputs, and building was not allowed."""
 
 
-Robot = RobotSpec | SpatialChain
-
-
-def resolve_any_robot(robot: Robot | str | Path | Mapping[str, Any] | None, base_dir: Path | None = None) -> Robot:
-    """One dispatch for every `--robot`/`robot =`: planar (None, a spec, a TOML path, a [robot]
-    table with links) or spatial (a chain, panda, iiwa14, a .urdf path, a table with `urdf`, or
-    a TOML file holding such a [robot] table, its `urdf` relative to that file)."""
-    if is_spatial_robot(robot) or (isinstance(robot, Mapping) and "urdf" in robot):
-        return resolve_spatial(robot, base_dir)
-    if isinstance(robot, (str, Path)) and Path(robot).suffix.lower() == ".toml":
-        table = read_toml(robot, "robot").get("robot")
-        if isinstance(table, Mapping) and "urdf" in table:  # a file holding a spatial [robot] table
-            return load_chain(table, source=str(robot), base_dir=Path(robot).parent)
-    return resolve_robot(robot)
-
-
 def load_model(
     robot: Robot | str | Path | Mapping[str, Any] | None = None,
     *,
@@ -53,16 +36,16 @@ def load_model(
     root: str | Path | None = None,
     build: bool = True,
 ) -> Model:
-    """The `Model` for `robot` (default DDArm-II; see `resolve_any_robot`).
+    """The `Model` for `robot` (default DDArm-II; see `nullimpact.description.robot.load_robot`).
 
     The library is looked up by the hash of its inputs (in `root`, or the default caches). A
     missing, truncated, corrupt or unloadable one is rebuilt when `build` is true and refused
     otherwise.
     """
-    spec = resolve_any_robot(robot)
+    spec = load_robot(robot)
     options = options or BuildOptions()
     roots = cache_roots(root)
-    digest = key_hash(build_key(spec, options))
+    digest = _digest(spec, options, options.resolved_compiler())
     cache_key = (tuple(str(r.path.absolute()) for r in roots), digest)
     if cache_key in _LOADED:
         return _LOADED[cache_key]
@@ -82,6 +65,23 @@ def load_model(
     return model
 
 
+@lru_cache(maxsize=64)
+def _digest(spec: Robot, options: BuildOptions, compiler: str) -> str:
+    """The build key's hash, memoised: a sweep asks for the same model thousands of times, and
+    the key of a 7-joint chain takes most of a millisecond. `compiler` is the resolved compiler,
+    so a changed $NULLIMPACT_CC is a new key."""
+    return key_hash(build_key(spec, options))
+
+
+def remember(model: Model, options: BuildOptions | None = None, root: str | Path | None = None) -> None:
+    """Serve `model` (e.g. one built into another cache, as tests do) to `load_model` calls for
+    its robot with `options` (default: its substeps) in the cache `root`."""
+    options = options or BuildOptions(substeps=model.substeps)
+    roots = cache_roots(root)
+    digest = _digest(model.robot, options, options.resolved_compiler())
+    _LOADED[(tuple(str(r.path.absolute()) for r in roots), digest)] = model
+
+
 def _build(spec, options, root, build: bool, reason: Exception, reject: str | None):
     """Build (or rebuild) after `reason`, or refuse when building is not allowed."""
     if not build:
@@ -91,7 +91,7 @@ def _build(spec, options, root, build: bool, reason: Exception, reject: str | No
         ) from None
     if not isinstance(reason, MissingBuild):
         log.warning("rebuilding the library for %s: %s", spec.name, reason)
-    from symbolic.codegen import ensure_built  # build-time world, imported on demand
+    from nullimpact.symbolic.codegen import ensure_built  # build-time world, imported on demand
 
     result = ensure_built(spec, options, root, reject=reject)
     return result.directory, result.manifest

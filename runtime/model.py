@@ -12,12 +12,12 @@ from typing import Any
 
 import numpy as np
 
-from symbolic.errors import ConfigError
-from symbolic.models.urdf_chain import SpatialChain
-from symbolic.params import Layout
-from symbolic.robot import RobotSpec, robot_from_dict
+from nullimpact.errors import ConfigError
+from nullimpact.description.urdf_chain import SpatialChain
+from nullimpact.build.layouts import Layout
+from nullimpact.description.planar import RobotSpec, robot_from_dict
 
-from runtime.library import Library, LibraryError
+from nullimpact.build.library import Library, LibraryError
 
 REQUIRED_FUNCTIONS = ("fk", "jacobian", "jdot_qd", "mass_matrix", "bias", "kinetic_energy",
                       "inverse_task_inertia", "index", "index_gradient", "chunk")

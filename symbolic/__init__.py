@@ -1,20 +1,6 @@
-"""Build-time half of nullimpact: the exact symbolic model (CasADi) and its code generation.
+"""nullimpact.symbolic: the build-time layer, the exact symbolic model (CasADi) and its C.
 
-Importing this package does not import CasADi; `symbolic.models.planar`, `kdjsd`,
-`functions` and `codegen` do. The CasADi-free modules (`robot`, `manifest`,
-`validation`, `errors`) are shared with the runtime.
+Only this subpackage imports CasADi. It turns a robot description (`nullimpact.description`)
+into generated C under the build contract (`nullimpact.build`); the runtime never imports it
+except to build a missing library. Importing the package itself loads nothing.
 """
-
-from .errors import BuildError, ConfigError, NullimpactError
-from .robot import DDARM_II, PAPER_Q0, Link, RobotSpec, load_robot
-
-__all__ = [
-    "BuildError",
-    "ConfigError",
-    "NullimpactError",
-    "DDARM_II",
-    "PAPER_Q0",
-    "Link",
-    "RobotSpec",
-    "load_robot",
-]

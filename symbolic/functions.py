@@ -24,17 +24,17 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from . import contact, kdjsd, trajectory
-from .models.planar import build_arm, impact_index, planar_plant
-from .manifest import BuildOptions
-from .models.interface import ModelExpressions, forward_dynamics, kinetic_energy
-from .models.spatial import body_points, build_spatial
-from .models.spatial_aba import plant_dynamics
-from .models.urdf_chain import SpatialChain
-from .params import Layout, control_layout, memory_layout, substep_layout, theta_layout
-from .robot import RobotSpec
-from .sensing import index_switch
-from .stable_kernels import stable_flow_function
+from nullimpact.symbolic import contact, kdjsd, trajectory
+from nullimpact.symbolic.models.planar import build_arm, impact_index, planar_plant
+from nullimpact.build.key import BuildOptions
+from nullimpact.symbolic.models.interface import ModelExpressions, forward_dynamics, kinetic_energy
+from nullimpact.symbolic.models.spatial import body_points, build_spatial
+from nullimpact.symbolic.models.spatial_aba import plant_dynamics
+from nullimpact.description.urdf_chain import SpatialChain
+from nullimpact.build.layouts import Layout, control_layout, memory_layout, substep_layout, theta_layout
+from nullimpact.description.planar import RobotSpec
+from nullimpact.symbolic.sensing import index_switch
+from nullimpact.symbolic.stable_kernels import stable_flow_function
 
 
 def _gains(th: dict) -> kdjsd.Gains:

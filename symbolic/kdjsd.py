@@ -12,9 +12,9 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from .models.planar import ArmExpressions, impact_index
-from .models.interface import spd_solve
-from .robot import STABLE_MAX_JOINTS, RobotSpec
+from nullimpact.symbolic.models.planar import ArmExpressions, impact_index
+from nullimpact.symbolic.models.interface import spd_solve
+from nullimpact.description.planar import STABLE_MAX_JOINTS, RobotSpec
 
 
 def inv2(A: ca.SX) -> ca.SX:

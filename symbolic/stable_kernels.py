@@ -21,8 +21,8 @@ from collections.abc import Callable
 
 import casadi as ca
 
-from . import kdjsd
-from .models.interface import ModelExpressions
+from nullimpact.symbolic import kdjsd
+from nullimpact.symbolic.models.interface import ModelExpressions
 
 KernelFactory = Callable[[str, list, list, list, list], ca.Function]
 """(name, inputs, outputs, input names, output names) -> Function (prefixed, CSE'd, dense)."""

@@ -48,7 +48,7 @@ def unit(v) -> np.ndarray:
 def odd_five_link():
     """A 5-link arm with short, light second and fourth links (0.05 m, 0.5 kg), inside the robot
     property's bounds: it folds (q₂ → ±π) on shallow walls, and IPOPT drifts far on it."""
-    from symbolic.robot import robot_from_dict
+    from nullimpact.description.planar import robot_from_dict
 
     return robot_from_dict({"name": "odd-5", "links": [
         {"length": 0.6, "com": 0.3, "mass": 5.0, "inertia": 0.2},

@@ -15,12 +15,12 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from symbolic import kdjsd
-from symbolic.models import interface
-from symbolic.models.spatial import SpatialExpressions, build_spatial
-from symbolic.models.spatial_aba import plant_dynamics
-from symbolic.models.spatial_robot import chain_from_mapping
-from symbolic.models.urdf_chain import SpatialChain
+from nullimpact.symbolic import kdjsd
+from nullimpact.symbolic.models import interface
+from nullimpact.symbolic.models.spatial import SpatialExpressions, build_spatial
+from nullimpact.symbolic.models.spatial_aba import plant_dynamics
+from nullimpact.description.builtin import chain_from_mapping
+from nullimpact.description.urdf_chain import SpatialChain
 
 ROBOTS = ("panda", "iiwa14", "user")
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from runtime.commands.bench import TARGETS, format_bench, period_exponent, run_bench
+from nullimpact.bench.planar import TARGETS, format_bench, period_exponent, run_bench
 
 KEYS = ("project_ms", "c_floor_ms", "numpy_ms", "casadi_call_ms", "ratio_c_floor", "speedup_numpy",
         "speedup_casadi_call", "codegen_clean_s", "codegen_noop_s")
@@ -39,7 +39,7 @@ def test_period_exponent_is_the_log_log_slope():
 
 def test_spatial_bench_row_runs(panda_model):
     """The spatial row's paths (project, MuJoCo, Pinocchio, control call) on the session's Panda build."""
-    from runtime.commands.spatial_bench import SPATIAL_TARGETS, format_spatial, spatial_row
+    from nullimpact.bench.spatial import SPATIAL_TARGETS, format_spatial, spatial_row
 
     row = spatial_row("panda", rounds=1, duration=0.02, codegen=None, model=panda_model)
     assert row["robot"] == "panda" and row["run_ms"] > 0 and row["control_us"] > 0

@@ -14,11 +14,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from runtime import loader
-from runtime.loader import StaleLibraryError, load_model
-from symbolic.errors import BuildError
-from symbolic.manifest import DEFAULT_FLAGS, MANIFEST_NAME, BuildOptions, build_key, key_hash, prefix_for
-from symbolic.robot import DDARM_II, Link, RobotSpec
+from nullimpact import loader
+from nullimpact.loader import StaleLibraryError, load_model
+from nullimpact.errors import BuildError
+from nullimpact.build.key import DEFAULT_FLAGS, BuildOptions, build_key, key_hash
+from nullimpact.build.manifest import MANIFEST_NAME, prefix_for
+from nullimpact.description.planar import DDARM_II, Link, RobotSpec
 
 # A small robot of its own so these builds never touch the default library.
 ROBOT = RobotSpec("robustness", tuple(Link(0.3, 0.12, 2.0 + i, 0.02) for i in range(3)))
@@ -65,7 +66,7 @@ def built_root(tmp_path_factory) -> Path:
 
 
 def _reference_M() -> np.ndarray:
-    from runtime.oracle.numpy_reference import NumpyArm
+    from nullimpact.oracle.numpy_reference import NumpyArm
 
     return NumpyArm(ROBOT).mass_matrix(Q)
 
@@ -102,10 +103,10 @@ def test_damaged_build_is_detected_and_rebuilt(built_root, damage):
 
 
 def _build_in_child(root: str) -> tuple[bool, list]:
-    from symbolic.codegen import ensure_built
+    from nullimpact.symbolic.codegen import ensure_built
 
     res = ensure_built(ROBOT, BuildOptions(), Path(root))
-    from runtime.loader import load_model as lm
+    from nullimpact.loader import load_model as lm
 
     return res.built, lm(ROBOT, root=root).mass_matrix(Q).tolist()
 
@@ -123,7 +124,7 @@ def test_four_concurrent_builders_make_one_build(tmp_path):
 def test_killed_builder_does_not_block_the_next_build(tmp_path):
     code = (
         "import sys; from pathlib import Path; sys.path[:0] = [%r];"
-        "from symbolic.codegen import ensure_built; from tests.test_build_robustness import ROBOT;"
+        "from nullimpact.symbolic.codegen import ensure_built; from tests.test_build_robustness import ROBOT;"
         "ensure_built(ROBOT, root=Path(%r))" % (str(Path(__file__).parents[1]), str(tmp_path))
     )
     child = subprocess.Popen([sys.executable, "-c", code])
@@ -141,7 +142,7 @@ def test_killed_builder_does_not_block_the_next_build(tmp_path):
 
 
 def test_abi_and_work_sizes_are_checked_at_load(built_root, monkeypatch):
-    from runtime.library import LibraryError, Library
+    from nullimpact.build.library import LibraryError, Library
 
     d = _dir(built_root)
     manifest = json.loads((d / MANIFEST_NAME).read_text())
@@ -156,7 +157,7 @@ def test_abi_and_work_sizes_are_checked_at_load(built_root, monkeypatch):
 
 
 def test_sources_edited_after_import_refuse_to_build(tmp_path, monkeypatch):
-    from symbolic import codegen
+    from nullimpact.symbolic import codegen
 
     monkeypatch.setattr(codegen, "sources_on_disk_digest", lambda: "edited-on-disk")
     with pytest.raises(BuildError, match=r"sources in symbolic/ changed after this process loaded them"):

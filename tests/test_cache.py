@@ -17,11 +17,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import runtime.loader
-from runtime import StaleLibraryError, load_model
-from symbolic.codegen import ensure_built
-from symbolic.manifest import BuildOptions, CorruptBuild, build_key, file_sha256, key_hash, verify_build
-from symbolic.robot import DDARM_II, RobotSpec
+import nullimpact.loader
+from nullimpact import StaleLibraryError, load_model
+from nullimpact.symbolic.codegen import ensure_built
+from nullimpact.build.key import BuildOptions, build_key, key_hash
+from nullimpact.build.manifest import CorruptBuild, file_sha256, verify_build
+from nullimpact.description.planar import DDARM_II, RobotSpec
 
 SEED = 5
 EXTRA_MASS = 1.0  # kg added to link 3
@@ -30,7 +31,7 @@ EXTRA_MASS = 1.0  # kg added to link 3
 @pytest.fixture(autouse=True)
 def fresh_model_cache(monkeypatch):
     """Each test starts with an empty in-process model cache."""
-    monkeypatch.setattr(runtime.loader, "_LOADED", {})
+    monkeypatch.setattr(nullimpact.loader, "_LOADED", {})
 
 
 @pytest.fixture(scope="module")
@@ -108,7 +109,7 @@ def test_changed_robot_parameter_gives_new_library(root, base_build):
         assert np.abs(M_new - M_old).max() > 0.01  # a real difference (kg m^2)
         np.testing.assert_array_equal(old.fk(q), new.fk(q))  # kinematics unchanged
     # loading the old one again in the same process still gives the old values
-    runtime.loader._LOADED.clear()
+    nullimpact.loader._LOADED.clear()
     again = load_model(old_spec, root=root, build=False)
     np.testing.assert_array_equal(again.mass_matrix(q), M_old)
 
@@ -178,7 +179,7 @@ def test_corrupted_library_is_detected_and_rebuilt(base_build, tmp_path, model):
 def test_parallel_lto_only_for_gcc_at_an_optimising_level_and_never_over_the_users_choice():
     """gcc gets -flto=auto (its partitions compile in parallel); clang, -O0 builds and a user's own
     -flto / -fno-lto keep exactly the flags they asked for."""
-    from symbolic.manifest import DEFAULT_FLAGS, PARALLEL_LTO_FLAG, compile_flags
+    from nullimpact.build.key import DEFAULT_FLAGS, PARALLEL_LTO_FLAG, compile_flags
 
     gcc = "gcc (Debian 12.2.0-14+deb12u1) 12.2.0"
     clang = "Debian clang version 14.0.6"
@@ -190,7 +191,7 @@ def test_parallel_lto_only_for_gcc_at_an_optimising_level_and_never_over_the_use
 
 
 def test_the_built_library_records_the_flags_it_was_compiled_with(base_build):
-    from symbolic.manifest import compile_flags, compiler_identity
+    from nullimpact.build.key import compile_flags, compiler_identity
 
     compiler = BuildOptions().resolved_compiler()
     assert base_build.manifest["compile_flags"] == list(compile_flags(BuildOptions(), compiler_identity(compiler)))

@@ -28,9 +28,9 @@ import numpy as np
 import pytest
 
 from _common import KAPPA, KD, KN, KP, DT, WALL_NORMAL, unit
-from symbolic.functions import build_functions
-from symbolic.manifest import BuildOptions
-from symbolic.params import Layout
+from nullimpact.symbolic.functions import build_functions
+from nullimpact.build.key import BuildOptions
+from nullimpact.build.layouts import Layout
 
 N_SAMPLES = 120
 RTOL = 1e-12

@@ -8,9 +8,9 @@ import textwrap
 
 import pytest
 
-from runtime.experiment.scenario import Scenario, load_scenario, scenario_from_dict
-from symbolic.errors import ConfigError
-from symbolic.robot import DDARM_II, load_robot, robot_from_dict
+from nullimpact.description.scenario import Scenario, load_scenario, scenario_from_dict
+from nullimpact.errors import ConfigError
+from nullimpact.description.planar import DDARM_II, load_planar_robot, robot_from_dict
 
 
 def _robot(**link_changes):
@@ -51,7 +51,7 @@ def test_robot_file_names_the_file(tmp_path):
     path = tmp_path / "arm.toml"
     path.write_text("name = 'x'\n" + "[[links]]\nlength = 0.3\ncom = 0.1\nmass = -2.0\ninertia = 0.1\n" * 3)
     with pytest.raises(ConfigError, match=rf"{path}: links\[0\]\.mass = -2\.0"):
-        load_robot(path)
+        load_planar_robot(path)
 
 
 def test_default_robot_roundtrips():
@@ -118,7 +118,7 @@ def test_scenario_file_names_the_file_and_reads_robot_relative(tmp_path):
 
 
 def test_defaults_roundtrip_through_print_config():
-    from runtime.experiment.scenario import default_toml
-    from symbolic._toml import tomllib
+    from nullimpact.description.scenario import default_toml
+    import tomllib
 
     assert scenario_from_dict(tomllib.loads(default_toml())) == Scenario()

@@ -37,10 +37,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from runtime import load_model
-from runtime.oracle.numpy_reference import NumpyArm, SingularityError, pack_params
-from symbolic.errors import NullimpactError
-from symbolic.robot import DDARM_II, Link, RobotSpec
+from nullimpact import load_model
+from nullimpact.oracle.numpy_reference import NumpyArm, SingularityError, pack_params
+from nullimpact.errors import NullimpactError
+from nullimpact.description.planar import DDARM_II, Link, RobotSpec
 
 RTOL = 1e-10
 COND_MAX = 1e4  # redraw configurations with cond(J_a) above this
@@ -334,5 +334,5 @@ def test_singular_ja_is_reported(model, arm):
 
 def test_reference_is_casadi_free():
     """The oracle must not lean on the symbolic layer: importing it loads no CasADi."""
-    code = "import sys, runtime.oracle.numpy_reference; assert 'casadi' not in sys.modules, 'casadi imported'"
+    code = "import sys, nullimpact.oracle.numpy_reference; assert 'casadi' not in sys.modules, 'casadi imported'"
     subprocess.run([sys.executable, "-c", code], check=True, cwd=Path(__file__).resolve().parent.parent)

@@ -16,12 +16,13 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from runtime.commands.cli import main
-from runtime.commands.export import control_samples, scenario_params, write_samples_csv
-from runtime.experiment.run import model_for, run_scenario
-from runtime.experiment.scenario import Scenario
-from symbolic import kdjsd
-from symbolic.export.package import params_text
+from nullimpact.commands.cli import main
+from nullimpact.export import control_samples, write_samples_csv
+from nullimpact.experiment.parameters import controller_params
+from nullimpact.experiment.run import model_for, run_scenario
+from nullimpact.description.scenario import Scenario
+from nullimpact.symbolic import kdjsd
+from nullimpact.symbolic.export.package import params_text
 
 HERE = Path(__file__).parent
 TOOLCHAIN = ("make", "cc", "gcc", "ar", "as", "ld")
@@ -76,7 +77,7 @@ def paper_run():
 def _replay(pkg: Path, tmp: Path, sc: Scenario | dict, samples: np.ndarray, n: int = 3, m: int = 2):
     """(exit code, torques.csv rows) of example_replay on `samples` with `sc`'s parameters."""
     write_samples_csv(tmp / "samples.csv", samples, n, m)
-    params = sc if isinstance(sc, dict) else scenario_params(sc)
+    params = sc if isinstance(sc, dict) else controller_params(sc)
     (tmp / "params.txt").write_text(params_text(params, "test"))
     res = subprocess.run([str(pkg / "example_replay"), str(tmp / "params.txt"), str(tmp / "samples.csv"),
                           str(tmp / "torques.csv")], capture_output=True, text=True)
@@ -152,7 +153,7 @@ def test_replay_matches_runtime_torques(package, paper_run, tmp_path, strategy):
     assert result.raw.status == "ok" and result.raw.ctrl.shape[0] == 1500
     code, out = _replay(package, tmp_path, result.scenario, control_samples(result))
     assert code == 0 and np.all(out[:, 4] == 0), "every sample NI_OK"
-    offs = model_for(result.scenario).control_layout.offsets()
+    offs = result.model.control_layout.offsets()
     tau = result.raw.ctrl[:, slice(*offs["tau"])]
     u = result.raw.ctrl[:, slice(*offs["u"])]
     rel = _torque_error(out[:, 1:4], tau)
@@ -172,7 +173,7 @@ def test_replay_matches_runtime_torques(package, paper_run, tmp_path, strategy):
 def _mx_flow(flow, arm) -> ca.Function:
     """`flow` as an MX Function (q, qd, u, κ, dt) → NULL_OUTPUTS that calls two SX sub-kernels:
     the shape of a flow kernel built from small pieces (the stable flow's, for long chains)."""
-    from symbolic.functions import _null_outputs
+    from nullimpact.symbolic.functions import _null_outputs
 
     n, m = arm.n, arm.task_dim
     ins = [arm.q, arm.qd, ca.SX.sym("u", m), ca.SX.sym("kappa"), ca.SX.sym("dt")]
@@ -187,21 +188,21 @@ def test_flow_kernel_given_as_an_mx_function(tmp_path, toolchain, monkeypatch):
     law) whose C keeps the package's rules (strict build, ni_* symbols only, no mutable data)
     and gives the runtime's τ to 1e-12 relative (as the fused kernel: the same law in doubles,
     only M, J and their factorisations computed once more), the switch included."""
-    from runtime.experiment.scenario import PAPER_SCENARIO
-    from symbolic.export import export_package
-    from symbolic.robot import DDARM_II
+    from nullimpact.description.scenario import PAPER_SCENARIO
+    from nullimpact.symbolic.export import export_package
+    from nullimpact.description.planar import DDARM_II
 
     paper_run = run_scenario(PAPER_SCENARIO)  # the paper's flow (the default scenario runs the stable one)
     paper = kdjsd.NULL_FLOWS["paper"]
     monkeypatch.setattr(kdjsd, "flows_for", lambda arm: {"paper": _mx_flow(paper, arm)})
     pkg = tmp_path / "pkg"
-    export_package(DDARM_II, pkg, scenario_params(paper_run.scenario), "test")
+    export_package(DDARM_II, pkg, controller_params(paper_run.scenario), "test")
     _make(pkg, toolchain)
     _check_library_symbols(pkg)
     kernels = (pkg / "ni_kernels.c").read_text()
     assert kernels.count("/* sub_first:") == 1 and kernels.count("/* sub_rest:") == 1  # the calls' own C
     code, out = _replay(pkg, tmp_path, paper_run.scenario, control_samples(paper_run))
-    offs = model_for(paper_run.scenario).control_layout.offsets()
+    offs = paper_run.model.control_layout.offsets()
     tau, u = paper_run.raw.ctrl[:, slice(*offs["tau"])], paper_run.raw.ctrl[:, slice(*offs["u"])]
     assert code == 0 and np.all(out[:, 4] == 0)
     rel = _torque_error(out[:, 1:4], tau)
@@ -211,10 +212,10 @@ def test_flow_kernel_given_as_an_mx_function(tmp_path, toolchain, monkeypatch):
 
 
 def test_flow_kernel_of_the_wrong_shape_is_refused(monkeypatch):
-    from symbolic.errors import BuildError
-    from symbolic.export.kernels import controller_functions
-    from symbolic.functions import model_kit
-    from symbolic.robot import DDARM_II
+    from nullimpact.errors import BuildError
+    from nullimpact.symbolic.export.kernels import controller_functions
+    from nullimpact.symbolic.functions import model_kit
+    from nullimpact.description.planar import DDARM_II
 
     q = ca.MX.sym("q", 3)
     monkeypatch.setattr(kdjsd, "flows_for", lambda arm: {"paper": ca.Function("bad_flow", [q], [q])})
@@ -243,7 +244,7 @@ def test_two_controllers_and_error_contract_in_c(package, paper_run, tmp_path, t
                            env={"PATH": toolchain}, capture_output=True, text=True)
     assert build.returncode == 0, build.stderr
     write_samples_csv(tmp_path / "samples.csv", control_samples(paper_run), 3, 2)
-    (tmp_path / "params.txt").write_text(params_text(scenario_params(paper_run.scenario), "test"))
+    (tmp_path / "params.txt").write_text(params_text(controller_params(paper_run.scenario), "test"))
     res = subprocess.run([str(exe), str(tmp_path / "params.txt"), str(tmp_path / "samples.csv")],
                          capture_output=True, text=True)
     assert res.returncode == 0 and "FAIL" not in res.stdout, res.stdout + res.stderr
@@ -262,7 +263,7 @@ def test_builds_with_clang_when_installed(package, paper_run, tmp_path):
     res = _make(copy, os.environ["PATH"], f"CC={clang}")
     assert "clang -std=c99" in res.stdout  # the Makefile took CC: the objects are clang's
     code, out = _replay(copy, tmp_path, paper_run.scenario, control_samples(paper_run))
-    tau = paper_run.raw.ctrl[:, slice(*model_for(paper_run.scenario).control_layout.offsets()["tau"])]
+    tau = paper_run.raw.ctrl[:, slice(*paper_run.model.control_layout.offsets()["tau"])]
     assert code == 0 and _torque_error(out[:, 1:4], tau).max() <= 1e-12
 
 
@@ -302,7 +303,7 @@ def panda_run(request, panda_model):
     """The default Panda scenario (spatial_setup) on the session's Panda library, with each
     null flow the package carries: 1.5 s at α = 45°, velocity+force, the wall 0.15 m ahead
     (first contact at 0.631 s)."""
-    from runtime.experiment.scenario import default_scenario
+    from nullimpact.description.scenario import default_scenario
 
     sc = default_scenario(panda_model.robot)
     return run_scenario(replace(sc, gains=replace(sc.gains, null_flow=request.param)))
@@ -323,7 +324,7 @@ def test_panda_replay_matches_a_runtime_run(panda_package, panda_model, panda_ru
     assert res.raw.status == "ok" and res.raw.ctrl.shape[0] == 1500
     samples = control_samples(res)
     _no_paths_of_this_machine(panda_package)
-    params = scenario_params(res.scenario)
+    params = controller_params(res.scenario)
     # the CLI wrote the same scenario's parameters into the package's example_params.txt
     example = dict(line.split(" ", 1) for line in (panda_package / "example_params.txt").read_text().splitlines()[1:])
     assert example["start"] == " ".join(repr(x) for x in params["start"]) and example["kd"] == "25.0 25.0 25.0"

@@ -20,12 +20,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from runtime import loader
-from runtime.loader import StaleLibraryError, load_model
-from symbolic.codegen import ensure_built
-from symbolic.errors import BuildError
-from symbolic.manifest import MANIFEST_NAME, BuildOptions, CorruptBuild, file_sha256, verify_build
-from symbolic.robot import Link, RobotSpec
+from nullimpact import loader
+from nullimpact.loader import StaleLibraryError, load_model
+from nullimpact.symbolic.codegen import ensure_built
+from nullimpact.errors import BuildError
+from nullimpact.build.key import BuildOptions
+from nullimpact.build.manifest import MANIFEST_NAME, CorruptBuild, file_sha256, verify_build
+from nullimpact.description.planar import Link, RobotSpec
 
 ROBOT = RobotSpec("hardening", (Link(0.31, 0.1, 3.0, 0.05), Link(0.27, 0.12, 2.0, 0.03), Link(0.2, 0.08, 1.0, 0.01)))
 ROOT = Path(__file__).resolve().parents[1]
@@ -83,7 +84,7 @@ def test_a_compiler_that_exits_0_with_a_bad_library_is_not_cached(tmp_path, body
 
 
 def test_compiler_version_in_invalid_utf8_is_not_a_crash(tmp_path):
-    from symbolic.manifest import compiler_identity
+    from nullimpact.build.key import compiler_identity
 
     # a working compiler (gcc underneath) whose --version is not UTF-8
     cc = _fake_cc(tmp_path, 'exec gcc "$@"', version=r"printf 'gcc \377\376 version\n'")
@@ -189,7 +190,7 @@ def test_manifest_of_the_wrong_shape_is_rebuilt_not_up_to_date(built, tmp_path):
 
 def _cli(*args: str, env: dict | None = None, user: int | None = None) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "runtime.commands.cli", *args], capture_output=True, text=True, cwd=ROOT,
+        [sys.executable, "-m", "nullimpact.commands.cli", *args], capture_output=True, text=True, cwd=ROOT,
         env={**os.environ, **(env or {})}, user=user, timeout=300,
     )
 
@@ -239,7 +240,7 @@ def test_read_only_cache_gives_one_line(tmp_path):
 
 
 def test_unwritable_default_cache_falls_back_to_the_user_cache(tmp_path, monkeypatch, caplog):
-    from symbolic import manifest as mf
+    from nullimpact.build import manifest as mf
 
     generated, user = tmp_path / "generated", tmp_path / "home" / ".cache" / "nullimpact"
     roots = [mf.CacheRoot(generated, "generated/", False, "make generated/ writable"),
@@ -271,7 +272,7 @@ def test_kill_9_of_codegen_leaves_no_compiler_running(tmp_path):
     # the compiler and a child of its own (as gcc has cc1 and as): both record their PID and sleep
     cc = _fake_cc(tmp_path, f"sleep 300 & echo $! >> {pids}; echo $$ >> {pids}; wait")
     builder = subprocess.Popen(
-        [sys.executable, "-m", "runtime.commands.cli", "codegen", "--robot", str(_robot_file(tmp_path)),
+        [sys.executable, "-m", "nullimpact.commands.cli", "codegen", "--robot", str(_robot_file(tmp_path)),
          "--root", str(tmp_path / "cache"), "--cc", cc], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 120
     while time.time() < deadline and (not pids.exists() or len(pids.read_text().split()) < 2):
@@ -291,7 +292,7 @@ def test_kill_9_of_codegen_leaves_no_compiler_running(tmp_path):
 
 
 def test_source_hash_covers_subpackages_and_robot_descriptions(tmp_path):
-    from symbolic.manifest import sources_on_disk_digest
+    from nullimpact.build.key import sources_on_disk_digest
 
     tree = tmp_path / "symbolic"
     shutil.copytree(ROOT / "symbolic", tree, ignore=shutil.ignore_patterns("__pycache__"))

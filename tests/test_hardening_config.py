@@ -14,13 +14,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from runtime.budget import ENV
-from runtime.commands.cli import main
-from runtime.experiment.scenario import FIELDS, Scenario, scenario_from_dict, with_values
-from runtime.sweeps.spec import sweep_from_dict
-from symbolic import validation as v
-from symbolic.errors import ConfigError
-from symbolic.robot import DDARM_II, robot_from_dict
+from nullimpact.errors import clip_text
+from nullimpact.budget import ENV
+from nullimpact.commands.cli import main
+from nullimpact.description.scenario import FIELDS, Scenario, scenario_from_dict, with_values
+from nullimpact.sweeps.spec import sweep_from_dict
+from nullimpact.description import validation as v
+from nullimpact.errors import ConfigError
+from nullimpact.description.planar import DDARM_II, robot_from_dict
 
 
 @pytest.fixture(autouse=True)
@@ -89,7 +90,7 @@ def test_sweep_whose_longest_run_is_over_the_budget_is_refused_up_front():
 
 def test_planned_estimate_equals_the_simulators(model):
     # the sweep plans with the planar layouts, the simulator with the library's: the same bytes
-    from runtime.simulate import log_bytes, planned_log_bytes
+    from nullimpact.plants.embedded import log_bytes, planned_log_bytes
 
     periods = 40 * model.chunk_periods
     assert planned_log_bytes(model.n, model.substeps, periods) == log_bytes(model, periods)
@@ -136,11 +137,11 @@ def test_robot_values_beyond_their_range(link, match):
 def test_values_at_the_top_of_the_ranges_run_without_overflow():
     # the largest accepted speed limit, gains and wall stiffness: no OverflowError, no NaN status;
     # the run stops on its own guards or finishes
-    from runtime.experiment.run import run_scenario
+    from nullimpact.experiment.run import run_scenario
 
     top = with_values(Scenario(), {"limits.max_joint_speed": 1e6, "limits.max_condition": 1e16,
                                    "gains.kp": [1e12, 1e12]}, "test")
-    from runtime.experiment.run import NullimpactWarning
+    from nullimpact.experiment.run import NullimpactWarning
 
     with pytest.warns(NullimpactWarning, match=r"task loop's sampled radius"):  # said before it runs
         res = run_scenario(top)
@@ -288,15 +289,15 @@ def test_messages_about_huge_values_are_short(data):
 
 def test_long_compiler_output_is_clipped():
     text = "\n".join(f"warning {i}: something" for i in range(100_000))
-    clipped = v.clip_text(text)
+    clipped = clip_text(text)
     assert clipped.startswith("[… earlier output cut]") and clipped.endswith("warning 99999: something")
     assert len(clipped) < 4100
 
 
 def test_casadi_warnings_do_not_precede_our_error(capfd):
     # a robot below the validated ranges (built in Python, bypassing the checks): IPOPT meets NaN
-    from runtime.experiment.initial import InitialConfigError, optimal_q0
-    from symbolic.robot import Link, RobotSpec
+    from nullimpact.experiment.initial import InitialConfigError, optimal_q0
+    from nullimpact.description.planar import Link, RobotSpec
 
     spec = RobotSpec("thin", (Link(1.0, 0.0, 1.0, 1e-300), Link(1e-300, 0.0, 1.0, 0.0), Link(1.0, 1.0, 1.0, 0.0)))
     with pytest.raises(InitialConfigError) as err:

@@ -13,12 +13,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from runtime.experiment import initial
-from runtime.experiment.initial import RESIDUAL_TOL, InitialConfigError, optimal_q0, optimal_q0_spatial
-from runtime.experiment.optimality import REDUCED_GRADIENT_TOL, certify_maximum
-from runtime.experiment.scenario import default_scenario
-from runtime.sweeps.spec import apply_parameters, sample_parameters, unknown_wall_spec
-from symbolic.robot import DDARM_II
+from nullimpact.experiment import initial
+from nullimpact.experiment.initial import RESIDUAL_TOL, InitialConfigError, optimal_q0, optimal_q0_spatial
+from nullimpact.experiment.optimality import REDUCED_GRADIENT_TOL, certify_maximum
+from nullimpact.description.scenario import default_scenario
+from nullimpact.sweeps.spec import apply_parameters, sample_parameters, unknown_wall_spec
+from nullimpact.description.planar import DDARM_II
 
 STEP = 1e-3
 """rad along the manifold for the local-maximum test. Near a maximum with curvature κ ≈ 0.05–0.2
@@ -87,8 +87,8 @@ def test_a_refused_answer_many_turns_away_is_polished_from_its_wrapped_angles(tm
     refused by the check (reduced gradient 2.2e-6 of |∇m| there). The same point with its angles
     wrapped, solved again, is the local maximum by the independent test."""
     from conftest import SPATIAL_TEST_FLAGS
-    from runtime import load_model
-    from symbolic.manifest import BuildOptions
+    from nullimpact import load_model
+    from nullimpact.build.key import BuildOptions
     from _common import odd_five_link
 
     spec = odd_five_link()
@@ -202,7 +202,7 @@ def test_a_refused_point_keeps_the_one_line_error_and_says_why(model, monkeypatc
 def test_spatial_ipopt_answer_passes_the_check_and_a_failed_status_is_checked(monkeypatch):
     """Panda's default scenario: IPOPT's converged answer passes the bounded check too, so a
     non-success status with that same point is accepted; a point off the manifold is refused."""
-    from symbolic.models.spatial_robot import resolve_chain
+    from nullimpact.description.builtin import resolve_chain
 
     chain = resolve_chain("panda")
     sc = default_scenario(chain)
@@ -223,7 +223,7 @@ def test_a_local_infeasibility_is_retried_with_the_adaptive_barrier():
     """iiwa14, its study's sample 57 (seed 2026): from the robot's seed, whose tool point is the
     start, IPOPT's monotone barrier ends 'Infeasible_Problem_Detected' 0.23 m off the point. The
     adaptive barrier from the same seed finds the constrained maximum, which the check accepts."""
-    from symbolic.models.spatial_robot import resolve_chain
+    from nullimpact.description.builtin import resolve_chain
 
     chain = resolve_chain("iiwa14")
     study = unknown_wall_spec(200, None, default_scenario(chain))

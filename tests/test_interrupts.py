@@ -17,16 +17,16 @@ from pathlib import Path
 import psutil
 import pytest
 
-from runtime.reports.outputs import clean_leftovers, prepare_out_dir
+from nullimpact.reports.outputs import clean_leftovers, prepare_out_dir
 
 ROOT = Path(__file__).resolve().parents[1]
-CLI = [sys.executable, "-m", "runtime.commands.cli"]
+CLI = [sys.executable, "-m", "nullimpact.commands.cli"]
 SET = ("summary.json", "trajectory.csv", "run.png")
 
 WRITER = textwrap.dedent("""
     import os, sys
     from pathlib import Path
-    from runtime.reports import outputs
+    from nullimpact.reports import outputs
 
     out, kill_at = Path(sys.argv[1]), int(sys.argv[2])
     def write_set(tag, figure=True):
@@ -175,7 +175,7 @@ def test_kill_9_of_a_sweep_takes_its_workers_and_resource_tracker_with_it(tmp_pa
 ORPHAN = textwrap.dedent("""
     import os, subprocess, sys, time
     child = subprocess.Popen([sys.executable, "-c",
-        "import os, time; from runtime.sweeps.pool import _die_with_parent; "
+        "import os, time; from nullimpact.sweeps.pool import _die_with_parent; "
         "_die_with_parent(os.getppid(), use_prctl=False); print(os.getpid(), flush=True); time.sleep(600)"],
         stdout=subprocess.PIPE, text=True)
     print(child.stdout.readline().strip(), flush=True)

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from _common import unit
-from symbolic.robot import DDARM_II
+from nullimpact.description.planar import DDARM_II
 
 RTOL = 1e-10
 COND_SKIP = 1e4

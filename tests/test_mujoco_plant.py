@@ -19,17 +19,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from symbolic.errors import ConfigError
-from symbolic.robot import DDARM_II
+from nullimpact.errors import ConfigError
+from nullimpact.description.planar import DDARM_II
 
-from runtime.experiment.run import model_for, run_scenario
-from runtime.experiment.scenario import PAPER_SCENARIO, Scenario, scenario_from_dict
+from nullimpact.experiment.run import model_for, run_scenario
+from nullimpact.description.scenario import PAPER_SCENARIO, Scenario, scenario_from_dict
 
 from test_dynamics_independent import FOUR_LINK
 
 mujoco = pytest.importorskip("mujoco")
 
-from runtime.plants.mujoco_plant import MujocoSimulator, _NativeWall, build_mj_model  # noqa: E402
+from nullimpact.plants.mujoco_plant import MujocoSimulator, _NativeWall, build_mj_model  # noqa: E402
 
 PAPER = replace(PAPER_SCENARIO, q0="paper")  # the paper's method, eq. 17's null flow
 PENALTY = replace(PAPER, plant="mujoco")
@@ -147,7 +147,7 @@ def test_missing_mujoco_is_refused_with_an_install_hint(monkeypatch, capsys, tmp
     monkeypatch.setitem(sys.modules, "mujoco", None)
     with pytest.raises(ConfigError, match=r"pip install 'nullimpact\[mujoco\]'"):
         run_scenario(scenario_from_dict({"plant": "mujoco", "q0": "paper"}))
-    from runtime.commands.cli import main
+    from nullimpact.commands.cli import main
 
     assert main(["run", "--plant", "mujoco", "--out", str(tmp_path / "run")]) == 2
     err = capsys.readouterr().err.strip()
@@ -156,7 +156,7 @@ def test_missing_mujoco_is_refused_with_an_install_hint(monkeypatch, capsys, tmp
 
 
 def test_embedded_runs_do_not_import_mujoco(model):
-    code = ("import sys\nfrom runtime.experiment.run import run_scenario\nfrom runtime.experiment.scenario import Scenario\n"
+    code = ("import sys\nfrom nullimpact.experiment.run import run_scenario\nfrom nullimpact.description.scenario import Scenario\n"
             "run_scenario(Scenario(q0='paper'))\nprint('mujoco' in sys.modules)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          cwd=Path(__file__).resolve().parents[1])
@@ -174,7 +174,7 @@ def test_compare_plants_side_by_side(tmp_path):
     first peak agrees to 1e-3: the contact still cancels the share d = 1e-4 of the controller's
     push, about 0.8·K_d/ω·d = 1e-5 of the peak (measured +8e-6; +8.5% at the old d = 0.9999),
     README "Plants")."""
-    from runtime.plants.compare import compare_plants
+    from nullimpact.studies.plant_comparison import compare_plants
 
     by_model = compare_plants(tmp_path / "cmp", PAPER, echo=lambda _: None, alphas=(45.0,), strategies=("velocity+force",))
     assert {p.name for p in (tmp_path / "cmp").iterdir()} == {"compare.md", "compare.json", "forces.png"}
@@ -189,7 +189,7 @@ def test_compare_plants_side_by_side(tmp_path):
 
 
 def test_cli_runs_on_mujoco(tmp_path, capsys):
-    from runtime.commands.cli import main
+    from nullimpact.commands.cli import main
 
     out = tmp_path / "run"
     assert main(["run", "--plant", "mujoco", "--q0", "paper", "--duration", "0.8", "--no-plot", "--out", str(out)]) == 0
@@ -221,7 +221,7 @@ def test_urdf_import_strips_meshes_fixes_locked_joints_and_keeps_the_inertia(mod
     """The URDF path a spatial robot will take: MuJoCo's import of DDArm-II written as URDF has the
     project's M (to rounding), no damping or friction, and the wrist locked at 0.4 rad is fixed
     with its angle folded into the tool frame (tool point = tip + R(Σq + 0.1 + 0.4)·offset)."""
-    from runtime.plants.mjcf import urdf_spec
+    from nullimpact.plants.mjcf import urdf_spec
 
     robot = urdf_spec(mujoco, _ddarm_urdf(), "tool", (0.05, 0.0, 0.0), {"wrist": 0.4}, (0.0, 0.0, 0.0))
     robot.spec.body(robot.tool_body).add_site(name="tool", pos=list(robot.tool_offset))

@@ -14,12 +14,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from runtime.experiment.run import run_scenario, torque_ratios
-from runtime.experiment.scenario import default_scenario, scenario_from_dict
+from nullimpact.experiment.run import run_scenario, torque_ratios
+from nullimpact.description.scenario import default_scenario, scenario_from_dict
 
 mujoco = pytest.importorskip("mujoco")
 
-from runtime.plants.mujoco_plant import TOOL_SITE, build_mj_model  # noqa: E402
+from nullimpact.plants.mujoco_plant import TOOL_SITE, build_mj_model  # noqa: E402
 
 SAMPLES = 200
 
@@ -46,7 +46,7 @@ def _worst_differences(sc, mass_matrix, gravity, tool_point) -> tuple[float, flo
 def _casadi_model(chain):
     import casadi as ca
 
-    from symbolic.models.spatial import build_spatial
+    from nullimpact.symbolic.models.spatial import build_spatial
 
     e = build_spatial(chain)
     fn = ca.Function("ref", [e.q], [e.M, e.g, e.p])
@@ -68,7 +68,7 @@ def test_panda_mass_matrix_gravity_and_tool_match_the_library(panda_model, wall_
 
 def test_iiwa14_mass_matrix_gravity_and_tool_match_the_expressions():
     """iiwa14 against its CasADi SX model (no build needed); tolerances as for the Panda."""
-    from symbolic.models.spatial_robot import resolve_chain
+    from nullimpact.description.builtin import resolve_chain
 
     chain = resolve_chain("iiwa14")
     sc = replace(default_scenario(chain), plant="mujoco")
@@ -123,8 +123,8 @@ def test_a_spatial_scenario_may_ask_for_mujoco():
 
 def test_a_chain_not_based_at_the_urdf_root_is_refused_in_one_line():
     """MuJoCo puts the URDF's root at the world origin; a chain based elsewhere would be displaced."""
-    from symbolic.errors import ConfigError
-    from symbolic.models.spatial_robot import resolve_chain
+    from nullimpact.errors import ConfigError
+    from nullimpact.description.builtin import resolve_chain
 
     chain = replace(resolve_chain("iiwa14"), base_link="iiwa_link_1")
     sc = replace(default_scenario(resolve_chain("iiwa14")), robot=chain, plant="mujoco")
@@ -137,8 +137,8 @@ def test_compare_plants_puts_panda_side_by_side(panda_model, tmp_path):
     """`compare-plants --robot panda`, cut to one run: both walls, the claims, the tables written."""
     import json
 
-    from runtime.commands.cli import build_parser
-    from runtime.plants.compare import compare_plants
+    from nullimpact.commands.cli import build_parser
+    from nullimpact.studies.plant_comparison import compare_plants
 
     args = build_parser().parse_args(["compare-plants", "--robot", "panda"])
     assert args.robot == "panda"

@@ -16,11 +16,11 @@ import numpy as np
 import pytest
 
 from _common import paper_theta
-from symbolic import kdjsd
-from symbolic.functions import LAW_INPUTS, build_functions
-from symbolic.manifest import DEFAULT_FLAGS, BuildOptions
-from symbolic.params import THETA
-from symbolic.robot import DDARM_II, PAPER_Q0
+from nullimpact.symbolic import kdjsd
+from nullimpact.symbolic.functions import LAW_INPUTS, build_functions
+from nullimpact.build.key import DEFAULT_FLAGS, BuildOptions
+from nullimpact.build.layouts import THETA
+from nullimpact.description.planar import DDARM_II, PAPER_Q0
 
 
 def _doubled(arm, dec, u, kappa, dt):

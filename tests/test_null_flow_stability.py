@@ -14,11 +14,11 @@ import warnings
 import numpy as np
 import pytest
 
-from runtime.experiment.diagnosis import HELD_INPUT_STABILITY_LIMIT, STIFF_NULL_FLOW, null_flow_rates
-from runtime.experiment.run import NullimpactWarning, run_scenario
-from runtime.experiment.scenario import PAPER_SCENARIO, Scenario, scenario_from_dict
-from runtime.simulate import scenario_theta
-from symbolic.kdjsd import STABLE_RATE_MARGIN
+from nullimpact.experiment.diagnosis import HELD_INPUT_STABILITY_LIMIT, STIFF_NULL_FLOW, null_flow_rates
+from nullimpact.experiment.run import NullimpactWarning, run_scenario
+from nullimpact.description.scenario import PAPER_SCENARIO, Scenario, scenario_from_dict
+from nullimpact.experiment.parameters import scenario_theta
+from nullimpact.symbolic.kdjsd import STABLE_RATE_MARGIN
 
 # sample 23 of `nullimpact study unknown-wall` (seed 2026): the velocity strategy diverges at
 # t = 0.219 s while cond(J_a) is below 11; q0 is the IPOPT maximiser, given so no solver runs
@@ -114,7 +114,7 @@ AFTER_SWITCH = {
 
 def test_a_runaway_after_the_force_switch_is_diagnosed(model):
     """eq. 18 turns u by ~140° at the impact; ν_d jumps ~40× and the paper's flow runs away."""
-    from runtime.experiment.diagnosis import SWITCH_RUNAWAY
+    from nullimpact.experiment.diagnosis import SWITCH_RUNAWAY
 
     sc = scenario_from_dict(AFTER_SWITCH, source="test")
     res = run_scenario(sc)
@@ -139,8 +139,8 @@ with the first strategy that did (diagnosed as a stiff flow)."""
 
 @pytest.fixture(scope="module")
 def study_scenarios():
-    from runtime.sweeps.runner import plan_runs
-    from runtime.sweeps.spec import unknown_wall_spec
+    from nullimpact.sweeps.runner import plan_runs
+    from nullimpact.sweeps.spec import unknown_wall_spec
 
     runs = plan_runs(unknown_wall_spec(max(PAPER_DIVERGED_FIRST) + 1))
     return {r["sample"]: r["scenario"] for r in runs if PAPER_DIVERGED_FIRST.get(r["sample"]) == r["strategy"]}

@@ -4,7 +4,7 @@ The paper scenario (formulation.md, section 5, alpha = pi/4): start (0, 0.15), v
 sin psi) with psi = 135 deg - 45 deg, 0.4 m/s after a 0.2 s quintic ramp, the paper's gains,
 the wall x - y + 0.4 = 0 with K_s = 2e5 N/m and no damping, the eq. 18 force switch on, 1 kHz
 control, RK4 with 5 substeps. It runs for 1.5 s from the paper's q(0), once by iterating the
-generated `period` from Python and once through `runtime.oracle.numpy_reference.simulate`. The tip
+generated `period` from Python and once through `nullimpact.oracle.numpy_reference.simulate`. The tip
 reaches the wall at t = 0.725 s, bounces a few times and ends pressing on it. The per-substep
 logs [q, qd, p, p_d, F] and the per-period control logs must agree.
 
@@ -40,10 +40,10 @@ import time
 import numpy as np
 import pytest
 
-from runtime import load_model
-from runtime.oracle.numpy_reference import simulate
-from runtime.experiment.initial import optimal_q0
-from symbolic.robot import DDARM_II, PAPER_Q0, tapered_arm
+from nullimpact import load_model
+from nullimpact.oracle.numpy_reference import simulate
+from nullimpact.experiment.initial import optimal_q0
+from nullimpact.description.planar import DDARM_II, PAPER_Q0, tapered_arm
 
 PSI = np.deg2rad(135.0 - 45.0)
 V = np.array([np.cos(PSI), np.sin(PSI)])

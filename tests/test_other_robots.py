@@ -18,12 +18,13 @@ from hypothesis import HealthCheck, assume, given, settings
 
 from _common import odd_five_link
 from conftest import SPATIAL_TEST_FLAGS
-from runtime import load_model
-from runtime.experiment.initial import InitialConfigError, check_reachable
-from runtime.experiment.run import run_scenario, use_model
-from runtime.experiment.scenario import Gains, Scenario, Trajectory, Wall
-from symbolic.manifest import BuildOptions
-from symbolic.robot import robot_from_dict
+from nullimpact import load_model
+from nullimpact.experiment.initial import InitialConfigError, check_reachable
+from nullimpact.experiment.run import run_scenario
+from nullimpact.loader import remember
+from nullimpact.description.scenario import Gains, Scenario, Trajectory, Wall
+from nullimpact.build.key import BuildOptions
+from nullimpact.description.planar import robot_from_dict
 from test_properties import robots
 
 START = np.array([0.0, 0.45])
@@ -59,7 +60,7 @@ def _assert_never_diverges(spec, cache, start: np.ndarray = START, ahead: float 
     """Run normal, velocity and velocity+force: each ends ok (having hit the wall) or stops on
     cond(J M⁻¹ Jᵀ) at the workspace boundary, never `diverged`. Returns the statuses."""
     model = load_model(spec, options=BuildOptions(flags=SPATIAL_TEST_FLAGS), root=cache)  # -O0: seconds of gcc
-    use_model(model)
+    remember(model)
     statuses = {}
     for strategy in ("normal", "velocity", "velocity+force"):
         result = run_scenario(_scenario(spec, strategy, start, ahead))
@@ -109,11 +110,11 @@ def test_stable_flow_stays_slow_and_contractive_after_the_switch(cache):
     trust radius keeps the joints' step per period below Δ, and the flow's rate on the manifold,
     with the scale's own variation included, well below the held-torque limit 2: the eigenvalues
     of Ẑ(∂V/∂q)Z by central differences (h = 1e-7 rad: truncation ~h²·|∂³V| ≪ the 0.1 margin)."""
-    from symbolic.kdjsd import STABLE_STEP
+    from nullimpact.symbolic.kdjsd import STABLE_STEP
 
     spec = ROBOTS["equal-4"]
     model = load_model(spec, options=BuildOptions(flags=SPATIAL_TEST_FLAGS), root=cache)
-    use_model(model)
+    remember(model)
     sc = _scenario(spec, "velocity+force")
     res = run_scenario(sc)
     assert res.raw.status == "ok", res.raw.message
@@ -140,12 +141,12 @@ def test_stable_flow_rate_is_basis_free_where_the_partition_is_singular(cache):
     M; the logged ν_d = ẐV adds (∂Ẑ/∂q)V, which made the run `diverged` with "flow too stiff"
     (rate·dt = 47) while V's own rate·dt stayed under 1. The arm crossed the singularity of
     J M⁻¹ Jᵀ between two samples, so the run stops `singular` there."""
-    from runtime.experiment.diagnosis import null_flow_rates
-    from runtime.sweeps.spec import apply_parameters, unknown_wall_spec
+    from nullimpact.experiment.diagnosis import null_flow_rates
+    from nullimpact.sweeps.spec import apply_parameters, unknown_wall_spec
 
     spec = ROBOTS["equal-4"]
     model = load_model(spec, options=BuildOptions(flags=SPATIAL_TEST_FLAGS), root=cache)
-    use_model(model)
+    remember(model)
     base = replace(Scenario(robot=spec), gains=replace(Gains(), null_flow="stable"))
     sample = {"trajectory.alpha_deg": 40.20570363948778, "wall.angle_deg": -15.92874165132784,
               "wall.distance": 0.20803519945090806, "trajectory.start[0]": -0.2263473139849636,
@@ -177,9 +178,9 @@ def test_stable_flow_rate_is_basis_free_where_the_partition_is_singular(cache):
 def test_stable_flow_beyond_its_limit_is_refused_with_the_limit(cache):
     """One joint past STABLE_MAX_JOINTS the library carries the paper flow only, and a scenario
     asking for the stable one gets one ConfigError that names the key, the value and the limit."""
-    from runtime.simulate import scenario_theta
-    from symbolic.errors import ConfigError
-    from symbolic.robot import STABLE_MAX_JOINTS, tapered_arm
+    from nullimpact.experiment.parameters import scenario_theta
+    from nullimpact.errors import ConfigError
+    from nullimpact.description.planar import STABLE_MAX_JOINTS, tapered_arm
 
     spec = tapered_arm(STABLE_MAX_JOINTS + 1)
     model = load_model(spec, options=BuildOptions(flags=SPATIAL_TEST_FLAGS), root=cache)
@@ -195,9 +196,9 @@ def test_largest_stable_arm_builds_and_its_flow_matches_the_definition(cache):
     kernels agree with the flow's definition as one inlined graph (CasADi's interpreter)."""
     import casadi as ca
 
-    from symbolic import kdjsd
-    from symbolic.functions import NULL_OUTPUTS, _null_outputs, model_kit
-    from symbolic.robot import STABLE_MAX_JOINTS, tapered_arm
+    from nullimpact.symbolic import kdjsd
+    from nullimpact.symbolic.functions import NULL_OUTPUTS, _null_outputs, model_kit
+    from nullimpact.description.planar import STABLE_MAX_JOINTS, tapered_arm
 
     spec = tapered_arm(STABLE_MAX_JOINTS)
     model = load_model(spec, options=BuildOptions(flags=SPATIAL_TEST_FLAGS), root=cache)
@@ -223,12 +224,12 @@ def test_a_divergence_next_to_a_fold_is_named_and_a_lower_condition_limit_stops_
     with `none`, pushed along an unknown wall the arm folds (q₂ → −π) and, with cond(J M⁻¹ Jᵀ)
     still under the limit of 1000, the held-torque loop blows up. The run must say so, with the
     condition number it reached, and the limit it suggests must turn the run into a `singular` stop."""
-    from runtime.experiment.diagnosis import NEAR_SINGULAR, NEAR_SINGULAR_CONDITION
-    from runtime.sweeps.spec import apply_parameters, unknown_wall_spec
+    from nullimpact.experiment.diagnosis import NEAR_SINGULAR, NEAR_SINGULAR_CONDITION
+    from nullimpact.sweeps.spec import apply_parameters, unknown_wall_spec
 
     spec = odd_five_link()
     model = load_model(spec, options=BuildOptions(flags=SPATIAL_TEST_FLAGS), root=cache)
-    use_model(model)
+    remember(model)
     base = replace(Scenario(robot=spec), gains=replace(Gains(), null_flow="stable"))
     sample = {"wall.angle_deg": -47.10203613156811, "wall.distance": 0.20134588342744347,
               "trajectory.alpha_deg": 6.945975404657929}  # its study's sample 18 (seed 2026)

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from symbolic.errors import interrupt_behind
-from runtime.reports.outputs import OutputDirError, OutputWriteError, atomic_write, prepare_out_dir, write_json
+from nullimpact.errors import interrupt_behind
+from nullimpact.reports.outputs import OutputDirError, OutputWriteError, atomic_write, prepare_out_dir, write_json
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -78,7 +78,7 @@ def test_output_dir_with_other_files_needs_force(tmp_path):
 
 def test_cli_refuses_foreign_output_dir(tmp_path):
     (tmp_path / "thesis.tex").write_text("precious")
-    proc = subprocess.run([sys.executable, "-m", "runtime.commands.cli", "run", "--out", str(tmp_path), "--no-plot"],
+    proc = subprocess.run([sys.executable, "-m", "nullimpact.commands.cli", "run", "--out", str(tmp_path), "--no-plot"],
                           capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 2 and "already holds other files (thesis.tex)" in proc.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["thesis.tex"]
@@ -88,7 +88,7 @@ def test_ctrl_c_during_reproduce_keeps_finished_runs(tmp_path):
     cfg = tmp_path / "long.toml"
     cfg.write_text("[timing]\nduration = 30.0\n[limits]\nmax_condition = 1e12\nmax_joint_speed = 1e6\n")
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "runtime.commands.cli", "reproduce", "--config", str(cfg), "--out", str(out)],
+    proc = subprocess.Popen([sys.executable, "-m", "nullimpact.commands.cli", "reproduce", "--config", str(cfg), "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
     deadline = time.time() + 120
     while not (out / "summary.json").exists() and time.time() < deadline and proc.poll() is None:
@@ -131,7 +131,7 @@ class _FakeSolver:
 
 def test_ctrl_c_in_the_solver_output_conversion_waits_until_it_returns():
     # CASE: CI saw a Ctrl-C land inside CasADi's DM.__array__, which re-raised it as a SystemError.
-    from runtime.experiment.initial import _solve
+    from nullimpact.experiment.initial import _solve
 
     solver = _FakeSolver()
     with pytest.raises(KeyboardInterrupt):
@@ -167,7 +167,7 @@ def test_interrupt_behind_finds_ctrl_c_through_causes_and_contexts():
 
 
 def test_an_interrupt_re_raised_by_casadi_still_exits_130_with_one_line(monkeypatch, capsys):
-    from runtime.commands import cli
+    from nullimpact.commands import cli
 
     monkeypatch.setattr(cli, "_cmd_reproduce", lambda args: _interrupted_in_c())
     previous = signal.getsignal(signal.SIGINT)
@@ -180,7 +180,7 @@ def test_an_interrupt_re_raised_by_casadi_still_exits_130_with_one_line(monkeypa
 
 
 def test_reproduce_keeps_finished_runs_when_casadi_re_raises_the_interrupt(tmp_path, monkeypatch):
-    from runtime.experiment import reproduce as rep
+    from nullimpact.studies import paper as rep
 
     class Done:
         def summary(self):
@@ -197,7 +197,7 @@ def test_reproduce_keeps_finished_runs_when_casadi_re_raises_the_interrupt(tmp_p
 
 
 def test_other_errors_are_not_taken_for_interrupts(monkeypatch):
-    from runtime.commands import cli
+    from nullimpact.commands import cli
 
     def broken(args):
         raise SystemError("a real bug")

@@ -13,8 +13,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from symbolic.models.interface import spd_solve
-from symbolic.models.planar import (
+from nullimpact.symbolic.models.interface import spd_solve
+from nullimpact.symbolic.models.planar import (
     ABA_PLANT_FROM,
     absolute_angle_dynamics,
     absolute_motion,
@@ -25,7 +25,7 @@ from symbolic.models.planar import (
     planar_plant,
     tip_jacobian,
 )
-from symbolic.robot import resolve_robot, tapered_arm
+from nullimpact.description.planar import resolve_robot, tapered_arm
 
 # The three methods are the same dynamics in different operation orders: they agree to rounding,
 # amplified by cond(M) (≤ 1e4 for these arms at random q), so 1e-10 relative leaves room while

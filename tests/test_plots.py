@@ -17,11 +17,11 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from runtime.reports import plots  # noqa: E402
-from runtime.experiment.run import force_norm, model_for, run_scenario  # noqa: E402
-from runtime.reports.outputs import save_figure  # noqa: E402
-from runtime.experiment.scenario import PAPER_ALPHAS_DEG, Scenario  # noqa: E402
-from symbolic.robot import PAPER_Q0  # noqa: E402
+from nullimpact.reports import plots  # noqa: E402
+from nullimpact.experiment.run import force_norm, model_for, run_scenario  # noqa: E402
+from nullimpact.reports.outputs import save_figure  # noqa: E402
+from nullimpact.description.scenario import PAPER_ALPHAS_DEG, Scenario  # noqa: E402
+from nullimpact.description.planar import PAPER_Q0  # noqa: E402
 
 ALPHAS = (0.0, 45.0)
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -306,7 +306,7 @@ def test_figures_save_as_png(pmodel, runs, tmp_path):
 
 
 def test_study_figures_are_the_papers_four(tmp_path):
-    from runtime.experiment.reproduce import run_grid
+    from nullimpact.studies.paper import run_grid
 
     results = run_grid(Scenario(), alphas=(45.0,), strategies=("none", "velocity+force"))
     figs = plots.study_figures(results, model_for(Scenario()))
@@ -318,7 +318,7 @@ def test_study_figures_are_the_papers_four(tmp_path):
 
 
 def test_module_does_not_touch_pyplot():
-    code = "import sys, runtime.reports.plots; print('matplotlib.pyplot' in sys.modules)"
+    code = "import sys, nullimpact.reports.plots; print('matplotlib.pyplot' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          cwd=Path(__file__).resolve().parents[1])
     assert out.stdout.strip() == "False"

@@ -16,12 +16,12 @@ import pytest
 from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
-from runtime.experiment.scenario import scenario_from_dict
-from runtime.sweeps.spec import sweep_from_dict
-from symbolic import kdjsd
-from symbolic.models.planar import build_arm, impact_index
-from symbolic.errors import ConfigError
-from symbolic.robot import Link, RobotSpec, robot_from_dict
+from nullimpact.description.scenario import scenario_from_dict
+from nullimpact.sweeps.spec import sweep_from_dict
+from nullimpact.symbolic import kdjsd
+from nullimpact.symbolic.models.planar import build_arm, impact_index
+from nullimpact.errors import ConfigError
+from nullimpact.description.planar import Link, RobotSpec, robot_from_dict
 
 def examples(n: int) -> int:
     """`n` examples under the default profile, scaled up under `make fuzz` (conftest.py)."""
@@ -178,7 +178,7 @@ def test_invalid_sweeps_raise_only_config_error(params, sweep):
 
 # ---- issue 9: ranges, shapes, option/key equivalence, short messages ------------------------------
 
-from runtime.experiment.scenario import FIELDS, Scenario, with_values  # noqa: E402
+from nullimpact.description.scenario import FIELDS, Scenario, with_values  # noqa: E402
 
 MAX_MESSAGE = 600  # characters: a message quotes at most ~80 characters of any value
 
@@ -247,8 +247,8 @@ def test_any_accepted_extreme_runs_without_a_foreign_exception(changes):
     NullimpactError (preflight, budget, IPOPT), never OverflowError, ZeroDivisionError or NaN."""
     import warnings
 
-    from runtime.experiment.run import run_scenario
-    from symbolic.errors import NullimpactError
+    from nullimpact.experiment.run import run_scenario
+    from nullimpact.errors import NullimpactError
 
     values = {"timing.duration": 0.02}  # short runs: the property is about arithmetic, not length
     for (section, key), x in changes:

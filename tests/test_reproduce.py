@@ -13,8 +13,8 @@ import json
 import numpy as np
 import pytest
 
-from runtime.experiment.reproduce import FIGURES, check_claims, reproduce, run_grid, tracking_error_before_impact
-from runtime.experiment.scenario import PAPER_SCENARIO, PAPER_ALPHAS_DEG, STRATEGIES, Scenario
+from nullimpact.studies.paper import FIGURES, check_claims, reproduce, run_grid, tracking_error_before_impact
+from nullimpact.description.scenario import PAPER_SCENARIO, PAPER_ALPHAS_DEG, STRATEGIES, Scenario
 
 
 @pytest.fixture(scope="module")

@@ -12,11 +12,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from runtime.loader import load_model
-from runtime.experiment.initial import optimal_q0
-from symbolic.errors import ConfigError
-from symbolic.manifest import DEFAULT_FLAGS, BuildOptions
-from symbolic.robot import MAX_LINKS, robot_from_dict, tapered_arm
+from nullimpact.loader import load_model
+from nullimpact.experiment.initial import optimal_q0
+from nullimpact.errors import ConfigError
+from nullimpact.build.key import DEFAULT_FLAGS, BuildOptions
+from nullimpact.description.planar import MAX_LINKS, robot_from_dict, tapered_arm
 
 CHEAP_FLAGS = tuple("-O0" if flag == "-O3" else flag for flag in DEFAULT_FLAGS)
 
@@ -28,7 +28,7 @@ def largest(tmp_path_factory):
 
 
 def test_the_largest_chain_builds_and_matches_the_interpreter(largest):
-    from symbolic.functions import build_functions
+    from nullimpact.symbolic.functions import build_functions
 
     n = MAX_LINKS
     assert largest.n == n

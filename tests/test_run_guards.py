@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from runtime.experiment.run import NullimpactWarning, run_scenario
-from runtime.experiment.initial import InitialConfigError
-from runtime.experiment.scenario import Scenario
-from symbolic.errors import ConfigError
+from nullimpact.experiment.run import NullimpactWarning, run_scenario
+from nullimpact.experiment.initial import InitialConfigError
+from nullimpact.description.scenario import Scenario
+from nullimpact.errors import ConfigError
 
 BASE = Scenario()
 ROOT = Path(__file__).resolve().parents[1]
@@ -47,8 +47,8 @@ def test_the_preflight_arc_length_is_the_generated_path_s():
     """The numpy s(t) of the path check and the CasADi speed blend the library is generated from."""
     import casadi as ca
 
-    from runtime.experiment.initial import path_arc_length
-    from symbolic.trajectory import speed_profile
+    from nullimpact.experiment.initial import path_arc_length
+    from nullimpact.symbolic.trajectory import speed_profile
 
     t, v, r = ca.SX.sym("t"), ca.SX.sym("v"), ca.SX.sym("r")
     f = ca.Function("s", [t, v, r], [speed_profile(t, v, r)[0]])
@@ -144,8 +144,8 @@ def test_singularity_crossed_between_samples_stops_the_run_there(name):
     143 at one sample, ~10⁴ between, 16 at the next), then the joint speeds blow up, at 788 only
     14 periods later. The guard must stop it `singular` where cond first passes the limit, not
     `diverged`, however long the arm took to blow up."""
-    from runtime.experiment.run import model_for
-    from runtime.sweeps.spec import apply_parameters, unknown_wall_spec
+    from nullimpact.experiment.run import model_for
+    from nullimpact.sweeps.spec import apply_parameters, unknown_wall_spec
 
     sample = CROSSINGS[name]
     sc = apply_parameters(unknown_wall_spec(1).base.to_dict(), sample)
@@ -167,7 +167,7 @@ def test_cli_run_writes_partial_log_of_a_diverged_run(tmp_path):
     cfg.write_text("[gains]\nkp = [1e8, 1e8]\n")
     out = tmp_path / "out"
     proc = subprocess.run(
-        [sys.executable, "-m", "runtime.commands.cli", "run", "--config", str(cfg), "--out", str(out), "--no-plot"],
+        [sys.executable, "-m", "nullimpact.commands.cli", "run", "--config", str(cfg), "--out", str(out), "--no-plot"],
         capture_output=True, text=True, cwd=ROOT,
     )
     assert proc.returncode == 1, proc.stderr
@@ -190,7 +190,7 @@ def test_cli_run_writes_partial_log_of_a_diverged_run(tmp_path):
 )
 def test_cli_bad_arguments_give_one_line(tmp_path, args, match):
     proc = subprocess.run(
-        [sys.executable, "-m", "runtime.commands.cli", "run", "--out", str(tmp_path / "o"), "--no-plot", *args],
+        [sys.executable, "-m", "nullimpact.commands.cli", "run", "--out", str(tmp_path / "o"), "--no-plot", *args],
         capture_output=True, text=True, cwd=ROOT,
     )
     assert proc.returncode == 2
@@ -215,7 +215,7 @@ def test_cli_unusable_outputs_and_addresses_fail_before_any_work(tmp_path, comma
     blocker = tmp_path / "blocker"
     blocker.write_text("a file where a directory is expected")  # works as root too, unlike chmod
     args = [a.format(blocker=blocker, tmp=tmp_path) for a in command]
-    proc = subprocess.run([sys.executable, "-m", "runtime.commands.cli", *args], capture_output=True, text=True, cwd=ROOT,
+    proc = subprocess.run([sys.executable, "-m", "nullimpact.commands.cli", *args], capture_output=True, text=True, cwd=ROOT,
                           timeout=120)
     assert proc.returncode == 2, proc.stderr
     assert "Traceback" not in proc.stderr
@@ -227,7 +227,7 @@ def test_cli_unusable_outputs_and_addresses_fail_before_any_work(tmp_path, comma
 def test_sampled_pd_radius_matches_the_simulated_double_integrator():
     """The ZOH task-loop radius against an independent simulation of ë = −k_d ė − k_p e held
     per period and integrated exactly: growth over 200 periods follows radius^200."""
-    from runtime.experiment.diagnosis import sampled_pd_radius
+    from nullimpact.experiment.diagnosis import sampled_pd_radius
 
     dt = 1e-3
     for kp, kd in ((150.0, 30.0), (1e7, 10.0), (4e6, 3000.0)):

@@ -9,9 +9,9 @@ from pathlib import Path
 
 CODE = """
 import sys
-from runtime import load_model
-from runtime.experiment.run import run_scenario
-from runtime.experiment.scenario import Scenario
+from nullimpact import load_model
+from nullimpact.experiment.run import run_scenario
+from nullimpact.description.scenario import Scenario
 load_model()
 res = run_scenario(Scenario(q0="paper"))
 assert res.summary()["status"] == "ok" and res.episodes

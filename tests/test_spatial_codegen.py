@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from _spatial import pinocchio_arm
-from runtime.library import Library
+from nullimpact.build.library import Library
 from conftest import SPATIAL_TEST_OPTIONS
-from symbolic.functions import build_functions, layouts
+from nullimpact.symbolic.functions import build_functions, layouts
 
 pin = pytest.importorskip("pinocchio")
 

@@ -15,11 +15,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from runtime.experiment.run import run_scenario
-from runtime.experiment.scenario import default_scenario, scenario_from_dict
-from runtime.experiment.spatial_setup import chain_points
-from runtime.simulate import STATUS_JOINT_LIMIT, STATUS_OK, finish_run, scenario_theta
-from symbolic.errors import ConfigError
+from nullimpact.experiment.run import run_scenario
+from nullimpact.description.scenario import default_scenario, scenario_from_dict
+from nullimpact.description.spatial_setup import chain_points
+from nullimpact.plants.embedded import STATUS_JOINT_LIMIT, STATUS_OK, finish_run
+from nullimpact.experiment.parameters import scenario_theta
+from nullimpact.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.filterwarnings("ignore:the desired path never reaches the wall")
@@ -33,7 +34,7 @@ def base(panda_model):
 def test_model_matches_casadi_expressions_and_numpy_kinematics(panda_model):
     import casadi as ca
 
-    from symbolic.models.spatial import body_points, build_spatial
+    from nullimpact.symbolic.models.spatial import body_points, build_spatial
 
     chain = panda_model.robot
     expr = build_spatial(chain)
@@ -164,8 +165,8 @@ def test_arm_figure_3d_artists(panda_model, base):
     from matplotlib.figure import Figure
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-    from runtime.reports.plots import snapshot_rows
-    from runtime.reports.plots3d import plot_arm_3d, plot_run_3d
+    from nullimpact.reports.plots import snapshot_rows
+    from nullimpact.reports.plots3d import plot_arm_3d, plot_run_3d
 
     sc = dataclasses.replace(base, timing=dataclasses.replace(base.timing, duration=0.2))
     res = run_scenario(sc)
@@ -209,8 +210,8 @@ def test_spatial_scenario_errors_name_the_key(patch, key):
 
 
 def test_null_speed_share_reaches_the_chain_and_zero_turns_the_cap_off():
-    from symbolic.kdjsd import joint_speed_caps
-    from symbolic.models.spatial import build_spatial
+    from nullimpact.symbolic.kdjsd import joint_speed_caps
+    from nullimpact.symbolic.models.spatial import build_spatial
 
     default = scenario_from_dict({"robot": "panda"}, "s.toml").robot
     off = scenario_from_dict({"robot": {"urdf": "panda", "null_speed_share": 0.0}}, "s.toml").robot
@@ -236,23 +237,23 @@ def test_robot_option_takes_a_toml_file_holding_a_spatial_robot_table(tmp_path):
     """`--robot my_arm.toml` with a [robot] table (`urdf` relative to that file), as a scenario has it."""
     import shutil
 
-    from runtime.loader import resolve_any_robot
-    from symbolic.models.spatial_robot import builtin_urdf
+    from nullimpact.description.robot import load_robot
+    from nullimpact.description.builtin import builtin_urdf
 
     shutil.copy(builtin_urdf("panda"), tmp_path / "arm.urdf")
     (tmp_path / "arm.toml").write_text('[robot]\nurdf = "arm.urdf"\ntool_link = "panda_hand_tcp"\nnull_speed_share = 0.25\n')
-    chain = resolve_any_robot(str(tmp_path / "arm.toml"))
+    chain = load_robot(str(tmp_path / "arm.toml"))
     assert chain.n == 7 and chain.null_speed_share == 0.25 and chain.tool_link == "panda_hand_tcp"
     (tmp_path / "bad.toml").write_text('[robot]\nurdf = "arm.urdf"\ntool_link = "panda_hand_tcp"\nnull_speed_share = -1\n')
     with pytest.raises(ConfigError, match=r"bad\.toml: robot\.null_speed_share = -1"):
-        resolve_any_robot(str(tmp_path / "bad.toml"))
+        load_robot(str(tmp_path / "bad.toml"))
 
 
 def test_stored_chain_is_the_parsed_chain_without_reading_the_urdf(tmp_path):
     """A second resolve comes from the store (no yourdfpy import) and equals a fresh parse."""
     code = (
         "import sys, json; from pathlib import Path\n"
-        "from symbolic.models.chain_store import resolve_spatial\n"
+        "from nullimpact.description.chain_store import resolve_spatial\n"
         "chain = resolve_spatial('panda')\n"
         "print('yourdfpy' in sys.modules); print(chain.digest())\n"
     )
@@ -260,7 +261,7 @@ def test_stored_chain_is_the_parsed_chain_without_reading_the_urdf(tmp_path):
     first = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT, env=env)
     second = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT, env=env)
     assert first.stdout.split()[0] == "True" and second.stdout.split()[0] == "False"
-    from symbolic.models.spatial_robot import resolve_chain
+    from nullimpact.description.builtin import resolve_chain
 
     assert first.stdout.split()[1] == second.stdout.split()[1] == resolve_chain("panda").digest()
 
@@ -271,12 +272,13 @@ def test_simulating_a_spatial_library_does_not_import_casadi(panda_build, panda_
     code = f"""
 import sys, dataclasses
 from conftest import SPATIAL_TEST_OPTIONS
-from runtime import load_model
-from runtime.experiment.run import run_scenario, use_model
-from runtime.experiment.scenario import default_scenario
-from symbolic.models.chain_store import resolve_spatial
+from nullimpact import load_model
+from nullimpact.experiment.run import run_scenario
+from nullimpact.loader import remember
+from nullimpact.description.scenario import default_scenario
+from nullimpact.description.chain_store import resolve_spatial
 model = load_model(resolve_spatial("panda"), options=SPATIAL_TEST_OPTIONS, root={str(result.directory.parent)!r}, build=False)
-use_model(model)
+remember(model)
 sc = default_scenario(model.robot)
 sc = dataclasses.replace(sc, q0={tuple(q0.tolist())!r}, timing=dataclasses.replace(sc.timing, duration=0.05))
 assert run_scenario(sc).summary()["status"] == "ok"
@@ -290,8 +292,8 @@ print("casadi" in sys.modules)
 def test_spatial_unknown_wall_study_plans_and_runs(panda_model, base):
     """Random planes (tilt ≤ 30° from facing the arm, 0.10–0.20 m ahead) and paths (α ≤ 45°, any β),
     checked geometrically on the planned scenarios; two of its runs go through the worker path."""
-    from runtime.sweeps.runner import plan_runs, run_chunk
-    from runtime.sweeps.spec import unknown_wall_spec
+    from nullimpact.sweeps.runner import plan_runs, run_chunk
+    from nullimpact.sweeps.spec import unknown_wall_spec
 
     spec = unknown_wall_spec(6, seed=3, base=base)
     runs = plan_runs(spec)
@@ -318,7 +320,7 @@ def test_printed_spatial_config_reads_back_as_the_default(base):
     """`run --robot panda --print-config` writes TOML that loads as the same scenario."""
     import tomllib
 
-    from runtime.experiment.scenario import default_toml
+    from nullimpact.description.scenario import default_toml
 
     again = scenario_from_dict(tomllib.loads(default_toml(base, "panda")), "printed")
     assert again == base and again.digest() == base.digest()

@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from symbolic.errors import ConfigError
-from symbolic.models.spatial_robot import BUILTIN_ROBOTS, builtin_urdf, chain_from_mapping, resolve_chain
-from symbolic.models.task_split import score_splits
-from symbolic.models.urdf_chain import build_chain
+from nullimpact.errors import ConfigError
+from nullimpact.description.builtin import BUILTIN_ROBOTS, builtin_urdf, chain_from_mapping, resolve_chain
+from nullimpact.symbolic.models.task_split import score_splits
+from nullimpact.description.urdf_chain import build_chain
 
 INERTIAL = '<inertial><mass value="1"/><inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial>'
 
@@ -170,7 +170,7 @@ def test_builtin_split_is_the_measured_best(name):
 
 def test_codegen_command_refuses_a_bad_urdf_in_one_line(tmp_path, capsys):
     """`nullimpact codegen --robot X.urdf` takes the URDF route; a refusal is exit 2, one line."""
-    from runtime.commands.cli import main
+    from nullimpact.commands.cli import main
 
     path = _write(tmp_path, _arm(links={"l4": '<link name="l4"/>'}))
     assert main(["codegen", "--robot", str(path), "--root", str(tmp_path / "cache")]) == 2
@@ -184,7 +184,7 @@ def test_chain_round_trips_through_its_manifest_form(name):
     """to_dict is strict JSON and from_dict restores the same chain (what a manifest stores)."""
     import json
 
-    from symbolic.models.urdf_chain import SpatialChain
+    from nullimpact.description.urdf_chain import SpatialChain
 
     chain = resolve_chain(name)
     text = json.dumps(chain.to_dict(), allow_nan=False)
@@ -195,7 +195,7 @@ def test_chain_round_trips_through_its_manifest_form(name):
 def test_continuous_joint_limits_survive_strict_json(tmp_path):
     import json
 
-    from symbolic.models.urdf_chain import SpatialChain
+    from nullimpact.description.urdf_chain import SpatialChain
 
     text = _arm(joints={"j5": _joint("j5", "l4", "l5", kind="continuous", axis="1 0 0", limit=False)})
     chain = build_chain(_write(tmp_path, text), tool_link="tip")

@@ -17,11 +17,11 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from symbolic import kdjsd
-from symbolic.functions import NULL_OUTPUTS, _function, _null_outputs, model_kit
-from symbolic.large_kernels import cheapen_large_kernels
-from symbolic.robot import tapered_arm
-from symbolic.stable_kernels import stable_flow_function
+from nullimpact.symbolic import kdjsd
+from nullimpact.symbolic.functions import NULL_OUTPUTS, _function, _null_outputs, model_kit
+from nullimpact.symbolic.large_kernels import cheapen_large_kernels
+from nullimpact.description.planar import tapered_arm
+from nullimpact.symbolic.stable_kernels import stable_flow_function
 
 RTOL = 1e-11  # the same ~10⁴ operations in another order; entries of O(1), cond(M) ≤ 1e3: ~1e-13 each
 
@@ -48,7 +48,7 @@ def _samples(n: int, m: int, seed: int, count: int = 8):
 @pytest.mark.parametrize("robot", ["tapered-4", "panda"])
 def test_split_kernels_compute_the_inlined_flow(robot):
     if robot == "panda":
-        from symbolic.models.spatial_robot import resolve_chain
+        from nullimpact.description.builtin import resolve_chain
 
         spec = resolve_chain("panda")
     else:

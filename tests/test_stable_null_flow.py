@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from _common import paper_theta, unit
-from symbolic.kdjsd import STABLE_KNEE, STABLE_RATE_MARGIN, STABLE_STEP
+from nullimpact.symbolic.kdjsd import STABLE_KNEE, STABLE_RATE_MARGIN, STABLE_STEP
 
 KAPPA, DT = 30.0, 1e-3
 RTOL = 1e-9  # products of ~10 well-conditioned (cond <= 1e3) factors, each exact to ~1e-15
@@ -45,13 +45,13 @@ def configs(model):
 
 
 def test_reference_inertia_is_the_stretched_arms_inertia_about_joint_1(model):
-    from symbolic.kdjsd import reference_inertia
+    from nullimpact.symbolic.kdjsd import reference_inertia
 
     assert reference_inertia(model.robot) == pytest.approx(model.mass_matrix(np.zeros(3))[0, 0], rel=1e-12)
 
 
 def test_flow_is_the_basis_free_ascent_scaled_by_the_rate_bound(model, configs):
-    from symbolic.kdjsd import reference_inertia
+    from nullimpact.symbolic.kdjsd import reference_inertia
 
     gain = KAPPA * reference_inertia(model.robot)
     for q, qd, u in configs:
@@ -77,7 +77,7 @@ def test_scale_leaves_a_slow_flow_alone_and_caps_a_fast_one():
     and step increasing and below β and Δ for any input (the caps), and smooth (finite)."""
     import casadi as ca
 
-    from symbolic.kdjsd import stable_scale
+    from nullimpact.symbolic.kdjsd import stable_scale
 
     r, v = ca.SX.sym("r"), ca.SX.sym("v")
     f = ca.Function("s", [r, v], [stable_scale(r**2, v**2, DT)])
@@ -165,8 +165,8 @@ def _rates_at(spec, q: np.ndarray, u: np.ndarray, kappa: float, dt: float) -> tu
     the CasADi interpreter of the symbolic model (column j = ν̇_d with q̇ = Z e_j, exact)."""
     import casadi as ca
 
-    from symbolic import kdjsd
-    from symbolic.models.planar import build_arm
+    from nullimpact.symbolic import kdjsd
+    from nullimpact.symbolic.models.planar import build_arm
 
     arm = build_arm(spec)
     dec = kdjsd.decompose(arm)
@@ -187,8 +187,8 @@ def test_random_robot_stable_flow_rate_stays_inside_the_margin(spec, kappa, angl
     """At the index maximum on the self-motion manifold (IPOPT, as for q0 = "optimal") the
     stable flow's rate times dt stays below β (STABLE_RATE_MARGIN) for any bounded robot and any κ, while the
     paper's flow's rate scales with κ without bound (pole 1 − ρ·dt leaves the unit circle past 2)."""
-    from runtime.experiment.initial import optimal_q0
-    from symbolic.errors import NullimpactError
+    from nullimpact.experiment.initial import optimal_q0
+    from nullimpact.errors import NullimpactError
 
     point = 0.55 * spec.reach * np.array([math.cos(angle), math.sin(angle)])
     u = np.array([-math.sin(angle), math.cos(angle)])  # across the radial line: a well-posed maximum

@@ -16,13 +16,13 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from runtime import load_study
-from runtime.commands.cli import main as cli_main
-from runtime.reports.schema import METADATA_KEY, SCHEMA_VERSION, json_schema
-from runtime.reports.study_loader import StudyLoadError
-from runtime.reports.sweep_summary import median_ci, paired_reduction_ci, strategy_stats
-from runtime.sweeps.runner import COLUMNS, run_sweep
-from runtime.sweeps.spec import load_sweep, sample_parameters, sweep_from_dict
+from nullimpact import load_study
+from nullimpact.commands.cli import main as cli_main
+from nullimpact.reports.schema import METADATA_KEY, SCHEMA_VERSION, json_schema
+from nullimpact.reports.study_loader import StudyLoadError
+from nullimpact.reports.sweep_summary import median_ci, paired_reduction_ci, strategy_stats
+from nullimpact.sweeps.runner import COLUMNS, run_sweep
+from nullimpact.sweeps.spec import load_sweep, sample_parameters, sweep_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]
 STRATEGIES = ("none", "normal", "velocity", "velocity+force")
@@ -263,8 +263,8 @@ def test_table_and_report_are_replaced_as_one_set(studies, tmp_path):
 
 
 def test_summary_counts_the_diverged_runs_by_their_diagnosed_cause():
-    from runtime.experiment.diagnosis import NEAR_SINGULAR, SAMPLED_LOOP_UNSTABLE, STIFF_NULL_FLOW
-    from runtime.reports.sweep_summary import summary_markdown
+    from nullimpact.experiment.diagnosis import NEAR_SINGULAR, SAMPLED_LOOP_UNSTABLE, STIFF_NULL_FLOW
+    from nullimpact.reports.sweep_summary import summary_markdown
 
     causes = [STIFF_NULL_FLOW, STIFF_NULL_FLOW, NEAR_SINGULAR, SAMPLED_LOOP_UNSTABLE, "no known cause"]
     rows = [{"sample": i, "strategy": "velocity", "status": "diverged", "peak1": None,

@@ -9,9 +9,9 @@ import sys
 import numpy as np
 import pytest
 
-from runtime.sweeps.runner import run_sweep
-from runtime.sweeps.spec import load_sweep, sample_parameters, sweep_from_dict
-from symbolic.errors import ConfigError, NullimpactError
+from nullimpact.sweeps.runner import run_sweep
+from nullimpact.sweeps.spec import load_sweep, sample_parameters, sweep_from_dict
+from nullimpact.errors import ConfigError, NullimpactError
 
 
 def small_spec(samples: int = 6, chunk: int = 2, extra: dict | None = None):
@@ -148,8 +148,8 @@ def test_study_with_both_null_flows_pairs_them(tmp_path, capsys):
     the runs table has a null_flow column and summary.md shows the flows side by side."""
     import re
 
-    from runtime.commands.cli import main
-    from runtime.sweeps.runner import read_rows_csv
+    from nullimpact.commands.cli import main
+    from nullimpact.sweeps.runner import read_rows_csv
 
     out = tmp_path / "study"
     assert main(["study", "unknown-wall", "--samples", "3", "--null-flow", "both", "--workers", "1",

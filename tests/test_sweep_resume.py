@@ -14,11 +14,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from runtime.sweeps import runner
-from runtime.sweeps.identity import SweepMismatch
-from runtime.sweeps.runner import SweepTableError, plan_runs, run_sweep
-from runtime.sweeps.spec import sweep_from_dict
-from symbolic.robot import DDARM_II
+from nullimpact.sweeps import runner
+from nullimpact.sweeps.identity import SweepMismatch
+from nullimpact.sweeps.runner import SweepTableError, plan_runs, run_sweep
+from nullimpact.sweeps.spec import sweep_from_dict
+from nullimpact.description.planar import DDARM_II
 
 BASE = {"q0": "paper", "timing": {"duration": 0.6}}
 

@@ -12,8 +12,8 @@ from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
-from symbolic import validation as v
-from symbolic.errors import ConfigError, NullimpactError, interrupt_behind
+from nullimpact.description import validation as v
+from nullimpact.errors import ConfigError, NullimpactError, interrupt_behind
 
 
 def _option(option: str) -> str:
@@ -26,9 +26,9 @@ def _count(option: str, value: int, low: int, high: int) -> int:
 
 
 def _budget(args: argparse.Namespace) -> None:
-    """--max-memory GB: the budget for this command and its workers (runtime.budget)."""
+    """--max-memory GB: the budget for this command and its workers (nullimpact.budget)."""
     if getattr(args, "max_memory", None) is not None:
-        from runtime.budget import set_budget
+        from nullimpact.budget import set_budget
 
         set_budget(args.max_memory)
 
@@ -36,20 +36,22 @@ def _budget(args: argparse.Namespace) -> None:
 def _cmd_codegen(args: argparse.Namespace) -> int:
     import time
 
-    from runtime.experiment.scenario import check_field
-    from runtime.loader import resolve_any_robot
-    from symbolic.manifest import BuildOptions, CorruptBuild, build_key, cache_roots, find_build, key_hash
+    from nullimpact.description.scenario import check_field
+    from nullimpact.description.robot import load_robot
+    from nullimpact.build.cache import cache_roots, find_build
+    from nullimpact.build.key import BuildOptions, build_key, key_hash
+    from nullimpact.build.manifest import CorruptBuild
 
     start = time.perf_counter()
     substeps = check_field("timing.substeps", args.substeps, _option("--substeps"))
-    spec = resolve_any_robot(args.robot)
+    spec = load_robot(args.robot)
     options = BuildOptions(substeps=substeps, compiler=args.cc or None)
     digest = key_hash(build_key(spec, options))
     try:  # a no-op never imports CasADi (the build-time world)
         directory, _ = find_build(cache_roots(args.root), digest)
         state = "up to date (no-op)"
     except CorruptBuild:
-        from symbolic.codegen import ensure_built
+        from nullimpact.symbolic.codegen import ensure_built
 
         result = ensure_built(spec, options, args.root)
         directory, state = result.directory, "built" if result.built else "up to date (no-op)"
@@ -64,7 +66,7 @@ SCENARIO_OPTIONS = (("alpha", "--alpha", "trajectory.alpha_deg"), ("strategy", "
 
 
 def _scenario(args: argparse.Namespace):
-    from runtime.experiment.scenario import Scenario, load_scenario, with_values
+    from nullimpact.description.scenario import Scenario, load_scenario, with_values
 
     _budget(args)
     sc = load_scenario(args.config) if args.config else Scenario()
@@ -85,18 +87,18 @@ def _scenario(args: argparse.Namespace):
 
 def _robot_scenario(args: argparse.Namespace):
     """`--robot`: that robot's default scenario (spatial_setup for panda, iiwa14, a .urdf)."""
-    from runtime.experiment.scenario import default_scenario
-    from runtime.loader import resolve_any_robot
+    from nullimpact.description.scenario import default_scenario
+    from nullimpact.description.robot import load_robot
 
     if getattr(args, "config", None):
         raise ConfigError("--robot and --config: give the robot in the scenario file (robot = ...), not both")
-    return default_scenario(resolve_any_robot(args.robot))
+    return default_scenario(load_robot(args.robot))
 
 
 def _plant_options(sc, args: argparse.Namespace):
     """--plant and --wall-model on top of the scenario; MuJoCo refused up front if it is missing."""
-    from runtime.experiment.scenario import check_plant
-    from runtime.plants import require_mujoco
+    from nullimpact.description.scenario import check_plant
+    from nullimpact.plants import require_mujoco
 
     if getattr(args, "plant", None) is not None:
         sc = replace(sc, plant=args.plant)
@@ -109,10 +111,10 @@ def _plant_options(sc, args: argparse.Namespace):
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from runtime.experiment.run import run_scenario
-    from runtime.reports.outputs import prepare_out_dir
-    from runtime.reports.run_files import RUN_FILES, format_summary, write_run
-    from runtime.experiment.scenario import default_toml
+    from nullimpact.experiment.run import run_scenario
+    from nullimpact.reports.outputs import prepare_out_dir
+    from nullimpact.reports.run_files import RUN_FILES, format_summary, write_run
+    from nullimpact.description.scenario import default_toml
 
     if args.print_config:
         print(default_toml(_robot_scenario(args), args.robot) if args.robot else default_toml())
@@ -131,7 +133,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from runtime.experiment.reproduce import reproduce
+    from nullimpact.studies.paper import reproduce
 
     reproduce(Path(args.out), _paper_flow_unless_asked(_scenario(args), args), force=args.force)
     return 0
@@ -146,7 +148,7 @@ def _paper_flow_unless_asked(sc, args: argparse.Namespace):
 
 def _robots(text: str) -> tuple[int, ...]:
     """Parse --robots: comma-separated link counts within the supported range."""
-    from symbolic.robot import MAX_LINKS, MIN_LINKS
+    from nullimpact.description.planar import MAX_LINKS, MIN_LINKS
 
     try:
         counts = tuple(int(part) for part in text.split(","))
@@ -158,8 +160,8 @@ def _robots(text: str) -> tuple[int, ...]:
 
 
 def _cmd_compare_plants(args: argparse.Namespace) -> int:
-    from runtime.plants import require_mujoco
-    from runtime.plants.compare import compare_plants
+    from nullimpact.plants import require_mujoco
+    from nullimpact.studies.plant_comparison import compare_plants
 
     require_mujoco()
     models = ("penalty", "mujoco") if args.walls == "both" else (args.walls,)
@@ -168,10 +170,10 @@ def _cmd_compare_plants(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from runtime.commands.bench import run_bench
-    from runtime.reports.outputs import ensure_writable_dir, write_json
+    from nullimpact.bench.planar import run_bench
+    from nullimpact.reports.outputs import ensure_writable_dir, write_json
 
-    from runtime.experiment.scenario import Scenario, with_values
+    from nullimpact.description.scenario import Scenario, with_values
 
     _count("--rounds", args.rounds, 1, 1000)
     with_values(Scenario(), {"timing.duration": args.duration}, _option("--duration"))
@@ -203,10 +205,10 @@ SWEEP_REPORT = ("runs.csv", "runs.meta.json", "runs.parquet", "summary.md", "pea
 
 
 def _sweep_and_report(spec, args: argparse.Namespace) -> int:
-    from runtime.reports.outputs import file_set, prepare_out_dir, save_figure, write_text
-    from runtime.sweeps.runner import run_sweep
-    from runtime.reports.sweep_plots import plot_peak_distributions, plot_peak_vs_misalignment
-    from runtime.reports.sweep_summary import flows_markdown, stats_table, strategy_stats, summary_markdown
+    from nullimpact.reports.outputs import file_set, prepare_out_dir, save_figure, write_text
+    from nullimpact.sweeps.runner import run_sweep
+    from nullimpact.reports.sweep_plots import plot_peak_distributions, plot_peak_vs_misalignment
+    from nullimpact.reports.sweep_summary import flows_markdown, stats_table, strategy_stats, summary_markdown
 
     if args.workers is not None:
         _count("--workers", args.workers, 1, max_workers())
@@ -237,14 +239,14 @@ def _sweep_and_report(spec, args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from runtime.sweeps.spec import load_sweep
+    from nullimpact.sweeps.spec import load_sweep
 
     _budget(args)
     return _sweep_and_report(_with_null_flows(load_sweep(args.config), args.null_flow), args)
 
 
 def _cmd_study(args: argparse.Namespace) -> int:
-    from runtime.sweeps.spec import unknown_wall_spec
+    from nullimpact.sweeps.spec import unknown_wall_spec
 
     _budget(args)
     if args.samples < 2:  # the study's statistics need two; the upper bound is sweep.samples's
@@ -255,7 +257,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
 
 def _with_null_flows(spec, choice: str | None):
     """--null-flow on a sweep: one flow for every run, or `both` (each sample runs both, paired)."""
-    from runtime.experiment.scenario import NULL_FLOWS
+    from nullimpact.description.scenario import NULL_FLOWS
 
     if choice is None:
         return spec
@@ -263,7 +265,7 @@ def _with_null_flows(spec, choice: str | None):
 
 
 def _add_null_flow_arg(p: argparse.ArgumentParser, both: bool) -> None:
-    from runtime.experiment.scenario import NULL_FLOWS
+    from nullimpact.description.scenario import NULL_FLOWS
 
     choices = NULL_FLOWS + (("both",) if both else ())
     extra = "; both: every sample runs with each flow, paired" if both else ""
@@ -290,7 +292,7 @@ def _add_budget_arg(p: argparse.ArgumentParser) -> None:
 
 
 def _add_scenario_args(p: argparse.ArgumentParser, single: bool) -> None:
-    from runtime.experiment.scenario import PLANTS, STRATEGIES, WALL_MODELS
+    from nullimpact.description.scenario import PLANTS, STRATEGIES, WALL_MODELS
 
     p.add_argument("--config", metavar="FILE.toml", help="scenario TOML (see --print-config); default: the paper's")
     p.add_argument("--robot", metavar="ROBOT", help=ROBOT_HELP + "; its default scenario")
@@ -368,7 +370,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_execution_args(p, "results/study")
     p.set_defaults(func=_cmd_study)
 
-    from runtime.commands.export import add_export_parser
+    from nullimpact.commands.export import add_export_parser
 
     add_export_parser(sub)
     return parser

@@ -18,9 +18,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from runtime.model import Model
-from runtime.experiment.scenario import Scenario
-from runtime.simulate import STATUS_SINGULAR, RawRun, singular_message, stopped_earlier
+from nullimpact.model import Model
+from nullimpact.description.scenario import Scenario
+from nullimpact.plants.embedded import STATUS_SINGULAR, RawRun, singular_message, stopped_earlier
 
 HELD_INPUT_STABILITY_LIMIT = 2.0
 """|λ|·dt bound for a first-order mode driven by a zero-order-hold input."""

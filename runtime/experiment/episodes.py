@@ -6,7 +6,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from runtime.model import Model
+from nullimpact.model import Model
 
 
 @dataclass(frozen=True)

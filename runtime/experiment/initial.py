@@ -21,9 +21,9 @@ from typing import Any
 
 import numpy as np
 
-from runtime.experiment.optimality import certify_maximum
-from symbolic.errors import NullimpactError
-from symbolic.robot import DDARM_II, PAPER_Q0, RobotSpec
+from nullimpact.experiment.optimality import certify_maximum
+from nullimpact.errors import NullimpactError
+from nullimpact.description.planar import DDARM_II, PAPER_Q0, RobotSpec
 
 RESIDUAL_TOL = 1e-8  # m: p(q0) must hit the start point this closely
 
@@ -52,7 +52,7 @@ def check_reachable(spec: RobotSpec, point: np.ndarray, margin: float = 1e-6) ->
 
 
 def path_arc_length(t: np.ndarray, speed: float, ramp: float) -> np.ndarray:
-    """Arc length s(t) of the desired path: `symbolic.trajectory.speed_profile` in numpy, for checks
+    """Arc length s(t) of the desired path: `nullimpact.symbolic.trajectory.speed_profile` in numpy, for checks
     before a run (tests/test_run_guards.py compares the two)."""
     tau = np.clip(t / ramp, 0.0, 1.0)
     return np.where(t >= ramp, 0.5 * speed * ramp + speed * (t - ramp), speed * ramp * tau**4 * (2.5 - 3 * tau + tau**2))
@@ -196,7 +196,7 @@ def _refusal(problem: IndexMaxProblem, q: np.ndarray, par: np.ndarray, stats: di
 
 @lru_cache(maxsize=16)
 def _problem(spec: RobotSpec) -> IndexMaxProblem:
-    from symbolic.models.planar import build_arm, impact_index
+    from nullimpact.symbolic.models.planar import build_arm, impact_index
 
     return _index_max_problem(build_arm(spec), impact_index, "q0_index_max", 1e-12)
 
@@ -229,8 +229,8 @@ LIMIT_MARGIN = 0.05  # rad kept from each joint limit by IPOPT's bounds (a run s
 
 @lru_cache(maxsize=8)
 def _spatial_problem(chain) -> IndexMaxProblem:
-    from symbolic.models.interface import impact_index
-    from symbolic.models.spatial import build_spatial
+    from nullimpact.symbolic.models.interface import impact_index
+    from nullimpact.symbolic.models.spatial import build_spatial
 
     return _index_max_problem(build_spatial(chain), impact_index, "q0_index_max_spatial", 1e-10)
 

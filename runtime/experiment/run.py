@@ -9,20 +9,21 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from symbolic.errors import ConfigError
-from symbolic.manifest import BuildOptions
-from symbolic.params import memory_layout
+from nullimpact.errors import ConfigError
+from nullimpact.build.key import BuildOptions
+from nullimpact.build.layouts import memory_layout
 
-from runtime.experiment.episodes import Episode, find_episodes, row_norm
-from runtime.experiment.initial import (check_reachable, optimal_q0, optimal_q0_spatial, paper_q0,
+from nullimpact.experiment.episodes import Episode, find_episodes, row_norm
+from nullimpact.experiment.initial import (check_reachable, optimal_q0, optimal_q0_spatial, paper_q0,
                                          path_leaves_workspace, workspace_bounds)
-from runtime.loader import load_model
-from runtime.model import Model
-from runtime.experiment.scenario import Scenario, default_scenario
-from runtime.reports.schema import SCHEMA_VERSION
-from runtime.experiment.diagnosis import explain_divergence, initial_null_flow_note, unstable_gains
-from runtime.plants import plant_name, simulator_for
-from runtime.simulate import STATUS_DIVERGED, RawRun, Simulator, scenario_theta
+from nullimpact.loader import load_model
+from nullimpact.model import Model
+from nullimpact.description.scenario import Scenario, default_scenario
+from nullimpact.reports.schema import SCHEMA_VERSION
+from nullimpact.experiment.diagnosis import explain_divergence, initial_null_flow_note, unstable_gains
+from nullimpact.plants import plant_name, simulator_for
+from nullimpact.plants.embedded import STATUS_DIVERGED, RawRun, Simulator
+from nullimpact.experiment.parameters import scenario_theta
 
 RK4_STABILITY_LIMIT = 2.785  # |hω| bound of classical RK4 on the imaginary axis
 MIN_SUBSTEPS_PER_CONTACT = 10
@@ -37,10 +38,11 @@ class RunResult:
     scenario: Scenario
     q0: np.ndarray
     raw: RawRun
+    model: Model  # the generated model the run used (its layouts read the logs)
     episodes: list[Episode]
     warnings: list[str] = field(default_factory=list)
     setup_s: float = 0.0
-    diagnosis: str | None = None  # why a diverged run diverged, when known (runtime.experiment.diagnosis)
+    diagnosis: str | None = None  # why a diverged run diverged, when known (nullimpact.experiment.diagnosis)
 
     @property
     def first_impact_time(self) -> float | None:
@@ -92,7 +94,7 @@ class RunResult:
 
 def force_norm(result: RunResult) -> np.ndarray:
     """|F| at every substep of a run."""
-    a, b = model_for(result.scenario).substep_layout.offsets()["force"]
+    a, b = result.model.substep_layout.offsets()["force"]
     f = result.raw.sub[:, a:b]
     return row_norm(f)
 
@@ -105,7 +107,7 @@ def _limit_ratios(log: np.ndarray, columns: tuple[int, int], limits: list[float]
 
 def torque_ratios(result: RunResult) -> np.ndarray:
     """max_t |τ_i(t)| / τ_max,i per joint (τ as the law demanded it, before any clipping)."""
-    model = model_for(result.scenario)
+    model = result.model
     return _limit_ratios(result.raw.ctrl, model.control_layout.offsets()["tau"],
                          [j.effort for j in result.scenario.robot.joints])
 
@@ -113,20 +115,14 @@ def torque_ratios(result: RunResult) -> np.ndarray:
 def speed_ratios(result: RunResult) -> np.ndarray:
     """max_t |q̇_i(t)| / q̇_max,i per joint, over the logged substeps: a real arm's drives would
     refuse (or fault on) a ratio over 1; the simulation does not limit joint speeds."""
-    model = model_for(result.scenario)
+    model = result.model
     return _limit_ratios(result.raw.sub, model.substep_layout.offsets()["qd"],
                          [j.velocity for j in result.scenario.robot.joints])
 
 
-_MODELS: dict[tuple, Model] = {}
-
-
 def model_for(sc: Scenario) -> Model:
-    """The generated model for a scenario's robot and substep count (cached per process)."""
-    key = (sc.robot, sc.timing.substeps)
-    if key not in _MODELS:
-        _MODELS[key] = load_model(sc.robot, options=BuildOptions(substeps=sc.timing.substeps))
-    return _MODELS[key]
+    """The generated model for a scenario's robot and substep count (`load_model`'s cache)."""
+    return load_model(sc.robot, options=BuildOptions(substeps=sc.timing.substeps))
 
 
 def resolve_q0(model: Model, sc: Scenario) -> np.ndarray:
@@ -236,9 +232,4 @@ def run_scenario(sc: Scenario, simulator: Simulator | None = None, q0: np.ndarra
     episodes = find_episodes(
         model, raw.t_sub, raw.sub, np.asarray(sc.wall.normal), sc.wall.stiffness, sc.direction, sc.impact_threshold
     )
-    return RunResult(sc, q0, raw, episodes, notes, setup, diagnosis)
-
-
-def use_model(model: Model) -> None:
-    """Make `model_for` answer with `model` for its robot (e.g. a library built elsewhere, as tests do)."""
-    _MODELS[(model.robot, model.substeps)] = model
+    return RunResult(sc, q0, raw, model, episodes, notes, setup, diagnosis)

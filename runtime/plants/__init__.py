@@ -12,11 +12,11 @@ import importlib
 from types import ModuleType
 from typing import TYPE_CHECKING
 
-from symbolic.errors import ConfigError
+from nullimpact.errors import ConfigError
 
 if TYPE_CHECKING:
-    from runtime.experiment.scenario import Scenario
-    from runtime.model import Model
+    from nullimpact.description.scenario import Scenario
+    from nullimpact.model import Model
 
 INSTALL_HINT = "pip install 'nullimpact[mujoco]' (make install does it)"
 
@@ -33,10 +33,10 @@ def simulator_for(model: Model, sc: Scenario):
     """A simulator for the scenario's plant on `model` (same `run` signature for both)."""
     if sc.plant == "mujoco":
         require_mujoco()
-        from runtime.plants.mujoco_plant import MujocoSimulator
+        from nullimpact.plants.mujoco_plant import MujocoSimulator
 
         return MujocoSimulator(model)
-    from runtime.simulate import Simulator
+    from nullimpact.plants.embedded import Simulator
 
     return Simulator(model)
 

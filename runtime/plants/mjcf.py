@@ -27,9 +27,9 @@ from typing import Any
 
 import numpy as np
 
-from symbolic.errors import ConfigError
-from symbolic.models.urdf_chain import SpatialChain
-from symbolic.robot import RobotSpec
+from nullimpact.errors import ConfigError
+from nullimpact.description.urdf_chain import SpatialChain
+from nullimpact.description.planar import RobotSpec
 
 URDF_COMPILER = {
     "fusestatic": "false",  # keep fixed links as bodies: the tool link must exist to carry the site
@@ -154,7 +154,7 @@ def urdf_spec(mujoco: ModuleType, urdf: str, tool_link: str, tool_offset: tuple[
 
 def _chain_urdf(chain: SpatialChain) -> str:
     """The URDF text a chain was built from (its file, or the built-in description by name)."""
-    from symbolic.models.spatial_robot import BUILTIN_ROBOTS, builtin_urdf
+    from nullimpact.description.builtin import BUILTIN_ROBOTS, builtin_urdf
 
     path = chain.urdf or (str(builtin_urdf(chain.name)) if chain.name in BUILTIN_ROBOTS else "")
     if not path:

@@ -46,11 +46,11 @@ from typing import Any
 
 import numpy as np
 
-from runtime.model import Model
-from runtime.experiment.scenario import Scenario
-from runtime.plants import require_mujoco
-from runtime.plants.mjcf import robot_spec
-from runtime.simulate import RawRun, finish_run, over_speed
+from nullimpact.model import Model
+from nullimpact.description.scenario import Scenario
+from nullimpact.plants import require_mujoco
+from nullimpact.plants.mjcf import robot_spec
+from nullimpact.plants.embedded import RawRun, finish_run, over_speed
 
 TOOL_SITE = "tool"
 TOOL_SPHERE = "tool_sphere"

@@ -20,8 +20,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
 
-from symbolic.errors import NullimpactError
-from symbolic.paths import write_error
+from nullimpact.errors import NullimpactError
+from nullimpact.paths import write_error
 
 
 class OutputDirError(NullimpactError):

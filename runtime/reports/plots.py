@@ -4,7 +4,7 @@ Every function draws into a given `ax=` (or `axes=` / `fig=` for multi-panel
 figures) or, if none is given, into a new `matplotlib.figure.Figure` that is
 not registered with pyplot; it returns the Axes or Figure. Nothing here opens
 a window, imports pyplot or selects a backend: save with `fig.savefig(...)` or
-`runtime.reports.outputs.save_figure`.
+`nullimpact.reports.outputs.save_figure`.
 """
 
 from __future__ import annotations
@@ -21,12 +21,12 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Polygon
 
-from runtime.experiment.run import force_norm
+from nullimpact.experiment.run import force_norm
 
 if TYPE_CHECKING:
-    from runtime.experiment.run import RunResult
-    from runtime.model import Model
-    from runtime.experiment.scenario import Scenario, Wall
+    from nullimpact.experiment.run import RunResult
+    from nullimpact.model import Model
+    from nullimpact.description.scenario import Scenario, Wall
 
 Extent = tuple[float, float, float, float]  # xmin, xmax, ymin, ymax
 
@@ -513,7 +513,7 @@ def plot_forces(
 
     Each panel is zoomed from `before` s ahead of the first impact to the end of the run.
     """
-    from runtime.experiment.run import model_for
+    from nullimpact.experiment.run import model_for
 
     alphas = sorted(results_by_alpha)
     if axes is None:
@@ -529,7 +529,7 @@ def plot_forces(
             runs.append((base, "--"))
         lo, hi = _force_window(res, before)
         for run, style in runs:
-            m = model if model is not None else model_for(run.scenario)
+            m = model if model is not None else run.model
             fn = force_norm(run)
             strat = run.scenario.strategy
             ax.plot(run.raw.t_sub, fn, style, color=STRATEGY_COLORS.get(strat, "k"), lw=1.1 if style == "-" else 1.0,

@@ -17,9 +17,9 @@ from matplotlib.figure import Figure
 from mpl_toolkits.mplot3d import Axes3D  # noqa: F401  (registers the 3d projection)
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-from runtime.experiment.run import RunResult
-from runtime.model import Model
-from runtime.reports.plots import (
+from nullimpact.experiment.run import RunResult
+from nullimpact.model import Model
+from nullimpact.reports.plots import (
     PD_COLOR, P_COLOR, _run_title, _sub, plot_force, plot_forces, plot_index, plot_tracking_error, snapshot_rows,
 )
 

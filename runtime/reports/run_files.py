@@ -11,15 +11,15 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.experiment.run import RunResult, model_for
-from runtime.reports.outputs import atomic_write, file_set, save_figure, write_json
+from nullimpact.experiment.run import RunResult, model_for
+from nullimpact.reports.outputs import atomic_write, file_set, save_figure, write_json
 
 RUN_FILES = {"summary.json", "trajectory.csv", "run.png"}
 
 
 def trajectory_table(result: RunResult) -> tuple[list[str], np.ndarray]:
     """Header and one row per substep: t, q, qd, p, p_d, force, index value and direction."""
-    model = model_for(result.scenario)
+    model = result.model
     raw = result.raw
     n, N = model.n, model.substeps
     names = ["t"] + [f"q{i + 1}" for i in range(n)] + [f"qd{i + 1}" for i in range(n)]
@@ -50,11 +50,11 @@ def write_run(result: RunResult, out: Path, figure: bool = True) -> dict:
     with file_set(Path(out), RUN_FILES, marker="summary.json") as staging:
         write_trajectory_csv(staging / "trajectory.csv", result)
         if figure:
-            from runtime.reports import plots
+            from nullimpact.reports import plots
 
-            model = model_for(result.scenario)
+            model = result.model
             if model.spatial:
-                from runtime.reports.plots3d import plot_run_3d
+                from nullimpact.reports.plots3d import plot_run_3d
 
                 save_figure(plot_run_3d(result, model), staging / "run.png")
             else:

@@ -12,9 +12,9 @@ import json
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from symbolic.errors import NullimpactError
+from nullimpact.errors import NullimpactError
 
-from runtime.reports.schema import INTEGER_COLUMNS, METADATA_KEY, SCHEMA_VERSION, TEXT_COLUMNS
+from nullimpact.reports.schema import INTEGER_COLUMNS, METADATA_KEY, SCHEMA_VERSION, TEXT_COLUMNS
 
 
 class StudyLoadError(NullimpactError):

@@ -8,7 +8,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from runtime.reports.sweep_summary import INTERVAL_METHOD, mean_ci
+from nullimpact.reports.sweep_summary import INTERVAL_METHOD, mean_ci
 
 
 BAND_RESAMPLES = 999

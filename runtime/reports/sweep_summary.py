@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from runtime.experiment.diagnosis import (HELD_INPUT_STABILITY_LIMIT, NEAR_SINGULAR, NEAR_SINGULAR_CONDITION,
+from nullimpact.experiment.diagnosis import (HELD_INPUT_STABILITY_LIMIT, NEAR_SINGULAR, NEAR_SINGULAR_CONDITION,
                                          SAMPLED_LOOP_UNSTABLE, STIFF_NULL_FLOW, SWITCH_RUNAWAY)
 
 BOOTSTRAP = 9999

@@ -16,10 +16,10 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from symbolic.errors import NullimpactError
+from nullimpact.errors import NullimpactError
 
-from runtime.reports.outputs import write_json
-from runtime.sweeps.spec import SweepSpec
+from nullimpact.reports.outputs import write_json
+from nullimpact.sweeps.spec import SweepSpec
 
 IDENTITY_FILE = "sweep.json"
 

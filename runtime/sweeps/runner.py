@@ -28,13 +28,13 @@ from typing import Any
 import numpy as np
 from filelock import FileLock, Timeout
 
-from symbolic.errors import NullimpactError, interrupt_behind
+from nullimpact.errors import NullimpactError, interrupt_behind
 
-from runtime.reports.outputs import atomic_write, clean_leftovers, write_json
-from runtime.reports.schema import METADATA_KEY, SCHEMA_VERSION, TEXT_COLUMNS, column_type
-from runtime.sweeps.pool import ignore_further_interrupts, run_local
-from runtime.sweeps.identity import check_identity, record_identity, sweep_identity
-from runtime.sweeps.spec import SweepSpec, apply_parameters, sample_parameters
+from nullimpact.reports.outputs import atomic_write, clean_leftovers, write_json
+from nullimpact.reports.schema import METADATA_KEY, SCHEMA_VERSION, TEXT_COLUMNS, column_type
+from nullimpact.sweeps.pool import ignore_further_interrupts, run_local
+from nullimpact.sweeps.identity import check_identity, record_identity, sweep_identity
+from nullimpact.sweeps.spec import SweepSpec, apply_parameters, sample_parameters
 
 COLUMNS = (
     "sample", "strategy", "null_flow", "run_hash", "status", "message",
@@ -118,9 +118,9 @@ def _row(run: dict, sc, summary: dict | None, status: str, message: str) -> dict
 
 def run_chunk(runs: list[dict]) -> list[dict[str, Any]]:
     """Worker entry point: simulate a chunk; a failing run becomes a row, never an exception."""
-    from runtime.experiment.run import model_for, resolve_q0, run_scenario
-    from runtime.experiment.scenario import scenario_from_dict
-    from runtime.plants import simulator_for
+    from nullimpact.experiment.run import model_for, resolve_q0, run_scenario
+    from nullimpact.description.scenario import scenario_from_dict
+    from nullimpact.plants import simulator_for
 
     sims = _WORKER.setdefault("simulators", {})
     q0_cache = _WORKER.setdefault("q0", {})
@@ -266,8 +266,8 @@ def write_table(out: Path, rows: list[dict], fmt: str = "parquet", metadata: dic
 
 def build_keys(runs: list[dict]) -> list[str]:
     """The build hashes of the libraries the runs use (one per robot and substep count)."""
-    from symbolic.manifest import BuildOptions, build_key, key_hash
-    from runtime.model import robot_from_manifest
+    from nullimpact.build.key import BuildOptions, build_key, key_hash
+    from nullimpact.model import robot_from_manifest
 
     seen: dict[str, str] = {}
     for r in runs:
@@ -331,7 +331,7 @@ def _require_plants(spec: SweepSpec) -> None:
         if dim.path == "plant" and dim.values is not None:
             plants.update(dim.values)
     if "mujoco" in plants:
-        from runtime.plants import require_mujoco
+        from nullimpact.plants import require_mujoco
 
         require_mujoco()
 

@@ -31,12 +31,12 @@ from typing import Any
 
 import numpy as np
 
-from symbolic import validation as v
-from symbolic.errors import ConfigError
+from nullimpact.description import validation as v
+from nullimpact.errors import ConfigError
 
-from runtime.budget import SWEEP_RUN_BYTES, check_memory
-from runtime.simulate import check_run_size, planned_log_bytes
-from runtime.experiment.scenario import MAX_COORDINATE, STRATEGIES, Scenario, load_scenario, scenario_from_dict
+from nullimpact.budget import SWEEP_RUN_BYTES, check_memory
+from nullimpact.plants.embedded import check_run_size, planned_log_bytes
+from nullimpact.description.scenario import MAX_COORDINATE, STRATEGIES, Scenario, load_scenario, scenario_from_dict
 
 SAMPLINGS = ("grid", "uniform", "lhs", "sobol")
 MAX_SAMPLES = 10**9  # samples, grid values or chunk size: the memory budget usually refuses far fewer

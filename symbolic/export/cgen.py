@@ -15,8 +15,8 @@ from pathlib import Path
 
 import casadi as ca
 
-from ..errors import BuildError
-from ..large_kernels import cheapen_large_kernels
+from nullimpact.errors import BuildError
+from nullimpact.symbolic.large_kernels import cheapen_large_kernels
 
 KERNELS = "ni_kernels"
 """Base name of the generated C file; CasADi prefixes its own exported helpers with it."""

@@ -11,12 +11,12 @@ import re
 
 import casadi as ca
 
-from .. import kdjsd, trajectory
-from ..errors import BuildError
-from ..functions import LAW_INPUTS, NULL_OUTPUTS, ModelKit, _null_outputs
-from ..stable_kernels import kernel_names, stable_flow_function
-from ..params import Layout
-from ..sensing import index_switch
+from nullimpact.symbolic import kdjsd, trajectory
+from nullimpact.errors import BuildError
+from nullimpact.symbolic.functions import LAW_INPUTS, NULL_OUTPUTS, ModelKit, _null_outputs
+from nullimpact.symbolic.stable_kernels import kernel_names, stable_flow_function
+from nullimpact.build.layouts import Layout
+from nullimpact.symbolic.sensing import index_switch
 
 STEP = "ni_k_step"
 FK = "ni_k_fk"

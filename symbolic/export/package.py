@@ -14,13 +14,13 @@ from string import Template
 
 import casadi as ca
 
-from .. import kdjsd
-from ..functions import Robot, model_kit
-from ..params import Layout
-from ..models.urdf_chain import SpatialChain
-from ..robot import RobotSpec
-from .cgen import HEADER, KERNELS, generate_kernels
-from .kernels import (
+from nullimpact.symbolic import kdjsd
+from nullimpact.symbolic.functions import Robot, model_kit
+from nullimpact.build.layouts import Layout
+from nullimpact.description.urdf_chain import SpatialChain
+from nullimpact.description.planar import RobotSpec
+from nullimpact.symbolic.export.cgen import HEADER, KERNELS, generate_kernels
+from nullimpact.symbolic.export.kernels import (
     DIAG,
     STEP,
     cheap_kernels,

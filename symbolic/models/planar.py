@@ -10,9 +10,9 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from . import interface
-from .interface import kinetic_energy, spd_solve  # noqa: F401 (kinetic_energy re-exported)
-from ..robot import TASK_DIM, RobotSpec
+from nullimpact.symbolic.models import interface
+from nullimpact.symbolic.models.interface import kinetic_energy, spd_solve  # noqa: F401 (kinetic_energy re-exported)
+from nullimpact.description.planar import TASK_DIM, RobotSpec
 
 
 @dataclass(frozen=True)

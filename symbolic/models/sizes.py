@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from .interface import ModelExpressions, forward_dynamics, index_gradient
+from nullimpact.symbolic.models.interface import ModelExpressions, forward_dynamics, index_gradient
 
 
 def expression_sizes(model: ModelExpressions) -> dict[str, int]:

@@ -21,8 +21,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .interface import inverse_task_inertia
-from .urdf_chain import SpatialChain
+from nullimpact.symbolic.models.interface import inverse_task_inertia
+from nullimpact.description.urdf_chain import SpatialChain
 
 
 @dataclass(frozen=True)

@@ -19,8 +19,8 @@ from collections.abc import Callable
 import casadi as ca
 import numpy as np
 
-from .spatial import _const, inertia_about_origin, local_transforms, symmetric
-from .urdf_chain import SpatialChain
+from nullimpact.symbolic.models.spatial import _const, inertia_about_origin, local_transforms, symmetric
+from nullimpact.description.urdf_chain import SpatialChain
 
 
 def _skew(p: ca.SX) -> ca.SX:

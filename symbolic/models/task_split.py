@@ -19,8 +19,8 @@ from itertools import combinations
 import casadi as ca
 import numpy as np
 
-from .spatial import tool_jacobian
-from .urdf_chain import TASK_DIM, SpatialChain
+from nullimpact.symbolic.models.spatial import tool_jacobian
+from nullimpact.description.urdf_chain import TASK_DIM, SpatialChain
 
 SAMPLES = 20000
 SEED = 0

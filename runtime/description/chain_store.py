@@ -1,0 +1,119 @@
+"""Spatial robots resolved once and remembered by the bytes of their inputs (CasADi-free).
+
+Reading a URDF costs ~1.3 s of imports (yourdfpy, trimesh) plus, for a user's robot, ~1 s of
+split measurement. Neither should be paid on every `codegen` no-op or every scenario load, so a
+resolved chain is stored as JSON under `<cache root>/robots/<key>.json`, keyed by
+
+- the URDF file's bytes (sha256), or the built-in name's file bytes,
+- every other choice in the `[robot]` table (base/tool link, offset, locks, split, gravity, name),
+- the symbolic sources (a change of the URDF reader or the split measurement re-reads).
+
+A hit rebuilds the chain with `SpatialChain.from_dict` without touching yourdfpy; a miss (or a
+store that cannot be written) reads the URDF as `spatial_robot.chain_from_mapping` does.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from nullimpact.errors import ConfigError
+from nullimpact.build.cache import default_root
+from nullimpact.build.key import source_digest
+from nullimpact.description.builtin import BUILTIN_ROBOTS, builtin_urdf, chain_from_mapping
+from nullimpact.description.urdf_chain import SpatialChain
+
+STORE_DIR = "robots"
+
+
+def _urdf_file(urdf: Any, base_dir: Path | None) -> Path | None:
+    """The file a `urdf` entry names (None when it is not a usable string: the reader refuses it)."""
+    if not isinstance(urdf, str) or not urdf or "\0" in urdf:
+        return None
+    if urdf in BUILTIN_ROBOTS:
+        return builtin_urdf(urdf)
+    path = Path(urdf)
+    return base_dir / path if base_dir is not None and not path.is_absolute() else path
+
+
+def request_key(data: Mapping[str, Any], base_dir: Path | None = None) -> str | None:
+    """The store key of a `[robot]` table, or None when the file cannot be read (no caching)."""
+    file = _urdf_file(data.get("urdf"), base_dir)
+    if file is None:
+        return None
+    try:
+        urdf_bytes = file.read_bytes()
+    except OSError:
+        return None
+    try:
+        options = json.dumps({k: x for k, x in data.items() if k != "urdf"}, sort_keys=True)
+    except (TypeError, ValueError):
+        return None  # not JSON-able: let the validator name the bad value
+    record = {
+        "urdf": data["urdf"] if data["urdf"] in BUILTIN_ROBOTS else file.name,
+        "urdf_sha256": hashlib.sha256(urdf_bytes).hexdigest(),
+        "options": options,
+        "sources": source_digest(),
+    }
+    return hashlib.sha256(json.dumps(record, sort_keys=True).encode()).hexdigest()
+
+
+def _read(path: Path, file: Path | None) -> SpatialChain | None:
+    try:
+        chain = SpatialChain.from_dict(json.loads(path.read_text()))
+    except (OSError, ValueError, KeyError, TypeError):
+        return None  # missing or damaged: read the URDF again
+    return dataclasses.replace(chain, urdf=str(file) if file else "")
+
+
+def _write(path: Path, chain: SpatialChain) -> None:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+        with os.fdopen(fd, "w") as fh:
+            json.dump(chain.to_dict(), fh)
+        os.replace(tmp, path)
+    except OSError:
+        pass  # a read-only cache only costs the next caller the parse
+
+
+def load_chain(
+    data: Mapping[str, Any],
+    source: str = "robot",
+    path: str = "robot",
+    base_dir: Path | None = None,
+    root: Path | None = None,
+) -> SpatialChain:
+    """`chain_from_mapping` through the store: parse the URDF only when its inputs are new."""
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{source}: {path} = {data!r}: expected a [robot] table")
+    key = request_key(data, base_dir)
+    file = _urdf_file(data.get("urdf"), base_dir)
+    store = (Path(root) if root is not None else default_root()) / STORE_DIR / f"{key}.json" if key else None
+    if store is not None and store.is_file():
+        chain = _read(store, file)
+        if chain is not None:
+            return chain
+    chain = chain_from_mapping(data, source, path, base_dir)
+    if store is not None:
+        _write(store, chain)
+    return chain
+
+
+def resolve_spatial(robot: SpatialChain | str | Path | Mapping[str, Any], base_dir: Path | None = None) -> SpatialChain:
+    """A chain, a built-in name, a URDF path or a `[robot]` table, through the store."""
+    if isinstance(robot, SpatialChain):
+        return robot
+    if isinstance(robot, Mapping):
+        return load_chain(robot, base_dir=base_dir)
+    if isinstance(robot, str) and robot in BUILTIN_ROBOTS:
+        return load_chain({"urdf": robot}, base_dir=base_dir)
+    if isinstance(robot, (str, Path)):
+        return load_chain({"urdf": str(robot)}, source="", path="", base_dir=base_dir)
+    raise ConfigError(f"robot = {robot!r}: expected a built-in name ({', '.join(BUILTIN_ROBOTS)}), a URDF path or a table")

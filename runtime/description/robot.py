@@ -1,0 +1,72 @@
+"""One robot interface over both kinds, and one `load_robot` for anything a user may name.
+
+A robot is either a planar arm (`nullimpact.description.planar.RobotSpec`: links in a
+vertical plane, task space x-y) or a spatial chain read from a URDF
+(`nullimpact.description.urdf_chain.SpatialChain`: task space the tool point's x-y-z). Code
+above this layer talks to `Robot` and asks the robot itself for what differs by kind.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from enum import StrEnum
+from pathlib import Path
+from typing import Any, Protocol, runtime_checkable
+
+from nullimpact.description.builtin import is_spatial_robot
+from nullimpact.description.chain_store import load_chain, resolve_spatial
+from nullimpact.description.planar import resolve_robot
+from nullimpact.description.validation import read_toml
+
+
+class RobotKind(StrEnum):
+    """The two kinds of robot description: their manifests, scenarios and plants differ."""
+
+    PLANAR = "planar"
+    SPATIAL = "spatial"
+
+
+@runtime_checkable
+class Robot(Protocol):
+    """What every robot description offers (both kinds implement it)."""
+
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def n(self) -> int:
+        """Joints the controller moves."""
+
+    @property
+    def task_dim(self) -> int:
+        """Task-space dimension m: 2 for a planar arm, 3 for a spatial tool point."""
+
+    @property
+    def kind(self) -> RobotKind: ...
+
+    @property
+    def task_joints(self) -> tuple[int, ...]:
+        """The m joints of the KD-JSD task split (0-based)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-able description that `robot_from_manifest` reads back to an equal robot."""
+
+    def digest(self) -> str:
+        """A hash of `to_dict()`: equal robots, equal digests."""
+
+
+def load_robot(robot: Any = None, base_dir: Path | None = None) -> Robot:
+    """The robot `robot` names, whatever it is: one dispatch for every `--robot` and `robot =`.
+
+    - planar: None (DDArm-II), a planar robot, a TOML path with `[[links]]`, a table with links;
+    - spatial: a chain, a built-in name (panda, iiwa14), a .urdf path, a table with `urdf`, or
+      a TOML file holding such a `[robot]` table, its `urdf` relative to that file.
+    Spatial robots go through the chain store, so a URDF is parsed once per set of inputs.
+    """
+    if is_spatial_robot(robot) or (isinstance(robot, Mapping) and "urdf" in robot):
+        return resolve_spatial(robot, base_dir)
+    if isinstance(robot, (str, Path)) and Path(robot).suffix.lower() == ".toml":
+        table = read_toml(robot, "robot").get("robot")
+        if isinstance(table, Mapping) and "urdf" in table:  # a file holding a spatial [robot] table
+            return load_chain(table, source=str(robot), base_dir=Path(robot).parent)
+    return resolve_robot(robot)

@@ -1,0 +1,406 @@
+"""Scenario configuration: robot, wall, path, gains, timing, strategy (formulation.md §5).
+
+Dataclasses with the paper's defaults; `load_scenario` reads a TOML file and
+rejects unknown keys, wrong types and out-of-range values with the key path.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from nullimpact.description import validation as v
+from nullimpact.errors import ConfigError
+from nullimpact.description.chain_store import load_chain, resolve_spatial
+from nullimpact.description.builtin import is_spatial_robot
+from nullimpact.description.urdf_chain import SpatialChain
+from nullimpact.description.planar import DDARM_II, RobotSpec, load_planar_robot, robot_from_dict
+
+from nullimpact.description import spatial_setup
+
+STRATEGIES = ("none", "normal", "velocity", "velocity+force")
+"""Null-motion strategies: baseline, known-wall oracle (eq. 11), eq. 17, eq. 17 then 18."""
+
+DEFAULT_STRATEGY = "velocity+force"
+NULL_FLOWS = ("paper", "stable")
+"""Null-space flows, in the order of nullimpact.symbolic.kdjsd.NULL_FLOWS: eq. 17's ν_d = κZᵀ∇m, or the
+basis-free ascent, bounded in rate and step (README: the stable null-space flow)."""
+DEFAULT_NULL_FLOW = "stable"
+"""The default for run, sweep and study (the study: README, where it fails); reproduce uses "paper"."""
+PAPER_ALPHAS_DEG = (0.0, 30.0, 45.0, 60.0)
+PLANTS = ("embedded", "mujoco")
+"""Who integrates the arm: the generated chunk loop, or MuJoCo (runtime/plants/, extra [mujoco])."""
+WALL_MODELS = ("penalty", "mujoco")
+"""The wall: the project's spring(-damper) law, or MuJoCo's native soft contact (plant "mujoco" only)."""
+
+
+@dataclass(frozen=True)
+class Wall:
+    """Half-plane wall: a point on it, unit normal into the free side, spring and damper."""
+
+    point: tuple[float, float] = (-0.4, 0.0)
+    normal: tuple[float, float] = (1 / math.sqrt(2), -1 / math.sqrt(2))
+    stiffness: float = 2.0e5
+    damping: float = 0.0
+    model: str = "penalty"  # WALL_MODELS
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Straight line from `start`, at angle `alpha_deg` from the inward wall normal."""
+
+    start: tuple[float, float] = (0.0, 0.15)
+    alpha_deg: float = 45.0
+    speed: float = 0.4
+    ramp_time: float = 0.2
+    beta_deg: float = 0.0  # spatial only: azimuth of v about −n from `azimuth_reference`
+    azimuth_reference: tuple[float, ...] = spatial_setup.AZIMUTH_REFERENCE  # spatial only
+
+
+@dataclass(frozen=True)
+class Gains:
+    kp: tuple[float, float] = (150.0, 150.0)
+    kd: tuple[float, float] = (30.0, 30.0)
+    kn: float = 50.0
+    kappa: float = 30.0
+    null_flow: str = DEFAULT_NULL_FLOW  # "stable" | "paper"
+
+
+@dataclass(frozen=True)
+class Timing:
+    dt: float = 1e-3  # control period (s)
+    substeps: int = 5  # RK4 substeps per period
+    duration: float = 1.5  # simulated time (s)
+
+    @property
+    def n_periods(self) -> int:
+        return int(round(self.duration / self.dt))
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Run-time guards: beyond these the run stops with a status instead of NaN."""
+
+    max_joint_speed: float = 1.0e3  # rad/s
+    max_condition: float = 1.0e3  # cond(J_a) or cond(J M⁻¹ Jᵀ); the paper runs stay below 20
+    clip_torques: bool = False  # spatial: the plant gets τ clipped to the URDF efforts (a drive)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    robot: RobotSpec | SpatialChain = DDARM_II
+    wall: Wall = field(default_factory=Wall)
+    trajectory: Trajectory = field(default_factory=Trajectory)
+    gains: Gains = field(default_factory=Gains)
+    timing: Timing = field(default_factory=Timing)
+    limits: Limits = field(default_factory=Limits)
+    strategy: str = DEFAULT_STRATEGY
+    impact_threshold: float = 1.0  # N: the first sample above it is the first impact
+    q0: str | tuple[float, ...] = "optimal"  # "optimal", "paper" or explicit angles
+    plant: str = "embedded"  # PLANTS
+    q0_seed: tuple[float, ...] | None = None  # spatial: IPOPT's start for q0 = "optimal" (None: the robot's)
+
+    @property
+    def spatial(self) -> bool:
+        return isinstance(self.robot, SpatialChain)
+
+    @property
+    def direction(self) -> np.ndarray:
+        """Commanded unit direction v: the inward normal −n_w rotated by −α (ψ = 135° − α).
+
+        Spatial: α from −n, β about −n from the scenario's azimuth reference (spatial_setup)."""
+        tr = self.trajectory
+        if self.spatial:
+            return spatial_setup.direction_3d(self.wall.normal, tr.alpha_deg, tr.beta_deg, tr.azimuth_reference)
+        a = math.radians(self.trajectory.alpha_deg)
+        inward = -np.asarray(self.wall.normal)
+        c, s = math.cos(-a), math.sin(-a)
+        return np.array([c * inward[0] - s * inward[1], s * inward[0] + c * inward[1]])
+
+    @property
+    def kappa_applied(self) -> float:
+        """The gradient-projection rate the controller uses: 0 for strategy "none"."""
+        return 0.0 if self.strategy == "none" else self.gains.kappa
+
+    @property
+    def uses_partition(self) -> bool:
+        """Whether the control law needs J_a: the paper's flow does; the stable flow's law is basis-free."""
+        return self.gains.null_flow == "paper"
+
+    def initial_index_direction(self) -> np.ndarray:
+        """u at t = 0: the wall normal for the oracle, else the commanded direction."""
+        return np.asarray(self.wall.normal, float) if self.strategy == "normal" else self.direction
+
+    def to_dict(self) -> dict[str, Any]:
+        d = {
+            "plant": self.plant,
+            "strategy": self.strategy,
+            "q0": self.q0 if isinstance(self.q0, str) else list(self.q0),
+            "impact": {"threshold": self.impact_threshold},
+            "robot": self.robot.to_dict(),
+        }
+        if self.q0_seed is not None:
+            d["q0_seed"] = list(self.q0_seed)
+        keys = SPATIAL_FIELDS if self.spatial else FIELDS  # a planar scenario has no spatial-only keys
+        for name in ("wall", "trajectory", "gains", "timing", "limits"):
+            d[name] = {k: list(x) if isinstance(x, tuple) else x for k, x in asdict(getattr(self, name)).items()
+                       if k in keys[name]}
+        return d
+
+    def digest(self) -> str:
+        """Stable hash of the scenario (keys sweeps' --resume)."""
+        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()
+
+
+
+Check = Callable[[Any, str, str], Any]
+"""(value, source, key path) -> the validated value, or a ConfigError naming them."""
+
+
+def _num(unit: str, **bounds: float) -> Check:
+    return lambda x, source, path: v.number(x, source, path, unit=unit, **bounds)
+
+
+def _vec(unit: str, size: int = 2, **bounds: float) -> Check:
+    return lambda x, source, path: v.vector(x, size, source, path, unit=unit, **bounds)
+
+
+def _unit(size: int) -> Check:
+    return lambda x, source, path: v.unit_vector(x, source, path, size)
+
+
+def _flag(value: Any, source: str, path: str) -> bool:
+    if not isinstance(value, bool):
+        raise v.fail(source, path, value, "true or false")
+    return value
+
+
+MAX_COORDINATE = 1e3  # m: points far beyond any arm's reach
+MAX_SUBSTEPS = 100  # RK4 substeps are unrolled in the generated code: more would not build in sane time
+MAX_DURATION = 1e6  # s (11.6 days); the memory budget usually refuses long runs first (nullimpact.budget)
+
+def fields(m: int = 2) -> dict[str, dict[str, Check]]:
+    """The scenario keys of an m-dimensional task (2: planar; 3: spatial, with its own keys)."""
+    table = {
+        "wall": {
+            "point": _vec("m", m, ge=-MAX_COORDINATE, le=MAX_COORDINATE),
+            "normal": _unit(m),
+            "stiffness": _num("N/m", gt=0, le=1e12),
+            "damping": _num("N s/m", ge=0, le=1e9),
+            "model": lambda x, source, path: v.choice(x, WALL_MODELS, source, path),
+        },
+        "trajectory": {
+            "start": _vec("m", m, ge=-MAX_COORDINATE, le=MAX_COORDINATE),
+            "alpha_deg": _num("degrees", gt=-90, lt=90),
+            "speed": _num("m/s", gt=0, le=100),
+            "ramp_time": _num("s", ge=1e-6, le=1e4),  # divides t in the speed blend
+        },
+        "gains": {
+            "kp": _vec("1/s^2", m, gt=0, le=1e12),
+            "kd": _vec("1/s", m, gt=0, le=1e9),
+            "kn": _num("1/s", gt=0, le=1e9),
+            "kappa": _num("1/s", gt=0, le=1e9),
+            "null_flow": lambda x, source, path: v.choice(x, NULL_FLOWS, source, path),
+        },
+        "timing": {
+            "dt": _num("s", ge=1e-7, le=1),  # 10 MHz control; smaller underflows duration / dt
+            "substeps": lambda x, source, path: v.integer(x, source, path, ge=1, le=MAX_SUBSTEPS),
+            "duration": _num("s", gt=0, le=MAX_DURATION),
+        },
+        "impact": {"threshold": _num("N", gt=0, le=1e9)},
+        "limits": {
+            "max_joint_speed": _num("rad/s", ge=1e-3, le=1e6),
+            "max_condition": _num("", gt=1, le=1e16),  # beyond 1/eps a condition number means nothing
+        },
+    }
+    if m == 3:
+        table["trajectory"]["beta_deg"] = _num("degrees", ge=-360, le=360)
+        table["trajectory"]["azimuth_reference"] = _unit(3)
+        table["limits"]["clip_torques"] = _flag
+    return table
+
+
+FIELDS = fields(2)
+SPATIAL_FIELDS = fields(3)
+"""Every scenario key in a section, numeric ones with their physically meaningful range: the one
+check for files, sweeps and command-line options (`check_field`). Ranges are wide; they exist so
+arithmetic cannot overflow."""
+
+MAX_ANGLE = 1e3  # rad, for explicit q0 entries
+
+
+def check_field(path: str, value: Any, source: str) -> Any:
+    """Validate one dotted scenario key ("timing.substeps") exactly as a scenario file would."""
+    section, key = path.split(".")
+    return FIELDS[section][key](value, source, path)
+
+
+PAPER_SCENARIO = Scenario(gains=Gains(null_flow="paper"))
+"""The paper's section 5 exactly, with eq. 17's flow (what `reproduce` runs)."""
+
+
+def _section(data: Mapping[str, Any], key: str, source: str, fields: Mapping[str, Mapping[str, Check]]) -> Mapping[str, Any]:
+    table = data.get(key, {})
+    v.check_keys(table, fields[key], source, key)
+    return table
+
+
+def _values(data: Mapping[str, Any], name: str, defaults: Mapping[str, Any], source: str,
+            fields: Mapping[str, Mapping[str, Check]] = FIELDS) -> dict[str, Any]:
+    """Section `name` checked key by key (`fields`: FIELDS or SPATIAL_FIELDS), on top of `defaults`."""
+    table = _section(data, name, source, fields)
+    return {k: check(table.get(k, defaults[k]), source, f"{name}.{k}") for k, check in fields[name].items()}
+
+
+def scenario_from_dict(data: Mapping[str, Any], source: str = "scenario", base_dir: Path | None = None) -> Scenario:
+    """Validate a scenario table (TOML layout) on top of the defaults."""
+    top = ("plant", "strategy", "q0", "q0_seed", "robot", "wall", "trajectory", "gains", "timing", "impact", "limits")
+    v.check_keys(data, top, source, "")
+    robot = DDARM_II
+    if "robot" in data:
+        raw = data["robot"]
+        if isinstance(raw, str) and is_spatial_robot(raw):
+            robot = resolve_spatial(raw, base_dir)
+        elif isinstance(raw, Mapping) and "urdf" in raw:
+            robot = load_chain(raw, source, "robot", base_dir)
+        elif isinstance(raw, Mapping) and "joints" in raw:  # a resolved chain (Scenario.to_dict, sweeps)
+            try:
+                robot = SpatialChain.from_dict(raw)
+            except (KeyError, TypeError, ValueError) as exc:
+                raise ConfigError(f"{source}: robot: not a resolved spatial chain ({exc!r})") from None
+        elif isinstance(raw, str):
+            path = Path(raw)
+            if base_dir is not None and not path.is_absolute():
+                path = base_dir / path
+            robot = load_planar_robot(path)
+        elif isinstance(raw, Mapping):
+            robot = robot_from_dict(raw, source, "robot")
+        else:
+            raise v.fail(source, "robot", raw, "a robot TOML path or a [robot] table")
+    base = default_scenario(robot)
+    m = robot.task_dim if isinstance(robot, SpatialChain) else 2
+    table = SPATIAL_FIELDS if m == 3 else FIELDS
+    wall = Wall(**_values(data, "wall", asdict(base.wall), source, table))
+    plant = v.choice(data.get("plant", base.plant), PLANTS, source, "plant")
+    check_plant(plant, wall.model, source, spatial=m == 3)
+    traj = Trajectory(**_values(data, "trajectory", asdict(base.trajectory), source, table))
+    if m == 3:
+        try:
+            spatial_setup.azimuth_basis(wall.normal, traj.azimuth_reference)
+        except ConfigError as exc:
+            raise ConfigError(f"{source}: {exc}") from None
+    gains = Gains(**_values(data, "gains", asdict(base.gains), source, table))
+    timing = Timing(**_values(data, "timing", asdict(base.timing), source, table))
+    if timing.duration < timing.dt:
+        raise v.fail(source, "timing.duration", timing.duration, f"at least one control period (dt = {timing.dt:g})")
+    limits = Limits(**_values(data, "limits", asdict(base.limits), source, table))
+    threshold = _values(data, "impact", {"threshold": base.impact_threshold}, source, table)["threshold"]
+    strategy = v.choice(data.get("strategy", base.strategy), STRATEGIES, source, "strategy")
+    q0 = parse_q0(data.get("q0", base.q0), robot.n, source, "q0")
+    if m == 3 and q0 == "paper":
+        raise v.fail(source, "q0", q0, '"optimal" or a list of joint angles ("paper" is the planar DDArm-II\'s)')
+    seed = base.q0_seed
+    if "q0_seed" in data:
+        if m != 3:
+            raise v.fail(source, "q0_seed", data["q0_seed"], "absent for a planar robot (it is IPOPT's start for a spatial arm)")
+        seed = v.vector(data["q0_seed"], robot.n, source, "q0_seed")
+        _check_inside(robot, seed, source, "q0_seed")
+    if m == 3 and not isinstance(q0, str):
+        _check_inside(robot, q0, source, "q0")
+    return Scenario(robot, wall, traj, gains, timing, limits, strategy, threshold, q0, plant, seed)
+
+
+def _check_inside(chain: SpatialChain, q: tuple[float, ...], source: str, path: str) -> None:
+    """A configuration given for a spatial arm lies within its URDF joint limits."""
+    for joint, value in zip(chain.joints, q):
+        if not joint.lower <= value <= joint.upper:
+            raise v.fail(source, path, list(q), f"angles within the joint limits ({joint.name}: "
+                         f"{value:g} outside [{joint.lower:g}, {joint.upper:g}])")
+
+
+def default_scenario(robot: RobotSpec | SpatialChain | None = None) -> Scenario:
+    """The paper's scenario for a planar robot; spatial_setup's default for a spatial one."""
+    if not isinstance(robot, SpatialChain):
+        return Scenario() if robot is None else Scenario(robot=robot)
+    d = spatial_setup.defaults_for(robot)
+    start = spatial_setup.chain_points(robot, d.seed)[:, -1]
+    inward = np.array([1.0, 0.0, 0.0])
+    return Scenario(
+        robot=robot,
+        wall=Wall(point=tuple((start + spatial_setup.WALL_AHEAD * inward).tolist()), normal=tuple((-inward).tolist())),
+        trajectory=Trajectory(start=tuple(start.tolist()), alpha_deg=45.0),
+        # paper: the stable flow costs 5x per run on a 7-joint arm (README, "The stable null-space flow")
+        gains=Gains(kp=(d.kp,) * 3, kd=(d.kd,) * 3, kn=d.kn, kappa=d.kappa, null_flow="paper"),
+        q0_seed=d.seed,
+    )
+
+
+def check_plant(plant: str, wall_model: str, source: str, spatial: bool = False) -> None:
+    """MuJoCo's native contact exists only in the MuJoCo plant (planar and spatial arms alike)."""
+    if wall_model == "mujoco" and plant != "mujoco":
+        raise v.fail(source, "wall.model", wall_model, f'"penalty" with plant = "{plant}" (MuJoCo contact needs plant = "mujoco")')
+
+
+def with_values(sc: Scenario, values: Mapping[str, Any], source: str) -> Scenario:
+    """`sc` with dotted keys replaced ("timing.duration", "q0"), validated as a scenario file is:
+    the command line's options go through here, so an option and its TOML key accept the same."""
+    data = sc.to_dict()
+    for path, value in values.items():
+        section, _, key = path.rpartition(".")
+        (data[section] if section else data)[key] = value
+    return scenario_from_dict(data, source)
+
+
+def parse_q0(value: Any, n: int, source: str, path: str) -> str | tuple[float, ...]:
+    """'optimal', 'paper' or a list of n joint angles."""
+    if isinstance(value, str):
+        return v.choice(value, ("optimal", "paper"), source, path)
+    return v.vector(value, n, source, path, unit="rad", ge=-MAX_ANGLE, le=MAX_ANGLE)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read a scenario TOML file; relative robot paths are relative to the file."""
+    path = Path(path)
+    data = v.read_toml(path, "scenario")
+    return scenario_from_dict(data, source=str(path), base_dir=path.parent)
+
+
+def default_toml(s: Scenario | None = None, robot_name: str | None = None) -> str:
+    """The defaults as a commented TOML file (`nullimpact run [--robot R] --print-config`)."""
+    s = s or Scenario()
+    d = s.to_dict()
+
+    def fmt(x: Any) -> str:
+        if isinstance(x, bool):
+            return "true" if x else "false"
+        if isinstance(x, str):
+            return json.dumps(x)
+        if isinstance(x, list):
+            return "[" + ", ".join(fmt(i) for i in x) + "]"
+        return repr(x)
+
+    lines = [
+        "# nullimpact scenario (defaults: the paper's section 5, formulation.md)",
+        f'plant = {fmt(s.plant)}   # one of: {", ".join(PLANTS)} (mujoco: pip install \'nullimpact[mujoco]\')',
+        f'strategy = {fmt(s.strategy)}   # one of: {", ".join(STRATEGIES)}',
+        'q0 = "optimal"   # "optimal" (IPOPT maximiser of the index), "paper", or a list of angles',
+        '# robot = "my_robot.toml"   # default: DDArm-II (Table 1); or a [robot] table with [[robot.links]]',
+        "",
+    ]
+    if s.spatial:  # the spatial robot's own defaults (README: Default spatial scenarios)
+        lines[3] = 'q0 = "optimal"   # "optimal" (IPOPT maximiser of the index within the joint limits) or 7 angles'
+        lines[4] = f"robot = {fmt(robot_name or s.robot.name)}   # panda, iiwa14, a .urdf path or a [robot] table"
+        lines.insert(5, f"q0_seed = {fmt(list(s.q0_seed))}   # IPOPT's start")
+    for name in ("wall", "trajectory", "gains", "timing", "impact", "limits"):
+        lines.append(f"[{name}]")
+        for k, x in d[name].items():
+            lines.append(f"{k} = {fmt(x)}")
+        lines.append("")
+    return "\n".join(lines)
