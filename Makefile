@@ -4,7 +4,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: all install codegen test fuzz run bench study clean distclean
+.PHONY: all install codegen test test-fast lint fuzz run bench study clean distclean
 
 all: test
 
@@ -22,8 +22,23 @@ codegen: $(STAMP)
 test: codegen
 	$(PY) -m pytest -q
 
+# the unit tests only: no compiler, no library (docs/testing.md)
+test-fast: $(STAMP)
+	$(PY) -m pytest -q tests/unit
+
+# ruff (rules in pyproject.toml) and mypy over the package as it is imported: runtime/ is
+# `nullimpact` and symbolic/ is `nullimpact.symbolic`, so the type checker reads them through a
+# tree of links under build/typecheck (docs/design.md, "Package layout and import names")
+lint: $(STAMP)
+	$(VENV)/bin/ruff check runtime symbolic tests
+	rm -rf build/typecheck && mkdir -p build/typecheck/nullimpact
+	for e in runtime/*; do ln -s ../../../$$e build/typecheck/nullimpact/; done
+	ln -s ../../../symbolic build/typecheck/nullimpact/symbolic
+	$(VENV)/bin/mypy -p nullimpact
+	MYPYPATH=build/typecheck:tests:tests/integration $(VENV)/bin/mypy tests/unit tests/integration tests/*.py
+
 fuzz: codegen
-	HYPOTHESIS_PROFILE=fuzz $(PY) -m pytest -q tests/test_properties.py
+	HYPOTHESIS_PROFILE=fuzz $(PY) -m pytest -q tests/integration/test_properties.py
 
 run: codegen
 	$(VENV)/bin/nullimpact reproduce --out results/ --force
@@ -36,7 +51,7 @@ study: codegen
 	$(VENV)/bin/nullimpact study unknown-wall --out results/study
 
 clean:
-	rm -rf generated/ni_* generated/.tmp-* generated/.*.lock results bench.json .pytest_cache
+	rm -rf generated/ni_* generated/sources-v* generated/.tmp-* generated/.*.lock results bench.json .pytest_cache build/typecheck
 
 distclean: clean
 	rm -rf $(VENV) *.egg-info

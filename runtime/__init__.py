@@ -26,6 +26,7 @@ if TYPE_CHECKING:
     from nullimpact.loader import StaleLibraryError, load_model
     from nullimpact.model import Model
     from nullimpact.reports.study_loader import Study, StudyLoadError, load_study
+    from nullimpact.reports.summary import run_summary
 
 _HOMES = {
     "BuildError": "nullimpact.errors",
@@ -43,12 +44,34 @@ _HOMES = {
     "load_scenario": "nullimpact.description.scenario",
     "RunResult": "nullimpact.experiment.run",
     "run_scenario": "nullimpact.experiment.run",
+    "run_summary": "nullimpact.reports.summary",
     "Study": "nullimpact.reports.study_loader",
     "load_study": "nullimpact.reports.study_loader",
     "export_package": "nullimpact.export",
 }
 
-__all__ = sorted(_HOMES)
+__all__ = [
+    "BuildError",
+    "ConfigError",
+    "LibraryError",
+    "Model",
+    "NullimpactError",
+    "Robot",
+    "RunResult",
+    "Scenario",
+    "StaleLibraryError",
+    "Study",
+    "StudyLoadError",
+    "default_scenario",
+    "export_package",
+    "load_model",
+    "load_robot",
+    "load_scenario",
+    "load_study",
+    "run_scenario",
+    "run_summary",
+]
+"""The public names; each is imported from its home module on first use (`__getattr__`)."""
 
 
 def __getattr__(name: str) -> Any:

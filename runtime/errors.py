@@ -18,7 +18,7 @@ def clip_text(text: str, lines: int = 30, chars: int = 4000) -> str:
     return ("[… earlier output cut]\n" if cut else "") + body
 
 
-def interrupt_behind(exc: BaseException) -> KeyboardInterrupt | None:
+def interrupt_behind(exc: BaseException | None) -> KeyboardInterrupt | None:
     """The Ctrl-C behind `exc`: itself, or one a C extension re-raised as another error.
 
     CasADi's Python wrappers, interrupted inside their own code, raise a SystemError

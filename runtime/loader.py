@@ -7,22 +7,21 @@ when a library is missing or corrupt and `build=True`.
 from __future__ import annotations
 
 import logging
-from functools import lru_cache
 from collections.abc import Mapping
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-from nullimpact.errors import NullimpactError
 from nullimpact.build.cache import cache_roots, find_build
 from nullimpact.build.key import BuildOptions, build_key, key_hash
 from nullimpact.build.manifest import CorruptBuild, MissingBuild
 from nullimpact.description.robot import Robot, load_robot
-
+from nullimpact.errors import NullimpactError
 from nullimpact.model import Model
 
 log = logging.getLogger("nullimpact")
 
-_LOADED: dict[tuple[str, str], Model] = {}
+_LOADED: dict[tuple[tuple[str, ...], str], Model] = {}
 
 
 class StaleLibraryError(NullimpactError):

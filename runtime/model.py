@@ -12,12 +12,13 @@ from typing import Any
 
 import numpy as np
 
-from nullimpact.errors import ConfigError
-from nullimpact.description.urdf_chain import SpatialChain
 from nullimpact.build.layouts import Layout
-from nullimpact.description.planar import RobotSpec, robot_from_dict
-
 from nullimpact.build.library import Library, LibraryError
+from nullimpact.description.planar import robot_from_dict
+from nullimpact.description.robot import Robot
+from nullimpact.description.urdf_chain import SpatialChain
+from nullimpact.errors import ConfigError
+from nullimpact.vocab import RobotKind
 
 REQUIRED_FUNCTIONS = ("fk", "jacobian", "jdot_qd", "mass_matrix", "bias", "kinetic_energy",
                       "inverse_task_inertia", "index", "index_gradient", "chunk")
@@ -34,11 +35,11 @@ class Model:
         self.manifest = manifest
         self.hash: str = manifest["hash"]
         try:
-            self.robot: RobotSpec | SpatialChain = robot_from_manifest(manifest["robot"], str(directory))
+            self.robot: Robot = robot_from_manifest(manifest["robot"], str(directory))
         except ConfigError as exc:
             raise LibraryError(f"the manifest's robot is invalid: {exc}") from None
         self.n: int = int(manifest["n"])
-        self.task_dim: int = self.robot.task_dim if self.spatial else 2
+        self.task_dim: int = self.robot.task_dim
         self.substeps: int = int(manifest["substeps"])
         self.chunk_periods: int = int(manifest["chunk"])
         layouts = manifest["layouts"]
@@ -55,7 +56,7 @@ class Model:
     @property
     def spatial(self) -> bool:
         """A 3-D arm from a URDF (the task is the tool point's 3-D position, gravity in the plant)."""
-        return isinstance(self.robot, SpatialChain)
+        return self.robot.kind is RobotKind.SPATIAL
 
     def _check_chunk_shapes(self, directory: Path) -> None:
         """The simulator sizes its logs from n, the layouts, `chunk` and `substeps`; the C writes
@@ -131,17 +132,17 @@ class Model:
 
     def decomposition(self, q: np.ndarray) -> dict[str, Any]:
         """KD-JSD matrices Z, J#, Ẑ and the condition numbers of J_a and Λ⁻¹."""
-        return dict(zip(self.library["kdjsd"].output_names, self.library["kdjsd"](q)))
+        return dict(zip(self.library["kdjsd"].output_names, self.library["kdjsd"](q), strict=False))
 
     def null_terms(self, q: np.ndarray, qd: np.ndarray, u: np.ndarray, kappa: float) -> dict[str, np.ndarray]:
         """ν = Ẑq̇, ν_d = κZᵀ∇m and their exact time derivatives ν̇_d (u held) and Ẑ̇q̇."""
-        return dict(zip(self.library["null_terms"].output_names, self.library["null_terms"](q, qd, u, kappa)))
+        return dict(zip(self.library["null_terms"].output_names, self.library["null_terms"](q, qd, u, kappa), strict=False))
 
     def stable_null_terms(self, q: np.ndarray, qd: np.ndarray, u: np.ndarray, kappa: float,
                           dt: float) -> dict[str, np.ndarray]:
         """The stable flow's ν, ν_d, ν̇_d, Ẑ̇q̇, its unscaled rate bound ρ̄ and the scale s(ρ̄)."""
         f = self.library["null_terms_stable"]
-        return dict(zip(f.output_names, f(q, qd, u, kappa, dt)))
+        return dict(zip(f.output_names, f(q, qd, u, kappa, dt), strict=False))
 
     def null_flow_rate(self, q: np.ndarray, u: np.ndarray, kappa: float, flow: str = "paper",
                        dt: float | None = None) -> float:
@@ -159,6 +160,7 @@ class Model:
         d = self.decomposition(q)
         r = self.n - self.task_dim
         Z = np.reshape(d["Z"], (self.n, r))
+        extra: tuple[float | None, ...]
         if flow == "paper":
             f, extra, slot, left = self.library["null_terms"], (), "nu_d_dot", None
         else:
@@ -211,7 +213,7 @@ class Model:
         return self.library["period"](x, z, theta)
 
 
-def robot_from_manifest(data: dict[str, Any], source: str) -> RobotSpec | SpatialChain:
+def robot_from_manifest(data: dict[str, Any], source: str) -> Robot:
     """The robot a manifest was built for: a spatial chain (it has joints) or a planar spec."""
     if "joints" in data:
         try:

@@ -11,7 +11,6 @@ import json
 import os
 import shutil
 import subprocess
-import sys
 import tempfile
 import time
 from dataclasses import dataclass
@@ -20,14 +19,22 @@ from pathlib import Path
 import casadi as ca
 from filelock import FileLock
 
-from nullimpact.build.child import run_tied
-from nullimpact.errors import BuildError, clip_text
-from nullimpact.symbolic.functions import Robot, build_functions, layouts
-from nullimpact.symbolic.large_kernels import cheapen_large_kernels
 from nullimpact.build import load_check
 from nullimpact.build.cache import cache_roots, find_build, writable_root
-from nullimpact.build.key import BuildOptions, build_key, compile_flags, compiler_identity, key_hash, sources_on_disk_digest
+from nullimpact.build.child import run_tied
+from nullimpact.build.key import (
+    BuildOptions,
+    build_key,
+    compile_flags,
+    compiler_identity,
+    key_hash,
+    sources_on_disk_digest,
+)
 from nullimpact.build.manifest import MANIFEST_NAME, CorruptBuild, file_sha256, prefix_for, verify_build
+from nullimpact.description.robot import Robot
+from nullimpact.errors import BuildError, clip_text
+from nullimpact.symbolic.functions import build_functions, layouts
+from nullimpact.symbolic.large_kernels import cheapen_large_kernels
 from nullimpact.symbolic.stable_kernels import kernel_names
 
 HEADER = """/*
@@ -54,7 +61,7 @@ class BuildResult:
 
 def _io_spec(f: ca.Function) -> dict:
     def entries(names, sparsity):
-        return [{"name": nm, "shape": list(sp.shape), "nnz": sp.nnz()} for nm, sp in zip(names, sparsity)]
+        return [{"name": nm, "shape": list(sp.shape), "nnz": sp.nnz()} for nm, sp in zip(names, sparsity, strict=False)]
 
     return {
         "inputs": entries(f.name_in(), [f.sparsity_in(i) for i in range(f.n_in())]),
@@ -135,7 +142,10 @@ def _generate(spec: Robot, options: BuildOptions, key: dict, digest: str, workdi
     c_file = workdir / f"{prefix}.c"
     source, _ = cheapen_large_kernels(c_file.read_text(), kernel_names(f"{prefix}_null_stable"))
     c_file.write_text(source)
-    header = HEADER.format(casadi=ca.__version__, robot=spec.name, digest=digest)
+    header = HEADER.format(
+        casadi=ca.__version__,  # type: ignore[attr-defined]  # not in casadi's stubs
+        robot=spec.name, digest=digest,
+    )
     for path in (c_file, workdir / f"{prefix}.h"):
         path.write_text(header + path.read_text())
     with open(c_file, "a") as fh:
@@ -227,7 +237,7 @@ def ensure_built(
     return BuildResult(final, verify_build(final, digest), True, time.perf_counter() - start)
 
 
-def _build_into(final: Path, spec: RobotSpec, options: BuildOptions, key: dict, digest: str) -> None:
+def _build_into(final: Path, spec: Robot, options: BuildOptions, key: dict, digest: str) -> None:
     """Generate, compile and check in a private directory, then swap it in as `final` (under the lock)."""
     root, prefix = final.parent, final.name
     try:

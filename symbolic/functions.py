@@ -19,22 +19,25 @@ does not depend on the number of substeps.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any, cast
 
 import casadi as ca
 
-from nullimpact.symbolic import contact, kdjsd, trajectory
-from nullimpact.symbolic.models.planar import build_arm, impact_index, planar_plant
 from nullimpact.build.key import BuildOptions
-from nullimpact.symbolic.models.interface import ModelExpressions, forward_dynamics, kinetic_energy
-from nullimpact.symbolic.models.spatial import body_points, build_spatial
-from nullimpact.symbolic.models.spatial_aba import plant_dynamics
-from nullimpact.description.urdf_chain import SpatialChain
 from nullimpact.build.layouts import Layout, control_layout, memory_layout, substep_layout, theta_layout
 from nullimpact.description.planar import RobotSpec
+from nullimpact.description.robot import Robot
+from nullimpact.description.urdf_chain import SpatialChain
+from nullimpact.symbolic import contact, kdjsd, trajectory
+from nullimpact.symbolic.models.interface import ModelExpressions, kinetic_energy
+from nullimpact.symbolic.models.planar import build_arm, impact_index, planar_plant
+from nullimpact.symbolic.models.spatial import body_points, build_spatial
+from nullimpact.symbolic.models.spatial_aba import plant_dynamics
 from nullimpact.symbolic.sensing import index_switch
 from nullimpact.symbolic.stable_kernels import stable_flow_function
+from nullimpact.vocab import RobotKind
 
 
 def _gains(th: dict) -> kdjsd.Gains:
@@ -64,7 +67,6 @@ reports V, V̇, its rate bound ρ̄ and scale s (zeros and s = 1 for the paper's
 
 LAW_INPUTS = 8
 
-Robot = RobotSpec | SpatialChain
 
 
 @dataclass(frozen=True)
@@ -118,14 +120,24 @@ def _spatial_kit(chain: SpatialChain) -> ModelKit:
                     efforts, lambda q: body_points(chain, q))
 
 
+KITS: dict[RobotKind, Callable[[Any], ModelKit]] = {RobotKind.PLANAR: _planar_kit, RobotKind.SPATIAL: _spatial_kit}
+"""The symbolic model of each robot kind. A table, not methods on the descriptions: those are
+CasADi-free and must stay so (the runtime imports them)."""
+
+
+def split_mx(layout: Layout, vec: ca.MX) -> dict[str, ca.MX]:
+    """`layout.split` of an MX vector (it slices MX as it slices SX)."""
+    return layout.split(vec)  # type: ignore[arg-type, return-value]  # Layout.split is annotated for SX only
+
+
 def model_kit(robot: Robot) -> ModelKit:
-    """The kit of a planar `RobotSpec` or a spatial `SpatialChain`."""
-    return _spatial_kit(robot) if isinstance(robot, SpatialChain) else _planar_kit(robot)
+    """The kit of a robot of either kind."""
+    return KITS[robot.kind](robot)
 
 
 def layouts(robot: Robot) -> dict[str, Layout]:
     """The vector layouts of `robot`'s library (written to its manifest)."""
-    m = 3 if isinstance(robot, SpatialChain) else 2
+    m = robot.task_dim
     return {
         "theta": theta_layout(m),
         "memory": memory_layout(m),
@@ -204,7 +216,7 @@ def build_functions(spec: Robot, options: BuildOptions, prefix: str) -> dict[str
     )
     out["control_law"] = _control_law(kit, th, theta, u, t, prefix)
     out["rk4_step"] = _rk4_step(kit, options.substeps, prefix)
-    if isinstance(spec, SpatialChain):
+    if spec.kind is RobotKind.SPATIAL:
         fused = tuple(flows)
     else:
         fused = FUSED_PLANAR_FLOWS if n <= FUSED_PLANAR_UP_TO else ()
@@ -227,7 +239,7 @@ def _function(name, ins, outs, in_names, out_names) -> ca.Function:
 def _null_terms(kernel: ca.Function, n: int, m: int, prefix: str) -> ca.Function:
     """The paper flow's null terms with the analysis API's inputs (q, qd, u, kappa)."""
     q, qd, u, kappa = ca.MX.sym("q", n), ca.MX.sym("qd", n), ca.MX.sym("u", m), ca.MX.sym("kappa")
-    res = kernel(q, qd, u, kappa, 0)
+    res = cast("Sequence[ca.MX]", kernel(q, qd, u, kappa, 0))  # a tuple of outputs (the stubs say one MX)
     return ca.Function(
         f"{prefix}_null_terms", [q, qd, u, kappa], res[:4], ["q", "qd", "u", "kappa"], NULL_OUTPUTS[:4]
     )
@@ -250,7 +262,7 @@ def _control_law(kit: ModelKit, th: dict, theta, u, t, prefix: str) -> ca.Functi
     arm, dec, n, m = kit.model, kit.dec, kit.n, kit.m
     r = n - m
     sizes = (r, r, r, r, 1, n, n, 1)
-    null_in = [ca.SX.sym(name, size) for name, size in zip(NULL_OUTPUTS[:LAW_INPUTS], sizes)]
+    null_in = [ca.SX.sym(name, size) for name, size in zip(NULL_OUTPUTS[:LAW_INPUTS], sizes, strict=False)]
     nu, nu_d, nu_d_dot, zhat_dot_qd, index, track_a, track_b, basis_free = null_in
     null = kdjsd.NullTerms(nu=nu, nu_d=nu_d, nu_d_dot=nu_d_dot, Zhat_dot_qd=zhat_dot_qd, index=index, grad=None,
                            tracking=(track_a, track_b), basis_free=basis_free)
@@ -272,7 +284,7 @@ def _flow_then_law(law: ca.Function, flow: ca.Function, kit: ModelKit, name: str
     """A flow's null terms, then the law. `fuse`: one SX kernel, so that M, J, Z, J# and their
     factorisations are computed once for both (12 934 against 14 246 operations, Panda); else an
     MX function of two calls (for an MX flow, whose kernels fusing would inline)."""
-    sym = ca.SX if fuse else ca.MX
+    sym: Any = ca.SX if fuse else ca.MX  # SX or MX symbols: the same code builds either
     q, qd, t, u = sym.sym("q", kit.n), sym.sym("qd", kit.n), sym.sym("t"), sym.sym("u", kit.m)
     theta = sym.sym("theta", kit.theta.size)
     th = kit.theta.split(theta)
@@ -305,7 +317,7 @@ def _control(law: ca.Function, flows: dict[str, ca.Function], kit: ModelKit, pre
     n = kit.n
     q, qd, t, u = ca.MX.sym("q", n), ca.MX.sym("qd", n), ca.MX.sym("t"), ca.MX.sym("u", kit.m)
     theta = ca.MX.sym("theta", kit.theta.size)
-    th = kit.theta.split(theta)
+    th = split_mx(kit.theta, theta)
     args, names = [q, qd, t, u, theta], ["q", "qd", "t", "u", "theta"]
     kernels = [_flow_then_law(law, flow, kit, f"{prefix}_control_{name}", name in fused and flow.is_a("SXFunction"))
                for name, flow in flows.items()]
@@ -359,7 +371,7 @@ def _rk4_period(step: ca.Function, kit: ModelKit, substeps: int, prefix: str) ->
     tau = ca.MX.sym("tau", n)
     t0 = ca.MX.sym("t")
     theta = ca.MX.sym("theta", kit.theta.size)
-    h = kit.theta.split(theta)["dt"] / substeps
+    h = split_mx(kit.theta, theta)["dt"] / substeps
     x0, rows = x, []
     for j in range(substeps):
         x, row = step(x, tau, t0 + j * h, theta)
@@ -379,8 +391,8 @@ def _period(f: dict[str, ca.Function], kit: ModelKit, prefix: str) -> ca.Functio
     x = ca.MX.sym("x", 2 * n)
     z = ca.MX.sym("z", kit.memory.size)
     theta = ca.MX.sym("theta", kit.theta.size)
-    th = kit.theta.split(theta)
-    mem = kit.memory.split(z)
+    th = split_mx(kit.theta, theta)
+    mem = split_mx(kit.memory, z)
     q, qd, t = x[:n], x[n:], mem["t"]
     force = f["contact_force"](q, qd, theta)
     u, impacted, _ = index_switch(force, mem["u"], mem["impacted"], th["threshold"], th["force_switch"])

@@ -9,12 +9,12 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import cast
 
 import casadi as ca
 
-from nullimpact.symbolic.models.planar import ArmExpressions, impact_index
-from nullimpact.symbolic.models.interface import spd_solve
-from nullimpact.description.planar import STABLE_MAX_JOINTS, RobotSpec
+from nullimpact.description.planar import STABLE_MAX_JOINTS
+from nullimpact.symbolic.models.interface import ModelExpressions, impact_index, spd_solve
 
 
 def inv2(A: ca.SX) -> ca.SX:
@@ -81,7 +81,7 @@ class Decomposition:
         return spd_solve(self.ZtMZ, self.ZtM @ qd)
 
 
-def decompose(arm: ArmExpressions, task_joints: Sequence[int] | None = None) -> Decomposition:
+def decompose(arm: ModelExpressions, task_joints: Sequence[int] | None = None) -> Decomposition:
     """Build the KD-JSD matrices: J P = [J_a J_b] with J_a the columns `task_joints` (spatial.md).
 
     Z = P[−J_a⁻¹J_b; I_r]. `task_joints` defaults to the model's own split (spatial models
@@ -91,7 +91,7 @@ def decompose(arm: ArmExpressions, task_joints: Sequence[int] | None = None) -> 
     m = arm.task_dim
     r = arm.n - m
     if task_joints is None:
-        task_joints = getattr(arm, "task_joints", None) or tuple(range(m))
+        task_joints = arm.robot.task_joints or tuple(range(m))
     task = tuple(task_joints)
     rest = tuple(i for i in range(arm.n) if i not in task)
     if task == tuple(range(m)):
@@ -110,7 +110,7 @@ def decompose(arm: ArmExpressions, task_joints: Sequence[int] | None = None) -> 
 
 def _unpermute_rows(A: ca.SX, order: tuple[int, ...]) -> ca.SX:
     """P A: row k of A becomes row order[k]."""
-    rows = [None] * len(order)
+    rows = cast("list[ca.SX]", [None] * len(order))  # order is a permutation: every row is set
     for k, i in enumerate(order):
         rows[i] = A[k, :]
     return ca.vertcat(*rows)
@@ -130,7 +130,7 @@ class NullTerms:
     nu_d_dot: ca.SX
     Zhat_dot_qd: ca.SX
     index: ca.SX
-    grad: ca.SX
+    grad: ca.SX | None  # ∇m; None where the terms are a kernel's inputs (the law's)
     flow: ca.SX | None = None  # V (n): the flow as a joint velocity in the null space
     flow_dot: ca.SX | None = None  # V̇ (n), exact (u held)
     rate_bound: ca.SX | None = None  # ρ̄ (1/s) of the unscaled flow
@@ -139,7 +139,7 @@ class NullTerms:
     basis_free: ca.SX | float = 0.0  # 1: track with `tracking` (no J_a), 0: eq. 17's Z law
 
 
-def paper_null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX,
+def paper_null_terms(arm: ModelExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX,
                      dt: ca.SX | None = None) -> NullTerms:
     """The paper's flow ν_d = κ Zᵀ∇m; its rate grows with ‖Z‖² (`dt` is unused)."""
     index = impact_index(arm, u)
@@ -147,7 +147,7 @@ def paper_null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: c
     return _with_derivatives(arm, dec, kappa * (dec.Z.T @ grad), index, grad)
 
 
-def _with_derivatives(arm: ArmExpressions, dec: Decomposition, nu_d: ca.SX, index: ca.SX, grad: ca.SX,
+def _with_derivatives(arm: ModelExpressions, dec: Decomposition, nu_d: ca.SX, index: ca.SX, grad: ca.SX,
                       **extra) -> NullTerms:
     """ν = Ẑq̇ and the exact time derivatives ν̇_d (u held) and Ẑ̇q̇ of a flow's ν_d(q)."""
     q, qd = arm.q, arm.qd
@@ -180,32 +180,20 @@ x, y ≤ 0.45 (0.99 if one is 0; the flow is left alone where it is neither too 
 → 1 from below where it is (a smooth min of 1, β/(ρ̄·dt) and Δ/(speed·dt))."""
 
 
-def reference_inertia(spec: RobotSpec) -> float:
-    """I_ref (kg m²) of a planar arm: its inertia about joint 1, stretched out (M₁₁ at q = 0).
-
-    A constant of the robot that gives κ of the stable flow the units of the paper's κ.
-    """
-    reach, total = 0.0, 0.0
-    for link in spec.links:
-        total += link.inertia + link.mass * (reach + link.com) ** 2
-        reach += link.length
-    return total
-
-
-def model_reference_inertia(arm: ArmExpressions) -> float:
-    """I_ref of any model: the closed form for a planar arm, else M₁₁ at q = 0, evaluated."""
-    spec = getattr(arm, "spec", None)
-    if isinstance(spec, RobotSpec):
-        return reference_inertia(spec)
+def model_reference_inertia(arm: ModelExpressions) -> float:
+    """I_ref of any model: the robot's closed form where it has one, else M₁₁ at q = 0, evaluated."""
+    closed = arm.robot.reference_inertia()
+    if closed is not None:
+        return closed
     return float(ca.Function("m11", [arm.q], [arm.M[0, 0]])(ca.DM.zeros(arm.n)))
 
 
-def null_projector(arm: ArmExpressions, dec: Decomposition) -> ca.SX:
+def null_projector(arm: ModelExpressions, dec: Decomposition) -> ca.SX:
     """P = I − J#J = ZẐ, the M-orthogonal projector on the null space (no partition needed)."""
     return ca.SX.eye(arm.n) - dec.Jsharp @ arm.J
 
 
-def stable_base(arm: ArmExpressions, dec: Decomposition, u: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
+def stable_base(arm: ModelExpressions, dec: Decomposition, u: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
     """(m, ∇m, P, V₀ = P M⁻¹∇m): the unscaled stable flow, the same for every null basis."""
     index = impact_index(arm, u)
     grad = ca.gradient(index, arm.q)
@@ -223,7 +211,7 @@ def stable_speed_sq(V0: ca.SX, gain: ca.SX) -> ca.SX:
     return gain**2 * ca.sumsqr(V0)
 
 
-def joint_speed_caps(arm: ArmExpressions) -> tuple[tuple[int, float], ...] | None:
+def joint_speed_caps(arm: ModelExpressions) -> tuple[tuple[int, float], ...] | None:
     """(joint index, cap) of the joints whose speed the stable flow must stay under:
     `null_speed_share` × the joint's finite velocity limit on a URDF chain; None for the planar
     arms, a share of 0, or a chain without limits.
@@ -232,10 +220,9 @@ def joint_speed_caps(arm: ArmExpressions) -> tuple[tuple[int, float], ...] | Non
     real arm's. With the default share 1 the flow alone never asks a joint for more than its limit;
     the task motion and the impact add to it (on the Panda the task alone took a joint to 1.3 × its
     limit). README: "The stable null-space flow"."""
-    chain = getattr(arm, "chain", None)  # planar models have none
-    share = chain.null_speed_share if chain is not None else 0.0
-    caps = tuple((i, share * j.velocity) for i, j in enumerate(getattr(chain, "joints", ()))
-                 if 0.0 < share * j.velocity < float("inf"))
+    share = arm.robot.null_speed_share
+    caps = tuple((i, share * float(v)) for i, v in enumerate(arm.robot.velocity_limits)
+                 if 0.0 < share * float(v) < float("inf"))
     return caps or None
 
 
@@ -260,14 +247,14 @@ def stable_scale(rate_sq: ca.SX, speed_sq: ca.SX, dt: ca.SX, limit_sq: ca.SX | N
     return total ** (-1.0 / STABLE_KNEE)
 
 
-def stable_flow_scale(arm: ArmExpressions, rate_sq: ca.SX, V0: ca.SX, gain: ca.SX, dt: ca.SX) -> ca.SX:
+def stable_flow_scale(arm: ModelExpressions, rate_sq: ca.SX, V0: ca.SX, gain: ca.SX, dt: ca.SX) -> ca.SX:
     """The stable flow's s for this model: with the joint-speed term where the joints have limits."""
     caps = joint_speed_caps(arm)
     limit_sq = stable_limit_sq(V0, gain, caps) if caps else None
     return stable_scale(rate_sq, stable_speed_sq(V0, gain), dt, limit_sq)
 
 
-def stable_null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX,
+def stable_null_terms(arm: ModelExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX,
                       dt: ca.SX) -> NullTerms:
     """Steepest ascent of m on the self-motion manifold in the kinetic-energy metric, bounded in rate and step.
 
@@ -308,7 +295,7 @@ NULL_FLOWS: dict[str, Callable[..., NullTerms]] = {"paper": paper_null_terms, "s
 Each gets its own generated kernel `null_<name>`; `period` runs only the selected one."""
 
 
-def flows_for(arm: ArmExpressions) -> dict[str, Callable[..., NullTerms]]:
+def flows_for(arm: ModelExpressions) -> dict[str, Callable[..., NullTerms]]:
     """The flows a model's library carries: all of NULL_FLOWS for arms of up to
     STABLE_MAX_JOINTS joints, else the paper's only."""
     if arm.n <= STABLE_MAX_JOINTS:
@@ -316,7 +303,7 @@ def flows_for(arm: ArmExpressions) -> dict[str, Callable[..., NullTerms]]:
     return {"paper": NULL_FLOWS["paper"]}
 
 
-def null_terms(arm: ArmExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX,
+def null_terms(arm: ModelExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX,
                dt: ca.SX | None = None) -> NullTerms:
     """The paper's ν, ν_d = κ Zᵀ∇m and the exact time derivatives ν̇_d (u held) and Ẑ̇q̇."""
     return paper_null_terms(arm, dec, u, kappa, dt)
@@ -356,7 +343,7 @@ def null_acceleration(dec: Decomposition, null: NullTerms, kn: ca.SX) -> ca.SX:
 
 
 def control_law(
-    arm: ArmExpressions,
+    arm: ModelExpressions,
     dec: Decomposition,
     gains: Gains,
     u: ca.SX,

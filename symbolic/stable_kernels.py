@@ -12,12 +12,13 @@ for one such function. Split, the C holds one copy of each kernel whatever n is:
 - `stable_assemble(...)`: K = P C, ρ̄² = (κ I_ref)² tr(K M⁻¹ Kᵀ M) and its exact derivative
   (forward mode over K, M, V₀), s, V = κ I_ref s V₀, V̇, the tracking terms and the logged ν, ν_d.
 
-The arithmetic is the inlined graph's, reordered (tests/test_stable_kernels.py compares them).
+The arithmetic is the inlined graph's, reordered (tests/integration/test_stable_kernels.py compares them).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from typing import cast
 
 import casadi as ca
 
@@ -68,7 +69,6 @@ def stable_flow_function(arm: ModelExpressions, dec: kdjsd.Decomposition, fn: Ke
             ("Zhat", (r, n)), ("Zhat_dot", (r, n)), ("kappa", (1, 1)), ("dt", (1, 1))]}
     s = sym  # short: the formulas below read as the math
     K = s["P"] @ s["C"]
-    K_dot = s["P_dot"] @ s["C"] + s["P"] @ s["C_dot"]
     gain = s["kappa"] * kdjsd.model_reference_inertia(arm)
     rate_sq = kdjsd.stable_rate_sq(K, s["M"], gain)
     scale = kdjsd.stable_flow_scale(arm, rate_sq, s["V0"], gain, s["dt"])
@@ -95,9 +95,10 @@ def stable_flow_function(arm: ModelExpressions, dec: kdjsd.Decomposition, fn: Ke
 
     mq, mqd, mu = ca.MX.sym("q", n), ca.MX.sym("qd", n), ca.MX.sym("u", arm.task_dim)
     mkappa, mdt = ca.MX.sym("kappa"), ca.MX.sym("dt")
-    b = dict(zip(BASE_OUTPUTS, base(mq, mqd, mu)))
+    b = dict(zip(BASE_OUTPUTS, base(mq, mqd, mu), strict=False))
     C, C_dot = direction.map(n, "serial")(mq, mqd, mu, b["P"], b["P_dot"])
-    res = assemble(b["index"], mqd, b["V0"], b["V0_dot"], b["P"], b["P_dot"], C, C_dot, b["M"], b["M_dot"],
-                   b["Zhat"], b["Zhat_dot"], mkappa, mdt)
+    res = cast("Sequence[ca.MX]",  # a tuple of outputs (the stubs say one MX)
+               assemble(b["index"], mqd, b["V0"], b["V0_dot"], b["P"], b["P_dot"], C, C_dot, b["M"], b["M_dot"],
+                        b["Zhat"], b["Zhat_dot"], mkappa, mdt))
     full = f"{prefix}_{name}" if prefix else name
     return ca.Function(full, [mq, mqd, mu, mkappa, mdt], res, ["q", "qd", "u", "kappa", "dt"], out_names)

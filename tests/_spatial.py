@@ -15,12 +15,12 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from nullimpact.description.builtin import chain_from_mapping
+from nullimpact.description.urdf_chain import SpatialChain
 from nullimpact.symbolic import kdjsd
 from nullimpact.symbolic.models import interface
 from nullimpact.symbolic.models.spatial import SpatialExpressions, build_spatial
 from nullimpact.symbolic.models.spatial_aba import plant_dynamics
-from nullimpact.description.builtin import chain_from_mapping
-from nullimpact.description.urdf_chain import SpatialChain
 
 ROBOTS = ("panda", "iiwa14", "user")
 
@@ -161,7 +161,7 @@ class Robot:
         hi = np.where(np.isfinite(self.chain.upper), self.chain.upper, np.pi) - margin
         return rng.uniform(lo, hi)
 
-    def __call__(self, name: str, *args) -> list[np.ndarray]:
+    def __call__(self, name: str, *args) -> list[float | np.ndarray]:
         out = self.f[name](*args)
         out = out if isinstance(out, (list, tuple)) else [out]
         return [float(o) if o.shape == (1, 1) else np.array(o) for o in out]
@@ -208,7 +208,7 @@ def _build(chain: SpatialChain) -> Robot:
     return Robot(chain, model, f)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def robot(name: str, directory: str) -> Robot:
     """Built once per session per robot (`directory` holds the user URDF)."""
     table = {"urdf": name} if name != "user" else user_table(Path(directory))
@@ -235,7 +235,7 @@ class PinArm:
         import pinocchio as pin
 
         out = pin.neutral(self.model)
-        for (iq, nq), x in zip(self.q_index, q):
+        for (iq, nq), x in zip(self.q_index, q, strict=False):
             if nq == 2:  # continuous joint: (cos, sin)
                 out[iq : iq + 2] = np.cos(x), np.sin(x)
             else:

@@ -13,13 +13,14 @@ import numpy as np
 import pytest
 from hypothesis import settings
 
+from nullimpact import load_model
+from nullimpact.build.key import DEFAULT_FLAGS, BuildOptions
+from nullimpact.description.planar import PAPER_Q0
+
 settings.register_profile("ci", derandomize=True, database=None)
 settings.register_profile("fuzz", derandomize=False, max_examples=5_000)  # 50x each test's count
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
-from nullimpact import load_model
-from nullimpact.build.key import DEFAULT_FLAGS, BuildOptions
-from nullimpact.description.planar import PAPER_Q0
 
 SPATIAL_TEST_FLAGS = tuple("-O0" if f == "-O3" else f for f in DEFAULT_FLAGS if f != "-march=native")
 """The spatial test library is compiled at -O0 (a few seconds of gcc instead of ~50 s at -O3):
@@ -45,8 +46,8 @@ def q0() -> np.ndarray:
 @pytest.fixture(scope="session")
 def panda_build(tmp_path_factory):
     """(chain, BuildResult): the Panda library, built ONCE per session at -O0 into a temporary cache."""
-    from nullimpact.symbolic.codegen import ensure_built
     from nullimpact.description.builtin import resolve_chain
+    from nullimpact.symbolic.codegen import ensure_built
 
     chain = resolve_chain("panda")
     return chain, ensure_built(chain, SPATIAL_TEST_OPTIONS, tmp_path_factory.mktemp("panda_build"))

@@ -47,9 +47,8 @@ def _export_case(robot: str, flow: str):
     """(scenario, its run) for `robot` with null flow `flow`: the paper's scenario for
     DDArm-II, the default spatial scenario (1.5 s, first contact at ~0.63 s) for a spatial arm."""
     from nullimpact.description.builtin import resolve_chain
-
-    from nullimpact.experiment.run import run_scenario
     from nullimpact.description.scenario import PAPER_SCENARIO, default_scenario
+    from nullimpact.experiment.run import run_scenario
 
     base = PAPER_SCENARIO if robot == "DDArm-II" else default_scenario(resolve_chain(robot))
     sc = replace(base, gains=replace(base.gains, null_flow=flow))
@@ -58,8 +57,7 @@ def _export_case(robot: str, flow: str):
 
 def replay_agreement(pkg: Path, result) -> float:
     """example_replay against the run's log: max over periods and joints of |Δτ_i| over the
-    run's largest |τ_i| (the scale of the law's terms; tests/test_export.py `_torque_error`)."""
-    from nullimpact.experiment.run import model_for
+    run's largest |τ_i| (the scale of the law's terms; tests/integration/test_export.py `_torque_error`)."""
 
     subprocess.run([str(pkg / "example_replay"), str(pkg / "params.txt"), str(pkg / "samples.csv"),
                     str(pkg / "torques.csv")], check=True, capture_output=True)
@@ -87,17 +85,16 @@ def bench_cpu() -> int:
 def parse_bench_step(line: str) -> dict[str, float]:
     """bench_step's one line of `key value` pairs."""
     words = line.split()
-    return {key: float(value) for key, value in zip(words[::2], words[1::2])}
+    return {key: float(value) for key, value in zip(words[::2], words[1::2], strict=False)}
 
 
 def export_bench(robots: tuple[str, ...] = ("DDArm-II", "panda", "iiwa14"), calls: int = 100_000, echo=print) -> dict:
     """Time `calls` single ni_step calls of the exported package per robot and null flow
     (bench_step.c), and replay each run through example_replay (`agreement_rel`)."""
+    from nullimpact.experiment.parameters import controller_params
+    from nullimpact.export import control_samples, write_samples_csv
     from nullimpact.symbolic.export import export_package
     from nullimpact.symbolic.export.package import params_text
-
-    from nullimpact.export import control_samples, write_samples_csv
-    from nullimpact.experiment.parameters import controller_params
 
     out, cpu = {}, bench_cpu()
     for name in robots:

@@ -2,7 +2,7 @@
 
 Implementations, interleaved A B C D A B C D … in one process after a warm-up:
 
-- project: `Simulator.run` (the chunked loop, guards and log copy included);
+- project: `EmbeddedPlant.run` (the chunked loop, guards and log copy included);
 - c_floor: the same generated `period` driven by C alone, as one whole-trajectory
   call (`chunk` with K = all periods), timed around the bare call;
 - casadi_call: a Python loop calling the CasADi `period` Function with numpy arrays;
@@ -32,19 +32,19 @@ import time
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
 
-from nullimpact.build.key import BuildOptions
-from nullimpact.description.planar import RobotSpec, tapered_arm
-
-from nullimpact.experiment.run import model_for, resolve_q0
-from nullimpact.loader import load_model
-from nullimpact.description.scenario import PAPER_SCENARIO, Scenario
 from nullimpact.bench.export import export_bench
 from nullimpact.bench.spatial import format_spatial, spatial_row
-from nullimpact.plants.embedded import Simulator
+from nullimpact.build.key import BuildOptions
+from nullimpact.description.planar import RobotSpec, tapered_arm
+from nullimpact.description.scenario import PAPER_SCENARIO
 from nullimpact.experiment.parameters import scenario_theta
+from nullimpact.experiment.run import model_for, resolve_q0
+from nullimpact.loader import load_model
+from nullimpact.plants.embedded import EmbeddedPlant
 
 DEFAULT_ROBOTS = (3, 5, 8, 12)
 """Link counts of the scaling rows."""
@@ -92,7 +92,7 @@ class _Case:
 
 
 def _project(case: _Case):
-    sim = Simulator(case.model)
+    sim = EmbeddedPlant(case.model)
 
     def once() -> tuple[float, np.ndarray]:
         t = time.perf_counter()
@@ -107,8 +107,8 @@ def _c_floor(case: _Case):
     fn = whole.library["chunk"]
 
     def once() -> tuple[float, np.ndarray]:
-        # its own buffers: when the run is one default-size chunk, this is the Simulator's
-        # library, whose pointer tables the Simulator moved to its logs
+        # its own buffers: when the run is one default-size chunk, this is the EmbeddedPlant's
+        # library, whose pointer tables the EmbeddedPlant moved to its logs
         for i, buf in enumerate(fn.inputs):
             fn.bind_input(i, buf.ctypes.data)
         for i, buf in enumerate(fn.outputs):
@@ -146,11 +146,12 @@ def _casadi_call(case: _Case):
 def _numpy(case: _Case):
     from nullimpact.oracle import numpy_reference as ref
 
-    arm = ref.NumpyArm(case.sc.robot)
+    robot = cast(RobotSpec, case.sc.robot)  # the NumPy reference is planar
+    arm = ref.NumpyArm(robot)
 
     def once() -> tuple[float, np.ndarray]:
         t = time.perf_counter()
-        res = ref.simulate(case.sc.robot, case.theta, case.x0, case.z0, case.periods, case.sc.timing.substeps, arm=arm)
+        res = ref.simulate(robot, case.theta, case.x0, case.z0, case.periods, case.sc.timing.substeps, arm=arm)
         return time.perf_counter() - t, res.log_sub
 
     return once
@@ -163,19 +164,19 @@ PLANT_TARGET_MS = 500.0
 def _mujoco_runs(case: _Case, rounds: int) -> dict:
     """Per-run ms of the same scenario on MuJoCo, each wall model (skipped without the extra)."""
     from nullimpact.description.scenario import WALL_MODELS
-    from nullimpact.plants import require_mujoco
     from nullimpact.errors import ConfigError
+    from nullimpact.plants import require_mujoco
 
     try:
         require_mujoco()
     except ConfigError as exc:
         return {"skipped": str(exc)}
-    from nullimpact.plants.mujoco_plant import MujocoSimulator
+    from nullimpact.plants.mujoco_plant import MujocoPlant
 
     out = {}
     for wall in WALL_MODELS:
         sc = replace(case.sc, plant="mujoco", wall=replace(case.sc.wall, model=wall))
-        sim = MujocoSimulator(case.model)
+        sim = MujocoPlant(case.model)
         times = []
         for r in range(rounds + 1):  # round 0 is the warm-up
             t = time.perf_counter()
@@ -194,6 +195,7 @@ def _timed_subprocess(cmd: list[str]) -> tuple[float, float, int]:
     elapsed = time.perf_counter() - t
     proc.returncode = os.waitstatus_to_exitcode(status)
     if proc.returncode != 0:
+        assert proc.stderr is not None  # stderr=PIPE
         raise RuntimeError(f"{' '.join(cmd)} failed: {proc.stderr.read().decode()[-2000:]}")
     return elapsed, usage.ru_maxrss / 1024.0, proc.returncode
 
@@ -231,7 +233,7 @@ def _scaling_row(n: int, duration: float, tmp: Path) -> dict:
     clean_s, _, _ = _timed_subprocess(_cli() + ["codegen", "--robot", str(_robot_toml(spec, tmp / f"{spec.name}.toml")),
                                                 "--root", str(root)])
     case = _Case(duration, robot=spec, root=root)
-    sim = Simulator(case.model)
+    sim = EmbeddedPlant(case.model)
     runs = [sim.run(case.theta, case.x0, case.z0, case.periods, case.sc) for _ in range(4)]  # 1 warm-up
     return {"n": n, "codegen_clean_s": clean_s, "period_us": _period_us(case.model, case.theta, case.x0, case.z0),
             "run_ms": statistics.median(r.wall_time_s for r in runs[1:]) * 1e3, "status": runs[-1].status}
@@ -293,7 +295,7 @@ def run_bench(rounds: int = 7, duration: float = 1.5, numpy_duration: float | No
         _, rss_mb, _ = _timed_subprocess(_cli() + ["run", "--out", str(Path(tmp) / "run"), "--duration", str(duration)])
         scaling = [_scaling_row(n, duration, Path(tmp)) for n in robots]
         spatial_rows = [spatial_row(robot, rounds, duration, _spatial_codegen(Path(tmp))) for robot in spatial]
-    record = {
+    record: dict[str, Any] = {
         "machine": machine(),
         "scenario": {"alpha_deg": case.sc.trajectory.alpha_deg, "strategy": case.sc.strategy, "duration_s": duration,
                      "periods": case.periods, "substeps": case.sc.timing.substeps},
@@ -342,7 +344,8 @@ def format_bench(rec: dict) -> str:
              "", f"{'implementation':<14} {'median ms':>10} {'min ms':>9} {'max ms':>9} {'× project':>10}"]
     for name in ("project", "c_floor", "casadi_call", "numpy"):
         v = rec["times_ms"][name]
-        lines.append(f"{name:<14} {statistics.median(v):>10.3f} {min(v):>9.3f} {max(v):>9.3f} {statistics.median(v) / rec['project_ms']:>10.2f}")
+        ratio = statistics.median(v) / rec["project_ms"]
+        lines.append(f"{name:<14} {statistics.median(v):>10.3f} {min(v):>9.3f} {max(v):>9.3f} {ratio:>10.2f}")
     if rec["numpy_extrapolated_from_s"] != rec["scenario"]["duration_s"]:
         lines.append(f"(numpy timed on {rec['numpy_extrapolated_from_s']:g} s and scaled to the full duration)")
     plants = rec.get("plants_ms", {})

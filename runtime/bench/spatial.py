@@ -2,7 +2,7 @@
 
 For each robot (panda, iiwa14), one process, interleaved rounds after a warm-up:
 
-- run_ms: `Simulator.run` of the robot's default scenario (α = 45°, velocity+force, 1.5 s,
+- run_ms: `EmbeddedPlant.run` of the robot's default scenario (α = 45°, velocity+force, 1.5 s,
   1 kHz control, 5 RK4 substeps, logged): the full KD-JSD controller with the null terms;
 - control_us: one generated `control` call (null terms + law) on bound buffers;
 - mujoco_ms: MuJoCo stepping the same URDF (MjSpec import, runtime/plants/mjcf.py) with its RK4
@@ -27,15 +27,17 @@ import xml.etree.ElementTree as ET
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
 
-from nullimpact.experiment.run import model_for, resolve_q0
-from nullimpact.description.scenario import Scenario, default_scenario
 from nullimpact.description.robot import load_robot
-from nullimpact.model import Model
-from nullimpact.plants.embedded import Simulator
+from nullimpact.description.scenario import Scenario, default_scenario
+from nullimpact.description.urdf_chain import SpatialChain
 from nullimpact.experiment.parameters import scenario_theta
+from nullimpact.experiment.run import model_for, resolve_q0
+from nullimpact.model import Model
+from nullimpact.plants.embedded import EmbeddedPlant
 
 SPATIAL_TARGETS = {
     "codegen_clean_s": ("<=", 60.0),
@@ -59,7 +61,7 @@ def _scenario(robot, duration: float) -> Scenario:
 
 
 def _project(model: Model, sc: Scenario, q0: np.ndarray) -> Callable[[], float]:
-    sim = Simulator(model)
+    sim = EmbeddedPlant(model)
     theta = scenario_theta(model, sc)
     x0 = np.concatenate([q0, np.zeros(model.n)])
     z0 = np.concatenate([sc.initial_index_direction(), [0.0, 0.0]])
@@ -91,7 +93,7 @@ def _moving_and_locked(urdf_text: str, chain) -> dict[str, float]:
     locked = dict(chain.locked)
     out = {}
     for joint in ET.fromstring(urdf_text).iter("joint"):
-        name, kind = joint.get("name"), joint.get("type")
+        name, kind = cast(str, joint.get("name")), joint.get("type")  # URDF joints are named
         if kind == "fixed" or name in chain.joint_names:
             continue
         limit = joint.find("limit")
@@ -108,7 +110,7 @@ def _mujoco(sc: Scenario, q0: np.ndarray) -> Callable[[], float] | None:
         return None
     from nullimpact.plants.mjcf import urdf_spec
 
-    chain = sc.robot
+    chain = cast(SpatialChain, sc.robot)  # the spatial bench
     text = Path(chain.urdf).read_text()
     robot = urdf_spec(mujoco, text, chain.tool_link, chain.tool_point, _moving_and_locked(text, chain), chain.gravity)
     m = robot.spec.compile()
@@ -148,7 +150,7 @@ def _pinocchio(sc: Scenario, q0: np.ndarray) -> Callable[[], float] | None:
         import pinocchio as pin
     except ImportError:
         return None
-    chain = sc.robot
+    chain = cast(SpatialChain, sc.robot)  # the spatial bench
     full = pin.buildModelFromUrdf(chain.urdf)
     locked = _moving_and_locked(Path(chain.urdf).read_text(), chain)
     ref = pin.neutral(full)
@@ -206,11 +208,11 @@ def spatial_row(robot: str, rounds: int, duration: float, codegen: Callable[[str
     times: dict[str, list[float]] = {k: [] for k, f in impls.items() if f is not None}
     for r in range(rounds + 1):  # round 0 is the warm-up
         for name in times:
-            elapsed = impls[name]()
+            elapsed = cast("Callable[[], float]", impls[name])()  # `times` holds only the available ones
             if r:
                 times[name].append(elapsed * 1e3)
     med = {k: statistics.median(v) for k, v in times.items()}
-    row = {
+    row: dict[str, Any] = {
         "robot": sc.robot.name,
         "codegen_clean_s": clean_s,
         "codegen_noop_s": noop_s,
@@ -230,7 +232,8 @@ def spatial_row(robot: str, rounds: int, duration: float, codegen: Callable[[str
 
 def format_spatial(rows: list[dict]) -> str:
     """The spatial rows as a table plus their target verdicts."""
-    head = f"{'robot':<8} {'codegen s':>9} {'no-op s':>8} {'run ms':>8} {'control µs':>10} {'mujoco ms':>10} {'pin ms':>8} {'×mujoco':>8} {'×pin':>6}"
+    head = (f"{'robot':<8} {'codegen s':>9} {'no-op s':>8} {'run ms':>8} {'control µs':>10} "
+            f"{'mujoco ms':>10} {'pin ms':>8} {'×mujoco':>8} {'×pin':>6}")
     lines = ["spatial (default scenario, α = 45°, velocity+force):", head]
 
     def f(x, spec):

@@ -68,7 +68,7 @@ def _write_problem(path: Path) -> str | None:
 
 def writable_root(roots: list[CacheRoot]) -> Path:
     """The first root a build can be written to; a one-line BuildError naming the path if none."""
-    tried = []
+    tried: list[tuple[str, str]] = []
     for r in roots:
         problem = _write_problem(r.path)
         if problem is None:
@@ -85,7 +85,7 @@ def writable_root(roots: list[CacheRoot]) -> Path:
 def find_build(roots: list[CacheRoot], digest: str) -> tuple[Path, dict[str, Any]]:
     """The verified build for `digest` in the first root that holds one, else CorruptBuild
     (with the reason from the first root, where a build would normally be)."""
-    first = None
+    first: CorruptBuild | None = None
     for r in roots:
         try:
             directory = r.path / prefix_for(digest)
@@ -94,5 +94,6 @@ def find_build(roots: list[CacheRoot], digest: str) -> tuple[Path, dict[str, Any
             first = first or exc
         except OSError as exc:  # e.g. the root is a regular file: nothing can be found there
             first = first or CorruptBuild(f"{r.path}: {exc.strerror or exc}")
+    assert first is not None  # roots is never empty (cache_roots), and each one failed
     raise first
 

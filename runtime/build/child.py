@@ -91,5 +91,6 @@ def run_tied(cmd: Sequence[str], *, timeout: float, env: dict[str, str] | None =
         if watchdog is not None:  # done: stop the watchdog without letting it fire
             watchdog.kill()
             watchdog.wait()
+            assert watchdog.stdin is not None  # opened with stdin=PIPE
             watchdog.stdin.close()
     return Finished(child.returncode, out.decode(errors="replace"), err.decode(errors="replace"))

@@ -19,7 +19,7 @@ import shutil
 import subprocess
 import sys
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 from importlib import metadata
 from pathlib import Path
 from typing import Any, Protocol
@@ -134,10 +134,40 @@ def source_files(base: Path | None = None) -> list[Path]:
     )
 
 
+NORMALISED_MEMO = "sources-v1"
+"""Folder under the first cache root remembering normalised digests by the raw bytes' digest.
+Normalising (parse, strip, dump) costs ~0.2 s for the whole tree, and every process that
+computes a key would pay it; a file's raw bytes decide its normalised digest, so the memo
+cannot go stale. Bump the version when `_Normaliser` changes."""
+
+
+def _normalised_digest(path: Path) -> bytes:
+    """sha256 of `normalised_source(path)`, through the memo when it can be read or written."""
+    from nullimpact.build.cache import default_root  # the cache policy is the cache module's
+
+    raw = hashlib.sha256(path.read_bytes()).hexdigest()
+    memo = default_root() / NORMALISED_MEMO / raw
+    try:
+        known = memo.read_text()
+        if len(known) == 64:
+            return bytes.fromhex(known)
+    except (OSError, ValueError):
+        pass  # not remembered yet (or unreadable): compute it
+    digest = hashlib.sha256(normalised_source(path)).digest()
+    try:
+        memo.parent.mkdir(parents=True, exist_ok=True)
+        tmp = memo.with_name(f".{raw}.{os.getpid()}")
+        tmp.write_text(digest.hex())
+        os.replace(tmp, memo)
+    except OSError:
+        pass  # a read-only cache: the digest is only recomputed next time
+    return digest
+
+
 def _tree_digest(digest: Any, base: Path, files: list[Path]) -> None:
     for path in files:
         digest.update(path.relative_to(base).as_posix().encode() + b"\0")
-        digest.update(hashlib.sha256(normalised_source(path)).digest())
+        digest.update(_normalised_digest(path))
 
 
 def sources_on_disk_digest(base: Path | None = None) -> str:
@@ -156,7 +186,7 @@ def sources_on_disk_digest(base: Path | None = None) -> str:
     return digest.hexdigest()
 
 
-@lru_cache(maxsize=None)
+@cache
 def source_digest() -> str:
     """Hash of the shaping sources this process runs: a code change never reuses an old build.
 
@@ -166,7 +196,7 @@ def source_digest() -> str:
     return sources_on_disk_digest()
 
 
-@lru_cache(maxsize=None)
+@cache
 def cpu_identity() -> str:
     """Machine and CPU model: code built with -march=native is only valid on this CPU."""
     model = ""
@@ -180,7 +210,7 @@ def cpu_identity() -> str:
     return f"{platform.machine()} {model or platform.processor()}".strip()
 
 
-@lru_cache(maxsize=None)
+@cache
 def compiler_identity(compiler: str) -> str:
     """First line of `<compiler> --version`; a clear BuildError if it cannot run."""
     exe = shutil.which(compiler)

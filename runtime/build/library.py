@@ -9,14 +9,13 @@ function. Shapes, density and type widths are checked against the manifest at lo
 from __future__ import annotations
 
 import ctypes
-import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
+from nullimpact.build.manifest import CorruptBuild
 from nullimpact.errors import NullimpactError
-from nullimpact.build.manifest import CorruptBuild, verify_build
 
 _INT = ctypes.c_longlong  # casadi_int in the generated code (checked at load)
 _REAL = ctypes.c_double
@@ -76,8 +75,10 @@ class CompiledFunction:
         self.output_names = [e["name"] for e in info["outputs"]]
         self.inputs = [np.zeros(_shape(e), order="F") for e in info["inputs"]]
         self.outputs = [np.zeros(_shape(e), order="F") for e in info["outputs"]]
-        self._arg = (ctypes.c_void_p * max(sz_arg, 1))()
-        self._res = (ctypes.c_void_p * max(sz_res, 1))()
+        # void* tables, filled from int addresses (ctypes converts them; the cast keeps mypy's
+        # ctypes plugin from asking for lists of c_void_p)
+        self._arg = cast("ctypes.Array[Any]", (ctypes.c_void_p * max(sz_arg, 1))())
+        self._res = cast("ctypes.Array[Any]", (ctypes.c_void_p * max(sz_res, 1))())
         self._in_addrs = [a.ctypes.data for a in self.inputs]
         self._out_addrs = [a.ctypes.data for a in self.outputs]
         self._arg[0 : len(self.inputs)] = self._in_addrs
@@ -122,14 +123,14 @@ class CompiledFunction:
         """Convenience call: copy numpy inputs in, return copies of the outputs."""
         if len(values) != len(self.inputs):
             raise TypeError(f"{self.name} takes {len(self.inputs)} inputs ({', '.join(self.input_names)})")
-        for i, (buf, val) in enumerate(zip(self.inputs, values)):
+        for i, (buf, val) in enumerate(zip(self.inputs, values, strict=False)):
             arr = np.asarray(val, dtype=float)
             if arr.size != buf.size:
                 raise ValueError(
                     f"{self.name}: input {self.input_names[i]!r} needs {buf.shape[0]}x{buf.shape[1]} "
                     f"values, got shape {arr.shape}"
                 )
-            buf.T.flat = arr.T.flat if arr.ndim == 2 else arr  # column-major fill
+            buf.T.flat[:] = arr.T.flat if arr.ndim == 2 else arr  # column-major fill
         # re-point in case bind_input/bind_output moved them
         self._arg[0 : len(self.inputs)] = self._in_addrs
         self._res[0 : len(self.outputs)] = self._out_addrs
@@ -182,7 +183,7 @@ class Library:
             raise LibraryError(f"{path}: the probe function {probe['function']!r} is not in the manifest")
         got = fn(*probe["inputs"])
         got = got if isinstance(got, tuple) else (got,)
-        for name, value, expected in zip(fn.output_names, got, probe["outputs"]):
+        for name, value, expected in zip(fn.output_names, got, probe["outputs"], strict=False):
             value = np.asarray(value, float).ravel(order="F")
             expected = np.asarray(expected, float)
             # the same expression in C and in CasADi's interpreter: equal to a few roundings

@@ -36,11 +36,11 @@ def _budget(args: argparse.Namespace) -> None:
 def _cmd_codegen(args: argparse.Namespace) -> int:
     import time
 
-    from nullimpact.description.scenario import check_field
-    from nullimpact.description.robot import load_robot
     from nullimpact.build.cache import cache_roots, find_build
     from nullimpact.build.key import BuildOptions, build_key, key_hash
     from nullimpact.build.manifest import CorruptBuild
+    from nullimpact.description.robot import load_robot
+    from nullimpact.description.scenario import check_field
 
     start = time.perf_counter()
     substeps = check_field("timing.substeps", args.substeps, _option("--substeps"))
@@ -87,8 +87,8 @@ def _scenario(args: argparse.Namespace):
 
 def _robot_scenario(args: argparse.Namespace):
     """`--robot`: that robot's default scenario (spatial_setup for panda, iiwa14, a .urdf)."""
-    from nullimpact.description.scenario import default_scenario
     from nullimpact.description.robot import load_robot
+    from nullimpact.description.scenario import default_scenario
 
     if getattr(args, "config", None):
         raise ConfigError("--robot and --config: give the robot in the scenario file (robot = ...), not both")
@@ -111,10 +111,10 @@ def _plant_options(sc, args: argparse.Namespace):
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    from nullimpact.description.scenario import default_toml
     from nullimpact.experiment.run import run_scenario
     from nullimpact.reports.outputs import prepare_out_dir
     from nullimpact.reports.run_files import RUN_FILES, format_summary, write_run
-    from nullimpact.description.scenario import default_toml
 
     if args.print_config:
         print(default_toml(_robot_scenario(args), args.robot) if args.robot else default_toml())
@@ -171,9 +171,8 @@ def _cmd_compare_plants(args: argparse.Namespace) -> int:
 
 def _cmd_bench(args: argparse.Namespace) -> int:
     from nullimpact.bench.planar import run_bench
-    from nullimpact.reports.outputs import ensure_writable_dir, write_json
-
     from nullimpact.description.scenario import Scenario, with_values
+    from nullimpact.reports.outputs import ensure_writable_dir, write_json
 
     _count("--rounds", args.rounds, 1, 1000)
     with_values(Scenario(), {"timing.duration": args.duration}, _option("--duration"))
@@ -206,9 +205,9 @@ SWEEP_REPORT = ("runs.csv", "runs.meta.json", "runs.parquet", "summary.md", "pea
 
 def _sweep_and_report(spec, args: argparse.Namespace) -> int:
     from nullimpact.reports.outputs import file_set, prepare_out_dir, save_figure, write_text
-    from nullimpact.sweeps.runner import run_sweep
     from nullimpact.reports.sweep_plots import plot_peak_distributions, plot_peak_vs_misalignment
     from nullimpact.reports.sweep_summary import flows_markdown, stats_table, strategy_stats, summary_markdown
+    from nullimpact.sweeps.runner import run_sweep
 
     if args.workers is not None:
         _count("--workers", args.workers, 1, max_workers())
@@ -341,7 +340,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("compare-plants", help="the paper's study on the embedded plant and on MuJoCo, side by side")
     p.add_argument("--config", metavar="FILE.toml", help="scenario TOML (see --print-config); default: the paper's")
     p.add_argument("--robot", metavar="ROBOT", help=ROBOT_HELP + "; its default scenario")
-    p.add_argument("--wall-model", dest="walls", choices=("penalty", "mujoco", "both"), default="both", help="MuJoCo wall model(s) to compare (default both)")
+    p.add_argument("--wall-model", dest="walls", choices=("penalty", "mujoco", "both"), default="both",
+                   help="MuJoCo wall model(s) to compare (default both)")
     p.add_argument("--out", default="results/compare", metavar="DIR", help="output directory (default results/compare)")
     p.add_argument("--force", action="store_true", help="write into an output directory that holds other files")
     p.set_defaults(func=_cmd_compare_plants)

@@ -10,13 +10,12 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from nullimpact.errors import ConfigError
 from nullimpact.description.planar import DDARM_II, RobotSpec, load_planar_robot
+from nullimpact.errors import ConfigError
+from nullimpact.vocab import RobotKind
 
 if TYPE_CHECKING:  # the CLI imports this module to build its parser: keep that light
-    import numpy as np
 
-    from nullimpact.experiment.run import RunResult
     from nullimpact.description.scenario import Scenario
 
 PLANAR_ROBOTS: dict[str, RobotSpec] = {DDARM_II.name.lower(): DDARM_II}
@@ -46,21 +45,19 @@ def resolve_export_robot(value: str | None, sc: Scenario):
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
-    from nullimpact.symbolic.export import PACKAGE_FILES, export_package
-
     from nullimpact.description.scenario import default_scenario, load_scenario
     from nullimpact.experiment.parameters import controller_params
     from nullimpact.reports.outputs import prepare_out_dir
+    from nullimpact.symbolic.export import PACKAGE_FILES, export_package
 
     sc = load_scenario(args.config) if args.config else default_scenario()
     spec = resolve_export_robot(args.robot, sc)
     out = prepare_out_dir(Path(args.out), set(PACKAGE_FILES), args.force)
     if args.config:
-        planar = isinstance(spec, RobotSpec)
-        if planar != isinstance(sc.robot, RobotSpec) or (not planar and spec.name != sc.robot.name):
+        if spec.kind != sc.robot.kind or (spec.kind is RobotKind.SPATIAL and spec.name != sc.robot.name):
             raise ConfigError(f"--config {args.config}: its robot is {sc.robot.name}, not --robot {spec.name}")
         source = f"scenario {args.config}"
-    elif isinstance(spec, RobotSpec):
+    elif spec.kind is RobotKind.PLANAR:
         source = "the default scenario (the paper's section 5)"
     else:
         sc = default_scenario(spec)

@@ -21,8 +21,8 @@ from pathlib import Path
 from typing import Any
 
 from nullimpact.description import validation as v
-from nullimpact.errors import ConfigError
 from nullimpact.description.urdf_chain import TASK_DIM, SpatialChain, build_chain, check_task_joints
+from nullimpact.errors import ConfigError
 
 ROBOT_KEYS = ("urdf", "name", "base_link", "tool_link", "tool_offset", "locked_joints", "task_joints", "gravity",
               "null_speed_share")

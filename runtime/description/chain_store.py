@@ -23,11 +23,11 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from nullimpact.errors import ConfigError
 from nullimpact.build.cache import default_root
 from nullimpact.build.key import source_digest
 from nullimpact.description.builtin import BUILTIN_ROBOTS, builtin_urdf, chain_from_mapping
 from nullimpact.description.urdf_chain import SpatialChain
+from nullimpact.errors import ConfigError
 
 STORE_DIR = "robots"
 

@@ -13,8 +13,11 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from nullimpact.description import validation as v
 from nullimpact.errors import ConfigError
+from nullimpact.vocab import RobotKind
 
 TASK_DIM = 2
 """The end-effector task is the planar position (m = 2)."""
@@ -74,6 +77,54 @@ class RobotSpec:
         """Outer radius of the workspace (sum of link lengths)."""
         return sum(link.length for link in self.links)
 
+    @property
+    def kind(self) -> RobotKind:
+        return RobotKind.PLANAR
+
+    @property
+    def task_dim(self) -> int:
+        """The task is the tip's x-y position."""
+        return TASK_DIM
+
+    @property
+    def task_joints(self) -> tuple[int, ...]:
+        """The paper's split: the first m joints carry the task, the rest the null space."""
+        return tuple(range(TASK_DIM))
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return tuple(f"joint{i + 1}" for i in range(self.n))
+
+    @property
+    def lower(self) -> np.ndarray:
+        """Joint angle limits: a planar arm has none (its joints turn freely)."""
+        return np.full(self.n, -np.inf)
+
+    @property
+    def upper(self) -> np.ndarray:
+        return np.full(self.n, np.inf)
+
+    @property
+    def velocity_limits(self) -> np.ndarray:
+        """Joint speed limits: none on a planar arm (the run's own speed guard still applies)."""
+        return np.full(self.n, np.inf)
+
+    @property
+    def null_speed_share(self) -> float:
+        """The stable flow's joint-speed cap share: 0 (no cap), as there are no speed limits."""
+        return 0.0
+
+    def reference_inertia(self) -> float | None:
+        """I_ref (kg m²): the inertia about joint 1, stretched out (M₁₁ at q = 0), in closed form.
+
+        A constant of the robot that gives κ of the stable flow the units of the paper's κ.
+        """
+        reach, total = 0.0, 0.0
+        for link in self.links:
+            total += link.inertia + link.mass * (reach + link.com) ** 2
+            reach += link.length
+        return total
+
     def to_dict(self) -> dict[str, Any]:
         """A plain dict in the TOML layout (round-trips through `robot_from_dict`)."""
         return {"name": self.name, "links": [asdict(link) for link in self.links]}
@@ -104,7 +155,7 @@ def tapered_arm(n: int, length: float = 1.0, mass: float = 14.0) -> RobotSpec:
     weights = [2.0 - i / (n - 1) for i in range(n)]
     lengths = [length * w / sum(weights) for w in weights]
     masses = [mass * w**2 / sum(w**2 for w in weights) for w in weights]
-    links = tuple(Link(length=l, com=0.45 * l, mass=m, inertia=m * l**2 / 12) for l, m in zip(lengths, masses))
+    links = tuple(Link(length=l, com=0.45 * l, mass=m, inertia=m * l**2 / 12) for l, m in zip(lengths, masses, strict=False))
     return RobotSpec(name=f"tapered-{n}", links=links)
 
 

@@ -9,21 +9,16 @@ above this layer talks to `Robot` and asks the robot itself for what differs by 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from enum import StrEnum
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
 
 from nullimpact.description.builtin import is_spatial_robot
 from nullimpact.description.chain_store import load_chain, resolve_spatial
 from nullimpact.description.planar import resolve_robot
 from nullimpact.description.validation import read_toml
-
-
-class RobotKind(StrEnum):
-    """The two kinds of robot description: their manifests, scenarios and plants differ."""
-
-    PLANAR = "planar"
-    SPATIAL = "spatial"
+from nullimpact.vocab import RobotKind  # the one vocabulary; re-exported here for `Robot.kind`
 
 
 @runtime_checkable
@@ -45,14 +40,39 @@ class Robot(Protocol):
     def kind(self) -> RobotKind: ...
 
     @property
-    def task_joints(self) -> tuple[int, ...]:
-        """The m joints of the KD-JSD task split (0-based)."""
+    def task_joints(self) -> tuple[int, ...] | None:
+        """The m joints of the KD-JSD task split (0-based); None: the model's own default."""
+
+    @property
+    def joint_names(self) -> tuple[str, ...]: ...
+
+    @property
+    def lower(self) -> np.ndarray:
+        """Joint angle lower limits (rad; -inf where there is none)."""
+
+    @property
+    def upper(self) -> np.ndarray:
+        """Joint angle upper limits (rad; +inf where there is none)."""
+
+    @property
+    def velocity_limits(self) -> np.ndarray:
+        """Joint speed limits (rad/s; inf where there is none)."""
+
+    @property
+    def null_speed_share(self) -> float:
+        """The stable flow's joint-speed cap share (0: no cap)."""
+
+    def reference_inertia(self) -> float | None:
+        """I_ref (kg m²) where the description alone gives it, else None."""
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-able description that `robot_from_manifest` reads back to an equal robot."""
 
     def digest(self) -> str:
         """A hash of `to_dict()`: equal robots, equal digests."""
+
+    def __hash__(self) -> int:
+        """Robots are frozen values (build keys are memoised on them)."""
 
 
 def load_robot(robot: Any = None, base_dir: Path | None = None) -> Robot:

@@ -12,33 +12,26 @@ import math
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
-from nullimpact.description import validation as v
-from nullimpact.errors import ConfigError
-from nullimpact.description.chain_store import load_chain, resolve_spatial
-from nullimpact.description.builtin import is_spatial_robot
-from nullimpact.description.urdf_chain import SpatialChain
-from nullimpact.description.planar import DDARM_II, RobotSpec, load_planar_robot, robot_from_dict
-
 from nullimpact.description import spatial_setup
+from nullimpact.description import validation as v
+from nullimpact.description.builtin import is_spatial_robot
+from nullimpact.description.chain_store import load_chain, resolve_spatial
+from nullimpact.description.planar import DDARM_II, RobotSpec, load_planar_robot, robot_from_dict
+from nullimpact.description.urdf_chain import SpatialChain
+from nullimpact.errors import ConfigError
+from nullimpact.vocab import NULL_FLOWS, PLANTS, STRATEGIES, WALL_MODELS, NullFlow, RobotKind, Strategy  # noqa: F401 (re-exported)
 
-STRATEGIES = ("none", "normal", "velocity", "velocity+force")
-"""Null-motion strategies: baseline, known-wall oracle (eq. 11), eq. 17, eq. 17 then 18."""
+if TYPE_CHECKING:
+    from nullimpact.description.robot import Robot
 
-DEFAULT_STRATEGY = "velocity+force"
-NULL_FLOWS = ("paper", "stable")
-"""Null-space flows, in the order of nullimpact.symbolic.kdjsd.NULL_FLOWS: eq. 17's ν_d = κZᵀ∇m, or the
-basis-free ascent, bounded in rate and step (README: the stable null-space flow)."""
-DEFAULT_NULL_FLOW = "stable"
-"""The default for run, sweep and study (the study: README, where it fails); reproduce uses "paper"."""
+DEFAULT_STRATEGY = Strategy.VELOCITY_FORCE
+DEFAULT_NULL_FLOW = NullFlow.STABLE
+"""The default for run, sweep and study (docs/results: where the paper flow fails); reproduce uses "paper"."""
 PAPER_ALPHAS_DEG = (0.0, 30.0, 45.0, 60.0)
-PLANTS = ("embedded", "mujoco")
-"""Who integrates the arm: the generated chunk loop, or MuJoCo (runtime/plants/, extra [mujoco])."""
-WALL_MODELS = ("penalty", "mujoco")
-"""The wall: the project's spring(-damper) law, or MuJoCo's native soft contact (plant "mujoco" only)."""
 
 
 @dataclass(frozen=True)
@@ -66,8 +59,8 @@ class Trajectory:
 
 @dataclass(frozen=True)
 class Gains:
-    kp: tuple[float, float] = (150.0, 150.0)
-    kd: tuple[float, float] = (30.0, 30.0)
+    kp: tuple[float, ...] = (150.0, 150.0)  # one per task axis (m = 2 planar, 3 spatial)
+    kd: tuple[float, ...] = (30.0, 30.0)
     kn: float = 50.0
     kappa: float = 30.0
     null_flow: str = DEFAULT_NULL_FLOW  # "stable" | "paper"
@@ -109,7 +102,7 @@ class Scenario:
 
     @property
     def spatial(self) -> bool:
-        return isinstance(self.robot, SpatialChain)
+        return self.robot.kind is RobotKind.SPATIAL
 
     @property
     def direction(self) -> np.ndarray:
@@ -263,7 +256,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "scenario", base_d
     """Validate a scenario table (TOML layout) on top of the defaults."""
     top = ("plant", "strategy", "q0", "q0_seed", "robot", "wall", "trajectory", "gains", "timing", "impact", "limits")
     v.check_keys(data, top, source, "")
-    robot = DDARM_II
+    robot: RobotSpec | SpatialChain = DDARM_II
     if "robot" in data:
         raw = data["robot"]
         if isinstance(raw, str) and is_spatial_robot(raw):
@@ -285,7 +278,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "scenario", base_d
         else:
             raise v.fail(source, "robot", raw, "a robot TOML path or a [robot] table")
     base = default_scenario(robot)
-    m = robot.task_dim if isinstance(robot, SpatialChain) else 2
+    m = robot.task_dim
     table = SPATIAL_FIELDS if m == 3 else FIELDS
     wall = Wall(**_values(data, "wall", asdict(base.wall), source, table))
     plant = v.choice(data.get("plant", base.plant), PLANTS, source, "plant")
@@ -311,29 +304,30 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "scenario", base_d
         if m != 3:
             raise v.fail(source, "q0_seed", data["q0_seed"], "absent for a planar robot (it is IPOPT's start for a spatial arm)")
         seed = v.vector(data["q0_seed"], robot.n, source, "q0_seed")
-        _check_inside(robot, seed, source, "q0_seed")
+        _check_inside(cast(SpatialChain, robot), seed, source, "q0_seed")  # m == 3: a chain
     if m == 3 and not isinstance(q0, str):
-        _check_inside(robot, q0, source, "q0")
+        _check_inside(cast(SpatialChain, robot), q0, source, "q0")
     return Scenario(robot, wall, traj, gains, timing, limits, strategy, threshold, q0, plant, seed)
 
 
 def _check_inside(chain: SpatialChain, q: tuple[float, ...], source: str, path: str) -> None:
     """A configuration given for a spatial arm lies within its URDF joint limits."""
-    for joint, value in zip(chain.joints, q):
+    for joint, value in zip(chain.joints, q, strict=False):
         if not joint.lower <= value <= joint.upper:
             raise v.fail(source, path, list(q), f"angles within the joint limits ({joint.name}: "
                          f"{value:g} outside [{joint.lower:g}, {joint.upper:g}])")
 
 
-def default_scenario(robot: RobotSpec | SpatialChain | None = None) -> Scenario:
+def default_scenario(robot: Robot | None = None) -> Scenario:
     """The paper's scenario for a planar robot; spatial_setup's default for a spatial one."""
-    if not isinstance(robot, SpatialChain):
-        return Scenario() if robot is None else Scenario(robot=robot)
-    d = spatial_setup.defaults_for(robot)
-    start = spatial_setup.chain_points(robot, d.seed)[:, -1]
+    if robot is None or robot.kind is RobotKind.PLANAR:
+        return Scenario() if robot is None else Scenario(robot=cast(RobotSpec, robot))
+    chain = cast(SpatialChain, robot)  # not planar: a chain
+    d = spatial_setup.defaults_for(chain)
+    start = spatial_setup.chain_points(chain, d.seed)[:, -1]
     inward = np.array([1.0, 0.0, 0.0])
     return Scenario(
-        robot=robot,
+        robot=chain,
         wall=Wall(point=tuple((start + spatial_setup.WALL_AHEAD * inward).tolist()), normal=tuple((-inward).tolist())),
         trajectory=Trajectory(start=tuple(start.tolist()), alpha_deg=45.0),
         # paper: the stable flow costs 5x per run on a 7-joint arm (README, "The stable null-space flow")
@@ -397,6 +391,7 @@ def default_toml(s: Scenario | None = None, robot_name: str | None = None) -> st
     if s.spatial:  # the spatial robot's own defaults (README: Default spatial scenarios)
         lines[3] = 'q0 = "optimal"   # "optimal" (IPOPT maximiser of the index within the joint limits) or 7 angles'
         lines[4] = f"robot = {fmt(robot_name or s.robot.name)}   # panda, iiwa14, a .urdf path or a [robot] table"
+        assert s.q0_seed is not None  # a spatial scenario printed here is a default one, which has its seed
         lines.insert(5, f"q0_seed = {fmt(list(s.q0_seed))}   # IPOPT's start")
     for name in ("wall", "trajectory", "gains", "timing", "impact", "limits"):
         lines.append(f"[{name}]")

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nullimpact.errors import ConfigError
 from nullimpact.description.urdf_chain import SpatialChain, axis_rotation
+from nullimpact.errors import ConfigError
 
 WALL_AHEAD = 0.15  # m between the start point and the plane, along −n
 AZIMUTH_REFERENCE = (0.0, 1.0, 0.0)
@@ -55,7 +55,7 @@ def chain_points(chain: SpatialChain, q: Sequence[float]) -> np.ndarray:
     """3×(n+2) base origin, joint origins and tool point (numpy; the library's body_points is the same)."""
     R, o = np.eye(3), np.zeros(3)
     points = [o.copy()]
-    for joint, angle in zip(chain.joints, q):
+    for joint, angle in zip(chain.joints, q, strict=False):
         origin = np.array(joint.origin)
         o = o + R @ origin[:3, 3]
         R = R @ origin[:3, :3] @ axis_rotation(np.array(joint.axis), float(angle))

@@ -23,11 +23,12 @@ import json
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
 from nullimpact.errors import ConfigError
+from nullimpact.vocab import RobotKind
 
 MOVING_TYPES = ("revolute", "continuous")
 LOCKABLE_TYPES = ("revolute", "continuous", "prismatic", "fixed")
@@ -42,8 +43,8 @@ class BodyInertia:
     """Mass, centre of mass and rotational inertia about the COM, in the body frame."""
 
     mass: float
-    com: tuple[float, float, float]
-    inertia: tuple[tuple[float, float, float], ...]  # 3x3, symmetric
+    com: tuple[float, ...]  # x, y, z
+    inertia: tuple[tuple[float, ...], ...]  # 3x3, symmetric
 
 
 @dataclass(frozen=True)
@@ -57,7 +58,7 @@ class ChainJoint:
 
     name: str
     origin: tuple[tuple[float, ...], ...]
-    axis: tuple[float, float, float]
+    axis: tuple[float, ...]  # x, y, z
     lower: float
     upper: float
     effort: float
@@ -74,8 +75,8 @@ class SpatialChain:
     base_link: str
     tool_link: str
     joints: tuple[ChainJoint, ...]
-    tool_point: tuple[float, float, float]  # in the last body's frame
-    gravity: tuple[float, float, float]
+    tool_point: tuple[float, ...]  # x, y, z in the last body's frame
+    gravity: tuple[float, ...]  # x, y, z
     locked: tuple[tuple[str, float], ...] = ()
     task_joints: tuple[int, ...] | None = None  # 0-based; None: chosen by measurement
     null_speed_share: float = 1.0  # the stable flow asks each joint for < this share of its velocity limit; 0: no cap
@@ -84,6 +85,19 @@ class SpatialChain:
     @property
     def n(self) -> int:
         return len(self.joints)
+
+    @property
+    def kind(self) -> RobotKind:
+        return RobotKind.SPATIAL
+
+    @property
+    def velocity_limits(self) -> np.ndarray:
+        """The URDF joint speed limits (rad/s)."""
+        return np.array([j.velocity for j in self.joints], float)
+
+    def reference_inertia(self) -> float | None:
+        """None: a chain's I_ref is M₁₁ at q = 0, which only its dynamics model can evaluate."""
+        return None
 
     @property
     def task_dim(self) -> int:
@@ -178,7 +192,7 @@ def merge_inertias(parts: Sequence[tuple[float, np.ndarray, np.ndarray]]) -> Bod
     mass = sum(m for m, _, _ in parts)
     if mass <= 0:
         return None
-    com = sum(m * c for m, c, _ in parts) / mass
+    com = cast(np.ndarray, sum(m * c for m, c, _ in parts) / mass)
     inertia = np.zeros((3, 3))
     for m, c, I in parts:
         d = c - com
@@ -414,8 +428,8 @@ def build_chain(
     joints = []
     for k, joint_name in enumerate(moving):
         joint = tree.joints[joint_name]
-        body = merge_inertias(parts[k])
-        if body is None:
+        merged = merge_inertias(parts[k])
+        if merged is None:
             raise ConfigError(
                 f"{source}: link {joint.child!r} (moved by joint {joint_name!r}) has no <inertial>, "
                 "nor has anything rigidly attached to it: a moving body needs mass"
@@ -430,7 +444,7 @@ def build_chain(
                 upper=upper,
                 effort=effort,
                 velocity=velocity,
-                body=body,
+                body=merged,
                 continuous=joint.type == "continuous",
             )
         )

@@ -7,13 +7,12 @@ was expected, so that a typo or an out-of-range number is never silently accepte
 from __future__ import annotations
 
 import math
+import tomllib
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
-import tomllib
 from nullimpact.errors import ConfigError
-
 
 MAX_SHOWN = 80
 """Characters of a value quoted in a message: a 10-million-element list must not make a 52 MB line."""

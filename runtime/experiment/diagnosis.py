@@ -7,7 +7,7 @@ times over along a path while J_a is still well conditioned. The torque is held 
 one control period, which acts on that mode like one explicit Euler step: its pole per
 period is 1 − ρ·dt, stable only while ρ·dt < 2. Past that the torque flips sign and
 grows each period until the joint-speed guard stops the run. A smaller dt only
-postpones the crossing. tests/test_null_flow_stability.py checks both numbers against
+postpones the crossing. tests/integration/test_null_flow_stability.py checks both numbers against
 the Jacobian of the generated one-period map.
 """
 
@@ -18,9 +18,10 @@ from dataclasses import replace
 
 import numpy as np
 
-from nullimpact.model import Model
 from nullimpact.description.scenario import Scenario
-from nullimpact.plants.embedded import STATUS_SINGULAR, RawRun, singular_message, stopped_earlier
+from nullimpact.model import Model
+from nullimpact.verdict import RawRun, singular_message, stopped_earlier
+from nullimpact.vocab import Status
 
 HELD_INPUT_STABILITY_LIMIT = 2.0
 """|λ|·dt bound for a first-order mode driven by a zero-order-hold input."""
@@ -81,7 +82,7 @@ def unstable_gains(sc: Scenario) -> str | None:
     if kn_dt >= HELD_INPUT_STABILITY_LIMIT:
         problems.append(f"gains.kn·dt = {kn_dt:.3g} ≥ {HELD_INPUT_STABILITY_LIMIT:g} (the null velocity loop's "
                         f"pole 1 − kn·dt = {1 - kn_dt:.3g})")
-    for axis, (kp, kd) in enumerate(zip(sc.gains.kp, sc.gains.kd)):
+    for axis, (kp, kd) in enumerate(zip(sc.gains.kp, sc.gains.kd, strict=False)):
         radius = sampled_pd_radius(kp, kd, dt)
         if radius >= 1.0:
             problems.append(f"gains.kp[{axis}] = {kp:g}, gains.kd[{axis}] = {kd:g} at dt = {dt:g} s (the task "
@@ -240,5 +241,5 @@ def singular_crossing(model: Model, raw: RawRun, sc: Scenario) -> RawRun | None:
             when = f"{row * sc.timing.dt / N:.5f} s, between two control samples"
             message = (singular_message(when, which, worst, sc, q)
                        + f" (the arm crossed a singular configuration within a period; it then {raw.message})")
-            return stopped_earlier(model, sc, raw, row // N, STATUS_SINGULAR, message)
+            return stopped_earlier(model, sc, raw, row // N, Status.SINGULAR, message)
     return None

@@ -38,7 +38,7 @@ def contact_runs(force_norm: np.ndarray, threshold: float) -> list[tuple[int, in
     inside = force_norm > 0
     edges = np.diff(np.concatenate([[0], inside.astype(np.int8), [0]]))
     starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-    return [(int(a), int(b)) for a, b in zip(starts, stops) if force_norm[a:b].max() >= threshold]
+    return [(int(a), int(b)) for a, b in zip(starts, stops, strict=False) if force_norm[a:b].max() >= threshold]
 
 
 def find_episodes(
@@ -71,7 +71,7 @@ def find_episodes(
             Episode(
                 t_onset=float(t[a]),
                 peak_force=float(fnorm[a:b].max()),
-                impulse=float(np.trapezoid(seg, dx=h)) if hasattr(np, "trapezoid") else float(np.trapz(seg, dx=h)),
+                impulse=float(np.trapezoid(seg, dx=h)) if hasattr(np, "trapezoid") else float(np.trapz(seg, dx=h)),  # type: ignore[attr-defined]  # numpy < 2 fallback; gone from numpy 2.4's stubs
                 duration=float((b - a) * h),
                 pre_impact_speed=float(row_norm(pdot[None, :])[0]),
                 pre_impact_normal_speed=vn,

@@ -17,13 +17,16 @@ import threading
 from contextlib import contextmanager, redirect_stderr, redirect_stdout
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from nullimpact.experiment.optimality import certify_maximum
-from nullimpact.errors import NullimpactError
 from nullimpact.description.planar import DDARM_II, PAPER_Q0, RobotSpec
+from nullimpact.errors import NullimpactError
+from nullimpact.experiment.optimality import certify_maximum
+
+if TYPE_CHECKING:
+    from nullimpact.description.robot import Robot
 
 RESIDUAL_TOL = 1e-8  # m: p(q0) must hit the start point this closely
 
@@ -53,7 +56,7 @@ def check_reachable(spec: RobotSpec, point: np.ndarray, margin: float = 1e-6) ->
 
 def path_arc_length(t: np.ndarray, speed: float, ramp: float) -> np.ndarray:
     """Arc length s(t) of the desired path: `nullimpact.symbolic.trajectory.speed_profile` in numpy, for checks
-    before a run (tests/test_run_guards.py compares the two)."""
+    before a run (tests/integration/test_run_guards.py compares the two)."""
     tau = np.clip(t / ramp, 0.0, 1.0)
     return np.where(t >= ramp, 0.5 * speed * ramp + speed * (t - ramp), speed * ramp * tau**4 * (2.5 - 3 * tau + tau**2))
 
@@ -74,7 +77,7 @@ def path_leaves_workspace(spec: RobotSpec, start: np.ndarray, direction: np.ndar
     return (float(t[out[0]]), float(dist[out[0]])) if out.size else None
 
 
-def paper_q0(spec: RobotSpec) -> np.ndarray:
+def paper_q0(spec: Robot) -> np.ndarray:
     """The paper's q(0); defined for DDArm-II only."""
     if spec != DDARM_II:
         raise InitialConfigError(f"q0 = 'paper' is defined only for DDArm-II, not {spec.name!r}")
@@ -140,7 +143,7 @@ def _index_max_problem(model, impact_index, name: str, tol: float) -> IndexMaxPr
         f"{name}_terms", [model.q, par, lam], [ca.gradient(index, model.q), model.J, constraint, lagrangian_hessian]
     )
     nlp = {"x": model.q, "p": par, "f": -index, "g": constraint}
-    opts = {
+    opts: dict[str, Any] = {
         "ipopt.print_level": 0,
         "ipopt.tol": tol,
         "ipopt.constr_viol_tol": 1e-12,

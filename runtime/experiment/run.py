@@ -6,24 +6,32 @@ import math
 import time
 import warnings
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 
-from nullimpact.errors import ConfigError
 from nullimpact.build.key import BuildOptions
 from nullimpact.build.layouts import memory_layout
-
+from nullimpact.description.planar import RobotSpec
+from nullimpact.description.scenario import Scenario, default_scenario
+from nullimpact.description.urdf_chain import SpatialChain
+from nullimpact.errors import ConfigError
+from nullimpact.experiment.diagnosis import explain_divergence, initial_null_flow_note, unstable_gains
 from nullimpact.experiment.episodes import Episode, find_episodes, row_norm
-from nullimpact.experiment.initial import (check_reachable, optimal_q0, optimal_q0_spatial, paper_q0,
-                                         path_leaves_workspace, workspace_bounds)
+from nullimpact.experiment.initial import (
+    check_reachable,
+    optimal_q0,
+    optimal_q0_spatial,
+    paper_q0,
+    path_leaves_workspace,
+    workspace_bounds,
+)
+from nullimpact.experiment.parameters import scenario_theta
 from nullimpact.loader import load_model
 from nullimpact.model import Model
-from nullimpact.description.scenario import Scenario, default_scenario
-from nullimpact.reports.schema import SCHEMA_VERSION
-from nullimpact.experiment.diagnosis import explain_divergence, initial_null_flow_note, unstable_gains
-from nullimpact.plants import plant_name, simulator_for
-from nullimpact.plants.embedded import STATUS_DIVERGED, RawRun, Simulator
-from nullimpact.experiment.parameters import scenario_theta
+from nullimpact.plants import Plant, plant_for
+from nullimpact.verdict import RawRun
+from nullimpact.vocab import Status
 
 RK4_STABILITY_LIMIT = 2.785  # |hω| bound of classical RK4 on the imaginary axis
 MIN_SUBSTEPS_PER_CONTACT = 10
@@ -50,47 +58,6 @@ class RunResult:
         hit = np.flatnonzero(self.raw.z[:, memory_layout(m).offsets()["impacted"][0]] > 0.5)
         return float(self.raw.t_ctrl[hit[0]]) if hit.size else None
 
-    def summary(self) -> dict:
-        """The `summary.json` record (schema in the README)."""
-        sc = self.scenario
-        fnorm = force_norm(self)
-        ep = [e.to_dict() for e in self.episodes]
-        return {
-            "schema_version": SCHEMA_VERSION,  # runtime/reports/schemas/summary.schema.json
-            "alpha_deg": sc.trajectory.alpha_deg,
-            "strategy": sc.strategy,
-            "plant": plant_name(sc),
-            "q0": self.q0.tolist(),
-            "q0_mode": sc.q0 if isinstance(sc.q0, str) else "given",
-            "duration_s": sc.timing.duration,
-            "simulated_s": float(self.raw.t_sub[-1] + sc.timing.dt / sc.timing.substeps) if self.raw.t_sub.size else 0.0,
-            "status": self.raw.status,
-            "message": self.raw.message,
-            "diagnosis": self.diagnosis,
-            "pre_impact_speed": ep[0]["pre_impact_speed"] if ep else None,
-            "first_impact_time": self.first_impact_time,
-            "episodes": ep,
-            "n_episodes": len(ep),
-            "max_force": float(fnorm.max()) if fnorm.size else 0.0,
-            "final_force": float(fnorm[-1]) if fnorm.size else 0.0,
-            "wall_time_s": self.raw.wall_time_s,
-            "setup_time_s": self.setup_s,
-            "warnings": self.warnings,
-            "scenario_hash": sc.digest(),
-            **self.spatial_summary(),
-        }
-
-    def spatial_summary(self) -> dict:
-        """Spatial runs: β, the robot, and per joint the largest |τ_i|/τ_max,i the law demanded
-        and the largest |q̇_i|/q̇_max,i the arm reached (URDF effort and velocity limits)."""
-        sc = self.scenario
-        if not sc.spatial:
-            return {}
-        names = sc.robot.joint_names
-        return {"beta_deg": sc.trajectory.beta_deg, "robot": sc.robot.name,
-                "torque_ratio": dict(zip(names, torque_ratios(self).tolist())),
-                "speed_ratio": dict(zip(names, speed_ratios(self).tolist()))}
-
 
 def force_norm(result: RunResult) -> np.ndarray:
     """|F| at every substep of a run."""
@@ -109,7 +76,7 @@ def torque_ratios(result: RunResult) -> np.ndarray:
     """max_t |τ_i(t)| / τ_max,i per joint (τ as the law demanded it, before any clipping)."""
     model = result.model
     return _limit_ratios(result.raw.ctrl, model.control_layout.offsets()["tau"],
-                         [j.effort for j in result.scenario.robot.joints])
+                         [j.effort for j in cast(SpatialChain, result.scenario.robot).joints])  # spatial only
 
 
 def speed_ratios(result: RunResult) -> np.ndarray:
@@ -117,7 +84,7 @@ def speed_ratios(result: RunResult) -> np.ndarray:
     refuse (or fault on) a ratio over 1; the simulation does not limit joint speeds."""
     model = result.model
     return _limit_ratios(result.raw.sub, model.substep_layout.offsets()["qd"],
-                         [j.velocity for j in result.scenario.robot.joints])
+                         [j.velocity for j in cast(SpatialChain, result.scenario.robot).joints])  # spatial only
 
 
 def model_for(sc: Scenario) -> Model:
@@ -133,13 +100,13 @@ def resolve_q0(model: Model, sc: Scenario) -> np.ndarray:
             seed = sc.q0_seed if sc.q0_seed is not None else default_scenario(sc.robot).q0_seed
             return optimal_q0_spatial(sc.robot, start, sc.initial_index_direction(), np.asarray(seed))
     else:
-        check_reachable(sc.robot, start)
+        check_reachable(cast(RobotSpec, sc.robot), start)
     if sc.q0 == "paper":
         q0 = paper_q0(sc.robot)
     elif sc.q0 == "optimal":
         # "none" starts where "velocity" starts, so the comparison is fair
         u = sc.initial_index_direction()
-        q0 = optimal_q0(sc.robot, start, u)
+        q0 = optimal_q0(cast(RobotSpec, sc.robot), start, u)  # planar: the spatial optimum returned above
     else:
         q0 = np.asarray(sc.q0, float)
         err = float(np.linalg.norm(model.fk(q0) - start))
@@ -156,11 +123,12 @@ def workspace_note(sc: Scenario) -> str | None:
     if sc.spatial:
         return None
     tr = sc.trajectory
-    left = path_leaves_workspace(sc.robot, np.asarray(tr.start), sc.direction, tr.speed, tr.ramp_time,
+    robot = cast(RobotSpec, sc.robot)  # planar
+    left = path_leaves_workspace(robot, np.asarray(tr.start), sc.direction, tr.speed, tr.ramp_time,
                                  sc.timing.duration, np.asarray(sc.wall.point), np.asarray(sc.wall.normal))
     if left is None:
         return None
-    inner, outer = workspace_bounds(sc.robot)
+    inner, outer = workspace_bounds(robot)
     return (f"the desired path (held on the wall past it) leaves the workspace of {sc.robot.name!r} "
             f"(reach {inner:.3f} to {outer:.3f} m) at t = {left[0]:.3f} s ({left[1]:.3f} m from the base): "
             f"the arm will be pulled into a stretched or folded singular configuration; expect a "
@@ -211,8 +179,8 @@ def preflight(model: Model, sc: Scenario, q0: np.ndarray) -> list[str]:
     return notes
 
 
-def run_scenario(sc: Scenario, simulator: Simulator | None = None, q0: np.ndarray | None = None) -> RunResult:
-    """Simulate one scenario on its plant (`sc.plant`, unless a simulator is given) and measure its contact episodes."""
+def run_scenario(sc: Scenario, simulator: Plant | None = None, q0: np.ndarray | None = None) -> RunResult:
+    """Simulate one scenario on its plant (`sc.plant`, unless a plant is given) and measure its contact episodes."""
     t0 = time.perf_counter()
     model = simulator.model if simulator is not None else model_for(sc)
     if q0 is None:
@@ -220,14 +188,14 @@ def run_scenario(sc: Scenario, simulator: Simulator | None = None, q0: np.ndarra
     notes = preflight(model, sc, q0)
     for note in notes:
         warnings.warn(note, NullimpactWarning, stacklevel=2)
-    sim = simulator or simulator_for(model, sc)
+    sim = simulator or plant_for(model, sc)
     theta = scenario_theta(model, sc)
     x0 = np.concatenate([q0, np.zeros(model.n)])
     z0 = np.concatenate([sc.initial_index_direction(), [0.0, 0.0]])
     setup = time.perf_counter() - t0
     raw = sim.run(theta, x0, z0, sc.timing.n_periods, sc)
     diagnosis = None
-    if raw.status == STATUS_DIVERGED:
+    if raw.status == Status.DIVERGED:
         raw, diagnosis = explain_divergence(model, raw, sc)
     episodes = find_episodes(
         model, raw.t_sub, raw.sub, np.asarray(sc.wall.normal), sc.wall.stiffness, sc.direction, sc.impact_threshold

@@ -41,9 +41,9 @@ from typing import Any
 
 import numpy as np
 
-from nullimpact.errors import NullimpactError
 from nullimpact.build.layouts import MEMORY, THETA, control_layout, substep_layout
 from nullimpact.description.planar import TASK_DIM, RobotSpec
+from nullimpact.errors import NullimpactError
 
 __all__ = [
     "NumpyArm",

@@ -18,20 +18,22 @@ its range), the tool site sits at the chain's tool point in the last moving join
 from __future__ import annotations
 
 import math
-from pathlib import Path
 import xml.etree.ElementTree as ET
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from types import ModuleType
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
-from nullimpact.errors import ConfigError
-from nullimpact.description.urdf_chain import SpatialChain
 from nullimpact.description.planar import RobotSpec
+from nullimpact.description.robot import Robot
+from nullimpact.description.urdf_chain import SpatialChain
+from nullimpact.errors import ConfigError
+from nullimpact.vocab import RobotKind
 
-URDF_COMPILER = {
+URDF_COMPILER: dict[str, Any] = {  # str values; Any as it is passed as **kwargs to SubElement
     "fusestatic": "false",  # keep fixed links as bodies: the tool link must exist to carry the site
     "discardvisual": "true",
     "balanceinertia": "false",  # the URDF's inertias as written (the project's M uses them unchanged)
@@ -51,8 +53,8 @@ class MjRobot:
 
     spec: Any  # mujoco.MjSpec
     tool_body: str
-    tool_offset: tuple[float, float, float]
-    gravity: tuple[float, float, float]
+    tool_offset: tuple[float, ...]  # x, y, z
+    gravity: tuple[float, ...]  # x, y, z
 
 
 def planar_mjcf(robot: RobotSpec) -> str:
@@ -80,12 +82,21 @@ def planar_mjcf(robot: RobotSpec) -> str:
     )
 
 
-def robot_spec(mujoco: ModuleType, robot: RobotSpec | SpatialChain) -> MjRobot:
-    """The arm as an MjSpec, with its tool body and offset (planar: the tip of the last link)."""
-    if isinstance(robot, SpatialChain):
-        return chain_spec(mujoco, robot)
+def _planar_spec(mujoco: ModuleType, robot: RobotSpec) -> MjRobot:
+    """A planar arm: its MJCF, the tool at the tip of the last link."""
     spec = mujoco.MjSpec.from_string(planar_mjcf(robot))
     return MjRobot(spec, f"link{robot.n}", (robot.links[-1].length, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+
+_SPECS: dict[RobotKind, Callable[[ModuleType, Any], MjRobot]] = {
+    RobotKind.PLANAR: _planar_spec,
+    RobotKind.SPATIAL: lambda mujoco, chain: chain_spec(mujoco, chain),
+}
+
+
+def robot_spec(mujoco: ModuleType, robot: Robot) -> MjRobot:
+    """The arm as an MjSpec, with its tool body and offset (planar: the tip of the last link)."""
+    return _SPECS[robot.kind](mujoco, robot)
 
 
 def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -127,8 +138,8 @@ def _lock(joint: ET.Element, value: float) -> None:
     joint.set("type", "fixed")
 
 
-def urdf_spec(mujoco: ModuleType, urdf: str, tool_link: str, tool_offset: tuple[float, float, float],
-              locked: Mapping[str, float], gravity: tuple[float, float, float]) -> MjRobot:
+def urdf_spec(mujoco: ModuleType, urdf: str, tool_link: str, tool_offset: tuple[float, ...],
+              locked: Mapping[str, float], gravity: tuple[float, ...]) -> MjRobot:
     """A URDF arm through MuJoCo's URDF import: meshes stripped, `locked` joints fixed at their values.
 
     Fixed links stay bodies (fusestatic off), so `tool_link` exists to carry the tool site;
@@ -170,7 +181,7 @@ def _off_chain_locks(root: ET.Element, chain: SpatialChain) -> dict[str, float]:
     given = dict(chain.locked)
     out = {}
     for joint in root.iter("joint"):
-        name, kind = joint.get("name"), joint.get("type")
+        name, kind = cast(str, joint.get("name")), joint.get("type")  # URDF joints are named
         if kind == "fixed" or name in chain.joint_names:
             continue
         limit = joint.find("limit")
@@ -184,13 +195,17 @@ def chain_spec(mujoco: ModuleType, chain: SpatialChain) -> MjRobot:
     """A spatial chain through MuJoCo's URDF import, with its joints (and only those) free."""
     urdf = _chain_urdf(chain)
     root = ET.fromstring(urdf)
-    children = {j.find("child").get("link") for j in root.iter("joint") if j.find("child") is not None}
+    children = {child.get("link") for j in root.iter("joint") if (child := j.find("child")) is not None}
     roots = [link.get("name") for link in root.iter("link") if link.get("name") not in children]
     if roots != [chain.base_link]:
         raise ConfigError(f"robot {chain.name!r}: plant = 'mujoco' needs base_link = the URDF's root link "
                           f"(MuJoCo puts the root at the world origin); base_link is {chain.base_link!r}, the root {roots}")
     last = next(j for j in root.iter("joint") if j.get("name") == chain.joints[-1].name)
-    robot = urdf_spec(mujoco, urdf, last.find("child").get("link"), chain.tool_point, _off_chain_locks(root, chain), chain.gravity)
+    last_child = last.find("child")
+    assert last_child is not None  # the chain's joints were read from this file, each with its child
+    tool_link = last_child.get("link")
+    assert tool_link is not None  # and its link (urdf_chain refuses a joint whose child is undefined)
+    robot = urdf_spec(mujoco, urdf, tool_link, chain.tool_point, _off_chain_locks(root, chain), chain.gravity)
     names = [j.name for j in robot.spec.joints]
     if tuple(names) != chain.joint_names:  # a guard: off-chain joints are all fixed above
         raise ConfigError(f"robot {chain.name!r}: MuJoCo's import of its URDF moves joints {names}, the chain {list(chain.joint_names)}")

@@ -42,15 +42,18 @@ import math
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
-from nullimpact.model import Model
 from nullimpact.description.scenario import Scenario
+from nullimpact.model import Model
 from nullimpact.plants import require_mujoco
 from nullimpact.plants.mjcf import robot_spec
-from nullimpact.plants.embedded import RawRun, finish_run, over_speed
+from nullimpact.verdict import RawRun, finish_run, over_speed
+
+if TYPE_CHECKING:
+    from nullimpact.description.urdf_chain import SpatialChain
 
 TOOL_SITE = "tool"
 TOOL_SPHERE = "tool_sphere"
@@ -102,7 +105,7 @@ def _torque_clip(model: Model, sc: Scenario) -> np.ndarray | None:
     """±τ_max per joint when a spatial scenario clips torques to the URDF efforts, else None."""
     if not (model.spatial and sc.limits.clip_torques):
         return None
-    return np.array([j.effort for j in model.robot.joints])
+    return np.array([j.effort for j in cast("SpatialChain", model.robot).joints])  # spatial: a chain
 
 
 def index_switch(force: np.ndarray, u: np.ndarray, impacted: float, threshold: float, follow: bool) -> tuple[np.ndarray, float]:
@@ -230,8 +233,8 @@ class _Compiled:
     d: Any
 
 
-class MujocoSimulator:
-    """Runs scenarios on MuJoCo with the generated controller of `model` (same `run` as `Simulator`)."""
+class MujocoPlant:
+    """Runs scenarios on MuJoCo with the generated controller of `model` (same `run` as `EmbeddedPlant`)."""
 
     def __init__(self, model: Model) -> None:
         self.mujoco = require_mujoco()
@@ -250,6 +253,7 @@ class MujocoSimulator:
     def mjcf(self, sc: Scenario) -> str:
         """The MJCF of the scenario's MuJoCo model (for inspection)."""
         self.mj_model(sc)
+        assert self._compiled is not None  # mj_model compiled it
         return self._compiled.spec.to_xml()
 
     def run(self, theta: np.ndarray, x0: np.ndarray, z0: np.ndarray, n_periods: int, sc: Scenario) -> RawRun:

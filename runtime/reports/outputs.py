@@ -76,7 +76,7 @@ def ensure_writable_dir(path: Path) -> Path:
     return path
 
 
-def atomic_write(path: Path, write: Callable[[IO], None], mode: str = "w") -> None:
+def atomic_write(path: Path, write: Callable[[IO], object], mode: str = "w") -> None:
     """Call `write(fh)` on a temporary file next to `path`, then rename it over `path`.
 
     The file gets the permissions of a normally created file (0666 minus the umask),

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal, cast
 
 import numpy as np
 from matplotlib import cm, colormaps, colors
@@ -24,9 +24,10 @@ from matplotlib.patches import Polygon
 from nullimpact.experiment.run import force_norm
 
 if TYPE_CHECKING:
+    from nullimpact.description.planar import RobotSpec
+    from nullimpact.description.scenario import Scenario, Wall
     from nullimpact.experiment.run import RunResult
     from nullimpact.model import Model
-    from nullimpact.description.scenario import Scenario, Wall
 
 Extent = tuple[float, float, float, float]  # xmin, xmax, ymin, ymax
 
@@ -67,7 +68,12 @@ def _ctrl(model: Model, result: RunResult, name: str) -> np.ndarray:
     return _columns(model.control_layout, result.raw.ctrl, name)
 
 
-def _time_axes(ax: Axes, ylabel: str, title: str, legend_loc: str = "best", grid_which: str = "major") -> None:
+LegendLoc = Literal["best", "upper right", "upper left", "lower left", "lower right", "right",
+                    "center left", "center right", "lower center", "upper center", "center"]
+
+
+def _time_axes(ax: Axes, ylabel: str, title: str, legend_loc: LegendLoc = "best",
+               grid_which: Literal["major", "minor", "both"] = "major") -> None:
     """The common finish of a plot against time: labels, title, light grid, small legend."""
     ax.set_xlabel("t (s)")
     ax.set_ylabel(ylabel)
@@ -119,7 +125,7 @@ def _index_label(strategy: str) -> str:
 def joint_positions(model: Model, q: np.ndarray) -> np.ndarray:
     """(n+1) × 2 points: base, joints 2..n, tip; from link lengths and relative angles."""
     q = np.asarray(q, float)
-    lengths = np.array([link.length for link in model.robot.links])
+    lengths = np.array([link.length for link in cast("RobotSpec", model.robot).links])  # planar plots
     theta = np.cumsum(q)
     steps = lengths[:, None] * np.column_stack([np.cos(theta), np.sin(theta)])
     return np.vstack([np.zeros(2), np.cumsum(steps, axis=0)])
@@ -330,7 +336,7 @@ def plot_run(
     """`run.png`: arm snapshots and paths, contact force with episode peaks, index vs time."""
     ax_arm, _, _ = _arm_middle_index(result, model, plot_force, fig, axes, every)
     ax_arm.figure.suptitle(_run_title(result))
-    return ax_arm.figure
+    return cast(Figure, ax_arm.figure)  # the plots are drawn on (and saved from) a Figure
 
 
 def plot_alpha45(
@@ -339,10 +345,10 @@ def plot_alpha45(
 ) -> Figure:
     """Fig. 4: (a) arm snapshots, (b) tracking error |p_d − p|, (c) index vs time."""
     panels = _arm_middle_index(result, model, plot_tracking_error, fig, axes, every)
-    for ax, tag in zip(panels, "abc"):
+    for ax, tag in zip(panels, "abc", strict=False):
         ax.set_title(f"({tag}) {ax.get_title()}")
     panels[0].figure.suptitle(f"Fig. 4 — {_run_title(result)}")
-    return panels[0].figure
+    return cast(Figure, panels[0].figure)
 
 
 # ---------------------------------------------------------------- Fig. 1: impact ellipsoid
@@ -367,7 +373,7 @@ def impact_curve(model: Model, q: np.ndarray, scale: float, directions: int = 36
 
 def default_ellipsoid_scale(model: Model, q: np.ndarray, size: float | None = None) -> float:
     """s such that the largest radius s·λ_max(Λ⁻¹) is `size` (default a quarter of the reach)."""
-    size = 0.25 * model.robot.reach if size is None else size
+    size = 0.25 * cast("RobotSpec", model.robot).reach if size is None else size  # planar
     return size / float(np.linalg.eigvalsh(model.inverse_task_inertia(q)).max())
 
 
@@ -513,7 +519,6 @@ def plot_forces(
 
     Each panel is zoomed from `before` s ahead of the first impact to the end of the run.
     """
-    from nullimpact.experiment.run import model_for
 
     alphas = sorted(results_by_alpha)
     if axes is None:
@@ -521,7 +526,7 @@ def plot_forces(
         axes = _grid_axes(fig, len(alphas))
     elif len(axes) < len(alphas):
         raise ValueError(f"need {len(alphas)} axes (one per α), got {len(axes)}")
-    for ax, a in zip(axes, alphas):
+    for ax, a in zip(axes, alphas, strict=False):
         res = results_by_alpha[a]
         runs = [(res, "-")]
         base = (baseline_by_alpha or {}).get(a)
@@ -529,14 +534,13 @@ def plot_forces(
             runs.append((base, "--"))
         lo, hi = _force_window(res, before)
         for run, style in runs:
-            m = model if model is not None else run.model
             fn = force_norm(run)
             strat = run.scenario.strategy
             ax.plot(run.raw.t_sub, fn, style, color=STRATEGY_COLORS.get(strat, "k"), lw=1.1 if style == "-" else 1.0,
                     label=f"{_strategy_label(strat)}: first peak {_first_peak(run):.0f} N")
         ax.set_xlim(lo, hi)
         _time_axes(ax, "|F| (N)", f"α = {a:g}°", "upper right")
-    fig = axes[0].figure
+    fig = cast(Figure, axes[0].figure)
     fig.suptitle("contact force for each misalignment α")
     return fig
 
@@ -556,8 +560,8 @@ def study_figures(results: Mapping[tuple[float, str], Any], model: Any,
     ref = main.get(45.0, next(iter(main.values())))
     sc = ref.scenario
     return {
-        "fig1_ellipsoid": plot_ellipsoid(model, ref.q0, v=sc.direction, wall_normal=np.asarray(sc.wall.normal)).figure,
-        "fig3_setup": plot_setup(model, ref.q0, sc, sorted(main)).figure,
+        "fig1_ellipsoid": cast(Figure, plot_ellipsoid(model, ref.q0, v=sc.direction, wall_normal=np.asarray(sc.wall.normal)).figure),
+        "fig3_setup": cast(Figure, plot_setup(model, ref.q0, sc, sorted(main)).figure),
         "fig4_alpha45": plot_alpha45(ref, model),
         "fig5_forces": plot_forces(main, other, model=model),
     }

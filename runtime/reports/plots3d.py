@@ -20,7 +20,15 @@ from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 from nullimpact.experiment.run import RunResult
 from nullimpact.model import Model
 from nullimpact.reports.plots import (
-    PD_COLOR, P_COLOR, _run_title, _sub, plot_force, plot_forces, plot_index, plot_tracking_error, snapshot_rows,
+    P_COLOR,
+    PD_COLOR,
+    _run_title,
+    _sub,
+    plot_force,
+    plot_forces,
+    plot_index,
+    plot_tracking_error,
+    snapshot_rows,
 )
 
 WALL_COLOR = "tab:brown"
@@ -35,7 +43,8 @@ def _axes3d(ax, figsize=(6.0, 5.5)):
     return fig.add_subplot(projection="3d")
 
 
-def draw_arm_3d(ax, model: Model, q: np.ndarray, *, color: str = "k", alpha: float = 1.0, lw: float = 2.0, label: str | None = None):
+def draw_arm_3d(ax, model: Model, q: np.ndarray, *, color: str | tuple[float, ...] = "k", alpha: float = 1.0,
+                lw: float = 2.0, label: str | None = None):
     """The arm at q as a polyline through the base, the joint origins and the tool point."""
     pts = model.body_points(q)
     return ax.plot(pts[0], pts[1], pts[2], "-o", color=color, alpha=alpha, lw=lw, ms=2.5, label=label)[0]

@@ -11,8 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from nullimpact.experiment.run import RunResult, model_for
+from nullimpact.experiment.run import RunResult
 from nullimpact.reports.outputs import atomic_write, file_set, save_figure, write_json
+from nullimpact.reports.summary import run_summary
 
 RUN_FILES = {"summary.json", "trajectory.csv", "run.png"}
 
@@ -46,7 +47,7 @@ def write_trajectory_csv(path: Path, result: RunResult) -> None:
 
 def write_run(result: RunResult, out: Path, figure: bool = True) -> dict:
     """Write the files of a run into `out`, replacing a previous run's as a set; returns the summary."""
-    summary = result.summary()
+    summary = run_summary(result)
     with file_set(Path(out), RUN_FILES, marker="summary.json") as staging:
         write_trajectory_csv(staging / "trajectory.csv", result)
         if figure:

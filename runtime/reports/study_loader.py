@@ -13,7 +13,6 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from nullimpact.errors import NullimpactError
-
 from nullimpact.reports.schema import INTEGER_COLUMNS, METADATA_KEY, SCHEMA_VERSION, TEXT_COLUMNS
 
 

@@ -10,7 +10,6 @@ from matplotlib.figure import Figure
 
 from nullimpact.reports.sweep_summary import INTERVAL_METHOD, mean_ci
 
-
 BAND_RESAMPLES = 999
 """Per-bin bands of a figure: 999 resamples put the band edges within a few percent of
 their converged value, finer than the figure shows."""

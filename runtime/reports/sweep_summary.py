@@ -3,11 +3,18 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
-from nullimpact.experiment.diagnosis import (HELD_INPUT_STABILITY_LIMIT, NEAR_SINGULAR, NEAR_SINGULAR_CONDITION,
-                                         SAMPLED_LOOP_UNSTABLE, STIFF_NULL_FLOW, SWITCH_RUNAWAY)
+from nullimpact.experiment.diagnosis import (
+    HELD_INPUT_STABILITY_LIMIT,
+    NEAR_SINGULAR,
+    NEAR_SINGULAR_CONDITION,
+    SAMPLED_LOOP_UNSTABLE,
+    STIFF_NULL_FLOW,
+    SWITCH_RUNAWAY,
+)
 
 BOOTSTRAP = 9999
 CONFIDENCE = 0.95
@@ -118,7 +125,8 @@ def strategy_stats(rows: list[dict], strategies: tuple[str, ...], seed: int = 0)
             p90_peak=float(np.quantile(peaks, 0.9)) if peaks.size else None,
             paired=len(keys) if s != "none" else 0,
             mean_reduction=float(red.mean()) if paired else None,
-            reduction_ci=paired_reduction_ci(mine_paired, base_paired, rng) if paired else None,
+            # 1-D inputs: the interval is a pair of floats
+            reduction_ci=cast("tuple[float, float]", paired_reduction_ci(mine_paired, base_paired, rng)) if paired else None,
             share_beats_none=float((red > 0).mean()) if paired else None,
             median_gap_to_oracle=float(np.median(gap)) if s != "normal" and gap.size else None,
             gap_ci=median_ci(gap) if s != "normal" and gap.size else None,
@@ -205,10 +213,10 @@ def reductions_where_ok(rows: list[dict], strategy: str, flows: tuple[str, ...],
     """Mean paired reduction vs none per flow, on the samples where `reference`'s run ended ok
     and every flow's run and `none` run hit the wall (the test for the default flow)."""
     peaks = {f: {g: _peaks_by_sample(rows_of_flow(rows, f), g) for g in ("none", strategy)} for f in flows}
-    keys = set(peaks[reference][strategy])
+    common = set(peaks[reference][strategy])
     for f in flows:
-        keys &= set(peaks[f][strategy]) & set(peaks[f]["none"])
-    keys = sorted(keys)
+        common &= set(peaks[f][strategy]) & set(peaks[f]["none"])
+    keys = sorted(common)
     out = {f: (float(np.mean([1 - peaks[f][strategy][k] / peaks[f]["none"][k] for k in keys])) if keys else None)
            for f in flows}
     return len(keys), out
@@ -251,7 +259,8 @@ def summary_markdown(name: str, rows: list[dict], stats: list[StrategyStats], ru
         "",
         "First-impact peak force per strategy. *Reduction vs none* is the mean over samples of "
         f"1 − peak/peak(none) on the same sample (paired), with a {INTERVAL_METHOD} bootstrap 95% interval "
-        f"(scipy.stats.bootstrap, paired resampling of samples, {BOOTSTRAP} resamples); *beats none* is the share of those samples where the strategy's "
+        f"(scipy.stats.bootstrap, paired resampling of samples, {BOOTSTRAP} resamples); "
+        "*beats none* is the share of those samples where the strategy's "
         "peak is lower; *gap to oracle* is the median of peak/peak(normal) − 1, the price of not "
         "knowing the wall, with the distribution-free 95% interval of a median (order statistics, the "
         "sign test inverted). Only runs that ended `ok` and hit the wall count.",

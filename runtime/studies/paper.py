@@ -3,17 +3,19 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
+from nullimpact.description.scenario import PAPER_ALPHAS_DEG, PAPER_SCENARIO, STRATEGIES, Scenario
 from nullimpact.errors import interrupt_behind
 from nullimpact.experiment.episodes import row_norm
 from nullimpact.experiment.run import RunResult, model_for, run_scenario
+from nullimpact.plants import plant_for, plant_name
 from nullimpact.reports.outputs import prepare_out_dir, save_figure, write_json, write_text
-from nullimpact.description.scenario import PAPER_SCENARIO, PAPER_ALPHAS_DEG, STRATEGIES, Scenario
-from nullimpact.plants import plant_name, simulator_for
+from nullimpact.reports.summary import run_summary, spatial_summary
 
 FIGURES = ("fig1_ellipsoid.png", "fig3_setup.png", "fig4_alpha45.png", "fig5_forces.png")
 REPRODUCE_FILES = {"summary.json", "table.md", "report.md", *FIGURES}
@@ -34,7 +36,7 @@ class Claim:
 
 def run_grid(base: Scenario, alphas=PAPER_ALPHAS_DEG, strategies=STRATEGIES, progress=None, simulator=None) -> dict:
     """{(alpha, strategy): RunResult}; `progress(result)` is called after each run."""
-    sim = simulator or simulator_for(model_for(base), base)
+    sim = simulator or plant_for(model_for(base), base)
     out = {}
     for alpha in alphas:
         for strategy in strategies:
@@ -77,7 +79,7 @@ def markdown_table(results: dict) -> str:
 def text_table(results: dict) -> str:
     rows = [list(TABLE_HEAD)] + table_rows(results)
     widths = [max(len(r[i]) for r in rows) for i in range(len(TABLE_HEAD))]
-    return "\n".join("  ".join(c.rjust(w) for c, w in zip(r, widths)) for r in rows)
+    return "\n".join("  ".join(c.rjust(w) for c, w in zip(r, widths, strict=False)) for r in rows)
 
 
 def tracking_error_before_impact(res: RunResult) -> float:
@@ -99,7 +101,7 @@ def check_claims(results: dict) -> list[Claim]:
         return res.episodes[0] if res.episodes else None
 
     err = {k: tracking_error_before_impact(r) for k, r in results.items()}
-    worst = max(err, key=err.get)
+    worst = max(err, key=err.__getitem__)
     claims.append(Claim(
         "Perfect tracking before the first impact: |p_d − p| < 1 mm until the first contact (all runs).",
         err[worst] < 1e-3,
@@ -116,7 +118,7 @@ def check_claims(results: dict) -> list[Claim]:
     claims.append(Claim(
         PEAK_FALLS,
         bool(np.all(np.diff(p1) < 0)),
-        ", ".join(f"{a:g}°: {p:.1f} N" for a, p in zip(pm, p1)),
+        ", ".join(f"{a:g}°: {p:.1f} N" for a, p in zip(pm, p1, strict=False)),
     ))
     pairs = []
     for a in pm:
@@ -162,7 +164,7 @@ def plant_description(sc: Scenario) -> str:
     return f"MuJoCo ({plant_name(sc)}): MuJoCo's RK4 at the same substep, {wall}"
 
 
-def report_markdown(results: dict, claims: list[Claim], wall_s: float, figures: tuple[str, ...] = FIGURES) -> str:
+def report_markdown(results: dict, claims: list[Claim], wall_s: float, figures: Sequence[str] = FIGURES) -> str:
     passed = sum(c.passed for c in claims)
     sc = next(iter(results.values())).scenario
     lines = [
@@ -236,7 +238,7 @@ def max_limit_ratio(results: dict, key: str = "torque_ratio") -> str:
     """The largest `key` ratio of the spatial summaries (torque_ratio: demanded |τ_i|/τ_max,i;
     speed_ratio: reached |q̇_i|/q̇_max,i), with its run and joint."""
     best = max(((ratio, run, joint) for run, res in results.items()
-                for joint, ratio in res.spatial_summary().get(key, {}).items()), default=None)
+                for joint, ratio in spatial_summary(res).get(key, {}).items()), default=None)
     if best is None:
         return "—"
     ratio, (alpha, strategy), joint = best
@@ -253,7 +255,7 @@ def reproduce(out: Path, base: Scenario | None = None, force: bool = False, echo
     done: list[dict] = []
 
     def progress(res: RunResult) -> None:
-        done.append(res.summary())
+        done.append(run_summary(res))
         write_json(out / "summary.json", done)  # keeps what finished if interrupted
 
     try:

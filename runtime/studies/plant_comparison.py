@@ -14,13 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
-from nullimpact.studies.paper import check_claims, plant_description, run_grid
+from nullimpact.description.scenario import PAPER_ALPHAS_DEG, PAPER_SCENARIO, STRATEGIES, Scenario
 from nullimpact.experiment.run import RunResult, force_norm, model_for
-from nullimpact.description.scenario import PAPER_SCENARIO, PAPER_ALPHAS_DEG, STRATEGIES, Scenario
 from nullimpact.plants import require_mujoco
-from nullimpact.plants.mujoco_plant import CONTACT_IMPEDANCE, MujocoSimulator
+from nullimpact.plants.mujoco_plant import CONTACT_IMPEDANCE, MujocoPlant
 from nullimpact.reports.outputs import prepare_out_dir, save_figure, write_json, write_text
 from nullimpact.reports.plots import _new_axes, _time_axes
+from nullimpact.studies.paper import check_claims, plant_description, run_grid
 
 COMPARE_FILES = {"compare.md", "compare.json", "forces.png"}
 FIGURE_RUN = (45.0, "velocity+force")  # the paper's Fig. 4 run
@@ -66,7 +66,7 @@ class RunPair:
 
 def _grid_on_mujoco(base: Scenario, wall_model: str, embedded: dict, **grid) -> list[RunPair]:
     sc = replace(base, plant="mujoco", wall=replace(base.wall, model=wall_model))
-    sim = MujocoSimulator(model_for(sc))
+    sim = MujocoPlant(model_for(sc))
     m_eff: dict = {}
 
     def note(res: RunResult) -> None:
@@ -136,7 +136,8 @@ def plot_plant_forces(runs: dict[str, RunResult], ax=None, span: float = 0.25):
 
 def compare_markdown(base: Scenario, by_model: dict[str, list[RunPair]], claims: dict, wall_s: float) -> str:
     lines = ["# nullimpact: the embedded plant against MuJoCo", "",
-             f"Robot {base.robot.name} (n = {base.robot.n}); MuJoCo {require_mujoco().__version__}; the paper's study ({len(next(iter(by_model.values())))} runs) on each plant, "
+             f"Robot {base.robot.name} (n = {base.robot.n}); MuJoCo {require_mujoco().__version__}; "
+             f"the paper's study ({len(next(iter(by_model.values())))} runs) on each plant, "
              f"the same generated controller; total wall time {wall_s:.1f} s. E = embedded, M = MuJoCo, "
              "Δ = M/E − 1; Δq pre = largest joint-angle difference before the first contact.", ""]
     for model, pairs in by_model.items():

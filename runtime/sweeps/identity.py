@@ -17,7 +17,6 @@ from pathlib import Path
 from typing import Any
 
 from nullimpact.errors import NullimpactError
-
 from nullimpact.reports.outputs import write_json
 from nullimpact.sweeps.spec import SweepSpec
 
@@ -66,7 +65,7 @@ def _differences(old: Any, new: Any, path: str = "") -> list[str]:
                 out += _differences(old[key], new[key], sub)
         return out
     if isinstance(old, list) and isinstance(new, list) and len(old) == len(new) and old != new:
-        return [d for i, (a, b) in enumerate(zip(old, new)) for d in _differences(a, b, f"{path}[{i}]")]
+        return [d for i, (a, b) in enumerate(zip(old, new, strict=False)) for d in _differences(a, b, f"{path}[{i}]")]
     if old == new:
         return []
     shown = f"{json.dumps(old)} -> {json.dumps(new)}"

@@ -29,11 +29,11 @@ import numpy as np
 from filelock import FileLock, Timeout
 
 from nullimpact.errors import NullimpactError, interrupt_behind
-
 from nullimpact.reports.outputs import atomic_write, clean_leftovers, write_json
 from nullimpact.reports.schema import METADATA_KEY, SCHEMA_VERSION, TEXT_COLUMNS, column_type
-from nullimpact.sweeps.pool import ignore_further_interrupts, run_local
+from nullimpact.reports.summary import run_summary
 from nullimpact.sweeps.identity import check_identity, record_identity, sweep_identity
+from nullimpact.sweeps.pool import ignore_further_interrupts, run_local
 from nullimpact.sweeps.spec import SweepSpec, apply_parameters, sample_parameters
 
 COLUMNS = (
@@ -93,7 +93,7 @@ def _row(run: dict, sc, summary: dict | None, status: str, message: str) -> dict
         "status": status, "message": message,
         "alpha_deg": sc.trajectory.alpha_deg,
         "wall_angle_deg": math.degrees(math.atan2(n[1], n[0])),
-        "wall_distance": sum((a - b) * c for a, b, c in zip(start, sc.wall.point, sc.wall.normal)),
+        "wall_distance": sum((a - b) * c for a, b, c in zip(start, sc.wall.point, sc.wall.normal, strict=False)),
         "wall_stiffness": sc.wall.stiffness, "kappa": sc.gains.kappa, "kn": sc.gains.kn,
     }
     eps = summary["episodes"] if summary else []
@@ -118,9 +118,9 @@ def _row(run: dict, sc, summary: dict | None, status: str, message: str) -> dict
 
 def run_chunk(runs: list[dict]) -> list[dict[str, Any]]:
     """Worker entry point: simulate a chunk; a failing run becomes a row, never an exception."""
-    from nullimpact.experiment.run import model_for, resolve_q0, run_scenario
     from nullimpact.description.scenario import scenario_from_dict
-    from nullimpact.plants import simulator_for
+    from nullimpact.experiment.run import model_for, resolve_q0, run_scenario
+    from nullimpact.plants import plant_for
 
     sims = _WORKER.setdefault("simulators", {})
     q0_cache = _WORKER.setdefault("q0", {})
@@ -129,14 +129,14 @@ def run_chunk(runs: list[dict]) -> list[dict[str, Any]]:
         sc = scenario_from_dict(run["scenario"], source=f"run {run['run_hash'][:12]}")
         try:
             model = model_for(sc)
-            sim = sims.get((id(model), sc.plant)) or sims.setdefault((id(model), sc.plant), simulator_for(model, sc))
+            sim = sims.get((id(model), sc.plant)) or sims.setdefault((id(model), sc.plant), plant_for(model, sc))
             key = (sc.robot, sc.trajectory.start, tuple(sc.initial_index_direction()), sc.q0)
             if key not in q0_cache:  # none / velocity / velocity+force share their start
                 q0_cache[key] = resolve_q0(model, sc)
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
                 res = run_scenario(sc, sim, q0=q0_cache[key])
-            summary = res.summary()
+            summary = run_summary(res)
             notes = "; ".join(str(w.message) for w in caught)
             message = "; ".join(m for m in (summary["message"], notes) if m)
             rows.append(_row(run, sc, summary, summary["status"], message))

@@ -27,16 +27,15 @@ import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
-from nullimpact.description import validation as v
-from nullimpact.errors import ConfigError
-
 from nullimpact.budget import SWEEP_RUN_BYTES, check_memory
-from nullimpact.plants.embedded import check_run_size, planned_log_bytes
+from nullimpact.description import validation as v
 from nullimpact.description.scenario import MAX_COORDINATE, STRATEGIES, Scenario, load_scenario, scenario_from_dict
+from nullimpact.errors import ConfigError
+from nullimpact.plants.embedded import check_run_size, planned_log_bytes
 
 SAMPLINGS = ("grid", "uniform", "lhs", "sobol")
 MAX_SAMPLES = 10**9  # samples, grid values or chunk size: the memory budget usually refuses far fewer
@@ -203,7 +202,8 @@ def sweep_from_dict(data: Mapping[str, Any], source: str = "sweep", base_dir: Pa
             if d.values is None:
                 raise v.fail(source, f"sweep.parameters.{d.path!r}", {"min": d.low, "max": d.high},
                              "a list of values or {min, max, num} for grid sampling")
-    count = math.prod(len(d.values) for d in dims) if sampling == "grid" and dims else samples
+    # grid: every dimension has its values (checked above)
+    count = math.prod(len(cast("tuple[Any, ...]", d.values)) for d in dims) if sampling == "grid" and dims else samples
     check_memory(count * len(strategies) * SWEEP_RUN_BYTES,
                  f"{source}: {count:,} samples x {len(strategies)} strategies = {count * len(strategies):,} runs need")
     _check_longest_run(base, dims, source)
@@ -245,15 +245,18 @@ def sample_parameters(spec: SweepSpec) -> list[dict[str, Any]]:
     if not dims:
         return [{}]
     if spec.sampling == "grid":
-        return [dict(zip((d.path for d in dims), combo)) for combo in itertools.product(*(d.values for d in dims))]
+        # grid: every dimension has its values (sweep_from_dict)
+        return [dict(zip((d.path for d in dims), combo, strict=False))
+                for combo in itertools.product(*(cast("tuple[Any, ...]", d.values) for d in dims))]
     unit = unit_samples(spec.sampling, spec.samples, len(dims), spec.seed)
     out = []
     for row in unit:
         params = {}
-        for d, x in zip(dims, row):
+        for d, x in zip(dims, row, strict=False):
             if d.values is not None:
                 params[d.path] = d.values[min(int(x * len(d.values)), len(d.values) - 1)]
             else:
+                assert d.low is not None and d.high is not None  # a dimension without values is a range
                 params[d.path] = float(d.low + x * (d.high - d.low))
         out.append(params)
     return out
@@ -278,7 +281,7 @@ def unit_samples(sampling: str, n: int, d: int, seed: int) -> np.ndarray:
     return rng.random((n, d))
 
 
-UNKNOWN_WALL = {
+UNKNOWN_WALL: dict[str, Any] = {
     "name": "unknown-wall",
     "sweep": {
         "sampling": "uniform",

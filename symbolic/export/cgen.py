@@ -82,7 +82,7 @@ def generate_kernels(
     """Write ni_kernels.c/.h into `out` with the dispatcher `dispatch` = (symbol, kernels);
     return the work sizes (max over the kernels). The called kernels named in `cheap` (and any
     very large one) are written for a gcc time linear in their size (`large_kernels`)."""
-    header = HEADER.format(casadi=ca.__version__, robot=robot)
+    header = HEADER.format(casadi=ca.__version__, robot=robot)  # type: ignore[attr-defined]  # not in casadi's stubs
     gen = ca.CodeGenerator(f"{KERNELS}.c", {"with_header": True, "casadi_int": "int"})
     for f in functions.values():
         gen.add(f)

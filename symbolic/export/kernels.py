@@ -11,12 +11,12 @@ import re
 
 import casadi as ca
 
-from nullimpact.symbolic import kdjsd, trajectory
-from nullimpact.errors import BuildError
-from nullimpact.symbolic.functions import LAW_INPUTS, NULL_OUTPUTS, ModelKit, _null_outputs
-from nullimpact.symbolic.stable_kernels import kernel_names, stable_flow_function
 from nullimpact.build.layouts import Layout
+from nullimpact.errors import BuildError
+from nullimpact.symbolic import kdjsd, trajectory
+from nullimpact.symbolic.functions import LAW_INPUTS, NULL_OUTPUTS, ModelKit, _null_outputs, split_mx
 from nullimpact.symbolic.sensing import index_switch
+from nullimpact.symbolic.stable_kernels import kernel_names, stable_flow_function
 
 STEP = "ni_k_step"
 FK = "ni_k_fk"
@@ -160,7 +160,7 @@ def _composed_step(kit: ModelKit, symbol: str, flow: ca.Function) -> ca.Function
     switch = _function(f"{symbol}_switch", [force, mem, par], [u, impacted, fnorm], ["f", "mem", "par"],
                        ["u", "impacted", "force_norm"])
     sizes = [flow.nnz_out(i) for i in range(LAW_INPUTS)]
-    null_in = [ca.SX.sym(name, size) for name, size in zip(NULL_OUTPUTS[:LAW_INPUTS], sizes)]
+    null_in = [ca.SX.sym(name, size) for name, size in zip(NULL_OUTPUTS[:LAW_INPUTS], sizes, strict=False)]
     nu, nu_d, nu_d_dot, zhat_dot_qd, index, track_a, track_b, basis_free = null_in
     null = kdjsd.NullTerms(nu=nu, nu_d=nu_d, nu_d_dot=nu_d_dot, Zhat_dot_qd=zhat_dot_qd, index=index, grad=None,
                            tracking=(track_a, track_b), basis_free=basis_free)
@@ -171,7 +171,7 @@ def _composed_step(kit: ModelKit, symbol: str, flow: ca.Function) -> ca.Function
     q, qd, t_mx = ca.MX.sym("q", n), ca.MX.sym("qd", n), ca.MX.sym("t")
     f_mx, mem_mx = ca.MX.sym("f", m), ca.MX.sym("mem", memory_layout(m).size)
     par_mx = ca.MX.sym("par", controller_params(m).size)
-    pm = controller_params(m).split(par_mx)
+    pm = split_mx(controller_params(m), par_mx)
     u_mx, impacted_mx, fnorm_mx = switch(f_mx, mem_mx, par_mx)
     res = flow(q, qd, u_mx, pm["kappa"], pm["dt"])
     tau_mx, cja, clinv = law(q, qd, t_mx, u_mx, par_mx, *res[:LAW_INPUTS])

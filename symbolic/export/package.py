@@ -8,17 +8,18 @@ from __future__ import annotations
 
 import math
 import shutil
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from string import Template
+from typing import Any, SupportsFloat, cast
 
 import casadi as ca
 
-from nullimpact.symbolic import kdjsd
-from nullimpact.symbolic.functions import Robot, model_kit
 from nullimpact.build.layouts import Layout
-from nullimpact.description.urdf_chain import SpatialChain
 from nullimpact.description.planar import RobotSpec
+from nullimpact.description.robot import Robot
+from nullimpact.description.urdf_chain import SpatialChain
+from nullimpact.symbolic import kdjsd
 from nullimpact.symbolic.export.cgen import HEADER, KERNELS, generate_kernels
 from nullimpact.symbolic.export.kernels import (
     DIAG,
@@ -30,6 +31,8 @@ from nullimpact.symbolic.export.kernels import (
     memory_layout,
     step_symbol,
 )
+from nullimpact.symbolic.functions import model_kit
+from nullimpact.vocab import RobotKind
 
 TEMPLATES = Path(__file__).parent / "templates"
 COPIED = (
@@ -105,7 +108,7 @@ def _format_value(value: object) -> str:
         return value
     if isinstance(value, Sequence):
         return " ".join(_format_value(v) for v in value)
-    x = float(value)  # repr is the shortest string that reads back to the same double
+    x = float(cast(SupportsFloat, value))  # repr is the shortest string that reads back to the same double
     if not math.isfinite(x):
         raise ValueError(f"parameter value {x!r} is not finite")
     return repr(x)
@@ -154,8 +157,11 @@ def _spatial_frames(chain: SpatialChain) -> str:
     )
 
 
+_FRAMES: dict[RobotKind, Callable[[Any], str]] = {RobotKind.PLANAR: _planar_frames, RobotKind.SPATIAL: _spatial_frames}
+
+
 def _frames(spec: Robot) -> str:
-    return _spatial_frames(spec) if isinstance(spec, SpatialChain) else _planar_frames(spec)
+    return _FRAMES[spec.kind](spec)
 
 
 def export_package(spec: Robot, out: Path, params: Mapping[str, object], params_source: str) -> list[str]:
@@ -169,13 +175,14 @@ def export_package(spec: Robot, out: Path, params: Mapping[str, object], params_
     flows = tuple(carried)
     dispatch = (STEP, [step_symbol(name) for name in flows])
     work = generate_kernels(kernels, dispatch, out, spec.name, cheap_kernels(carried))
-    header = HEADER.format(casadi=ca.__version__, robot=spec.name)
+    header = HEADER.format(casadi=ca.__version__, robot=spec.name)  # type: ignore[attr-defined]  # not in the stubs
     (out / "ni_config.h").write_text(header + _config_header(spec, m, work, flows))
     for name in COPIED:
         shutil.copyfile(TEMPLATES / name, out / name)
     (out / PARAMS_FILE).write_text(params_text(params, params_source))
     readme = Template((TEMPLATES / "README.md.in").read_text()).substitute(
-        robot=spec.name, n=spec.n, m=m, r=spec.n - m, frames=_frames(spec), casadi=ca.__version__
+        robot=spec.name, n=spec.n, m=m, r=spec.n - m, frames=_frames(spec),
+        casadi=ca.__version__,  # type: ignore[attr-defined]  # not in casadi's stubs
     )
     (out / "README.md").write_text(readme)
     return sorted(COPIED + GENERATED)

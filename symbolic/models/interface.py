@@ -13,22 +13,42 @@ below (M is SPD), never a general symbolic inverse.
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from typing import Protocol, cast, runtime_checkable
 
 import casadi as ca
+
+from nullimpact.description.robot import Robot
 
 
 @runtime_checkable
 class ModelExpressions(Protocol):
-    q: ca.SX
-    qd: ca.SX
-    p: ca.SX
-    J: ca.SX
-    Jdot_qd: ca.SX
-    M: ca.SX
-    h: ca.SX
-    Minv_JT: ca.SX
-    Linv: ca.SX
+    # Read-only members (properties): the models are frozen dataclasses.
+    @property
+    def q(self) -> ca.SX: ...
+
+    @property
+    def qd(self) -> ca.SX: ...
+
+    @property
+    def p(self) -> ca.SX: ...
+
+    @property
+    def J(self) -> ca.SX: ...
+
+    @property
+    def Jdot_qd(self) -> ca.SX: ...
+
+    @property
+    def M(self) -> ca.SX: ...
+
+    @property
+    def h(self) -> ca.SX: ...
+
+    @property
+    def Minv_JT(self) -> ca.SX: ...
+
+    @property
+    def Linv(self) -> ca.SX: ...
 
     @property
     def g(self) -> ca.SX: ...
@@ -38,6 +58,11 @@ class ModelExpressions(Protocol):
 
     @property
     def task_dim(self) -> int: ...
+
+    @property
+    def robot(self) -> Robot:
+        """The description the expressions were built from (`nullimpact.description.robot.Robot`)."""
+        ...
 
 
 def ldl_factor(M: ca.SX, reciprocal: bool = False) -> tuple[ca.SX, ca.SX]:
@@ -50,19 +75,19 @@ def ldl_factor(M: ca.SX, reciprocal: bool = False) -> tuple[ca.SX, ca.SX]:
     """
     n = M.shape[0]
     L = [[ca.SX(1.0) if i == j else ca.SX(0.0) for j in range(n)] for i in range(n)]
-    d = [None] * n
+    d = cast("list[ca.SX]", [None] * n)  # filled in order j = 0..n-1
     for j in range(n):
         d[j] = M[j, j] - sum((L[j][k] ** 2 * d[k] for k in range(j)), ca.SX(0.0))
         inv = 1 / d[j] if reciprocal else None
         for i in range(j + 1, n):
             rest = M[i, j] - sum((L[i][k] * L[j][k] * d[k] for k in range(j)), ca.SX(0.0))
-            L[i][j] = rest * inv if reciprocal else rest / d[j]
+            L[i][j] = rest * inv if inv is not None else rest / d[j]  # inv is not None iff reciprocal
     return ca.vertcat(*[ca.horzcat(*row) for row in L]), ca.vertcat(*d)
 
 
 def _forward(L: ca.SX, B: ca.SX) -> ca.SX:
     """Y with L Y = B (unit lower triangular L)."""
-    rows = []
+    rows: list[ca.SX] = []
     for i in range(L.shape[0]):
         row = B[i, :]
         for k in range(i):
@@ -74,7 +99,7 @@ def _forward(L: ca.SX, B: ca.SX) -> ca.SX:
 def _backward(L: ca.SX, B: ca.SX) -> ca.SX:
     """X with Lᵀ X = B (unit lower triangular L)."""
     n = L.shape[0]
-    rows = [None] * n
+    rows = cast("list[ca.SX]", [None] * n)  # filled in order i = n-1..0
     for i in reversed(range(n)):
         row = B[i, :]
         for k in range(i + 1, n):

@@ -7,12 +7,13 @@ angle of link i is q_1 + ... + q_i, no gravity.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import casadi as ca
 
+from nullimpact.description.planar import TASK_DIM, RobotSpec
 from nullimpact.symbolic.models import interface
 from nullimpact.symbolic.models.interface import kinetic_energy, spd_solve  # noqa: F401 (kinetic_energy re-exported)
-from nullimpact.description.planar import TASK_DIM, RobotSpec
 
 
 @dataclass(frozen=True)
@@ -29,6 +30,11 @@ class ArmExpressions:
     h: ca.SX  # Coriolis/centrifugal torque C(q, qd) qd (n)
     Minv_JT: ca.SX  # M^-1 J^T (n x 2), by a solve
     Linv: ca.SX  # J M^-1 J^T (2 x 2)
+
+    @property
+    def robot(self) -> RobotSpec:
+        """The description these expressions were built from."""
+        return self.spec
 
     @property
     def n(self) -> int:
@@ -56,9 +62,12 @@ def bias_torque(spec: RobotSpec, q: ca.SX, qd: ca.SX) -> ca.SX:
     formulation.md (the tests check this), in about a fifth of the operations.
     With q̈ = 0 every angular acceleration vanishes, so only centripetal terms remain.
     """
-    theta, omega = 0, 0
+    theta: ca.SX | int = 0
+    omega: ca.SX | int = 0
     acc = ca.SX.zeros(TASK_DIM)  # acceleration of joint i's origin
-    links, coms, acc_com = [], [], []
+    links: list[ca.SX] = []
+    coms: list[ca.SX] = []
+    acc_com: list[ca.SX] = []
     for i, link in enumerate(spec.links):
         theta, omega = theta + q[i], omega + qd[i]
         axis = ca.vertcat(ca.cos(theta), ca.sin(theta))
@@ -67,8 +76,8 @@ def bias_torque(spec: RobotSpec, q: ca.SX, qd: ca.SX) -> ca.SX:
         coms.append(link.com * axis)
         acc = acc - omega**2 * link.length * axis
     force = ca.SX.zeros(TASK_DIM)  # force transmitted through joint i+1 to the links beyond
-    moment = 0
-    tau = [None] * spec.n
+    moment: ca.SX | int = 0
+    tau = cast("list[ca.SX]", [None] * spec.n)  # filled for i = n-1..0
     for i in reversed(range(spec.n)):
         mass = spec.links[i].mass
         moment = moment + _cross(links[i], force) + mass * _cross(coms[i], acc_com[i])
@@ -116,8 +125,10 @@ class ChainMotion:
 
 def chain_motion(spec: RobotSpec, q: ca.SX, qd: ca.SX) -> ChainMotion:
     """Forward pass of positions and velocities along the chain."""
-    axes, vels, coms = [], [], []
-    theta = 0
+    axes: list[ca.SX] = []
+    vels: list[ca.SX] = []
+    coms: list[ca.SX] = []
+    theta: ca.SX | int = 0
     joint = ca.SX.zeros(TASK_DIM)
     v = ca.SX.zeros(3)
     for i, link in enumerate(spec.links):
@@ -144,11 +155,12 @@ def articulated_body(
     """
     n = spec.n
     p = motion.p
-    inertia = [_spatial_inertia(l.mass, l.inertia, c) for l, c in zip(spec.links, motion.coms)]
-    bias = [_force_cross(v, I @ v) for v, I in zip(motion.velocities, inertia)]
+    inertia = [_spatial_inertia(l.mass, l.inertia, c) for l, c in zip(spec.links, motion.coms, strict=False)]
+    bias = [_force_cross(v, I @ v) for v, I in zip(motion.velocities, inertia, strict=False)]
     bias[-1] = bias[-1] - ca.vertcat(_cross(p, tip_force), tip_force)
-    vprod = [_motion_cross(v, S) * qd[i] for i, (v, S) in enumerate(zip(motion.velocities, motion.axes))]
-    U, D, u = [None] * n, [None] * n, [None] * n
+    vprod = [_motion_cross(v, S) * qd[i] for i, (v, S) in enumerate(zip(motion.velocities, motion.axes, strict=False))]
+    # filled for i = n-1..0 before any read
+    U, D, u = cast("list[ca.SX]", [None] * n), cast("list[ca.SX]", [None] * n), cast("list[ca.SX]", [None] * n)
     for i in reversed(range(n)):
         S = motion.axes[i]
         U[i] = inertia[i] @ S
@@ -158,7 +170,7 @@ def articulated_body(
             Ia = inertia[i] - (U[i] @ U[i].T) / D[i]
             inertia[i - 1] = inertia[i - 1] + Ia
             bias[i - 1] = bias[i - 1] + bias[i] + Ia @ vprod[i] + U[i] * (u[i] / D[i])
-    qdd = [None] * n
+    qdd = cast("list[ca.SX]", [None] * n)  # filled for i = 0..n-1
     a = ca.SX.zeros(3)
     for i in range(n):
         a = a + vprod[i]
@@ -174,7 +186,7 @@ def mass_matrix(spec: RobotSpec, motion: ChainMotion) -> ca.SX:
     a plain suffix sum.
     """
     n = spec.n
-    composite = [None] * n
+    composite = cast("list[ca.SX]", [None] * n)  # filled for j = n-1..0
     total = ca.SX.zeros(3, 3)
     for j in reversed(range(n)):
         link = spec.links[j]
@@ -212,8 +224,11 @@ class AbsoluteMotion:
 
 def absolute_motion(spec: RobotSpec, q: ca.SX, qd: ca.SX) -> AbsoluteMotion:
     """p = Σ L_l (cos θ_l, sin θ_l) and ṗ = Σ L_l ω_l (−sin θ_l, cos θ_l)."""
-    cos, sin, rates = [], [], []
-    theta, omega = 0, 0
+    cos: list[ca.SX] = []
+    sin: list[ca.SX] = []
+    rates: list[ca.SX] = []
+    theta: ca.SX | int = 0
+    omega: ca.SX | int = 0
     p, pdot = ca.SX.zeros(TASK_DIM), ca.SX.zeros(TASK_DIM)
     for i, link in enumerate(spec.links):
         theta, omega = theta + q[i], omega + qd[i]
@@ -248,7 +263,7 @@ def absolute_angle_dynamics(spec: RobotSpec, motion: AbsoluteMotion, tau: ca.SX,
     the velocity terms are centripetal only, Σ_l' B_ll' sin(θ_l − θ_l') ω_l'²; the joint torques
     enter as τ_l − τ_(l+1), the tip force as L_l e⊥(θ_l)·F. So A θ̈ = T⁻ᵀ(τ + JᵀF) − h_θ is one
     unrolled LDLᵀ solve and q̈ = T⁻¹θ̈ a difference. The same dynamics as CRBA + Newton–Euler
-    (tests/test_dynamics*.py), in 119 against 208 operations at n = 3 (906 against 955 for
+    (tests/integration/test_dynamics*.py), in 119 against 208 operations at n = 3 (906 against 955 for
     the articulated-body algorithm at n = 8).
     """
     n = spec.n
@@ -282,6 +297,7 @@ def planar_plant(spec: RobotSpec, q: ca.SX, qd: ca.SX, tau: ca.SX, wall) -> tupl
     Short chains: the absolute-angle form above; from ABA_PLANT_FROM links on the O(n)
     articulated-body algorithm (the tip position and velocity from the same forward pass).
     """
+    motion: ChainMotion | AbsoluteMotion
     if spec.n >= ABA_PLANT_FROM:
         motion = chain_motion(spec, q, qd)
         force = wall(motion.p, motion.pdot)

@@ -17,12 +17,13 @@ body's own frame about its origin (M, h, J̇q̇: S_i = (a_i, 0), a constant axis
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast, overload
 
 import casadi as ca
 import numpy as np
 
-from nullimpact.symbolic.models.interface import inverse_task_inertia
 from nullimpact.description.urdf_chain import SpatialChain
+from nullimpact.symbolic.models.interface import inverse_task_inertia
 
 
 @dataclass(frozen=True)
@@ -48,6 +49,11 @@ class SpatialExpressions:
     @property
     def task_dim(self) -> int:
         return self.chain.task_dim
+
+    @property
+    def robot(self) -> SpatialChain:
+        """The description these expressions were built from."""
+        return self.chain
 
     @property
     def task_joints(self) -> tuple[int, ...] | None:
@@ -106,9 +112,9 @@ def _apply(mass, s, I_O, m_ang: ca.SX, m_lin: ca.SX) -> tuple[ca.SX, ca.SX]:
     return I_O @ m_ang + ca.cross(s, m_lin), mass * m_lin - ca.cross(s, m_ang)
 
 
-def local_transforms(chain: SpatialChain, q: ca.SX) -> list[tuple[ca.SX, ca.SX]]:
+def local_transforms(chain: SpatialChain, q: ca.SX) -> list[tuple[ca.SX, ca.DM]]:
     """(R_i, p_i) per joint: body i's orientation and origin in its parent body's frame."""
-    out = []
+    out: list[tuple[ca.SX, ca.DM]] = []
     for i, joint in enumerate(chain.joints):
         origin = np.array(joint.origin)
         out.append((_const(origin[:3, :3]) @ _rot(np.array(joint.axis), q[i]), _const(origin[:3, 3])))
@@ -121,17 +127,21 @@ def inertia_about_origin(body) -> np.ndarray:
     return np.array(body.inertia) + body.mass * (c @ c * np.eye(3) - np.outer(c, c))
 
 
-def symmetric(S: ca.SX) -> ca.SX:
+@overload
+def symmetric(S: ca.SX) -> ca.SX: ...
+@overload
+def symmetric(S: ca.DM) -> ca.DM: ...
+def symmetric(S: ca.SX | ca.DM) -> ca.SX | ca.DM:
     """S with its lower triangle taken from the upper one: the congruences R S Rᵀ here are
     symmetric in exact arithmetic, and computing each pair once saves a third of their products."""
     return ca.vertcat(*[ca.horzcat(*[S[min(i, j), max(i, j)] for j in range(3)]) for i in range(3)])
 
 
-def _mass_matrix(chain: SpatialChain, local: list[tuple[ca.SX, ca.SX]]) -> ca.SX:
+def _mass_matrix(chain: SpatialChain, local: list[tuple[ca.SX, ca.DM]]) -> ca.SX:
     """CRBA in body frames: composites (m, s = m c, I about the origin) from the tip inwards,
     then M_ij = a_iᵀ n_i for the force (n, f) = I^c_j S_j carried from body j down to body i."""
     n = chain.n
-    composites = [None] * n
+    composites = cast("list[tuple[ca.SX, ca.SX]]", [None] * n)  # filled for i = n-1..0
     m, s, I = 0.0, ca.SX.zeros(3), ca.SX.zeros(3, 3)
     for i in reversed(range(n)):
         body = chain.joints[i].body
@@ -162,7 +172,7 @@ def _mass_matrix(chain: SpatialChain, local: list[tuple[ca.SX, ca.SX]]) -> ca.SX
 
 def _composite_first_moments(bodies: list[_Body]) -> list[tuple[float, ca.SX]]:
     """(mass, first moment) of each body and those beyond it (world frame), for g."""
-    out = [None] * len(bodies)
+    out = cast("list[tuple[float, ca.SX]]", [None] * len(bodies))  # filled for j = n-1..0
     mass, s = 0.0, ca.SX.zeros(3)
     for j in reversed(range(len(bodies))):
         mass, s = mass + bodies[j].mass, s + bodies[j].s
@@ -175,7 +185,7 @@ def _gravity(S, composites, gravity: np.ndarray) -> ca.SX:
         return ca.SX.zeros(len(S))
     a0_lin = _const(-gravity)
     out = []
-    for (w, v), (mass, s) in zip(S, composites):
+    for (w, v), (mass, s) in zip(S, composites, strict=False):
         out.append(ca.dot(w, ca.cross(s, a0_lin)) + mass * ca.dot(v, a0_lin))
     return ca.vertcat(*out)
 
@@ -201,7 +211,7 @@ def _rnea_velocity(chain: SpatialChain, local, qd, R_last: ca.SX):
         iv_n, iv_f = _apply(*args, om, v)
         # f_i = I a + v ×_f I v
         forces.append((ia_n + ca.cross(om, iv_n) + ca.cross(v, iv_f), ia_f + ca.cross(om, iv_f)))
-    tau = [None] * n
+    tau = cast("list[ca.SX]", [None] * n)  # filled for i = n-1..0
     fn, ff = ca.SX.zeros(3), ca.SX.zeros(3)
     for i in reversed(range(n)):
         fn, ff = fn + forces[i][0], ff + forces[i][1]

@@ -15,19 +15,20 @@ the joint frame rotated by q_i about its axis (urdf_chain.py), so S_i = (a_i, 0)
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import cast
 
 import casadi as ca
 import numpy as np
 
-from nullimpact.symbolic.models.spatial import _const, inertia_about_origin, local_transforms, symmetric
 from nullimpact.description.urdf_chain import SpatialChain
+from nullimpact.symbolic.models.spatial import _const, inertia_about_origin, local_transforms, symmetric
 
 
-def _skew(p: ca.SX) -> ca.SX:
+def _skew(p: ca.DM) -> ca.DM:
     return ca.vertcat(ca.horzcat(0, -p[2], p[1]), ca.horzcat(p[2], 0, -p[0]), ca.horzcat(-p[1], p[0], 0))
 
 
-def _to_parent(R: ca.SX, p: ca.SX, A, B, C, n, f):
+def _to_parent(R: ca.SX, p: ca.DM, A, B, C, n, f):
     """Inertia (A, B, C) and force (n, f) of a child frame expressed in its parent (X^T I X, X^T f).
 
     R: the child's orientation in the parent, p: its origin there. Rotate, then move the
@@ -67,7 +68,11 @@ def plant_dynamics(chain: SpatialChain) -> Callable:
         R, p = [t[0] for t in local], [t[1] for t in local]
         om, v = ca.SX.zeros(3), ca.SX.zeros(3)
         n_i, gap = normal, -ca.dot(normal, point)  # n in the current body's frame; n·(o − point)
-        bias_acc, IA, pA = [], [], []
+        bias_acc, pA = [], []
+        IA: list[list[ca.SX | ca.DM]] = []  # constants until a child's inertia is added
+        A: ca.SX | ca.DM  # a spatial inertia (A, B, C), constant or symbolic
+        B: ca.SX | ca.DM
+        C: ca.SX | ca.DM
         for i in range(n):
             Ri, pi = R[i], p[i]
             gap = gap + ca.dot(n_i, pi)
@@ -86,7 +91,10 @@ def plant_dynamics(chain: SpatialChain) -> Callable:
         pA[-1][0] = pA[-1][0] - ca.cross(tool, F_body)  # the wall's force on the last body
         pA[-1][1] = pA[-1][1] - F_body
 
-        U, Dinv, u = [None] * n, [None] * n, [None] * n
+        # filled for i = n-1..0 before any read
+        U = cast("list[tuple[ca.SX | ca.DM, ca.SX | ca.DM]]", [None] * n)
+        Dinv = cast("list[ca.SX | ca.DM]", [None] * n)
+        u = cast("list[ca.SX]", [None] * n)
         for i in reversed(range(n)):
             A, B, C = IA[i]
             a = axes[i]
@@ -105,7 +113,7 @@ def plant_dynamics(chain: SpatialChain) -> Callable:
             IA[i - 1] = [IA[i - 1][0] + A2, IA[i - 1][1] + B2, IA[i - 1][2] + C2]
             pA[i - 1] = [pA[i - 1][0] + n2, pA[i - 1][1] + f2]
 
-        qdd = [None] * n
+        qdd = cast("list[ca.SX]", [None] * n)  # filled for i = 0..n-1
         al, ao = ca.SX.zeros(3), -gravity  # the base accelerates up at g: gravity on every body
         for i in range(n):
             al_new = R[i].T @ al + bias_acc[i][0]

@@ -19,8 +19,8 @@ from itertools import combinations
 import casadi as ca
 import numpy as np
 
-from nullimpact.symbolic.models.spatial import tool_jacobian
 from nullimpact.description.urdf_chain import TASK_DIM, SpatialChain
+from nullimpact.symbolic.models.spatial import tool_jacobian
 
 SAMPLES = 20000
 SEED = 0

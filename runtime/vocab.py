@@ -1,0 +1,65 @@
+"""The project's vocabularies: every closed set of names a scenario, a run or a report uses.
+
+Each is a `StrEnum`, so a member is its string (`Strategy.NONE == "none"`, and it prints and
+serialises as "none"): files keep their format, and code names the member instead of
+repeating a literal. The tuples beside them hold the plain strings, in the order the generated code
+relies on, for validation messages and argument parsers.
+"""
+
+from __future__ import annotations
+
+from enum import StrEnum
+
+
+class Strategy(StrEnum):
+    """How the null space is used (the paper's section 5 comparison)."""
+
+    NONE = "none"  # no null-space motion: the baseline
+    NORMAL = "normal"  # the index minimised along the true wall normal: the oracle
+    VELOCITY = "velocity"  # along the velocity direction (eq. 17)
+    VELOCITY_FORCE = "velocity+force"  # along the velocity, switched to the sensed force (eq. 18)
+
+
+class NullFlow(StrEnum):
+    """The null-space flow, in the order of the generated code's `null_flow` index."""
+
+    PAPER = "paper"  # eq. 17's ν_d = κ Zᵀ∇m
+    STABLE = "stable"  # the same direction with a rate bound that cannot diverge
+
+
+class PlantKind(StrEnum):
+    """What integrates the arm between control samples."""
+
+    EMBEDDED = "embedded"  # the generated RK4 chunk loop
+    MUJOCO = "mujoco"  # MuJoCo, an independent engine (optional extra)
+
+
+class WallModel(StrEnum):
+    """How the MuJoCo plant renders the wall."""
+
+    PENALTY = "penalty"  # the project's spring-damper, applied as an external force
+    MUJOCO = "mujoco"  # MuJoCo's own soft contact
+
+
+class Status(StrEnum):
+    """A run's verdict."""
+
+    OK = "ok"
+    DIVERGED = "diverged"
+    SINGULAR = "singular"
+    JOINT_LIMIT = "joint_limit"
+
+
+class RobotKind(StrEnum):
+    """The two kinds of robot description."""
+
+    PLANAR = "planar"  # links in a vertical plane, task space x-y
+    SPATIAL = "spatial"  # a chain from a URDF, task space the tool point's x-y-z
+
+
+STRATEGIES: tuple[str, ...] = tuple(x.value for x in Strategy)
+NULL_FLOWS: tuple[str, ...] = tuple(x.value for x in NullFlow)
+"""The flow order, defined here once: index i of the generated code's `null_flow` is NULL_FLOWS[i]."""
+PLANTS: tuple[str, ...] = tuple(x.value for x in PlantKind)
+WALL_MODELS: tuple[str, ...] = tuple(x.value for x in WallModel)
+STATUSES: tuple[str, ...] = tuple(x.value for x in Status)
