@@ -18,7 +18,7 @@ from nullimpact.description.planar import robot_from_dict
 from nullimpact.description.robot import Robot
 from nullimpact.description.urdf_chain import SpatialChain
 from nullimpact.errors import ConfigError
-from nullimpact.vocab import RobotKind
+from nullimpact.vocab import NullFlow, RobotKind
 
 REQUIRED_FUNCTIONS = ("fk", "jacobian", "jdot_qd", "mass_matrix", "bias", "kinetic_energy",
                       "inverse_task_inertia", "index", "index_gradient", "chunk")
@@ -161,7 +161,7 @@ class Model:
         r = self.n - self.task_dim
         Z = np.reshape(d["Z"], (self.n, r))
         extra: tuple[float | None, ...]
-        if flow == "paper":
+        if flow == NullFlow.PAPER:
             f, extra, slot, left = self.library["null_terms"], (), "nu_d_dot", None
         else:
             f, extra, slot, left = self.library["null_terms_stable"], (dt,), "flow_dot", np.reshape(d["Zhat"], (r, self.n))

@@ -67,6 +67,9 @@ reports V, V̇, its rate bound ρ̄ and scale s (zeros and s = 1 for the paper's
 
 LAW_INPUTS = 8
 
+STABLE_ANALYSIS_OUTPUTS = ("nu", "nu_d", "nu_d_dot", "zhat_dot_qd", "flow", "flow_dot", "rate_bound", "scale")
+"""What `null_terms_stable` (the analysis API) returns of a stable-flow kernel, by name."""
+
 
 
 @dataclass(frozen=True)
@@ -249,9 +252,9 @@ def _null_terms_stable(kernel: ca.Function, n: int, m: int, prefix: str) -> ca.F
     """The stable flow's terms for analysis: (q, qd, u, kappa, dt) → ν, ν_d, ν̇_d, Ẑ̇q̇, V, V̇, ρ̄, s."""
     ins = [ca.MX.sym("q", n), ca.MX.sym("qd", n), ca.MX.sym("u", m), ca.MX.sym("kappa"), ca.MX.sym("dt")]
     res = kernel(*ins)
-    keep = [0, 1, 2, 3, 8, 9, 10, 11]
+    keep = [NULL_OUTPUTS.index(name) for name in STABLE_ANALYSIS_OUTPUTS]
     return ca.Function(f"{prefix}_null_terms_stable", ins, [res[i] for i in keep],
-                       ["q", "qd", "u", "kappa", "dt"], [NULL_OUTPUTS[i] for i in keep])
+                       ["q", "qd", "u", "kappa", "dt"], list(STABLE_ANALYSIS_OUTPUTS))
 
 
 def _control_law(kit: ModelKit, th: dict, theta, u, t, prefix: str) -> ca.Function:

@@ -219,7 +219,7 @@ def joint_speed_caps(arm: ModelExpressions) -> tuple[tuple[int, float], ...] | N
     A real drive faults past its limit, and the trust radius Δ/dt = 100 rad/s is far above any
     real arm's. With the default share 1 the flow alone never asks a joint for more than its limit;
     the task motion and the impact add to it (on the Panda the task alone took a joint to 1.3 × its
-    limit). README: "The stable null-space flow"."""
+    limit). docs/theory/formulation.md, the stable flow."""
     share = arm.robot.null_speed_share
     caps = tuple((i, share * float(v)) for i, v in enumerate(arm.robot.velocity_limits)
                  if 0.0 < share * float(v) < float("inf"))
@@ -264,7 +264,7 @@ def stable_null_terms(arm: ModelExpressions, dec: Decomposition, u: ca.SX, kappa
     basis-free, the exact rate for r = 1). V = κ I_ref s V₀ with s = (1 + x^p + y^p)^(−1/p),
     x = ρ̄ dt/β, y = ‖κ I_ref V₀‖ dt/Δ, so the scaled rate s·ρ̄ stays below β/dt and the joints
     move less than Δ per period; on an arm with joint velocity limits a term z^p keeps every
-    |V_i| below its share of the limit (`joint_speed_caps`). README: "The stable null-space flow".
+    |V_i| below its share of the limit (`joint_speed_caps`). docs/theory/formulation.md, the stable flow.
 
     This is the flow as one inlined graph: the definition, which tests compare with the
     generated kernel (`stable_kernels`: the same pieces as small kernels that call each other).

@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from nullimpact.description.robot import load_robot
+from nullimpact.description.urdf_chain import SpatialChain
+
 # Paper's wall (formulation.md, "Environment and contact"): x - y + 0.4 = 0, free side x - y + 0.4 > 0.
 WALL_POINT = np.array([-0.4, 0.0])
 WALL_NORMAL = np.array([1.0, -1.0]) / np.sqrt(2.0)
@@ -56,3 +59,10 @@ def odd_five_link():
         {"length": 0.6, "com": 0.3, "mass": 5.0, "inertia": 0.2},
         {"length": 0.05, "com": 0.02, "mass": 0.5, "inertia": 0.0005},
         {"length": 0.3, "com": 0.15, "mass": 1.0, "inertia": 0.01}]})
+
+
+def builtin_chain(name: str) -> SpatialChain:
+    """A built-in arm (through `load_robot`) as the chain the spatial tests read joints from."""
+    chain = load_robot(name)
+    assert isinstance(chain, SpatialChain), f"{name} is not a spatial arm"
+    return chain

@@ -46,10 +46,10 @@ def q0() -> np.ndarray:
 @pytest.fixture(scope="session")
 def panda_build(tmp_path_factory):
     """(chain, BuildResult): the Panda library, built ONCE per session at -O0 into a temporary cache."""
-    from nullimpact.description.builtin import resolve_chain
+    from nullimpact.description.robot import load_robot
     from nullimpact.symbolic.codegen import ensure_built
 
-    chain = resolve_chain("panda")
+    chain = load_robot("panda")
     return chain, ensure_built(chain, SPATIAL_TEST_OPTIONS, tmp_path_factory.mktemp("panda_build"))
 
 

@@ -46,11 +46,11 @@ scenario's for the spatial arms and the one the targets are for."""
 def _export_case(robot: str, flow: str):
     """(scenario, its run) for `robot` with null flow `flow`: the paper's scenario for
     DDArm-II, the default spatial scenario (1.5 s, first contact at ~0.63 s) for a spatial arm."""
-    from nullimpact.description.builtin import resolve_chain
+    from nullimpact.description.robot import load_robot
     from nullimpact.description.scenario import PAPER_SCENARIO, default_scenario
     from nullimpact.experiment.run import run_scenario
 
-    base = PAPER_SCENARIO if robot == "DDArm-II" else default_scenario(resolve_chain(robot))
+    base = PAPER_SCENARIO if robot == "DDArm-II" else default_scenario(load_robot(robot))
     sc = replace(base, gains=replace(base.gains, null_flow=flow))
     return sc, run_scenario(sc)
 

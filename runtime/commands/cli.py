@@ -14,6 +14,7 @@ from pathlib import Path
 
 from nullimpact.description import validation as v
 from nullimpact.errors import ConfigError, NullimpactError, interrupt_behind
+from nullimpact.vocab import PlantKind, Status
 
 
 def _option(option: str) -> str:
@@ -105,7 +106,7 @@ def _plant_options(sc, args: argparse.Namespace):
     if getattr(args, "wall_model", None) is not None:
         sc = replace(sc, wall=replace(sc.wall, model=args.wall_model))
     check_plant(sc.plant, sc.wall.model, "command line", spatial=sc.spatial)
-    if sc.plant == "mujoco":
+    if sc.plant == PlantKind.MUJOCO:
         require_mujoco()
     return sc
 
@@ -129,7 +130,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     summary = write_run(result, out, figure=not args.no_plot)
     print(format_summary(summary))
     print(f"wrote {', '.join(sorted(RUN_FILES if not args.no_plot else RUN_FILES - {'run.png'}))} to {out}/")
-    return 0 if summary["status"] == "ok" else 1
+    return 0 if summary["status"] == Status.OK else 1
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
@@ -199,41 +200,15 @@ SCHEDULER_ADDRESS = re.compile(r"^([a-z]+://)?(\[[0-9a-fA-F:.]+\]|[^\s/:\[\]]+):
 """A Dask scheduler address: [protocol://]host:port."""
 
 
-SWEEP_REPORT = ("runs.csv", "runs.meta.json", "runs.parquet", "summary.md", "peaks.png", "misalignment.png")
-"""Replaced as one set (summary.md last): never a new table beside an old report."""
-
-
 def _sweep_and_report(spec, args: argparse.Namespace) -> int:
-    from nullimpact.reports.outputs import file_set, prepare_out_dir, save_figure, write_text
-    from nullimpact.reports.sweep_plots import plot_peak_distributions, plot_peak_vs_misalignment
-    from nullimpact.reports.sweep_summary import flows_markdown, stats_table, strategy_stats, summary_markdown
-    from nullimpact.sweeps.runner import run_sweep
+    from nullimpact.studies.sweep_report import sweep_and_report
 
     if args.workers is not None:
         _count("--workers", args.workers, 1, max_workers())
     if args.scheduler is not None and not SCHEDULER_ADDRESS.match(args.scheduler):
         raise ConfigError(f"--scheduler = {args.scheduler!r}: expected an address like tcp://host:8786")
-    out = Path(args.out)
-    prepare_out_dir(out, {"chunks", "sweep.json", *SWEEP_REPORT}, args.force)
-    with file_set(out, SWEEP_REPORT, marker="summary.md") as staging:
-        info = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                         progress=not args.no_progress, table_format=args.format, table_dir=staging)
-        rows = info["rows"]
-        flows = spec.flows
-        stats = strategy_stats(rows, spec.strategies, seed=spec.seed)
-        section = flows_markdown(rows, spec.strategies, flows, seed=spec.seed) if len(flows) > 1 else None
-        labels, plot_rows = spec.strategies, rows
-        if len(flows) > 1:  # one box / curve per (strategy, flow)
-            labels = tuple(f"{s} ({f})" for s in spec.strategies for f in flows)
-            plot_rows = [{**r, "strategy": f"{r['strategy']} ({r['null_flow']})"} for r in rows]
-        figures = {"peaks.png": plot_peak_distributions(plot_rows, labels),
-                   "misalignment.png": plot_peak_vs_misalignment(plot_rows, labels, seed=spec.seed)}
-        for name, ax in figures.items():
-            save_figure(ax.figure, staging / name)
-        info["backend"] = f"scheduler {args.scheduler}" if args.scheduler else f"{args.workers or 'all'} local workers"
-        write_text(staging / "summary.md", summary_markdown(spec.name, rows, stats, info, list(figures), section))
-    print(section if section else stats_table(stats))
-    print(f"wrote {Path(info['table']).name}, summary.md, {', '.join(figures)} to {out}/")
+    print(sweep_and_report(spec, Path(args.out), workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+                           progress=not args.no_progress, table_format=args.format, force=args.force))
     return 0
 
 
@@ -245,7 +220,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _cmd_study(args: argparse.Namespace) -> int:
-    from nullimpact.sweeps.spec import unknown_wall_spec
+    from nullimpact.studies.unknown_wall import unknown_wall_spec
 
     _budget(args)
     if args.samples < 2:  # the study's statistics need two; the upper bound is sweep.samples's
@@ -356,7 +331,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_bench)
 
     p = sub.add_parser("sweep", help="many runs over a parameter grid or random samples, in parallel")
-    p.add_argument("--config", required=True, metavar="SWEEP.toml", help="sweep file (see README)")
+    p.add_argument("--config", required=True, metavar="SWEEP.toml", help="sweep file (docs/sweeps-and-studies.md)")
     _add_null_flow_arg(p, both=True)
     _add_execution_args(p, "results/sweep")
     p.set_defaults(func=_cmd_sweep)

@@ -10,38 +10,25 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from nullimpact.description.planar import DDARM_II, RobotSpec, load_planar_robot
 from nullimpact.errors import ConfigError
 from nullimpact.vocab import RobotKind
 
 if TYPE_CHECKING:  # the CLI imports this module to build its parser: keep that light
 
+    from nullimpact.description.robot import Robot
     from nullimpact.description.scenario import Scenario
 
-PLANAR_ROBOTS: dict[str, RobotSpec] = {DDARM_II.name.lower(): DDARM_II}
-"""Planar robots `--robot` accepts by name (case-insensitive)."""
-
-
-def robot_names() -> str:
-    from nullimpact.description.builtin import BUILTIN_ROBOTS
-
-    return ", ".join([s.name for s in PLANAR_ROBOTS.values()] + list(BUILTIN_ROBOTS))
-
-
-def resolve_export_robot(value: str | None, sc: Scenario):
+def resolve_export_robot(value: str | None, sc: Scenario) -> Robot:
     """--robot: a built-in name, a planar robot TOML or a .urdf; without it, the scenario's robot."""
-    from nullimpact.description.builtin import is_spatial_robot, resolve_chain
+    from nullimpact.description.builtin import is_spatial_robot
+    from nullimpact.description.robot import PLANAR_ROBOTS, load_robot, robot_names
 
     if value is None:
         return sc.robot
-    if value.lower() in PLANAR_ROBOTS:
-        return PLANAR_ROBOTS[value.lower()]
-    if is_spatial_robot(value):
-        return resolve_chain(value)
-    path = Path(value)
-    if not path.suffix == ".toml" and not path.exists():
+    known = value.lower() in PLANAR_ROBOTS or is_spatial_robot(value)
+    if not known and Path(value).suffix != ".toml" and not Path(value).exists():
         raise ConfigError(f"--robot = {value!r}: not a built-in robot ({robot_names()}), a robot TOML nor a .urdf file")
-    return load_planar_robot(path)
+    return load_robot(value)
 
 
 def _cmd_export(args: argparse.Namespace) -> int:

@@ -16,7 +16,7 @@ import numpy as np
 
 from nullimpact.description.builtin import is_spatial_robot
 from nullimpact.description.chain_store import load_chain, resolve_spatial
-from nullimpact.description.planar import resolve_robot
+from nullimpact.description.planar import DDARM_II, RobotSpec, resolve_robot
 from nullimpact.description.validation import read_toml
 from nullimpact.vocab import RobotKind  # the one vocabulary; re-exported here for `Robot.kind`
 
@@ -75,14 +75,28 @@ class Robot(Protocol):
         """Robots are frozen values (build keys are memoised on them)."""
 
 
+PLANAR_ROBOTS: dict[str, RobotSpec] = {DDARM_II.name.lower(): DDARM_II}
+"""Planar robots known by name (matched case-insensitively)."""
+
+
+def robot_names() -> str:
+    """The built-in robots' names, for messages."""
+    from nullimpact.description.builtin import BUILTIN_ROBOTS
+
+    return ", ".join([s.name for s in PLANAR_ROBOTS.values()] + list(BUILTIN_ROBOTS))
+
+
 def load_robot(robot: Any = None, base_dir: Path | None = None) -> Robot:
     """The robot `robot` names, whatever it is: one dispatch for every `--robot` and `robot =`.
 
-    - planar: None (DDArm-II), a planar robot, a TOML path with `[[links]]`, a table with links;
+    - planar: None or "DDArm-II" (any case), a planar robot, a TOML path with `[[links]]`, a table
+      with links;
     - spatial: a chain, a built-in name (panda, iiwa14), a .urdf path, a table with `urdf`, or
       a TOML file holding such a `[robot]` table, its `urdf` relative to that file.
     Spatial robots go through the chain store, so a URDF is parsed once per set of inputs.
     """
+    if isinstance(robot, str) and robot.lower() in PLANAR_ROBOTS:
+        return PLANAR_ROBOTS[robot.lower()]
     if is_spatial_robot(robot) or (isinstance(robot, Mapping) and "urdf" in robot):
         return resolve_spatial(robot, base_dir)
     if isinstance(robot, (str, Path)) and Path(robot).suffix.lower() == ".toml":

@@ -23,7 +23,7 @@ from nullimpact.description.chain_store import load_chain, resolve_spatial
 from nullimpact.description.planar import DDARM_II, RobotSpec, load_planar_robot, robot_from_dict
 from nullimpact.description.urdf_chain import SpatialChain
 from nullimpact.errors import ConfigError
-from nullimpact.vocab import NULL_FLOWS, PLANTS, STRATEGIES, WALL_MODELS, NullFlow, RobotKind, Strategy  # noqa: F401 (re-exported)
+from nullimpact.vocab import NULL_FLOWS, PLANTS, STRATEGIES, WALL_MODELS, NullFlow, PlantKind, RobotKind, Strategy, WallModel  # noqa: F401 (re-exported)
 
 if TYPE_CHECKING:
     from nullimpact.description.robot import Robot
@@ -120,16 +120,16 @@ class Scenario:
     @property
     def kappa_applied(self) -> float:
         """The gradient-projection rate the controller uses: 0 for strategy "none"."""
-        return 0.0 if self.strategy == "none" else self.gains.kappa
+        return 0.0 if self.strategy == Strategy.NONE else self.gains.kappa
 
     @property
     def uses_partition(self) -> bool:
         """Whether the control law needs J_a: the paper's flow does; the stable flow's law is basis-free."""
-        return self.gains.null_flow == "paper"
+        return self.gains.null_flow == NullFlow.PAPER
 
     def initial_index_direction(self) -> np.ndarray:
         """u at t = 0: the wall normal for the oracle, else the commanded direction."""
-        return np.asarray(self.wall.normal, float) if self.strategy == "normal" else self.direction
+        return np.asarray(self.wall.normal, float) if self.strategy == Strategy.NORMAL else self.direction
 
     def to_dict(self) -> dict[str, Any]:
         d = {
@@ -330,7 +330,7 @@ def default_scenario(robot: Robot | None = None) -> Scenario:
         robot=chain,
         wall=Wall(point=tuple((start + spatial_setup.WALL_AHEAD * inward).tolist()), normal=tuple((-inward).tolist())),
         trajectory=Trajectory(start=tuple(start.tolist()), alpha_deg=45.0),
-        # paper: the stable flow costs 5x per run on a 7-joint arm (README, "The stable null-space flow")
+        # paper: the stable flow costs 5x per run on a 7-joint arm (docs/results, the stable flow's cost)
         gains=Gains(kp=(d.kp,) * 3, kd=(d.kd,) * 3, kn=d.kn, kappa=d.kappa, null_flow="paper"),
         q0_seed=d.seed,
     )
@@ -338,7 +338,7 @@ def default_scenario(robot: Robot | None = None) -> Scenario:
 
 def check_plant(plant: str, wall_model: str, source: str, spatial: bool = False) -> None:
     """MuJoCo's native contact exists only in the MuJoCo plant (planar and spatial arms alike)."""
-    if wall_model == "mujoco" and plant != "mujoco":
+    if wall_model == WallModel.MUJOCO and plant != PlantKind.MUJOCO:
         raise v.fail(source, "wall.model", wall_model, f'"penalty" with plant = "{plant}" (MuJoCo contact needs plant = "mujoco")')
 
 
@@ -388,7 +388,7 @@ def default_toml(s: Scenario | None = None, robot_name: str | None = None) -> st
         '# robot = "my_robot.toml"   # default: DDArm-II (Table 1); or a [robot] table with [[robot.links]]',
         "",
     ]
-    if s.spatial:  # the spatial robot's own defaults (README: Default spatial scenarios)
+    if s.spatial:  # the spatial robot's own defaults (docs/spatial-arms.md)
         lines[3] = 'q0 = "optimal"   # "optimal" (IPOPT maximiser of the index within the joint limits) or 7 angles'
         lines[4] = f"robot = {fmt(robot_name or s.robot.name)}   # panda, iiwa14, a .urdf path or a [robot] table"
         assert s.q0_seed is not None  # a spatial scenario printed here is a default one, which has its seed

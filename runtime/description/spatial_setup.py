@@ -34,7 +34,7 @@ class SpatialDefaults:
 
 
 BUILTIN_DEFAULTS = {
-    # Gains chosen by measurement (README "Default spatial scenarios"): kd = 2√kp (critical
+    # Gains chosen by measurement (docs/spatial-arms.md, "Default spatial scenarios"): kd = 2√kp (critical
     # damping of each task axis), kp as for the planar arm's 150 s⁻²; kn and κ as the planar arm.
     "panda": SpatialDefaults((0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4), 150.0, 25.0, 50.0, 30.0),
     "iiwa14": SpatialDefaults((0.0, math.pi / 6, 0.0, -math.pi / 2, 0.0, math.pi / 3, 0.0), 150.0, 25.0, 50.0, 30.0),

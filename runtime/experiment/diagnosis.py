@@ -21,7 +21,7 @@ import numpy as np
 from nullimpact.description.scenario import Scenario
 from nullimpact.model import Model
 from nullimpact.verdict import RawRun, singular_message, stopped_earlier
-from nullimpact.vocab import Status
+from nullimpact.vocab import NullFlow, Status
 
 HELD_INPUT_STABILITY_LIMIT = 2.0
 """|λ|·dt bound for a first-order mode driven by a zero-order-hold input."""
@@ -56,7 +56,7 @@ def initial_null_flow_note(model: Model, sc: Scenario, q0: np.ndarray) -> str | 
         return None
     return (f"{STIFF_NULL_FLOW} at q0: rate·dt = {rate_dt:.2f} > {HELD_INPUT_STABILITY_LIMIT:g}; the null "
             f"motion will be unstable from the first periods: lower gains.kappa or timing.dt"
-            + (', or set gains.null_flow = "stable"' if sc.gains.null_flow == "paper" else ""))
+            + (', or set gains.null_flow = "stable"' if sc.gains.null_flow == NullFlow.PAPER else ""))
 
 
 SAMPLED_LOOP_UNSTABLE = "feedback loop unstable under the held torque"
@@ -117,7 +117,7 @@ def stiff_null_flow(model: Model, raw: RawRun, sc: Scenario) -> str | None:
     k, rate_dt = hit
     cond_a = model.control_layout.offsets()["cond_ja"][0]
     fix = ('lower gains.kappa or timing.dt (the rate grows with ‖Z‖², so either may only delay it), '
-           'or set gains.null_flow = "stable"' if sc.gains.null_flow == "paper" else "lower gains.kappa or timing.dt")
+           'or set gains.null_flow = "stable"' if sc.gains.null_flow == NullFlow.PAPER else "lower gains.kappa or timing.dt")
     return (
         f"{STIFF_NULL_FLOW}: rate·dt = ρ(∂ν_d/∂q Z)·dt = {rate_dt:.2f} > "
         f"{HELD_INPUT_STABILITY_LIMIT:g} from t = {k * dt:.4f} s (cond(J_a) = {raw.ctrl[k, cond_a]:.3g}); {fix}"
@@ -156,7 +156,7 @@ def switch_runaway(model: Model, raw: RawRun, sc: Scenario) -> str | None:
     if not after > SWITCH_JUMP * max(before, 1e-12):
         return None
     angle = math.degrees(math.acos(float(np.clip(u[k] @ u[k - 1], -1.0, 1.0))))
-    fix = ' (its speed grows with ‖Z‖²): set gains.null_flow = "stable"' if sc.gains.null_flow == "paper" else ""
+    fix = ' (its speed grows with ‖Z‖²): set gains.null_flow = "stable"' if sc.gains.null_flow == NullFlow.PAPER else ""
     return (f"{SWITCH_RUNAWAY}: at t = {k * sc.timing.dt:.4f} s u turned by {angle:.0f}° to F/‖F‖ (eq. 18) and "
             f"‖ν_d‖ jumped from {before:.3g} to {after:.3g}; the self-motion then accelerated until "
             f"the joint-speed guard{fix}")

@@ -16,6 +16,7 @@ from nullimpact.description.planar import STABLE_MAX_JOINTS
 from nullimpact.description.scenario import NULL_FLOWS, Scenario
 from nullimpact.errors import ConfigError
 from nullimpact.model import Model
+from nullimpact.vocab import Strategy
 
 
 def controller_params(sc: Scenario) -> dict[str, Any]:
@@ -60,7 +61,7 @@ def scenario_theta(model: Model, sc: Scenario) -> np.ndarray:
         wall_stiffness=sc.wall.stiffness,
         wall_damping=sc.wall.damping,
         threshold=c["impact_threshold"],
-        force_switch=1.0 if sc.strategy == "velocity+force" else 0.0,
+        force_switch=1.0 if sc.strategy == Strategy.VELOCITY_FORCE else 0.0,
         dt=c["dt"],
         null_flow=float(NULL_FLOWS.index(sc.gains.null_flow)),  # the order of kdjsd.NULL_FLOWS
     )

@@ -51,6 +51,7 @@ from nullimpact.model import Model
 from nullimpact.plants import require_mujoco
 from nullimpact.plants.mjcf import robot_spec
 from nullimpact.verdict import RawRun, finish_run, over_speed
+from nullimpact.vocab import WallModel
 
 if TYPE_CHECKING:
     from nullimpact.description.urdf_chain import SpatialChain
@@ -60,7 +61,7 @@ TOOL_SPHERE = "tool_sphere"
 WALL_PLANE = "wall"
 SPHERE_RADIUS = 0.005  # m; the plane sits this far behind the wall line, so the sphere touches it when the tool point reaches the wall
 DETECTION_BAND = 1e-3  # m: MuJoCo lists the contact (inactive) this far out; used to set k before touching
-CONTACT_IMPEDANCE = 1e-4  # MuJoCo's minimum (mjMINIMP): the share of the push into the wall the contact cancels (README "Plants")
+CONTACT_IMPEDANCE = 1e-4  # MuJoCo's minimum (mjMINIMP): the share of the push into the wall the contact cancels (docs/plants.md)
 SOLVER_TOLERANCE = 1e-12
 _PASSIVE_CALLBACK = threading.Lock()
 """mjcb_passive is one global per process: penalty runs in threads take turns."""
@@ -84,7 +85,7 @@ def build_mj_model(mujoco, sc: Scenario):
     tool = spec.body(mr.tool_body)
     tool.add_site(name=TOOL_SITE, pos=list(mr.tool_offset))
     spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_LIMIT  # a joint limit ends a run with a status, it is no constraint
-    if sc.wall.model == "penalty":
+    if sc.wall.model == WallModel.PENALTY:
         spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
     else:
         normal = _vec3(sc.wall.normal)
@@ -278,7 +279,8 @@ class MujocoPlant:
         limit_sq = limit**2
         self.calibrations = []
         site = m.site(TOOL_SITE).id
-        wall = _PenaltyWall(mj, m, d, sc, site) if sc.wall.model == "penalty" else _NativeWall(mj, m, d, sc, model, self.calibrations)
+        wall: _PenaltyWall | _NativeWall = (_PenaltyWall(mj, m, d, sc, site) if sc.wall.model == WallModel.PENALTY
+                                            else _NativeWall(mj, m, d, sc, model, self.calibrations))
         force = wall.force[:dim]
         xpos = d.site_xpos[site][:dim]
         qpos, qvel = d.qpos, d.qvel

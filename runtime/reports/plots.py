@@ -22,6 +22,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Polygon
 
 from nullimpact.experiment.run import force_norm
+from nullimpact.vocab import Status, Strategy
 
 if TYPE_CHECKING:
     from nullimpact.description.planar import RobotSpec
@@ -110,11 +111,11 @@ def _strategy_label(strategy: str) -> str:
 
 def _index_label(strategy: str) -> str:
     """What u was in the logged index m(q; u) for a strategy."""
-    if strategy == "velocity+force":
+    if strategy == Strategy.VELOCITY_FORCE:
         return "m(q; u): u = v, then F/|F| after impact"
-    if strategy == "normal":
+    if strategy == Strategy.NORMAL:
         return "m(q; n_w) (oracle)"
-    if strategy == "none":
+    if strategy == Strategy.NONE:
         return "m(q; v) (logged, not steered)"
     return "m(q; v)"
 
@@ -314,7 +315,7 @@ def _three_panel(fig: Figure | None, axes: Sequence[Axes] | None, figsize: tuple
 
 def _run_title(result: RunResult) -> str:
     sc = result.scenario
-    status = "" if result.raw.status == "ok" else f"  [{result.raw.status}]"
+    status = "" if result.raw.status == Status.OK else f"  [{result.raw.status}]"
     return f"{_strategy_label(sc.strategy)},  α = {sc.trajectory.alpha_deg:g}°{status}"
 
 

@@ -39,7 +39,7 @@ def _check_version(version: Any, where: Path) -> None:
     if version != SCHEMA_VERSION:
         raise StudyLoadError(
             f"{where} has schema_version {version!r}; this nullimpact reads version {SCHEMA_VERSION} "
-            "(README: Output schema); load it with the version that wrote it"
+            "(docs/output-schema.md); load it with the version that wrote it"
         )
 
 

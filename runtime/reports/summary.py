@@ -13,7 +13,7 @@ from nullimpact.reports.schema import SCHEMA_VERSION
 
 
 def run_summary(result: RunResult) -> dict[str, Any]:
-    """The `summary.json` record (schema in the README)."""
+    """The `summary.json` record (schema: docs/output-schema.md)."""
     sc = result.scenario
     fnorm = force_norm(result)
     ep = [e.to_dict() for e in result.episodes]

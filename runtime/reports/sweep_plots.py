@@ -9,6 +9,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from nullimpact.reports.sweep_summary import INTERVAL_METHOD, mean_ci
+from nullimpact.vocab import Status
 
 BAND_RESAMPLES = 999
 """Per-bin bands of a figure: 999 resamples put the band edges within a few percent of
@@ -16,7 +17,7 @@ their converged value, finer than the figure shows."""
 
 
 def _ok_rows(rows: list[dict], strategy: str) -> list[dict]:
-    return [r for r in rows if r["strategy"] == strategy and r["status"] == "ok" and r.get("peak1") is not None]
+    return [r for r in rows if r["strategy"] == strategy and r["status"] == Status.OK and r.get("peak1") is not None]
 
 
 def _axes(ax: Axes | None, size=(7.0, 4.2)) -> Axes:

@@ -15,6 +15,7 @@ from nullimpact.experiment.diagnosis import (
     STIFF_NULL_FLOW,
     SWITCH_RUNAWAY,
 )
+from nullimpact.vocab import Status, Strategy
 
 BOOTSTRAP = 9999
 CONFIDENCE = 0.95
@@ -44,7 +45,7 @@ class StrategyStats:
 
 def _peaks_by_sample(rows: list[dict], strategy: str) -> dict[int, float]:
     return {r["sample"]: float(r["peak1"]) for r in rows
-            if r["strategy"] == strategy and r["status"] == "ok" and r.get("peak1") is not None}
+            if r["strategy"] == strategy and r["status"] == Status.OK and r.get("peak1") is not None}
 
 
 def _interval(data: tuple[np.ndarray, ...], statistic, rng: np.random.Generator, n_resamples: int,
@@ -115,15 +116,15 @@ def strategy_stats(rows: list[dict], strategies: tuple[str, ...], seed: int = 0)
         red = 1 - mine_paired / base_paired
         gap_keys = sorted(set(mine) & set(oracle))
         gap = np.array([mine[k] / oracle[k] - 1 for k in gap_keys])
-        paired = s != "none" and red.size > 1
+        paired = s != Strategy.NONE and red.size > 1
         out.append(StrategyStats(
             strategy=s,
             runs=len(runs),
-            ok=sum(r["status"] == "ok" for r in runs),
+            ok=sum(r["status"] == Status.OK for r in runs),
             with_impact=int(peaks.size),
             median_peak=float(np.median(peaks)) if peaks.size else None,
             p90_peak=float(np.quantile(peaks, 0.9)) if peaks.size else None,
-            paired=len(keys) if s != "none" else 0,
+            paired=len(keys) if s != Strategy.NONE else 0,
             mean_reduction=float(red.mean()) if paired else None,
             # 1-D inputs: the interval is a pair of floats
             reduction_ci=cast("tuple[float, float]", paired_reduction_ci(mine_paired, base_paired, rng)) if paired else None,
@@ -234,7 +235,7 @@ def flows_markdown(rows: list[dict], strategies: tuple[str, ...], flows: tuple[s
                   "run hit the wall):", "", "| strategy | samples | " + " | ".join(flows) + " |",
                   "|---|---|" + "---|" * len(flows)]
         for s in strategies:
-            if s == "none":
+            if s == Strategy.NONE:
                 continue
             count, red = reductions_where_ok(rows, s, flows, "paper")
             lines.append(f"| {s} | {count} | " + " | ".join(_f(red[f], ".2f", 100, "%") for f in flows) + " |")
@@ -282,7 +283,7 @@ def summary_markdown(name: str, rows: list[dict], stats: list[StrategyStats], ru
         lines += [f"Of the {len(diverged)} `diverged` runs, {stiff} ({100 * stiff / len(diverged):.0f}%) were "
                   f"diagnosed as *{STIFF_NULL_FLOW}*: the gradient flow's rate κ·ρ(∂(Zᵀ∇m)/∂q Z) times dt "
                   f"passed {HELD_INPUT_STABILITY_LIMIT:g}, the stability limit of a mode under a torque held for "
-                  "one period (README: where the method fails).", ""]
+                  "one period (docs/results, the null-flow failure modes).", ""]
         runaway = sum(SWITCH_RUNAWAY in str(r.get("message", "")) for r in diverged)
         if runaway:
             lines += [f"{runaway} more were diagnosed as *{SWITCH_RUNAWAY}*: eq. 18 turned u far from the index "

@@ -16,6 +16,7 @@ from nullimpact.experiment.run import RunResult, model_for, run_scenario
 from nullimpact.plants import plant_for, plant_name
 from nullimpact.reports.outputs import prepare_out_dir, save_figure, write_json, write_text
 from nullimpact.reports.summary import run_summary, spatial_summary
+from nullimpact.vocab import PlantKind, Status, WallModel
 
 FIGURES = ("fig1_ellipsoid.png", "fig3_setup.png", "fig4_alpha45.png", "fig5_forces.png")
 REPRODUCE_FILES = {"summary.json", "table.md", "report.md", *FIGURES}
@@ -156,10 +157,10 @@ def check_claims(results: dict) -> list[Claim]:
 
 
 def plant_description(sc: Scenario) -> str:
-    """One line on who integrated the arm (README: "Plants")."""
-    if sc.plant == "embedded":
+    """One line on who integrated the arm (docs/plants.md)."""
+    if sc.plant == PlantKind.EMBEDDED:
         return "embedded (the generated RK4 chunk loop)"
-    wall = ("the project's spring wall at the tool site (penalty)" if sc.wall.model == "penalty"
+    wall = ("the project's spring wall at the tool site (penalty)" if sc.wall.model == WallModel.PENALTY
             else "MuJoCo's native soft contact, k = K_s/m_eff set at each contact's onset")
     return f"MuJoCo ({plant_name(sc)}): MuJoCo's RK4 at the same substep, {wall}"
 
@@ -206,7 +207,7 @@ def report_markdown(results: dict, claims: list[Claim], wall_s: float, figures: 
 
 def stopped_runs(results: dict) -> list[str]:
     """Report lines for the runs a guard stopped (why a claim may lack their numbers)."""
-    bad = [(key, res.raw) for key, res in results.items() if res.raw.status != "ok"]
+    bad = [(key, res.raw) for key, res in results.items() if res.raw.status != Status.OK]
     if not bad:
         return []
     lines = ["## Runs that stopped early", "",

@@ -21,9 +21,10 @@ import math
 import os
 import time
 import warnings
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from filelock import FileLock, Timeout
@@ -35,14 +36,53 @@ from nullimpact.reports.summary import run_summary
 from nullimpact.sweeps.identity import check_identity, record_identity, sweep_identity
 from nullimpact.sweeps.pool import ignore_further_interrupts, run_local
 from nullimpact.sweeps.spec import SweepSpec, apply_parameters, sample_parameters
+from nullimpact.vocab import Status
 
-COLUMNS = (
-    "sample", "strategy", "null_flow", "run_hash", "status", "message",
-    "alpha_deg", "wall_angle_deg", "wall_distance", "wall_stiffness", "kappa", "kn",
-    "n_episodes", "first_impact_time", "peak1", "peak2", "peak3", "max_force", "final_force",
-    "impulse1", "impulse2", "predicted_impulse1", "predicted_peak1",
-    "pre_impact_speed", "pre_impact_normal_speed", "index_normal_at_onset", "index_velocity_at_onset",
-)
+if TYPE_CHECKING:
+    from nullimpact.description.scenario import Scenario
+
+@dataclass(frozen=True)
+class SweepRow:
+    """One run of a sweep, as a row of the runs table (docs/output-schema.md). The field order is
+    the table's column order; swept parameters are added as `param:<path>` columns."""
+
+    sample: int
+    strategy: str
+    null_flow: str
+    run_hash: str
+    status: str
+    message: str
+    alpha_deg: float
+    wall_angle_deg: float
+    wall_distance: float
+    wall_stiffness: float
+    kappa: float
+    kn: float
+    n_episodes: int = 0
+    first_impact_time: float | None = None
+    peak1: float | None = None
+    peak2: float | None = None
+    peak3: float | None = None
+    max_force: float | None = None
+    final_force: float | None = None
+    impulse1: float | None = None
+    impulse2: float | None = None
+    predicted_impulse1: float | None = None
+    predicted_peak1: float | None = None
+    pre_impact_speed: float | None = None
+    pre_impact_normal_speed: float | None = None
+    index_normal_at_onset: float | None = None
+    index_velocity_at_onset: float | None = None
+    params: Mapping[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The row as stored in chunks and tables: the columns, then `param:<path>` per parameter."""
+        row = {name: getattr(self, name) for name in COLUMNS}
+        row.update({f"param:{path}": value for path, value in self.params.items()})
+        return row
+
+
+COLUMNS = tuple(f.name for f in fields(SweepRow) if f.name != "params")
 """Columns of the result table (swept parameters not listed here are added as `param:<path>`)."""
 
 
@@ -84,36 +124,31 @@ def chunked(runs: list[dict], size: int) -> Iterator[list[dict]]:
 _WORKER: dict[str, Any] = {}
 
 
-def _row(run: dict, sc, summary: dict | None, status: str, message: str) -> dict[str, Any]:
+def _row(run: dict, sc: Scenario, summary: dict | None, status: str, message: str) -> dict[str, Any]:
     n = [sc.wall.normal[0], sc.wall.normal[1]]
     start = sc.trajectory.start
-    row = {
-        "sample": run["sample"], "strategy": run["strategy"], "null_flow": run["null_flow"],
-        "run_hash": run["run_hash"],
-        "status": status, "message": message,
-        "alpha_deg": sc.trajectory.alpha_deg,
-        "wall_angle_deg": math.degrees(math.atan2(n[1], n[0])),
-        "wall_distance": sum((a - b) * c for a, b, c in zip(start, sc.wall.point, sc.wall.normal, strict=False)),
-        "wall_stiffness": sc.wall.stiffness, "kappa": sc.gains.kappa, "kn": sc.gains.kn,
-    }
     eps = summary["episodes"] if summary else []
     e1 = eps[0] if eps else {}
-    row.update({
-        "n_episodes": len(eps),
-        "first_impact_time": summary.get("first_impact_time") if summary else None,
-        "peak1": e1.get("peak_force"), "peak2": eps[1]["peak_force"] if len(eps) > 1 else None,
-        "peak3": eps[2]["peak_force"] if len(eps) > 2 else None,
-        "max_force": summary.get("max_force") if summary else None,
-        "final_force": summary.get("final_force") if summary else None,
-        "impulse1": e1.get("impulse"), "impulse2": eps[1]["impulse"] if len(eps) > 1 else None,
-        "predicted_impulse1": e1.get("predicted_impulse"), "predicted_peak1": e1.get("predicted_peak"),
-        "pre_impact_speed": e1.get("pre_impact_speed"), "pre_impact_normal_speed": e1.get("pre_impact_normal_speed"),
-        "index_normal_at_onset": e1.get("index_normal_at_onset"),
-        "index_velocity_at_onset": e1.get("index_velocity_at_onset"),
-    })
-    for path, value in run["params"].items():
-        row[f"param:{path}"] = value
-    return row
+    return SweepRow(
+        sample=run["sample"], strategy=run["strategy"], null_flow=run["null_flow"], run_hash=run["run_hash"],
+        status=status, message=message,
+        alpha_deg=sc.trajectory.alpha_deg,
+        wall_angle_deg=math.degrees(math.atan2(n[1], n[0])),
+        wall_distance=sum((a - b) * c for a, b, c in zip(start, sc.wall.point, sc.wall.normal, strict=False)),
+        wall_stiffness=sc.wall.stiffness, kappa=sc.gains.kappa, kn=sc.gains.kn,
+        n_episodes=len(eps),
+        first_impact_time=summary.get("first_impact_time") if summary else None,
+        peak1=e1.get("peak_force"), peak2=eps[1]["peak_force"] if len(eps) > 1 else None,
+        peak3=eps[2]["peak_force"] if len(eps) > 2 else None,
+        max_force=summary.get("max_force") if summary else None,
+        final_force=summary.get("final_force") if summary else None,
+        impulse1=e1.get("impulse"), impulse2=eps[1]["impulse"] if len(eps) > 1 else None,
+        predicted_impulse1=e1.get("predicted_impulse"), predicted_peak1=e1.get("predicted_peak"),
+        pre_impact_speed=e1.get("pre_impact_speed"), pre_impact_normal_speed=e1.get("pre_impact_normal_speed"),
+        index_normal_at_onset=e1.get("index_normal_at_onset"),
+        index_velocity_at_onset=e1.get("index_velocity_at_onset"),
+        params=run["params"],
+    ).to_dict()
 
 
 def run_chunk(runs: list[dict]) -> list[dict[str, Any]]:
@@ -387,7 +422,7 @@ def _run_locked(spec: SweepSpec, out: Path, workers: int | None, scheduler: str 
     per_task = spec.chunk * len(spec.strategies) * len(spec.flows)
     tasks = list(chunked(todo, per_task))
     next_id = 1 + max((int(p.stem.split("-")[1]) for p in chunk_files), default=-1)
-    counts = {"ok": 0}
+    counts: dict[str, int] = {Status.OK: 0}
     bar = _progress_bar(len(todo), progress)
     written = [next_id]
 
@@ -398,7 +433,7 @@ def _run_locked(spec: SweepSpec, out: Path, workers: int | None, scheduler: str 
             counts[r["status"]] = counts.get(r["status"], 0) + 1
         if bar is not None:
             bar.update(len(rows))
-            bar.set_postfix(failed=sum(v for k, v in counts.items() if k != "ok"), refresh=False)
+            bar.set_postfix(failed=sum(v for k, v in counts.items() if k != Status.OK), refresh=False)
 
     workers = workers or os.cpu_count() or 1
     try:
@@ -421,7 +456,7 @@ def _run_locked(spec: SweepSpec, out: Path, workers: int | None, scheduler: str 
     if len(rows) != len(runs):
         raise SweepTableError(f"{len(runs) - len(rows)} planned runs have no row in {chunks_dir}")
     table = write_table(table_dir, rows, table_format, table_metadata(spec, identity, runs))
-    bad = {k: v for k, v in counts.items() if k != "ok" and v}
+    bad = {k: v for k, v in counts.items() if k != Status.OK and v}
     echo(
         f"{len(todo)} runs in {elapsed:.1f} s ({len(todo) / elapsed if elapsed > 0 else 0:.0f} runs/s, "
         f"{'scheduler ' + scheduler if scheduler else f'{workers} worker' + 's' * (workers != 1)}): {counts['ok']} ok"

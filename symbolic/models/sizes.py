@@ -1,6 +1,6 @@
 """Sizes of a model's expressions: SX instruction counts after common-subexpression elimination.
 
-Used to report how big the generated kernels of a robot will be (README, "Spatial arms").
+Used to report how big the generated kernels of a robot will be (docs/spatial-arms.md).
 """
 
 from __future__ import annotations

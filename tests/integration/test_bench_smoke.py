@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from nullimpact.bench.planar import TARGETS, format_bench, period_exponent, run_bench
+
+pytestmark = pytest.mark.slow
 
 KEYS = ("project_ms", "c_floor_ms", "numpy_ms", "casadi_call_ms", "ratio_c_floor", "speedup_numpy",
         "speedup_casadi_call", "codegen_clean_s", "codegen_noop_s")

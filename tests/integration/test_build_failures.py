@@ -28,6 +28,8 @@ from nullimpact.errors import BuildError
 from nullimpact.loader import StaleLibraryError, load_model
 from nullimpact.symbolic.codegen import ensure_built
 
+pytestmark = pytest.mark.slow
+
 ROBOT = RobotSpec("hardening", (Link(0.31, 0.1, 3.0, 0.05), Link(0.27, 0.12, 2.0, 0.03), Link(0.2, 0.08, 1.0, 0.01)))
 ROOT = Path(__file__).resolve().parents[2]
 

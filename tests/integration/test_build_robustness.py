@@ -21,6 +21,8 @@ from nullimpact.description.planar import Link, RobotSpec
 from nullimpact.errors import BuildError
 from nullimpact.loader import StaleLibraryError, load_model
 
+pytestmark = pytest.mark.slow
+
 # A small robot of its own so these builds never touch the default library.
 ROBOT = RobotSpec("robustness", tuple(Link(0.3, 0.12, 2.0 + i, 0.02) for i in range(3)))
 Q = np.array([0.3, 1.1, -0.7])

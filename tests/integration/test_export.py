@@ -24,6 +24,8 @@ from nullimpact.export import control_samples, write_samples_csv
 from nullimpact.symbolic import kdjsd
 from nullimpact.symbolic.export.package import params_text
 
+pytestmark = pytest.mark.slow
+
 HERE = Path(__file__).parent
 TOOLCHAIN = ("make", "cc", "gcc", "ar", "as", "ld")
 STRICT = "WERROR=-Werror"  # with the Makefile's -std=c99 -Wall -Wextra -pedantic

@@ -18,7 +18,8 @@ from nullimpact.description.scenario import default_scenario
 from nullimpact.experiment import initial
 from nullimpact.experiment.initial import RESIDUAL_TOL, InitialConfigError, optimal_q0, optimal_q0_spatial
 from nullimpact.experiment.optimality import REDUCED_GRADIENT_TOL, certify_maximum
-from nullimpact.sweeps.spec import apply_parameters, sample_parameters, unknown_wall_spec
+from nullimpact.studies.unknown_wall import unknown_wall_spec
+from nullimpact.sweeps.spec import apply_parameters, sample_parameters
 
 STEP = 1e-3
 """rad along the manifold for the local-maximum test. Near a maximum with curvature κ ≈ 0.05–0.2
@@ -202,9 +203,9 @@ def test_a_refused_point_keeps_the_one_line_error_and_says_why(model, monkeypatc
 def test_spatial_ipopt_answer_passes_the_check_and_a_failed_status_is_checked(monkeypatch):
     """Panda's default scenario: IPOPT's converged answer passes the bounded check too, so a
     non-success status with that same point is accepted; a point off the manifold is refused."""
-    from nullimpact.description.builtin import resolve_chain
+    from nullimpact.description.robot import load_robot
 
-    chain = resolve_chain("panda")
+    chain = load_robot("panda")
     sc = default_scenario(chain)
     point, u, seed = np.asarray(sc.trajectory.start, float), sc.initial_index_direction(), np.asarray(sc.q0_seed)
     q = optimal_q0_spatial(chain, point, u, seed)
@@ -223,9 +224,9 @@ def test_a_local_infeasibility_is_retried_with_the_adaptive_barrier():
     """iiwa14, its study's sample 57 (seed 2026): from the robot's seed, whose tool point is the
     start, IPOPT's monotone barrier ends 'Infeasible_Problem_Detected' 0.23 m off the point. The
     adaptive barrier from the same seed finds the constrained maximum, which the check accepts."""
-    from nullimpact.description.builtin import resolve_chain
+    from nullimpact.description.robot import load_robot
 
-    chain = resolve_chain("iiwa14")
+    chain = load_robot("iiwa14")
     study = unknown_wall_spec(200, None, default_scenario(chain))
     sc = apply_parameters(study.base.to_dict(), {**sample_parameters(study)[57], "strategy": "velocity"})
     point, u, seed = np.asarray(sc.trajectory.start, float), sc.initial_index_direction(), np.asarray(sc.q0_seed)

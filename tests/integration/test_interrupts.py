@@ -19,6 +19,8 @@ import pytest
 
 from nullimpact.reports.outputs import clean_leftovers, prepare_out_dir
 
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parents[2]
 CLI = [sys.executable, "-m", "nullimpact.commands.cli"]
 SET = ("summary.json", "trajectory.csv", "run.png")

@@ -25,6 +25,8 @@ from nullimpact.description.scenario import PAPER_SCENARIO, Scenario, scenario_f
 from nullimpact.errors import ConfigError
 from nullimpact.experiment.run import model_for, run_scenario
 
+pytestmark = pytest.mark.mujoco
+
 mujoco = pytest.importorskip("mujoco")
 
 from nullimpact.plants.mujoco_plant import MujocoPlant, _NativeWall, build_mj_model  # noqa: E402
@@ -171,7 +173,7 @@ def test_compare_plants_side_by_side(tmp_path):
     files are written, the penalty row agrees to the 1e-6 rad / 1% targets, and the native
     first peak agrees to 1e-3: the contact still cancels the share d = 1e-4 of the controller's
     push, about 0.8·K_d/ω·d = 1e-5 of the peak (measured +8e-6; +8.5% at the old d = 0.9999),
-    README "Plants")."""
+    docs/plants.md)."""
     from nullimpact.studies.plant_comparison import compare_plants
 
     by_model = compare_plants(tmp_path / "cmp", PAPER, echo=lambda _: None, alphas=(45.0,), strategies=("velocity+force",))

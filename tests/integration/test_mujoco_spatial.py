@@ -17,6 +17,8 @@ import pytest
 from nullimpact.description.scenario import default_scenario, scenario_from_dict
 from nullimpact.experiment.run import run_scenario, torque_ratios
 
+pytestmark = [pytest.mark.mujoco, pytest.mark.slow]
+
 mujoco = pytest.importorskip("mujoco")
 
 from nullimpact.plants.mujoco_plant import TOOL_SITE, build_mj_model  # noqa: E402
@@ -68,9 +70,9 @@ def test_panda_mass_matrix_gravity_and_tool_match_the_library(panda_model, wall_
 
 def test_iiwa14_mass_matrix_gravity_and_tool_match_the_expressions():
     """iiwa14 against its CasADi SX model (no build needed); tolerances as for the Panda."""
-    from nullimpact.description.builtin import resolve_chain
+    from _common import builtin_chain
 
-    chain = resolve_chain("iiwa14")
+    chain = builtin_chain("iiwa14")
     sc = replace(default_scenario(chain), plant="mujoco")
     mass, grav, tool = _worst_differences(sc, *_casadi_model(chain))
     assert mass <= 1e-10 and grav <= 1e-10 and tool <= 1e-12, (mass, grav, tool)
@@ -108,7 +110,7 @@ def test_penalty_wall_agrees_with_the_embedded_plant_on_panda(panda_model, panda
 def test_native_contact_first_peak_matches_on_panda(panda_runs):
     """MuJoCo's soft contact with k = K_s/m_eff and impedance d = 1e-4: the issue's target is 10% on
     the first peak; the residual is the share d of the controller's push the contact cancels
-    (measured +3e-6 at α = 45°, +4.9% at the old d = 0.9999; README "Plants"), so 1e-3. The approach
+    (measured +3e-6 at α = 45°, +4.9% at the old d = 0.9999; docs/plants.md), so 1e-3. The approach
     is the penalty one (contact off until the sphere touches), so pre-impact agreement is the same."""
     embedded, runs = panda_runs
     native = runs["mujoco"]
@@ -123,11 +125,11 @@ def test_a_spatial_scenario_may_ask_for_mujoco():
 
 def test_a_chain_not_based_at_the_urdf_root_is_refused_in_one_line():
     """MuJoCo puts the URDF's root at the world origin; a chain based elsewhere would be displaced."""
-    from nullimpact.description.builtin import resolve_chain
+    from _common import builtin_chain
     from nullimpact.errors import ConfigError
 
-    chain = replace(resolve_chain("iiwa14"), base_link="iiwa_link_1")
-    sc = replace(default_scenario(resolve_chain("iiwa14")), robot=chain, plant="mujoco")
+    chain = replace(builtin_chain("iiwa14"), base_link="iiwa_link_1")
+    sc = replace(default_scenario(builtin_chain("iiwa14")), robot=chain, plant="mujoco")
     with pytest.raises(ConfigError, match="base_link") as err:
         build_mj_model(mujoco, sc)
     assert "\n" not in str(err.value)

@@ -141,8 +141,8 @@ with the first strategy that did (diagnosed as a stiff flow)."""
 
 @pytest.fixture(scope="module")
 def study_scenarios():
+    from nullimpact.studies.unknown_wall import unknown_wall_spec
     from nullimpact.sweeps.runner import plan_runs
-    from nullimpact.sweeps.spec import unknown_wall_spec
 
     runs = plan_runs(unknown_wall_spec(max(PAPER_DIVERGED_FIRST) + 1))
     return {r["sample"]: r["scenario"] for r in runs if PAPER_DIVERGED_FIRST.get(r["sample"]) == r["strategy"]}

@@ -45,6 +45,8 @@ from nullimpact.description.planar import DDARM_II, PAPER_Q0, tapered_arm
 from nullimpact.experiment.initial import optimal_q0
 from nullimpact.oracle.numpy_reference import simulate
 
+pytestmark = pytest.mark.slow
+
 PSI = np.deg2rad(135.0 - 45.0)
 V = np.array([np.cos(PSI), np.sin(PSI)])
 PAPER = dict(

@@ -18,6 +18,8 @@ from nullimpact.errors import ConfigError
 from nullimpact.experiment.initial import optimal_q0
 from nullimpact.loader import load_model
 
+pytestmark = pytest.mark.slow
+
 CHEAP_FLAGS = tuple("-O0" if flag == "-O3" else flag for flag in DEFAULT_FLAGS)
 
 

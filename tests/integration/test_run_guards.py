@@ -148,7 +148,8 @@ def test_singularity_crossed_between_samples_stops_the_run_there(name):
     14 periods later. The guard must stop it `singular` where cond first passes the limit, not
     `diverged`, however long the arm took to blow up."""
     from nullimpact.experiment.run import model_for
-    from nullimpact.sweeps.spec import apply_parameters, unknown_wall_spec
+    from nullimpact.studies.unknown_wall import unknown_wall_spec
+    from nullimpact.sweeps.spec import apply_parameters
 
     sample = CROSSINGS[name]
     sc = apply_parameters(unknown_wall_spec(1).base.to_dict(), sample)

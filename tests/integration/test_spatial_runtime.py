@@ -267,9 +267,9 @@ def test_stored_chain_is_the_parsed_chain_without_reading_the_urdf(tmp_path):
     first = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT, env=env)
     second = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT, env=env)
     assert first.stdout.split()[0] == "True" and second.stdout.split()[0] == "False"
-    from nullimpact.description.builtin import resolve_chain
+    from nullimpact.description.robot import load_robot
 
-    assert first.stdout.split()[1] == second.stdout.split()[1] == resolve_chain("panda").digest()
+    assert first.stdout.split()[1] == second.stdout.split()[1] == load_robot("panda").digest()
 
 
 def test_simulating_a_spatial_library_does_not_import_casadi(panda_build, panda_model, base):
@@ -299,8 +299,8 @@ print("casadi" in sys.modules)
 def test_spatial_unknown_wall_study_plans_and_runs(panda_model, base):
     """Random planes (tilt ≤ 30° from facing the arm, 0.10–0.20 m ahead) and paths (α ≤ 45°, any β),
     checked geometrically on the planned scenarios; two of its runs go through the worker path."""
+    from nullimpact.studies.unknown_wall import unknown_wall_spec
     from nullimpact.sweeps.runner import plan_runs, run_chunk
-    from nullimpact.sweeps.spec import unknown_wall_spec
 
     spec = unknown_wall_spec(6, seed=3, base=base)
     runs = plan_runs(spec)

@@ -9,7 +9,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from nullimpact.description.builtin import BUILTIN_ROBOTS, builtin_urdf, chain_from_mapping, resolve_chain
+from _common import builtin_chain
+from nullimpact.description.builtin import BUILTIN_ROBOTS, builtin_urdf, chain_from_mapping
 from nullimpact.description.urdf_chain import build_chain
 from nullimpact.errors import ConfigError
 from nullimpact.symbolic.models.task_split import score_splits
@@ -133,7 +134,7 @@ def test_fixed_joints_merge_and_branches_are_carried(tmp_path):
 
 @pytest.mark.parametrize("name", BUILTIN_ROBOTS)
 def test_builtin_robots_resolve_by_name(name):
-    chain = resolve_chain(name)
+    chain = builtin_chain(name)
     assert chain.n == 7 and chain.task_joints == BUILTIN_ROBOTS[name].task_joints
     assert Path(chain.urdf) == builtin_urdf(name) and builtin_urdf(name).is_file()
     assert all(np.isfinite(chain.lower)) and all(j.effort > 0 for j in chain.joints)
@@ -141,7 +142,7 @@ def test_builtin_robots_resolve_by_name(name):
 
 def test_panda_carries_the_hand_and_fingers():
     """Link 7's body is link 7 + hand + two fingers (0.735522 + 0.73 + 2·0.015 kg, Gaz et al. / Franka)."""
-    chain = resolve_chain("panda")
+    chain = builtin_chain("panda")
     assert chain.joints[-1].body.mass == pytest.approx(0.735522 + 0.73 + 0.03, rel=1e-12)
     assert chain.tool_point == pytest.approx((0.0, 0.0, 0.107 + 0.1034), abs=1e-15)
 
@@ -162,7 +163,7 @@ def test_table_overrides_and_relative_paths(tmp_path):
 def test_builtin_split_is_the_measured_best(name):
     """The stored default split is what the measurement picks (seed 0), and another seed picks
     it too (the ranking is not a sampling accident at 20000 samples)."""
-    chain = resolve_chain(name)
+    chain = builtin_chain(name)
     scores = score_splits(chain)
     assert scores[0].task_joints == chain.task_joints
     # joints 1-3 (spherical shoulder) are singular at every q: rank 2
@@ -189,7 +190,7 @@ def test_chain_round_trips_through_its_manifest_form(name):
 
     from nullimpact.description.urdf_chain import SpatialChain
 
-    chain = resolve_chain(name)
+    chain = builtin_chain(name)
     text = json.dumps(chain.to_dict(), allow_nan=False)
     back = SpatialChain.from_dict(json.loads(text))
     assert back.to_dict() == chain.to_dict() and back.digest() == chain.digest()

@@ -27,6 +27,8 @@ from nullimpact.experiment.initial import InitialConfigError, check_reachable
 from nullimpact.experiment.run import run_scenario
 from nullimpact.loader import remember
 
+pytestmark = pytest.mark.slow
+
 START = np.array([0.0, 0.45])
 WALL_AHEAD = 0.18  # m
 
@@ -143,7 +145,8 @@ def test_stable_flow_rate_is_basis_free_where_the_partition_is_singular(cache):
     (rate·dt = 47) while V's own rate·dt stayed under 1. The arm crossed the singularity of
     J M⁻¹ Jᵀ between two samples, so the run stops `singular` there."""
     from nullimpact.experiment.diagnosis import null_flow_rates
-    from nullimpact.sweeps.spec import apply_parameters, unknown_wall_spec
+    from nullimpact.studies.unknown_wall import unknown_wall_spec
+    from nullimpact.sweeps.spec import apply_parameters
 
     spec = ROBOTS["equal-4"]
     model = load_model(spec, options=BuildOptions(flags=SPATIAL_TEST_FLAGS), root=cache)
@@ -226,7 +229,8 @@ def test_a_divergence_next_to_a_fold_is_named_and_a_lower_condition_limit_stops_
     still under the limit of 1000, the held-torque loop blows up. The run must say so, with the
     condition number it reached, and the limit it suggests must turn the run into a `singular` stop."""
     from nullimpact.experiment.diagnosis import NEAR_SINGULAR, NEAR_SINGULAR_CONDITION
-    from nullimpact.sweeps.spec import apply_parameters, unknown_wall_spec
+    from nullimpact.studies.unknown_wall import unknown_wall_spec
+    from nullimpact.sweeps.spec import apply_parameters
 
     spec = odd_five_link()
     model = load_model(spec, options=BuildOptions(flags=SPATIAL_TEST_FLAGS), root=cache)

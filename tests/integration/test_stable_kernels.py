@@ -49,9 +49,9 @@ def _samples(n: int, m: int, seed: int, count: int = 8):
 @pytest.mark.parametrize("robot", ["tapered-4", "panda"])
 def test_split_kernels_compute_the_inlined_flow(robot):
     if robot == "panda":
-        from nullimpact.description.builtin import resolve_chain
+        from _common import builtin_chain
 
-        spec: RobotSpec | SpatialChain = resolve_chain("panda")
+        spec: RobotSpec | SpatialChain = builtin_chain("panda")
     else:
         spec = tapered_arm(4)
     kit, inlined, split = _pair(spec)

@@ -170,7 +170,7 @@ def test_study_with_both_null_flows_pairs_them(tmp_path, capsys):
         group = [r for r in rows if r["sample"] == s]
         assert len({(r["wall_angle_deg"], r["wall_distance"], r["alpha_deg"]) for r in group}) == 1
         none = {r["null_flow"]: r["peak1"] for r in group if r["strategy"] == "none" and r["status"] == "ok"}
-        if len(none) == 2:  # both none laws keep Pq̇ = 0; they differ by O(ν) only (README)
+        if len(none) == 2:  # both none laws keep Pq̇ = 0; they differ by O(ν) only (docs/theory/formulation.md)
             assert none["paper"] == pytest.approx(none["stable"], rel=1e-3)
     summary = (out / "summary.md").read_text()
     assert "## Null-space flows side by side" in summary and "ok / runs, stable" in summary

@@ -95,5 +95,5 @@ def test_the_checker_sees_a_back_edge(tmp_path):
     probe.write_text("def f():\n    from nullimpact.model import Model\n    from . import key\n")
     found = imports_of(probe, "nullimpact.build.probe")
     assert {"nullimpact.model", "nullimpact.build.key"} <= found
-    assert layer_of("nullimpact.build.probe") == 1 < layer_of("nullimpact.model") == 4
+    assert (layer_of("nullimpact.build.probe"), layer_of("nullimpact.model")) == (1, 4)
     assert not _known("nullimpact.build.probe", "nullimpact.model")
