@@ -9,7 +9,7 @@ guards (`nullimpact.experiment.diagnosis`) cut a run again with `stopped_earlier
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, cast
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -18,7 +18,7 @@ from nullimpact.model import Model
 from nullimpact.vocab import Status
 
 if TYPE_CHECKING:
-    from nullimpact.description.urdf_chain import SpatialChain
+    pass
 
 def over_speed(qd: np.ndarray, limit: float, limit_sq: float) -> bool:
     """Some |q̇_i| over the limit, or a non-finite q̇: the verdict `finish_run` gives.
@@ -50,9 +50,7 @@ class RawRun:
 
 
 def first_outside_limits(m: Model, sub: np.ndarray) -> tuple[int, int] | None:
-    """(substep, joint) of the first joint angle outside its URDF range; None for a planar arm."""
-    if not m.spatial:
-        return None
+    """(substep, joint) of the first joint angle outside its range (a planar arm's is unbounded)."""
     q = sub[:, : m.n]
     outside = (q < m.robot.lower) | (q > m.robot.upper)
     rows = outside.any(axis=1)
@@ -119,10 +117,10 @@ def finish_run(
     elif limit_hit is not None:
         row, j = limit_hit
         cut = row // N
-        joint = cast("SpatialChain", m.robot).joints[j]  # only a spatial arm has joint limits
+        lower, upper = float(m.robot.lower[j]), float(m.robot.upper[j])
         status = Status.JOINT_LIMIT
         message = (
-            f"joint {joint.name} left its range [{joint.lower:.4f}, {joint.upper:.4f}] rad at "
+            f"joint {m.robot.joint_names[j]} left its range [{lower:.4f}, {upper:.4f}] rad at "
             f"t = {row * dt / N:.5f} s: q = {float(sub[row, j]):.4f} rad"
         )
     elif first_state is not None:

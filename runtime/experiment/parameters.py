@@ -45,7 +45,8 @@ def scenario_theta(model: Model, sc: Scenario) -> np.ndarray:
         raise ConfigError(f"gains.null_flow = {sc.gains.null_flow!r}: not built for {model.robot.name} (n = {model.n}); "
                           f"the stable flow's kernels are built for arms of up to {STABLE_MAX_JOINTS} joints: use \"paper\"")
     c = controller_params(sc)
-    plant = {"torque_clip": 1.0 if sc.limits.clip_torques else 0.0} if model.spatial else {}
+    # the drives' torque limit, where the robot's layout has one (URDF efforts)
+    plant = {"torque_clip": 1.0 if sc.limits.clip_torques else 0.0} if "torque_clip" in model.theta_layout.offsets() else {}
     return model.theta(
         **plant,
         start=c["start"],
