@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 from filelock import FileLock
 
 from nullimpact.build import load_check
@@ -26,14 +27,23 @@ from nullimpact.build.key import (
     BuildOptions,
     build_key,
     compile_flags,
+    compiler_command,
     compiler_identity,
     key_hash,
     sources_on_disk_digest,
 )
-from nullimpact.build.manifest import MANIFEST_NAME, CorruptBuild, file_sha256, prefix_for, verify_build
+from nullimpact.build.manifest import (
+    MANIFEST_NAME,
+    MANIFEST_SCHEMA,
+    CorruptBuild,
+    file_sha256,
+    prefix_for,
+    verify_build,
+)
 from nullimpact.description.robot import Robot
 from nullimpact.errors import BuildError, clip_text
-from nullimpact.symbolic.functions import build_functions, layouts
+from nullimpact.symbolic.functions import NULL_OUTPUTS, build_functions, layouts
+from nullimpact.symbolic.kdjsd import NULL_FLOWS
 from nullimpact.symbolic.large_kernels import cheapen_large_kernels
 from nullimpact.symbolic.stable_kernels import kernel_names
 
@@ -72,9 +82,52 @@ def _io_spec(f: ca.Function) -> dict:
 COMPILE_TIMEOUT_S = 1800.0
 """A compiler that has not finished after 30 min is hung, not slow (the default robot takes ~3 s)."""
 
-PROBE_FUNCTION = "fk"
-"""The function the load check calls: its value at a fixed q, from CasADi's interpreter, goes
-into the manifest; the compiled library must reproduce it before it is cached (and at every load)."""
+PROBE_SEED = 20261221
+"""Seed of the probe point's joint values: fixed, so a build's probe (and its manifest) is reproducible."""
+
+ACCUMULATED = {"chunk": ("period", ((0, 0), (1, 1)))}
+"""Functions the load check proves against repeated calls of another, not against the interpreter:
+`chunk` is `period.mapaccum` (outputs 0 and 1, the state and the memory, feed inputs 0 and 1 of the
+next period); its outputs would be most of the manifest, and its first period is `period`'s own probe."""
+
+
+def c_comment_text(text: str) -> str:
+    """`text` made inert inside a C block comment (and on one line of a README or a parameter file).
+
+    Only printable ASCII survives; any other character (newline, NUL, non-ASCII) and the
+    backslash become '?', a '?' that follows a '?' becomes '_' (no trigraph), and '*' and '/'
+    never stand next to each other (no comment can end or start inside it). Emitters call it on
+    every user string they put into a comment, so a robot name cannot add a line of C.
+    """
+    out: list[str] = []
+    for ch in text:
+        c = ch if " " <= ch <= "~" and ch != "\\" else "?"
+        prev = out[-1] if out else " "
+        if c == "?" and prev == "?":
+            c = "_"
+        elif prev + c in ("*/", "/*"):
+            out.append(" ")
+        out.append(c)
+    return "".join(out)
+
+
+def c_string_literal(text: str) -> str:
+    """`text` as a C99 string literal that holds exactly its UTF-8 bytes.
+
+    Printable ASCII stands for itself except the quote, the backslash and '?' (escaped, so no
+    trigraph); every other byte (newline, NUL, non-ASCII) is a three-digit octal escape, which
+    cannot absorb a following digit. Nothing in the literal can end it or start a new line.
+    """
+    parts = []
+    for byte in text.encode("utf-8", "surrogatepass"):
+        ch = chr(byte)
+        if ch in "\"\\?":
+            parts.append("\\" + ch)
+        elif 0x20 <= byte <= 0x7E:
+            parts.append(ch)
+        else:
+            parts.append(f"\\{byte:03o}")
+    return '"' + "".join(parts) + '"'
 
 
 def _run_tool(what: str, cmd: list[str], timeout: float = COMPILE_TIMEOUT_S, env: dict | None = None):
@@ -91,7 +144,7 @@ def _run_tool(what: str, cmd: list[str], timeout: float = COMPILE_TIMEOUT_S, env
 
 
 def _compile(cc: str, flags: tuple[str, ...], source: Path, target: Path) -> None:
-    cmd = [cc, *flags, "-o", str(target), str(source), "-lm"]
+    cmd = [*compiler_command(cc), *flags, "-o", str(target), str(source), "-lm"]
     res = _run_tool("C compiler", cmd)
     if res.returncode != 0:
         raise BuildError(
@@ -104,13 +157,74 @@ def _compile(cc: str, flags: tuple[str, ...], source: Path, target: Path) -> Non
         )
 
 
-def _probe(functions: dict[str, ca.Function]) -> dict:
-    """A known answer for the load check: `fk` at a fixed q, evaluated by CasADi (not by the C)."""
-    f = functions[PROBE_FUNCTION]
-    inputs = [[0.1 * (i + 1) for i in range(f.sparsity_in(k).numel())] for k in range(f.n_in())]
-    outputs = f.call([ca.DM(x) for x in inputs])
-    return {"function": PROBE_FUNCTION, "inputs": inputs,
-            "outputs": [[float(v) for v in ca.DM(o).full().ravel(order="F")] for o in outputs]}
+def _flat(value: ca.DM) -> list[float]:
+    return [float(v) for v in np.asarray(ca.DM(value).full()).ravel(order="F")]
+
+
+def _probe(spec: Robot, functions: dict[str, ca.Function]) -> dict:
+    """Known answers for the load check: every generated function at one point, by CasADi's
+    interpreter (not by the C), so a compiler that changes any operation of any function is caught.
+
+    The point is deterministic and non-degenerate: seeded joint values (a generic q, so no output
+    vanishes by symmetry; a singular draw would show as a non-finite answer, refused), a path that starts at the
+    tool and is in its speed ramp (desired position, velocity and acceleration all non-zero), a
+    wall 1 mm into the tool with damping (contact force, the index switch and the contact
+    dynamics all active) and, for `period`, also the free flight `chunk` starts from: a wall 0.5 m
+    away, the path's start and a gentler κ (at a generic q the index gradient is far from zero,
+    and κ = 30 climbs it to a singularity within 50 periods). `control` is probed once per null
+    flow, `control_law` with each flow's own null terms.
+    """
+    theta_layout = layouts(spec)["theta"]
+    n, m = spec.n, spec.task_dim
+    rng = np.random.default_rng(PROBE_SEED)
+    q, qd, tau = rng.uniform(-1.0, 1.0, n), rng.uniform(-0.6, 0.6, n), rng.uniform(-3.0, 3.0, n)
+    u, direction = (v / np.linalg.norm(v) for v in (rng.normal(size=m), rng.normal(size=m)))
+    tip = np.asarray(_flat(functions["fk"](q)))
+    t, kappa, dt = 0.1, 30.0, 1e-3
+
+    def theta(wall_ahead: float, null_flow: int = 0, kappa: float = kappa) -> np.ndarray:
+        values = {  # the paper's gains and wall (tests/_common.py paper_theta), damping on
+            "start": tip, "direction": direction, "speed": 0.4, "ramp_time": 0.2, "kp": [150.0] * m,
+            "kd": [30.0] * m, "kn": 50.0, "kappa": kappa, "wall_point": tip + wall_ahead * direction,
+            "wall_normal": -direction, "wall_stiffness": 2e5, "wall_damping": 50.0, "threshold": 1.0,
+            "force_switch": 1.0, "dt": dt, "null_flow": float(null_flow), "torque_clip": 1.0,
+        }
+        return np.concatenate([np.broadcast_to(np.asarray(values[name], float), (size,)) for name, size in theta_layout.fields])
+
+    contact, free = theta(-1e-3), theta(0.5, kappa=3.0)
+    free_start = {"theta": free, "z": np.concatenate([u, [0.0, 0.0]])}
+    point: dict[str, np.ndarray] = {
+        "q": q, "qd": qd, "tau": tau, "u": u, "t": np.array([t]), "kappa": np.array([kappa]), "dt": np.array([dt]),
+        "theta": contact, "x": np.concatenate([q, qd]), "z": np.concatenate([u, [0.0, t]]),
+    }
+    flows = [name for name in NULL_FLOWS if f"null_{name}" in functions]
+    variants: dict[str, list[dict[str, np.ndarray]]] = {
+        "period": [{}, free_start],
+        "control": [{"theta": theta(-1e-3, code)} for code in range(len(flows))],
+        "control_law": [],
+    }
+    for name in flows:  # the law at each flow's own null terms (the paper's use the Z law, the stable one tracks)
+        kernel = functions[f"null_{name}"]
+        terms = kernel.call([ca.DM(point[k]) for k in kernel.name_in()])
+        variants["control_law"].append({k: np.asarray(_flat(v)) for k, v in zip(NULL_OUTPUTS, terms, strict=False)})
+    cases = []
+    for name, f in functions.items():
+        if name in ACCUMULATED:
+            continue
+        for extra in variants.get(name, [{}]):
+            values = {**point, **extra}
+            inputs = [_flat(ca.DM(values[k])) for k in f.name_in()]
+            outputs = [_flat(o) for o in f.call([ca.DM(x) for x in inputs])]
+            bad = [nm for nm, o in zip(f.name_out(), outputs, strict=False) if not np.all(np.isfinite(o))]
+            if bad:
+                raise BuildError(f"the probe point is degenerate: CasADi evaluates {name} {bad[0]} to a non-finite value")
+            cases.append({"function": name, "inputs": inputs, "outputs": outputs})
+    accumulated = [
+        {"function": name, "step": step, "carry": [list(c) for c in carry],
+         "inputs": [_flat(ca.DM({**point, **free_start}[k])) for k in functions[name].name_in()]}
+        for name, (step, carry) in ACCUMULATED.items() if name in functions
+    ]
+    return {"seed": PROBE_SEED, "cases": cases, "accumulated": accumulated}
 
 
 def _load_check(directory: Path, cc: str) -> None:
@@ -140,23 +254,24 @@ def _generate(spec: Robot, options: BuildOptions, key: dict, digest: str, workdi
     finally:
         os.chdir(cwd)
     c_file = workdir / f"{prefix}.c"
-    source, _ = cheapen_large_kernels(c_file.read_text(), kernel_names(f"{prefix}_null_stable"))
-    c_file.write_text(source)
+    source, _ = cheapen_large_kernels(c_file.read_text(encoding="utf-8"), kernel_names(f"{prefix}_null_stable"))
+    c_file.write_text(source, encoding="utf-8")
     header = HEADER.format(
         casadi=ca.__version__,  # type: ignore[attr-defined]  # not in casadi's stubs
-        robot=spec.name, digest=digest,
+        robot=c_comment_text(spec.name), digest=digest,
     )
     for path in (c_file, workdir / f"{prefix}.h"):
-        path.write_text(header + path.read_text())
+        path.write_text(header + path.read_text(encoding="utf-8"))
     with open(c_file, "a") as fh:
         fh.write(ABI_PROBE.format(prefix=prefix))
     lib = workdir / f"lib{prefix}.so"
     compiler = options.resolved_compiler()
     flags = compile_flags(options, compiler_identity(compiler))
     _compile(compiler, flags, c_file, lib)
-    probe = _probe(functions)
+    probe = _probe(spec, functions)
     n = spec.n
     return {
+        "schema": MANIFEST_SCHEMA,
         "hash": digest,
         "prefix": prefix,
         "library": lib.name,

@@ -106,7 +106,7 @@ def export_bench(robots: tuple[str, ...] = ("DDArm-II", "panda", "iiwa14"), call
                     export_package(sc.robot, pkg, controller_params(sc), "bench")
                     subprocess.run(["make", "-C", str(pkg), f"OPT={EXPORT_OPT}"], check=True, capture_output=True)
                 write_samples_csv(pkg / "samples.csv", control_samples(result), sc.robot.n, len(sc.direction))
-                (pkg / "params.txt").write_text(params_text(controller_params(sc), "bench"))
+                (pkg / "params.txt").write_text(params_text(controller_params(sc), "bench"), encoding="utf-8")
                 row = {"opt": EXPORT_OPT, "cpu": cpu, "flow": flow, "run_status": result.raw.status,
                        "library_bytes": (pkg / "libnullimpact_controller.a").stat().st_size,
                        "agreement_rel": replay_agreement(pkg, result)}

@@ -22,6 +22,7 @@ controller (`export_bench`): single `ni_step` calls timed in C, with the static 
 
 from __future__ import annotations
 
+import math
 import os
 import platform
 import statistics
@@ -66,7 +67,7 @@ SCALING_TARGETS = {8: 20.0, 12: 40.0}
 def machine() -> dict:
     cpu = platform.processor()
     try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
+        for line in Path("/proc/cpuinfo").read_text(encoding="utf-8", errors="replace").splitlines():
             if line.startswith("model name"):
                 cpu = line.split(":", 1)[1].strip()
                 break
@@ -208,7 +209,7 @@ def _robot_toml(spec: RobotSpec, path: Path) -> Path:
     lines = [f'name = "{spec.name}"']
     for link in spec.links:
         lines += ["", "[[links]]", *(f"{key} = {getattr(link, key)!r}" for key in ("length", "com", "mass", "inertia"))]
-    path.write_text("\n".join(lines) + "\n")
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return path
 
 
@@ -239,10 +240,10 @@ def _scaling_row(n: int, duration: float, tmp: Path) -> dict:
             "run_ms": statistics.median(r.wall_time_s for r in runs[1:]) * 1e3, "status": runs[-1].status}
 
 
-def period_exponent(rows: list[dict]) -> float:
-    """Least-squares k in period_us ∝ n^k (NaN with fewer than two sizes)."""
+def period_exponent(rows: list[dict]) -> float | None:
+    """Least-squares k in period_us ∝ n^k; None with fewer than two sizes (no fit, never a NaN in bench.json)."""
     if len({r["n"] for r in rows}) < 2:
-        return float("nan")
+        return None
     logs_n = np.log([r["n"] for r in rows])
     logs_t = np.log([r["period_us"] for r in rows])
     return float(np.polyfit(logs_n, logs_t, 1)[0])
@@ -324,8 +325,9 @@ def run_bench(rounds: int = 7, duration: float = 1.5, numpy_duration: float | No
             key = f"codegen_clean_s_n{row['n']}"
             record[key] = row["codegen_clean_s"]
             targets[key] = ("<=", SCALING_TARGETS[row["n"]])
-    record["targets"] = {k: {"target": f"{op} {lim:g}", "value": record[k],
-                             "met": record[k] <= lim if op == "<=" else record[k] >= lim} for k, (op, lim) in targets.items()}
+    record["targets"] = {k: _target(record[k], op, lim) for k, (op, lim) in targets.items()}
+    if record["period_exponent"] is None:
+        record["targets"]["period_exponent"]["note"] = "no fit: the scaling rows need at least two sizes (--robots)"
     record["plant_targets"] = {k: {"target": f"<= {PLANT_TARGET_MS:g}", "value": v, "met": v <= PLANT_TARGET_MS}
                                for k, v in record["plants_ms"].items() if k.startswith("mujoco_")}
     echo(format_bench(record))
@@ -333,6 +335,24 @@ def run_bench(rounds: int = 7, duration: float = 1.5, numpy_duration: float | No
         echo("\n" + format_spatial(spatial_rows))
     record["export"] = export_bench(export_robots, echo=echo)
     return record
+
+
+def _target(value: float | None, op: str, limit: float) -> dict[str, Any]:
+    """A target's record entry; `met` is None when there is no value to compare."""
+    met = None if value is None else value <= limit if op == "<=" else value >= limit
+    return {"target": f"{op} {limit:g}", "value": value, "met": met}
+
+
+def finite_record(value: Any, notes: list[str], path: str = "") -> Any:
+    """`value` with every NaN or infinity replaced by None (JSON has neither), each one noted in `notes`."""
+    if isinstance(value, float) and not math.isfinite(value):
+        notes.append(f"{path or 'value'} was {value} (not a finite measurement): written as null")
+        return None
+    if isinstance(value, dict):
+        return {k: finite_record(x, notes, f"{path}.{k}" if path else str(k)) for k, x in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [finite_record(x, notes, f"{path}[{i}]") for i, x in enumerate(value)]
+    return value
 
 
 def format_bench(rec: dict) -> str:
@@ -353,12 +373,16 @@ def format_bench(rec: dict) -> str:
         f"{k.removesuffix('_ms').replace('_', '/')} {v:.1f} ms" if isinstance(v, float) else f"{k}: {v}" for k, v in plants.items()))
     lines.append("")
     for k, t in {**rec["targets"], **rec.get("plant_targets", {})}.items():
+        if t["value"] is None:
+            lines.append(f"----  {k:<20} {'—':>10}   target {t['target']} ({t.get('note', 'no value')})")
+            continue
         lines.append(f"{'PASS' if t['met'] else 'FAIL'}  {k:<20} {t['value']:>10.3f}   target {t['target']}")
     if rec["scaling"]:
         lines += ["", f"{'n':>3} {'codegen clean s':>16} {'period µs':>10} {'run ms':>8}  status"]
         for row in rec["scaling"]:
             lines.append(f"{row['n']:>3} {row['codegen_clean_s']:>16.1f} {row['period_us']:>10.2f} {row['run_ms']:>8.2f}  {row['status']}")
-        lines.append(f"period ∝ n^{rec['period_exponent']:.2f}")
+        exponent = rec["period_exponent"]
+        lines.append(f"period ∝ n^{exponent:.2f}" if exponent is not None else "period ∝ n^k: no fit from a single size")
     a = rec["agreement"]
     lines.append(f"\nagreement with project log: c_floor max |Δ| = {a['c_floor_max_abs_diff']:.1e}, "
                  f"casadi_call max |Δ| = {a['casadi_call_max_abs_diff']:.1e}, numpy max rel = {a['numpy_max_rel_diff']:.1e}")

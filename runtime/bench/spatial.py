@@ -111,7 +111,7 @@ def _mujoco(sc: Scenario, q0: np.ndarray) -> Callable[[], float] | None:
     from nullimpact.plants.mjcf import urdf_spec
 
     chain = cast(SpatialChain, sc.robot)  # the spatial bench
-    text = Path(chain.urdf).read_text()
+    text = Path(chain.urdf).read_text(encoding="utf-8")
     robot = urdf_spec(mujoco, text, chain.tool_link, chain.tool_point, _moving_and_locked(text, chain), chain.gravity)
     m = robot.spec.compile()
     if m.nv != chain.n:
@@ -152,7 +152,7 @@ def _pinocchio(sc: Scenario, q0: np.ndarray) -> Callable[[], float] | None:
         return None
     chain = cast(SpatialChain, sc.robot)  # the spatial bench
     full = pin.buildModelFromUrdf(chain.urdf)
-    locked = _moving_and_locked(Path(chain.urdf).read_text(), chain)
+    locked = _moving_and_locked(Path(chain.urdf).read_text(encoding="utf-8"), chain)
     ref = pin.neutral(full)
     ids = []
     for name, value in locked.items():

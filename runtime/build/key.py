@@ -15,6 +15,7 @@ import importlib.util
 import json
 import os
 import platform
+import shlex
 import shutil
 import subprocess
 import sys
@@ -148,7 +149,7 @@ def _normalised_digest(path: Path) -> bytes:
     raw = hashlib.sha256(path.read_bytes()).hexdigest()
     memo = default_root() / NORMALISED_MEMO / raw
     try:
-        known = memo.read_text()
+        known = memo.read_text(encoding="utf-8")
         if len(known) == 64:
             return bytes.fromhex(known)
     except (OSError, ValueError):
@@ -157,7 +158,7 @@ def _normalised_digest(path: Path) -> bytes:
     try:
         memo.parent.mkdir(parents=True, exist_ok=True)
         tmp = memo.with_name(f".{raw}.{os.getpid()}")
-        tmp.write_text(digest.hex())
+        tmp.write_text(digest.hex(), encoding="utf-8")
         os.replace(tmp, memo)
     except OSError:
         pass  # a read-only cache: the digest is only recomputed next time
@@ -201,7 +202,7 @@ def cpu_identity() -> str:
     """Machine and CPU model: code built with -march=native is only valid on this CPU."""
     model = ""
     try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
+        for line in Path("/proc/cpuinfo").read_text(encoding="utf-8").splitlines():
             if line.lower().startswith(("model name", "cpu model", "hardware")):
                 model = line.split(":", 1)[1].strip()
                 break
@@ -210,15 +211,29 @@ def cpu_identity() -> str:
     return f"{platform.machine()} {model or platform.processor()}".strip()
 
 
+def compiler_command(compiler: str) -> list[str]:
+    """The compiler as a command line: NULLIMPACT_CC / --cc may carry arguments ('ccache gcc',
+    'gcc -O0'), split as a shell would split words but never run through a shell."""
+    try:
+        words = shlex.split(compiler)
+    except ValueError as exc:
+        raise BuildError(f"C compiler {compiler!r} (NULLIMPACT_CC / --cc) cannot be split into words: {exc}") from None
+    if not words:
+        raise BuildError("C compiler '' (NULLIMPACT_CC / --cc) is empty: name a compiler, e.g. gcc")
+    return words
+
+
 @cache
 def compiler_identity(compiler: str) -> str:
     """First line of `<compiler> --version`; a clear BuildError if it cannot run."""
-    exe = shutil.which(compiler)
-    cmd = f"{compiler} --version"
+    words = compiler_command(compiler)
+    exe = shutil.which(words[0])
+    cmd = f"{words[0]} --version"
     if exe is None:
         raise BuildError(
-            f"C compiler {compiler!r} not found (command: {cmd}; stderr: none, no such program on "
-            f"PATH). Install gcc (apt-get install gcc) or point NULLIMPACT_CC / --cc at a compiler."
+            f"C compiler {words[0]!r} not found ({f'from {compiler!r}; ' if len(words) > 1 else ''}command: {cmd}; "
+            f"stderr: none, no such program on PATH). Install gcc (apt-get install gcc) or point NULLIMPACT_CC / --cc "
+            f"at a compiler."
         )
     try:
         res = run_tied([exe, "--version"], timeout=30)

@@ -139,6 +139,34 @@ class CompiledFunction:
         return outs[0] if len(outs) == 1 else tuple(outs)
 
 
+PROBE_RTOL = 1e-9
+"""How far a compiled value may lie from its known answer, relative to it. The C and CasADi's
+interpreter run the same operation sequence (after the same common-subexpression elimination) in
+IEEE double, without contraction (-std=c99) or reassociation, calling the same libm, so they agree
+to a few roundings; a changed operation moves a result by far more than 1e-9 of itself."""
+
+PROBE_ATOL = 1e-12
+"""The absolute slack, relative to the largest entry of the output (a cancellation to ~0 keeps
+roundings of its terms' size, not of its own)."""
+
+
+def _compare(path: Path, what: str, value: Any, expected: Any, where: str, equal_nan: bool = False) -> None:
+    """Raise LibraryError, naming the first differing entry, unless `value` matches `expected`
+    (`equal_nan`: a NaN matches a NaN, for two compiled results of the same run)."""
+    value = np.asarray(value, float).ravel(order="F")
+    expected = np.asarray(expected, float).ravel(order="F")
+    if value.shape != expected.shape:
+        raise LibraryError(f"{path} computes {what} with {value.size} values {where}, expected {expected.size}")
+    scale = max(1.0, float(np.max(np.abs(expected[np.isfinite(expected)]), initial=0.0)))
+    close = np.isclose(value, expected, rtol=PROBE_RTOL, atol=PROBE_ATOL * scale, equal_nan=equal_nan)
+    if not close.all():
+        i = int(np.argmin(close))
+        raise LibraryError(
+            f"{path} computes {what} = {value[i]:.10g} (entry {i}) {where}, expected {expected[i]:.10g}: "
+            "the compiled code is wrong"
+        )
+
+
 def _natural(a: np.ndarray) -> Any:
     """(1,1) -> float, (k,1) -> 1-D copy, otherwise a 2-D copy."""
     if a.shape == (1, 1):
@@ -175,23 +203,39 @@ class Library:
         self._check_probe(path)
 
     def _check_probe(self, path: Path) -> None:
-        """Call the manifest's probe function: the known answer (from CasADi's interpreter at build
-        time) catches a library that loads but computes garbage. Microseconds, so at every load."""
+        """Run the manifest's probe: every function against its known answer (from CasADi's
+        interpreter at build time), and each accumulated function (`chunk`) against repeated calls
+        of its step (`period`). It catches a library that loads but computes garbage, and a
+        compiler that changed one operation of one function. Below a millisecond for small arms."""
         probe = self.manifest["probe"]
-        fn = self.functions.get(probe["function"])
-        if fn is None:
-            raise LibraryError(f"{path}: the probe function {probe['function']!r} is not in the manifest")
-        got = fn(*probe["inputs"])
-        got = got if isinstance(got, tuple) else (got,)
-        for name, value, expected in zip(fn.output_names, got, probe["outputs"], strict=False):
-            value = np.asarray(value, float).ravel(order="F")
-            expected = np.asarray(expected, float)
-            # the same expression in C and in CasADi's interpreter: equal to a few roundings
-            if value.shape != expected.shape or not np.allclose(value, expected, rtol=1e-9, atol=1e-12):
-                raise LibraryError(
-                    f"{path} computes {probe['function']} {name} = {np.round(value, 6).tolist()[:6]} at the "
-                    f"probe point, expected {np.round(expected, 6).tolist()[:6]}: the compiled code is wrong"
-                )
+        for case in probe["cases"]:
+            fn = self.functions[case["function"]]
+            got = fn(*case["inputs"])
+            got = got if isinstance(got, tuple) else (got,)
+            for name, value, expected in zip(fn.output_names, got, case["outputs"], strict=False):
+                _compare(path, f"{fn.name} {name}", value, expected, "at the probe point")
+        for acc in probe["accumulated"]:
+            self._check_accumulated(path, acc)
+
+    def _check_accumulated(self, path: Path, acc: dict[str, Any]) -> None:
+        """`function` (K steps in one call) against K calls of `step`, each one's `carry` outputs
+        fed to the next one's inputs: column block k of every output is step k's output."""
+        fn, step = self.functions[acc["function"]], self.functions[acc["step"]]
+        got = fn(*acc["inputs"])
+        got = [np.atleast_2d(np.asarray(g, float).T).T if np.ndim(g) < 2 else np.asarray(g) for g in
+               (got if isinstance(got, tuple) else (got,))]
+        widths = [_shape(e)[1] for e in self.manifest["functions"][acc["step"]]["outputs"]]
+        repeats = _shape(self.manifest["functions"][acc["function"]]["outputs"][0])[1] // widths[0]
+        args = [np.asarray(v, float) for v in acc["inputs"]]
+        for k in range(repeats):
+            outs = step(*args)
+            outs = outs if isinstance(outs, tuple) else (outs,)
+            for name, width, value, whole in zip(step.output_names, widths, outs, got, strict=False):
+                block = whole.reshape(whole.shape[0], -1)[:, k * width:(k + 1) * width]
+                # compiled against compiled: a run that leaves the sane range does so in both
+                _compare(path, f"{fn.name} {name}", block, value, f"in {acc['step']} {k + 1} of {repeats}", equal_nan=True)
+            for out, into in acc["carry"]:
+                args[into] = np.asarray(outs[out], float).ravel(order="F")
 
     def __getitem__(self, name: str) -> CompiledFunction:
         return self.functions[name]

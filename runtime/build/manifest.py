@@ -10,12 +10,17 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from pathlib import Path
 from typing import Any
 
 from nullimpact.errors import NullimpactError
 
 MANIFEST_NAME = "manifest.json"
+
+MANIFEST_SCHEMA = 2
+"""The manifest's format (`schema`). 2: the probe holds a known answer for every function. A manifest
+of another schema (1 had none and one probed function) is a corrupt build, rebuilt, never misread."""
 
 
 class CorruptBuild(NullimpactError):
@@ -49,7 +54,8 @@ def _is_hex(x: Any) -> bool:
 
 
 def _is_numbers(x: Any) -> bool:
-    return isinstance(x, list) and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in x)
+    return isinstance(x, list) and all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in x)
 
 
 def _io_problem(entries: Any) -> str | None:
@@ -71,6 +77,8 @@ def manifest_problem(m: Any) -> str | None:
     """
     if not isinstance(m, dict):
         return "is not a JSON object"
+    if m.get("schema") != MANIFEST_SCHEMA:
+        return f"schema is {'missing' if 'schema' not in m else repr(m['schema'])}, not {MANIFEST_SCHEMA} (a build of another version)"
     if not _is_hex(m.get("hash")):
         return "hash is not a 64-digit hex string"
     prefix = prefix_for(m["hash"])
@@ -93,10 +101,9 @@ def manifest_problem(m: Any) -> str | None:
             for k in ("theta", "memory", "substep", "control")),
          "a table of theta, memory, substep and control layouts ([[name, size], ...])"),
         ("functions", isinstance(m.get("functions"), dict) and len(m["functions"]) > 0, "a non-empty table"),
-        ("probe", isinstance(m.get("probe"), dict) and isinstance(m["probe"].get("function"), str)
-         and isinstance(m["probe"].get("inputs"), list) and all(_is_numbers(x) for x in m["probe"]["inputs"])
-         and isinstance(m["probe"].get("outputs"), list) and all(_is_numbers(x) for x in m["probe"]["outputs"]),
-         "a table {function, inputs, outputs} with lists of numbers"),
+        ("probe", isinstance(m.get("probe"), dict) and isinstance(m["probe"].get("cases"), list)
+         and isinstance(m["probe"].get("accumulated"), list),
+         "a table {cases, accumulated} of lists"),
     ]
     for key, ok, expected in checks:
         if not ok:
@@ -108,6 +115,50 @@ def manifest_problem(m: Any) -> str | None:
             problem = _io_problem(info.get(side))
             if problem:
                 return f"functions.{name}.{side} {problem}"
+    return _probe_problem(m["probe"], m["functions"])
+
+
+def _sizes(info: dict[str, Any], side: str) -> list[int]:
+    return [e["shape"][0] * e["shape"][1] for e in info[side]]
+
+
+def _probe_problem(probe: dict[str, Any], functions: dict[str, Any]) -> str | None:
+    """What is wrong with the probe: every function needs a known answer (a case) or an accumulated
+    check, and each case's values must have the sizes of its function's inputs and outputs."""
+    covered = set()
+    for i, case in enumerate(probe["cases"]):
+        where = f"probe.cases[{i}]"
+        if not isinstance(case, dict) or case.get("function") not in functions:
+            return f"{where} names no function of the manifest"
+        info = functions[case["function"]]
+        for side in ("inputs", "outputs"):
+            values = case.get(side)
+            if not isinstance(values, list) or not all(_is_numbers(v) for v in values):
+                return f"{where}.{side} is not a list of lists of finite numbers"
+            if [len(v) for v in values] != _sizes(info, side):
+                return f"{where}.{side} do not have the sizes of {case['function']}'s {side}"
+        covered.add(case["function"])
+    for i, acc in enumerate(probe["accumulated"]):
+        where = f"probe.accumulated[{i}]"
+        if not isinstance(acc, dict) or acc.get("function") not in functions or acc.get("step") not in functions:
+            return f"{where} names no function and step of the manifest"
+        info, step = functions[acc["function"]], functions[acc["step"]]
+        values, carry = acc.get("inputs"), acc.get("carry")
+        if not isinstance(values, list) or not all(_is_numbers(v) for v in values) or [len(v) for v in values] != _sizes(info, "inputs"):
+            return f"{where}.inputs do not have the sizes of {acc['function']}'s inputs"
+        n_in, n_out = len(step["inputs"]), len(step["outputs"])
+        if (len(info["inputs"]) != n_in or len(info["outputs"]) != n_out or not isinstance(carry, list)
+                or not all(isinstance(c, list) and len(c) == 2 and _is_int(c[0]) and _is_int(c[1])
+                           and c[0] < n_out and c[1] < n_in for c in carry)):
+            return f"{where} is not {{function, step, carry = [[output, input], ...], inputs}} of matching functions"
+        for a, b in zip(info["outputs"], step["outputs"], strict=False):
+            rows, cols = a["shape"]
+            if rows != b["shape"][0] or b["shape"][1] == 0 or cols % b["shape"][1] != 0:
+                return f"{where}: {acc['function']} output {a['name']!r} is no stack of {acc['step']}'s"
+        covered.add(acc["function"])
+    missing = sorted(set(functions) - covered)
+    if missing:
+        return f"probe has no known answer for {', '.join(missing[:5])}"
     return None
 
 
@@ -115,7 +166,7 @@ def verify_build(directory: Path, expected_hash: str | None = None) -> dict[str,
     """Return the manifest of a complete, untampered build, or raise CorruptBuild."""
     path = directory / MANIFEST_NAME
     try:
-        manifest = json.loads(path.read_text())
+        manifest = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise MissingBuild(f"{path} is missing (no complete build here)") from None
     except (OSError, ValueError, RecursionError) as exc:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import errno
 import os
 import re
 import signal
@@ -11,6 +12,7 @@ import warnings
 from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
+from typing import Any, TextIO, cast
 
 from nullimpact.description import validation as v
 from nullimpact.errors import ConfigError, NullimpactError, interrupt_behind
@@ -112,14 +114,15 @@ def _plant_options(sc, args: argparse.Namespace):
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from nullimpact.description.scenario import default_toml
+    if args.print_config:  # the descriptions only: never loads a library
+        from nullimpact.description.scenario import default_toml
+
+        print(default_toml(_robot_scenario(args), args.robot) if args.robot else default_toml())
+        return 0
     from nullimpact.experiment.run import run_scenario
     from nullimpact.reports.outputs import prepare_out_dir
     from nullimpact.reports.run_files import RUN_FILES, format_summary, write_run
 
-    if args.print_config:
-        print(default_toml(_robot_scenario(args), args.robot) if args.robot else default_toml())
-        return 0
     sc = _scenario(args)
     out = prepare_out_dir(Path(args.out), RUN_FILES, args.force)
     with warnings.catch_warnings(record=True) as caught:
@@ -157,6 +160,9 @@ def _robots(text: str) -> tuple[int, ...]:
         counts = ()
     if not counts or any(not MIN_LINKS <= n <= MAX_LINKS for n in counts):
         raise ConfigError(f"--robots = {text!r}: expected comma-separated link counts from {MIN_LINKS} to {MAX_LINKS}")
+    repeated = next((n for i, n in enumerate(counts) if n in counts[:i]), None)
+    if repeated is not None:
+        raise ConfigError(f"--robots = {text!r}: {repeated} is listed twice; each link count is one scaling row")
     return counts
 
 
@@ -171,21 +177,38 @@ def _cmd_compare_plants(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from nullimpact.bench.planar import run_bench
+    from nullimpact.bench.planar import finite_record, run_bench
     from nullimpact.description.scenario import Scenario, with_values
-    from nullimpact.reports.outputs import ensure_writable_dir, write_json
+    from nullimpact.reports.outputs import write_json
 
     _count("--rounds", args.rounds, 1, 1000)
     with_values(Scenario(), {"timing.duration": args.duration}, _option("--duration"))
     _budget(args)
     robots = _robots(args.robots)
     if args.json:  # fail now, not after minutes of timing
-        ensure_writable_dir(Path(args.json).parent)
+        _check_json_path(Path(args.json), args.json)
+    if len(robots) < 2:
+        print(f"note: --robots = {args.robots!r} is one size: no period_exponent fit (null in the JSON)", file=sys.stderr)
     record = run_bench(rounds=args.rounds, duration=args.duration, robots=robots)
     if args.json:
+        notes: list[str] = []
+        record = finite_record(record, notes)
+        if notes:
+            record["notes"] = notes
         write_json(Path(args.json), record)
         print(f"wrote {args.json}")
     return 0
+
+
+def _check_json_path(path: Path, text: str) -> None:
+    """--json FILE: a file that can be written (its directory exists or can be made, and is writable)."""
+    from nullimpact.reports.outputs import ensure_writable_dir
+
+    if path.is_dir() or text.endswith(("/", os.sep)):
+        raise ConfigError(f"--json = {text!r} is a directory: give a file name, e.g. {os.path.join(text, 'bench.json')}")
+    if path.exists() and not os.access(path, os.W_OK):
+        raise ConfigError(f"--json = {text!r}: the file exists and cannot be written")
+    ensure_writable_dir(path.parent)
 
 
 ROBOT_HELP = "robot TOML file (planar links, or a spatial [robot] table), a spatial built-in (panda, iiwa14) or a .urdf file"
@@ -351,13 +374,78 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+BROKEN_PIPE_EXIT = 141
+"""Exit code when the reader of stdout went away (`nullimpact codegen | true`): 128 + SIGPIPE, as shells do."""
+
+
+def _tolerant_streams() -> None:
+    """stdout and stderr that never raise on a character the locale cannot encode (α, × under
+    LC_ALL=C): such a character is written as a backslash escape instead."""
+    for stream in (sys.stdout, sys.stderr):
+        reconfigure = getattr(stream, "reconfigure", None)
+        if reconfigure is not None:
+            try:
+                reconfigure(errors="backslashreplace")
+            except (ValueError, OSError):  # a closed or detached stream: nothing to protect
+                pass
+
+
+class StdoutError(OSError):
+    """Standard output could not be written: its reader went away or its disk is full."""
+
+
+class _GuardedStdout:
+    """sys.stdout for the duration of a command: an OSError while writing or flushing it becomes a
+    StdoutError, so `main` tells a broken stdout from any other OSError."""
+
+    def __init__(self, stream: TextIO) -> None:
+        self._stream = stream
+
+    def write(self, text: str) -> int:
+        try:
+            return self._stream.write(text)
+        except OSError as exc:
+            raise StdoutError(exc.errno, exc.strerror) from exc
+
+    def flush(self) -> None:
+        try:
+            self._stream.flush()
+        except OSError as exc:
+            raise StdoutError(exc.errno, exc.strerror) from exc
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._stream, name)
+
+
+def _drop_stdout(stream: TextIO) -> None:
+    """Point stdout at /dev/null so the interpreter's flush at exit does not fail a second time."""
     try:
-        return int(args.func(args) or 0)
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, stream.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):  # not a real file (a test's capture): nothing is flushed at exit
+        pass
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    _tolerant_streams()
+    stdout = sys.stdout
+    sys.stdout = cast(TextIO, _GuardedStdout(stdout))
+    command = "nullimpact"
+    try:
+        args = build_parser().parse_args(argv)  # --help writes to stdout too
+        command = f"nullimpact {args.command}"
+        code = int(args.func(args) or 0)
+        sys.stdout.flush()  # a broken stdout fails here, inside the handlers, not at exit
+        return code
     except NullimpactError as exc:
-        print(f"nullimpact {args.command}: error: {exc}", file=sys.stderr)
+        print(f"{command}: error: {exc}", file=sys.stderr)
+        return 2
+    except StdoutError as exc:
+        _drop_stdout(stdout)
+        if exc.errno == errno.EPIPE:
+            return BROKEN_PIPE_EXIT
+        print(f"{command}: error: cannot write to standard output: {exc.strerror or exc}", file=sys.stderr)
         return 2
     except BaseException as exc:
         interrupt = interrupt_behind(exc)  # also one that CasADi re-raised as a SystemError
@@ -365,8 +453,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # later Ctrl-Cs: as quiet as the first
         detail = f": {interrupt}" if str(interrupt) else ""
-        print(f"nullimpact {args.command}: interrupted{detail}", file=sys.stderr)
+        print(f"{command}: interrupted{detail}", file=sys.stderr)
         return 130
+    finally:
+        sys.stdout = stdout
 
 
 if __name__ == "__main__":

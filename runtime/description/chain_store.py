@@ -10,6 +10,11 @@ resolved chain is stored as JSON under `<cache root>/robots/<key>.json`, keyed b
 
 A hit rebuilds the chain with `SpatialChain.from_dict` without touching yourdfpy; a miss (or a
 store that cannot be written) reads the URDF as `spatial_robot.chain_from_mapping` does.
+
+A store entry is not trusted: it carries the sha256 of its chain, and the chain is checked like
+any input (`urdf_chain.check_chain`: sizes, finite rigid origins, unit axes, limits, masses and
+inertias, the task split in range). An entry that fails either check is damaged and is replaced
+by a fresh reading of the URDF, so a damaged store never changes results nor reaches CasADi.
 """
 
 from __future__ import annotations
@@ -26,10 +31,12 @@ from typing import Any
 from nullimpact.build.cache import default_root
 from nullimpact.build.key import source_digest
 from nullimpact.description.builtin import BUILTIN_ROBOTS, builtin_urdf, chain_from_mapping
-from nullimpact.description.urdf_chain import SpatialChain
+from nullimpact.description.urdf_chain import SpatialChain, check_chain, read_urdf_bytes
 from nullimpact.errors import ConfigError
 
 STORE_DIR = "robots"
+STORE_FORMAT = 2
+"""Version of an entry's layout ({"format", "sha256", "chain"}); entries of another are re-read."""
 
 
 def _urdf_file(urdf: Any, base_dir: Path | None) -> Path | None:
@@ -48,9 +55,9 @@ def request_key(data: Mapping[str, Any], base_dir: Path | None = None) -> str | 
     if file is None:
         return None
     try:
-        urdf_bytes = file.read_bytes()
-    except OSError:
-        return None
+        urdf_bytes = read_urdf_bytes(file, str(file))  # a FIFO, device or huge file is refused unread
+    except ConfigError:
+        return None  # the reader names the problem
     try:
         options = json.dumps({k: x for k, x in data.items() if k != "urdf"}, sort_keys=True)
     except (TypeError, ValueError):
@@ -64,22 +71,38 @@ def request_key(data: Mapping[str, Any], base_dir: Path | None = None) -> str | 
     return hashlib.sha256(json.dumps(record, sort_keys=True).encode()).hexdigest()
 
 
+def _chain_digest(data: Any) -> str:
+    return hashlib.sha256(json.dumps(data, sort_keys=True, allow_nan=False).encode()).hexdigest()
+
+
 def _read(path: Path, file: Path | None) -> SpatialChain | None:
+    """The stored chain, or None when the entry is missing, damaged or fails `check_chain`."""
     try:
-        chain = SpatialChain.from_dict(json.loads(path.read_text()))
-    except (OSError, ValueError, KeyError, TypeError):
-        return None  # missing or damaged: read the URDF again
+        entry = json.loads(path.read_text(encoding="utf-8"))
+        if not isinstance(entry, dict) or entry.get("format") != STORE_FORMAT:
+            return None
+        data = entry["chain"]
+        if entry.get("sha256") != _chain_digest(data):
+            return None
+        chain = SpatialChain.from_dict(data)
+        if chain.task_joints is None:
+            return None  # a resolved chain always has its split
+        check_chain(chain, str(path))
+    except Exception:  # any damage (bad JSON, wrong shapes or types, failed checks): read the URDF again
+        return None
     return dataclasses.replace(chain, urdf=str(file) if file else "")
 
 
 def _write(path: Path, chain: SpatialChain) -> None:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
+        data = chain.to_dict()
+        text = json.dumps({"format": STORE_FORMAT, "sha256": _chain_digest(data), "chain": data})
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
         with os.fdopen(fd, "w") as fh:
-            json.dump(chain.to_dict(), fh)
+            fh.write(text)
         os.replace(tmp, path)
-    except OSError:
+    except (OSError, ValueError):
         pass  # a read-only cache only costs the next caller the parse
 
 

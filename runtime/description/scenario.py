@@ -325,7 +325,7 @@ def default_scenario(robot: Robot | None = None) -> Scenario:
     chain = cast(SpatialChain, robot)  # not planar: a chain
     d = spatial_setup.defaults_for(chain)
     start = spatial_setup.chain_points(chain, d.seed)[:, -1]
-    inward = np.array([1.0, 0.0, 0.0])
+    inward = np.array(d.inward)
     return Scenario(
         robot=chain,
         wall=Wall(point=tuple((start + spatial_setup.WALL_AHEAD * inward).tolist()), normal=tuple((-inward).tolist())),
@@ -366,20 +366,63 @@ def load_scenario(path: str | Path) -> Scenario:
     return scenario_from_dict(data, source=str(path), base_dir=path.parent)
 
 
+def _toml_value(x: Any) -> str:
+    """One TOML value: strings quoted as JSON (a subset of TOML's basic strings), lists and tuples as arrays."""
+    if isinstance(x, bool):
+        return "true" if x else "false"
+    if isinstance(x, str):
+        return json.dumps(x)
+    if isinstance(x, (list, tuple)):
+        return "[" + ", ".join(_toml_value(i) for i in x) + "]"
+    if isinstance(x, Path):
+        return json.dumps(str(x))
+    return repr(x)
+
+
+def _toml_table(name: str, table: Mapping[str, Any], array: bool = False) -> list[str]:
+    """`table` as a TOML table `[name]` (or one entry of `[[name]]`), sub-tables and arrays of tables after its keys."""
+    lines = [f"[[{name}]]" if array else f"[{name}]"]
+    nested: list[str] = []
+    for key, value in table.items():
+        if isinstance(value, Mapping):
+            nested += _toml_table(f"{name}.{key}", value)
+        elif isinstance(value, (list, tuple)) and value and all(isinstance(x, Mapping) for x in value):
+            for entry in value:
+                nested += _toml_table(f"{name}.{key}", entry, array=True)
+        else:
+            bare = str(key).replace("_", "").replace("-", "").isalnum() and str(key).isascii()
+            lines.append(f"{key if bare else json.dumps(str(key))} = {_toml_value(value)}")
+    return lines + nested
+
+
+def _robot_toml(s: Scenario, robot_name: str | None) -> tuple[str | None, list[str]]:
+    """How the printed scenario names its robot so that it reads back as the same robot: the value
+    of `robot = ...` (None: a table, or the default robot), and the `[robot]` table's lines.
+
+    Planar robots other than DDArm-II are printed as their table (a path string is read as a
+    planar robot TOML relative to the scenario file); built-in spatial arms by name; a URDF by its
+    absolute path; a robot TOML's spatial `[robot]` table as that table, its urdf made absolute."""
+    if s.robot.kind is RobotKind.PLANAR:
+        if s.robot == DDARM_II:
+            return None, []
+        return None, _toml_table("robot", s.robot.to_dict())
+    if robot_name is None or is_spatial_robot(robot_name):
+        if robot_name is not None and robot_name.lower().endswith(".urdf"):
+            return str(Path(robot_name).resolve()), []
+        return robot_name or s.robot.name, []
+    path = Path(robot_name)
+    table = dict(v.read_toml(path, "robot").get("robot") or {})
+    urdf = Path(str(table["urdf"]))
+    table["urdf"] = str(urdf if urdf.is_absolute() else (path.parent / urdf).resolve())
+    return None, _toml_table("robot", table)
+
+
 def default_toml(s: Scenario | None = None, robot_name: str | None = None) -> str:
-    """The defaults as a commented TOML file (`nullimpact run [--robot R] --print-config`)."""
+    """The defaults as a commented TOML file (`nullimpact run [--robot R] --print-config`); it
+    reads back (scenario_from_dict) as the same scenario, whatever kind of robot it names."""
     s = s or Scenario()
     d = s.to_dict()
-
-    def fmt(x: Any) -> str:
-        if isinstance(x, bool):
-            return "true" if x else "false"
-        if isinstance(x, str):
-            return json.dumps(x)
-        if isinstance(x, list):
-            return "[" + ", ".join(fmt(i) for i in x) + "]"
-        return repr(x)
-
+    fmt = _toml_value
     lines = [
         "# nullimpact scenario (defaults: the paper's section 5, formulation.md)",
         f'plant = {fmt(s.plant)}   # one of: {", ".join(PLANTS)} (mujoco: pip install \'nullimpact[mujoco]\')',
@@ -388,14 +431,21 @@ def default_toml(s: Scenario | None = None, robot_name: str | None = None) -> st
         '# robot = "my_robot.toml"   # default: DDArm-II (Table 1); or a [robot] table with [[robot.links]]',
         "",
     ]
+    lines[3] = f"q0 = {fmt(s.q0)}   # " + lines[3].split("# ", 1)[1]
+    name, robot_table = _robot_toml(s, robot_name)
     if s.spatial:  # the spatial robot's own defaults (docs/spatial-arms.md)
-        lines[3] = 'q0 = "optimal"   # "optimal" (IPOPT maximiser of the index within the joint limits) or 7 angles'
-        lines[4] = f"robot = {fmt(robot_name or s.robot.name)}   # panda, iiwa14, a .urdf path or a [robot] table"
+        lines[3] = f"q0 = {fmt(s.q0)}   # \"optimal\" (IPOPT maximiser of the index within the joint limits) or 7 angles"
+        lines[4] = (f"robot = {fmt(name)}   # panda, iiwa14, a .urdf path or a [robot] table" if name is not None
+                    else f"# robot: the [robot] table below (from {robot_name})")
         assert s.q0_seed is not None  # a spatial scenario printed here is a default one, which has its seed
         lines.insert(5, f"q0_seed = {fmt(list(s.q0_seed))}   # IPOPT's start")
-    for name in ("wall", "trajectory", "gains", "timing", "impact", "limits"):
-        lines.append(f"[{name}]")
-        for k, x in d[name].items():
+    elif robot_table:
+        lines[4] = f"# robot: the [robot] table below ({s.robot.name}{f', from {robot_name}' if robot_name else ''})"
+    if robot_table:
+        lines += robot_table + [""]
+    for section in ("wall", "trajectory", "gains", "timing", "impact", "limits"):
+        lines.append(f"[{section}]")
+        for k, x in d[section].items():
             lines.append(f"{k} = {fmt(x)}")
         lines.append("")
     return "\n".join(lines)

@@ -147,7 +147,7 @@ def read_toml(path: str | Path, what: str) -> dict[str, Any]:
         if path.exists() and path.stat().st_size > MAX_TOML_BYTES:
             raise ConfigError(f"{what} file {show(str(path))} has {path.stat().st_size:,} bytes, more than "
                               f"the {MAX_TOML_BYTES:,} a config file may have")
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except ConfigError:
         raise
     except FileNotFoundError:

@@ -227,7 +227,11 @@ def optimal_q0(
     return q
 
 
-LIMIT_MARGIN = 0.05  # rad kept from each joint limit by IPOPT's bounds (a run starts inside its range)
+LIMIT_MARGIN_SHARE = 0.05
+"""Share of each joint's range that IPOPT's bounds keep from either limit, so a run starts with
+room to move: the null motion and the impact push joints, and a start on the limit's edge stops
+the run at once (`joint_limit`)."""
+LIMIT_MARGIN = 0.05  # rad: the least margin, for joints with a narrow range
 
 
 @lru_cache(maxsize=8)
@@ -239,9 +243,13 @@ def _spatial_problem(chain) -> IndexMaxProblem:
 
 
 def spatial_bounds(chain) -> tuple[np.ndarray, np.ndarray]:
-    """IPOPT's box: each joint's URDF range shrunk by LIMIT_MARGIN (continuous: ±2π)."""
-    lower = np.where(np.isfinite(chain.lower), chain.lower + LIMIT_MARGIN, -2 * np.pi)
-    upper = np.where(np.isfinite(chain.upper), chain.upper - LIMIT_MARGIN, 2 * np.pi)
+    """IPOPT's box: each joint's URDF range shrunk at both ends by LIMIT_MARGIN_SHARE of its
+    width, at least LIMIT_MARGIN (continuous: ±2π)."""
+    finite = np.isfinite(chain.lower) & np.isfinite(chain.upper)
+    width = np.where(finite, chain.upper - chain.lower, 0.0)
+    margin = np.maximum(LIMIT_MARGIN, LIMIT_MARGIN_SHARE * width)
+    lower = np.where(finite, chain.lower + margin, -2 * np.pi)
+    upper = np.where(finite, chain.upper - margin, 2 * np.pi)
     return lower, upper
 
 

@@ -48,7 +48,7 @@ BOUND_ZONE = 1e-2
 stops μ/ν short of a bound that pulls with ν (μ ≈ tol): 6.7e-5 and 1.7e-3 rad on Panda
 unknown-wall samples with weak pulls, where the unaccounted pull shows as a reduced gradient
 μ/(gap·|∇m|), 3e-7 at 1.7e-3 rad; beyond 1e-2 rad it stays below 1e-7 for |∇m| ≥ 1e-2.
-1e-2 rad is a fifth of LIMIT_MARGIN. Whether a gap is small enough for its pull is the
+1e-2 rad is a fifth of the least LIMIT_MARGIN. Whether a gap is small enough for its pull is the
 complementarity test's to decide."""
 
 COMPLEMENTARITY_TOL = 1e-6

@@ -12,6 +12,7 @@ import numpy as np
 
 from nullimpact.build.key import BuildOptions
 from nullimpact.build.layouts import memory_layout
+from nullimpact.description import workspace
 from nullimpact.description.planar import RobotSpec
 from nullimpact.description.scenario import Scenario, default_scenario
 from nullimpact.description.urdf_chain import SpatialChain
@@ -118,10 +119,12 @@ def resolve_q0(model: Model, sc: Scenario) -> np.ndarray:
     return q0
 
 
-def workspace_note(sc: Scenario) -> str | None:
-    """A preflight warning when a planar arm's desired path (held on the wall past it) leaves its reach."""
+def workspace_note(model: Model, sc: Scenario, q0: np.ndarray) -> str | None:
+    """A preflight warning when the desired path leaves the arm's reach: for a planar arm the
+    whole path held on the wall past it; for a spatial arm the path from q0 to the wall, walked
+    within the joint limits (and, for the paper flow, away from the split's singularity)."""
     if sc.spatial:
-        return None
+        return _spatial_path_note(model, sc, q0)
     tr = sc.trajectory
     robot = cast(RobotSpec, sc.robot)  # planar
     left = path_leaves_workspace(robot, np.asarray(tr.start), sc.direction, tr.speed, tr.ramp_time,
@@ -133,6 +136,28 @@ def workspace_note(sc: Scenario) -> str | None:
             f"(reach {inner:.3f} to {outer:.3f} m) at t = {left[0]:.3f} s ({left[1]:.3f} m from the base): "
             f"the arm will be pulled into a stretched or folded singular configuration; expect a "
             f"`singular` stop or a divergence near it; shorten timing.duration or move the start or the wall")
+
+
+SPATIAL_PATH_STEP = 0.02
+"""m between the checked points of a spatial path (the walk's cost is per point)."""
+
+
+def _spatial_path_note(model: Model, sc: Scenario, q0: np.ndarray) -> str | None:
+    chain = cast(SpatialChain, sc.robot)
+    start, n_w = np.asarray(sc.trajectory.start, float), np.asarray(sc.wall.normal, float)
+    approach = -float(sc.direction @ n_w)
+    if approach <= 0:
+        return None  # the path never meets the wall: the reach note below says so
+    gap = float((start - np.asarray(sc.wall.point)) @ n_w) / approach
+    path = workspace.straight(start, sc.direction, gap + workspace.PAST_THE_WALL, SPATIAL_PATH_STEP)
+    limit = sc.limits.max_condition if sc.uses_partition else float("inf")
+    check = workspace.walk_path(chain, q0, path, margin_share=0.0, condition_limit=limit,
+                                kinematics=lambda q: (model.jacobian(q), model.fk(q)))  # the compiled C
+    if check.reachable:
+        return None
+    return (f"the desired path from trajectory.start to the wall may not be followed by {chain.name!r}: "
+            f"{check.reason}; expect a `joint_limit` or `singular` stop; move trajectory.start, the wall "
+            f"or q0_seed (docs/spatial-arms.md)")
 
 
 def preflight(model: Model, sc: Scenario, q0: np.ndarray) -> list[str]:
@@ -163,7 +188,7 @@ def preflight(model: Model, sc: Scenario, q0: np.ndarray) -> list[str]:
             f"only {per_contact:.1f} substeps fall in one contact half-period (π/ω = "
             f"{math.pi / omega * 1e3:.2f} ms); peaks and impulses will be coarse: raise timing.substeps"
         )
-    for note in (workspace_note(sc), unstable_gains(sc), initial_null_flow_note(model, sc, q0)):
+    for note in (workspace_note(model, sc, q0), unstable_gains(sc), initial_null_flow_note(model, sc, q0)):
         if note:
             notes.append(note)
     # does the commanded path reach the wall at all?

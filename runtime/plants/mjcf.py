@@ -7,16 +7,22 @@ inequality; x and y never enter planar motion (every hinge is about z and ω sta
 along z), so they are set to max(I_z, m l²/12), which satisfies it (2·I_x >= I_z).
 No joint limits, damping, armature or friction: the project's arm has none.
 
-A URDF robot goes through MuJoCo's own URDF import (`urdf_spec`): meshes stripped
-(the arm's inertia is in <inertial>, contact is the plant's), locked joints made fixed
-at their locked values, static links kept as bodies so the tool link can carry the
-tool site. `robot_spec` sends a spatial chain through it: every moving joint off the chain
-is locked at the value the chain was built with (urdf_chain: locked_joints, else 0 clipped to
-its range), the tool site sits at the chain's tool point in the last moving joint's child link.
+A URDF robot goes through MuJoCo's own URDF import (`urdf_spec`): only the robot's direct
+<link> and <joint> children are kept (extension blocks such as <transmission> or <ros2_control>
+hold <joint> elements of their own), meshes stripped (the arm's inertia is in <inertial>,
+contact is the plant's), locked joints made fixed at their locked values, static links kept as
+bodies so the tool link can carry the tool site. `robot_spec` sends a spatial chain through it
+after folding every link that is not moved by one of the chain's joints (fixed links, locked
+branches, sensors on the base) into the body that carries it, at the value the chain locked it
+(urdf_chain: locked_joints, else 0 clipped to its range), exactly as the chain merged it: MuJoCo
+refuses some inertias of links that never move on their own (tiny antenna links, massless points),
+and the merged bodies are the ones the chain checked. The tool site sits at the chain's tool
+point in the last moving joint's child link.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Mapping
@@ -29,7 +35,7 @@ import numpy as np
 
 from nullimpact.description.planar import RobotSpec
 from nullimpact.description.robot import Robot
-from nullimpact.description.urdf_chain import SpatialChain
+from nullimpact.description.urdf_chain import SpatialChain, joint_motion, merge_inertias
 from nullimpact.errors import ConfigError
 from nullimpact.vocab import RobotKind
 
@@ -45,6 +51,10 @@ URDF_COMPILER: dict[str, Any] = {  # str values; Any as it is passed as **kwargs
 """MuJoCo's URDF import options, all explicit, so its mass matrix is the project's."""
 MIN_INERTIA = 1e-12
 """kg m²: MuJoCo refuses a zero inertia; a link with I = 0 (allowed when com > 0) gets this."""
+MJ_MINVAL = 1e-15
+"""MuJoCo's mjMINVAL: the smallest principal moment (and mass of a moving body) it accepts."""
+
+_log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -146,11 +156,14 @@ def urdf_spec(mujoco: ModuleType, urdf: str, tool_link: str, tool_offset: tuple[
     joint damping, friction and armature are zeroed (the project's arm has none).
     """
     root = ET.fromstring(urdf)
-    for link in root.iter("link"):
+    for el in list(root):
+        if el.tag not in ("link", "joint"):
+            root.remove(el)  # extension blocks (transmission, ros2_control, gazebo, a user's mujoco), materials
+    for link in root.findall("link"):
         for tag in ("visual", "collision"):
             for el in link.findall(tag):
                 link.remove(el)
-    joints = {j.get("name"): j for j in root.iter("joint")}
+    joints = {j.get("name"): j for j in root.findall("joint")}
     for name, value in locked.items():
         _lock(joints[name], float(value))
     ext = ET.Element("mujoco")
@@ -171,42 +184,153 @@ def _chain_urdf(chain: SpatialChain) -> str:
     if not path:
         raise ConfigError(f"robot {chain.name!r}: plant = 'mujoco' needs the URDF the chain came from, and none is recorded")
     try:
-        return Path(path).read_text()
+        return Path(path).read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError(f"robot {chain.name!r}: cannot read its URDF {path} for the MuJoCo plant ({exc.strerror})") from None
 
 
-def _off_chain_locks(root: ET.Element, chain: SpatialChain) -> dict[str, float]:
-    """Every moving joint of the URDF that is not one of the chain's, at the value the chain fixed it."""
-    given = dict(chain.locked)
-    out = {}
-    for joint in root.iter("joint"):
-        name, kind = cast(str, joint.get("name")), joint.get("type")  # URDF joints are named
-        if kind == "fixed" or name in chain.joint_names:
+def _origin(joint: ET.Element) -> np.ndarray:
+    """The 4x4 transform of an element's <origin> (identity when absent)."""
+    T = np.eye(4)
+    origin = joint.find("origin")
+    if origin is not None:
+        T[:3, :3] = _rpy_matrix(np.array([float(x) for x in origin.get("rpy", "0 0 0").split()]))
+        T[:3, 3] = [float(x) for x in origin.get("xyz", "0 0 0").split()]
+    return T
+
+
+def _set_origin(el: ET.Element, T: np.ndarray) -> None:
+    origin = el.find("origin")
+    if origin is None:
+        origin = ET.SubElement(el, "origin")
+    origin.set("xyz", " ".join(repr(float(x)) for x in T[:3, 3]))
+    origin.set("rpy", " ".join(repr(float(x)) for x in _matrix_rpy(T[:3, :3])))
+
+
+def _inertial(link: ET.Element) -> tuple[float, np.ndarray, np.ndarray] | None:
+    """(mass, com, inertia about the com) of a link in its own frame, None without <inertial>."""
+    inertial = link.find("inertial")
+    if inertial is None:
+        return None
+    mass_el, inertia_el = inertial.find("mass"), inertial.find("inertia")
+    mass = float(mass_el.get("value", "0")) if mass_el is not None else 0.0
+    g = (lambda k: float(inertia_el.get(k, "0"))) if inertia_el is not None else (lambda k: 0.0)
+    inertia = np.array([[g("ixx"), g("ixy"), g("ixz")], [g("ixy"), g("iyy"), g("iyz")], [g("ixz"), g("iyz"), g("izz")]])
+    F = _origin(inertial)
+    return mass, F[:3, 3], F[:3, :3] @ inertia @ F[:3, :3].T
+
+
+def _mujoco_accepts(mass: float, inertia: np.ndarray) -> bool:
+    """Whether MuJoCo would take this inertia for a body of its own (positive moments, triangle)."""
+    if mass == 0 and not np.any(inertia):
+        return True
+    eig = np.linalg.eigvalsh(inertia)
+    return bool(eig[0] > MJ_MINVAL and eig[0] + eig[1] >= eig[2])
+
+
+def _fold_to_chain(root: ET.Element, chain: SpatialChain) -> tuple[list[str], list[str]]:
+    """Fold every link the chain's joints do not move into the body that carries it, in place.
+
+    Its joint is removed (a locked one at the chain's lock value), its mass merged into its
+    carrier's <inertial> (what the chain merged), a moving joint below it re-hung on the carrier;
+    the base's own inertia is dropped (it never moves). Returns (folded links, those of them whose
+    own inertia MuJoCo would have refused).
+    """
+    links = {cast(str, link.get("name")): link for link in root.findall("link")}
+    below: dict[str, list[ET.Element]] = {}
+    for joint in root.findall("joint"):
+        parent = joint.find("parent")
+        below.setdefault(cast(str, parent.get("link") if parent is not None else ""), []).append(joint)
+    moving, locks = set(chain.joint_names), dict(chain.locked)
+    carrier: dict[str, tuple[str, np.ndarray]] = {chain.base_link: (chain.base_link, np.eye(4))}
+    stack = [chain.base_link]
+    while stack:
+        link = stack.pop()
+        body, T = carrier[link]
+        for joint in below.get(link, []):
+            child_el = joint.find("child")
+            child = cast(str, child_el.get("link") if child_el is not None else "")
+            if child in carrier or child not in links:
+                continue  # the chain refused such files; nothing to fold
+            if joint.get("name") in moving:
+                if body != link:  # a folded link sat between: hang the joint on the carrier
+                    _set_origin(joint, T @ _origin(joint))
+                    cast(ET.Element, joint.find("parent")).set("link", body)
+                carrier[child] = (child, np.eye(4))
+            else:
+                kind = joint.get("type", "fixed")
+                axis_el = joint.find("axis")
+                axis = np.array([float(x) for x in axis_el.get("xyz", "1 0 0").split()]) if axis_el is not None else np.array([1.0, 0, 0])
+                limit = joint.find("limit")
+                lo = float(limit.get("lower", "-inf")) if limit is not None and kind != "continuous" else -math.inf
+                hi = float(limit.get("upper", "inf")) if limit is not None and kind != "continuous" else math.inf
+                value = locks.get(cast(str, joint.get("name")), min(max(0.0, lo), hi)) if kind != "fixed" else 0.0
+                unit = axis / np.linalg.norm(axis) if kind != "fixed" else np.zeros(3)
+                carrier[child] = (body, T @ _origin(joint) @ joint_motion(kind, unit, value))
+                root.remove(joint)
+            stack.append(child)
+    parts: dict[str, list[tuple[float, np.ndarray, np.ndarray]]] = {}
+    folded, refused = [], []
+    for name, (body, T) in carrier.items():
+        if body == name:
             continue
-        limit = joint.find("limit")
-        lo = float(limit.get("lower", "-inf")) if limit is not None and kind != "continuous" else -math.inf
-        hi = float(limit.get("upper", "inf")) if limit is not None and kind != "continuous" else math.inf
-        out[name] = given.get(name, min(max(0.0, lo), hi))
-    return out
+        folded.append(name)
+        own = _inertial(links[name])
+        if own is not None:
+            if not _mujoco_accepts(own[0], own[2]):
+                refused.append(name)
+            if own[0] != 0:
+                parts.setdefault(body, []).append((own[0], T[:3, :3] @ own[1] + T[:3, 3], T[:3, :3] @ own[2] @ T[:3, :3].T))
+        root.remove(links[name])
+    base_inertial = links[chain.base_link].find("inertial")
+    if base_inertial is not None:
+        links[chain.base_link].remove(base_inertial)
+    for body, extra in parts.items():
+        if body == chain.base_link:
+            continue
+        own = _inertial(links[body])
+        merged = merge_inertias(([own] if own is not None else []) + extra)
+        old = links[body].find("inertial")
+        if old is not None:
+            links[body].remove(old)
+        if merged is None:
+            continue
+        inertial = ET.SubElement(links[body], "inertial")
+        ET.SubElement(inertial, "origin", xyz=" ".join(repr(x) for x in merged.com), rpy="0 0 0")
+        ET.SubElement(inertial, "mass", value=repr(merged.mass))
+        I = merged.inertia
+        ET.SubElement(inertial, "inertia", ixx=repr(I[0][0]), ixy=repr(I[0][1]), ixz=repr(I[0][2]),
+                      iyy=repr(I[1][1]), iyz=repr(I[1][2]), izz=repr(I[2][2]))
+    return folded, refused
 
 
 def chain_spec(mujoco: ModuleType, chain: SpatialChain) -> MjRobot:
     """A spatial chain through MuJoCo's URDF import, with its joints (and only those) free."""
     urdf = _chain_urdf(chain)
-    root = ET.fromstring(urdf)
-    children = {child.get("link") for j in root.iter("joint") if (child := j.find("child")) is not None}
-    roots = [link.get("name") for link in root.iter("link") if link.get("name") not in children]
+    try:
+        root = ET.fromstring(urdf)
+    except ET.ParseError as exc:
+        raise ConfigError(f"robot {chain.name!r}: its URDF {chain.urdf} no longer parses for the MuJoCo plant: {exc}") from None
+    joints = root.findall("joint")  # the robot's own joints, not those named inside <transmission> blocks
+    children = {child.get("link") for j in joints if (child := j.find("child")) is not None}
+    roots = [link.get("name") for link in root.findall("link") if link.get("name") not in children]
     if roots != [chain.base_link]:
         raise ConfigError(f"robot {chain.name!r}: plant = 'mujoco' needs base_link = the URDF's root link "
                           f"(MuJoCo puts the root at the world origin); base_link is {chain.base_link!r}, the root {roots}")
-    last = next(j for j in root.iter("joint") if j.get("name") == chain.joints[-1].name)
-    last_child = last.find("child")
-    assert last_child is not None  # the chain's joints were read from this file, each with its child
-    tool_link = last_child.get("link")
-    assert tool_link is not None  # and its link (urdf_chain refuses a joint whose child is undefined)
-    robot = urdf_spec(mujoco, urdf, tool_link, chain.tool_point, _off_chain_locks(root, chain), chain.gravity)
+    last = next((j for j in joints if j.get("name") == chain.joints[-1].name), None)
+    last_child = last.find("child") if last is not None else None
+    tool_link = last_child.get("link") if last_child is not None else None
+    if tool_link is None:
+        raise ConfigError(f"robot {chain.name!r}: its URDF {chain.urdf} no longer has joint {chain.joints[-1].name!r}")
+    folded, refused = _fold_to_chain(root, chain)
+    if refused:
+        _log.warning("robot %r: MuJoCo model: links %s (inertia MuJoCo refuses on its own) folded into the bodies that "
+                     "carry them", chain.name, ", ".join(refused))
+    if folded:
+        _log.info("robot %r: MuJoCo model: fixed and locked links %s folded into the bodies that carry them",
+                  chain.name, ", ".join(folded))
+    robot = urdf_spec(mujoco, ET.tostring(root, encoding="unicode"), tool_link, chain.tool_point, {}, chain.gravity)
     names = [j.name for j in robot.spec.joints]
-    if tuple(names) != chain.joint_names:  # a guard: off-chain joints are all fixed above
+    if tuple(names) != chain.joint_names:  # a guard: off-chain joints are all folded above
         raise ConfigError(f"robot {chain.name!r}: MuJoCo's import of its URDF moves joints {names}, the chain {list(chain.joint_names)}")
     return robot

@@ -43,7 +43,7 @@ _LEFTOVER = re.compile(r"^\.(?:.+\.(?P<pid>\d+)\.[^.]+\.tmp|(?:staging|write-pro
 def _umask() -> int:
     """The process umask, read without changing it where /proc allows."""
     try:
-        for line in Path("/proc/self/status").read_text().splitlines():
+        for line in Path("/proc/self/status").read_text(encoding="utf-8", errors="replace").splitlines():
             if line.startswith("Umask:"):
                 return int(line.split()[1], 8)
     except (OSError, ValueError):
@@ -87,7 +87,7 @@ def atomic_write(path: Path, write: Callable[[IO], object], mode: str = "w") -> 
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp")
     try:
         os.fchmod(fd, 0o666 & ~_umask())
-        with os.fdopen(fd, mode) as fh:
+        with os.fdopen(fd, mode, encoding=None if "b" in mode else "utf-8") as fh:  # text: UTF-8 whatever the locale
             write(fh)
             fh.flush()
             os.fsync(fh.fileno())
@@ -131,6 +131,7 @@ def file_set(out: Path, names: Iterable[str], marker: str) -> Iterator[Path]:
     try:
         yield staging
         commit_file_set(staging, out, names, marker)
+        record_owned(out, set(names))
     except BaseException:
         if not (staging / COMPLETE).exists():
             shutil.rmtree(staging, ignore_errors=True)
@@ -150,12 +151,12 @@ def commit_file_set(staging: Path, out: Path, names: Iterable[str], marker: str)
         raise ValueError(f"the staged set lacks its marker {marker}")
     journal = {"marker": marker, "files": files, "remove": sorted(set(names) - set(files))}
     path = staging / COMPLETE
-    path.write_text(json.dumps(journal))
+    path.write_text(json.dumps(journal), encoding="utf-8")
     _roll_forward(staging, out)
 
 
 def _roll_forward(staging: Path, out: Path) -> None:
-    journal = json.loads((staging / COMPLETE).read_text())
+    journal = json.loads((staging / COMPLETE).read_text(encoding="utf-8"))
     marker = journal["marker"]
     if (staging / marker).exists():  # else the marker is in: the commit had finished
         (out / marker).unlink(missing_ok=True)
@@ -196,17 +197,54 @@ def clean_leftovers(out: Path) -> list[str]:
     return done
 
 
-def prepare_out_dir(path: Path, expected: set[str], force: bool) -> Path:
-    """Create `path` and clean a killed writer's leftovers; refuse a non-empty one
-    holding files we would not write, unless forced."""
+OWNER_MARKER = ".nullimpact-out.json"
+"""Written into every output directory a command accepts: the files that command writes there.
+Only files it lists may be rewritten without --force; a same-named file without it is the user's."""
+
+
+def _owned_names(path: Path) -> set[str] | None:
+    """The file names the marker of `path` lists, or None when there is no readable marker."""
+    try:
+        data = json.loads((path / OWNER_MARKER).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    files = data.get("files") if isinstance(data, dict) else None
+    return {f for f in files if isinstance(f, str)} if isinstance(files, list) else None
+
+
+def prepare_out_dir(path: Path, expected: set[str], force: bool, adopt: bool = False) -> Path:
+    """Create `path` and clean a killed writer's leftovers; refuse a non-empty one holding files
+    that this command would not write, or that nullimpact did not write (no marker lists them),
+    unless forced. `adopt`: a directory without a marker is taken as ours (a resumed sweep, whose
+    sweep.json is checked instead). The marker is updated before any result is written, so an
+    interrupted command's directory is still recognised."""
     path = ensure_writable_dir(path)
     clean_leftovers(path)
-    if not force:
-        others = sorted(p.name for p in path.iterdir() if p.name not in expected and not p.name.startswith("."))
+    present = sorted(p.name for p in path.iterdir() if not p.name.startswith("."))
+    owned = _owned_names(path)
+    if owned is None:
+        owned = set(present) if adopt else set()
+    if not force and present:
+        others = [name for name in present if name not in expected]
         if others:
             shown = ", ".join(others[:5]) + (" …" if len(others) > 5 else "")
             raise OutputDirError(
                 f"output directory {path} already holds other files ({shown}); "
                 "choose another --out or pass --force"
             )
+        foreign = [name for name in present if name not in owned]
+        if foreign:
+            raise OutputDirError(
+                f"output directory {path} holds {foreign[0]}, which nullimpact did not write there "
+                f"(no {OWNER_MARKER} lists it); choose another --out or pass --force to overwrite it"
+            )
+    record_owned(path, expected | (owned & set(present)), replace=True)
     return path
+
+
+def record_owned(path: Path, names: set[str], replace: bool = False) -> None:
+    """Record in the marker of `path` that nullimpact writes the files `names` there (added to
+    the names it lists, or instead of them with `replace`)."""
+    if not replace:
+        names = names | (_owned_names(path) or set())
+    write_json(path / OWNER_MARKER, {"written_by": "nullimpact", "files": sorted(names)})

@@ -41,5 +41,5 @@ def column_type(name: str, values: list[Any]) -> str:
 
 def json_schema(name: str) -> dict[str, Any]:
     """A shipped JSON Schema: 'summary' (summary.json of a run) or 'sweep_row' (one row of the runs table)."""
-    text = resources.files("nullimpact.reports").joinpath("schemas", f"{name}.schema.json").read_text()
+    text = resources.files("nullimpact.reports").joinpath("schemas", f"{name}.schema.json").read_text(encoding="utf-8")
     return json.loads(text)

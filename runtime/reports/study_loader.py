@@ -17,7 +17,7 @@ from nullimpact.reports.schema import INTEGER_COLUMNS, METADATA_KEY, SCHEMA_VERS
 
 
 class StudyLoadError(NullimpactError):
-    """A directory that holds no runs table, or one of an unknown schema version."""
+    """A directory that holds no runs table, a damaged table or metadata file, or another schema version."""
 
 
 class Study(NamedTuple):
@@ -43,30 +43,76 @@ def _check_version(version: Any, where: Path) -> None:
         )
 
 
+def _damaged(path: Path, exc: BaseException) -> StudyLoadError:
+    """One line for a file that exists but cannot be read as what it should be."""
+    detail = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else type(exc).__name__
+    return StudyLoadError(f"cannot read {path}: {detail} (damaged or not written by nullimpact; rerun the sweep "
+                          "with --resume to rewrite it)")
+
+
+def _json_object(text: str | bytes, path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(text)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise _damaged(path, exc) from None
+    if not isinstance(data, dict):
+        raise StudyLoadError(f"cannot read {path}: expected a JSON object, found {type(data).__name__}")
+    return data
+
+
+def _read_parquet(parquet: Path) -> tuple[Any, dict[str, Any]]:
+    import pyarrow.parquet as pq
+
+    try:
+        table = pq.read_table(parquet)
+        raw = (table.schema.metadata or {}).get(METADATA_KEY)
+        metadata = _json_object(raw, parquet) if raw else {}
+        return table.to_pandas(), metadata
+    except StudyLoadError:
+        raise
+    except Exception as exc:  # pyarrow's errors on a damaged file are of many kinds (ArrowInvalid, OSError, …)
+        raise _damaged(parquet, exc) from None
+
+
+def _read_csv(pd: Any, csv: Path, meta_path: Path) -> tuple[Any, dict[str, Any]]:
+    metadata: dict[str, Any] = {}
+    if meta_path.exists():
+        try:
+            text = meta_path.read_bytes()
+        except OSError as exc:
+            raise _damaged(meta_path, exc) from None
+        metadata = _json_object(text, meta_path)
+    dtypes = {c: "int64" for c in INTEGER_COLUMNS} | {c: str for c in TEXT_COLUMNS}  # as Parquet's
+    try:
+        columns = pd.read_csv(csv, nrows=0, encoding="utf-8").columns
+        runs = pd.read_csv(csv, dtype=dtypes, keep_default_na=False, encoding="utf-8",
+                           na_values={c: [""] for c in columns if c not in TEXT_COLUMNS})
+    except Exception as exc:  # pandas: EmptyDataError, ParserError, UnicodeDecodeError, a bad dtype (ValueError), …
+        raise _damaged(csv, exc) from None
+    return runs, metadata
+
+
 def load_study(directory: str | Path) -> Study:
-    """The runs (DataFrame) and metadata (dict) of the sweep or study in `directory`."""
+    """The runs (DataFrame) and metadata (dict) of the sweep or study in `directory`.
+
+    Every failure is a StudyLoadError naming the file: a missing or damaged table, damaged
+    metadata, or another schema version."""
     pd = _pandas()
     directory = Path(directory)
     parquet, csv = directory / "runs.parquet", directory / "runs.csv"
     if parquet.is_file():
-        import pyarrow.parquet as pq
-
-        try:
-            table = pq.read_table(parquet)
-        except (OSError, ValueError) as exc:  # pyarrow's errors derive from these
-            raise StudyLoadError(f"cannot read {parquet}: {exc}") from None
-        raw = (table.schema.metadata or {}).get(METADATA_KEY)
-        metadata = json.loads(raw) if raw else {}
-        runs = table.to_pandas()
+        runs, metadata = _read_parquet(parquet)
+        table_path = parquet
     elif csv.is_file():
-        meta_path = directory / "runs.meta.json"
-        metadata = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
-        dtypes = {c: "int64" for c in INTEGER_COLUMNS} | {c: str for c in TEXT_COLUMNS}  # as Parquet's
-        runs = pd.read_csv(csv, dtype=dtypes, keep_default_na=False, na_values={
-            c: [""] for c in pd.read_csv(csv, nrows=0).columns if c not in TEXT_COLUMNS})
+        runs, metadata = _read_csv(pd, csv, directory / "runs.meta.json")
+        table_path = csv
     else:
         raise StudyLoadError(f"{directory} holds no runs.parquet or runs.csv (is it a sweep's --out?)")
-    _check_version(metadata.get("schema_version"), directory)
+    _check_version(metadata.get("schema_version"), table_path if table_path == parquet else directory / "runs.meta.json")
     if "schema_version" in runs and len(runs):
-        _check_version(int(runs["schema_version"].iloc[0]), directory)
+        try:
+            version: Any = int(runs["schema_version"].iloc[0])
+        except (TypeError, ValueError, OverflowError):
+            version = runs["schema_version"].iloc[0]
+        _check_version(version, table_path)
     return Study(runs, metadata)

@@ -21,6 +21,8 @@ from nullimpact.vocab import PlantKind, Status, WallModel
 FIGURES = ("fig1_ellipsoid.png", "fig3_setup.png", "fig4_alpha45.png", "fig5_forces.png")
 REPRODUCE_FILES = {"summary.json", "table.md", "report.md", *FIGURES}
 PAPER_METHOD = "velocity+force"
+NO_EVIDENCE = "no run of the paper's method reached the wall"
+"""The evidence of a claim none of whose runs had an impact (the claim then fails)."""
 PEAK_FALLS = "With the paper's method, the first-impact peak force falls strictly as α grows (Fig. 5)."
 
 
@@ -101,6 +103,8 @@ def check_claims(results: dict) -> list[Claim]:
     def first(res):
         return res.episodes[0] if res.episodes else None
 
+    if not results:
+        return []
     err = {k: tracking_error_before_impact(r) for k, r in results.items()}
     worst = max(err, key=err.__getitem__)
     claims.append(Claim(
@@ -109,17 +113,18 @@ def check_claims(results: dict) -> list[Claim]:
         f"largest: {err[worst] * 1e3:.4f} mm (α = {worst[0]:g}°, {worst[1]})",
     ))
     speeds = {k: first(r).pre_impact_speed for k, r in results.items() if first(r)}
-    ok = len(speeds) == len(results) and all(abs(s - 0.4) <= 0.04 for s in speeds.values())
+    ok = bool(speeds) and len(speeds) == len(results) and all(abs(s - 0.4) <= 0.04 for s in speeds.values())
     claims.append(Claim(
         "Pre-impact speed is 0.4 ± 0.04 m/s for every α (all runs).",
         ok,
-        f"range {min(speeds.values()):.4f} to {max(speeds.values()):.4f} m/s over {len(speeds)} of {len(results)} runs",
+        (f"range {min(speeds.values()):.4f} to {max(speeds.values()):.4f} m/s over {len(speeds)} of {len(results)} runs"
+         if speeds else f"no run reached the wall ({len(results)} of {len(results)} runs without impact)"),
     ))
     p1 = [first(pm[a]).peak_force if first(pm[a]) else float("nan") for a in pm]
     claims.append(Claim(
         PEAK_FALLS,
-        bool(np.all(np.diff(p1) < 0)),
-        ", ".join(f"{a:g}°: {p:.1f} N" for a, p in zip(pm, p1, strict=False)),
+        len(p1) > 1 and bool(np.all(np.diff(p1) < 0)),
+        ", ".join(f"{a:g}°: {p:.1f} N" if p == p else f"{a:g}°: no impact" for a, p in zip(pm, p1, strict=False)) or NO_EVIDENCE,
     ))
     pairs = []
     for a in pm:
@@ -129,7 +134,8 @@ def check_claims(results: dict) -> list[Claim]:
     claims.append(Claim(
         "The paper's method lowers the first-impact peak below the `none` baseline at every α.",
         len(pairs) == len(pm) and all(p < b for _, p, b in pairs),
-        ", ".join(f"{a:g}°: {p:.1f} vs {b:.1f} N ({100 * (1 - p / b):.0f}% lower)" for a, p, b in pairs),
+        ", ".join(f"{a:g}°: {p:.1f} vs {b:.1f} N ({100 * (1 - p / b):.0f}% lower)" for a, p, b in pairs)
+        or NO_EVIDENCE,
     ))
     second = []
     for a in pm:
@@ -139,19 +145,19 @@ def check_claims(results: dict) -> list[Claim]:
     claims.append(Claim(
         "Switching to the force direction (eq. 18) lowers the second-impact peak against `velocity` alone, wherever α > 0.",
         len(second) == len([a for a in pm if a > 0]) and all(p < q for _, p, q in second),
-        ", ".join(f"{a:g}°: {p:.1f} vs {q:.1f} N" for a, p, q in second),
+        ", ".join(f"{a:g}°: {p:.1f} vs {q:.1f} N" for a, p, q in second) or NO_EVIDENCE,
     ))
     rel_j = [(a, first(pm[a]).impulse / first(pm[a]).predicted_impulse - 1) for a in pm if first(pm[a])]
     claims.append(Claim(
         "The simulated first impulse agrees with the eq. 10 prediction (e = 1) to within 20% (paper's method).",
         bool(rel_j) and all(abs(r) <= 0.2 for _, r in rel_j),
-        ", ".join(f"{a:g}°: {100 * r:+.1f}%" for a, r in rel_j),
+        ", ".join(f"{a:g}°: {100 * r:+.1f}%" for a, r in rel_j) or NO_EVIDENCE,
     ))
     rel_p = [(a, first(pm[a]).peak_force / first(pm[a]).predicted_peak - 1) for a in pm if first(pm[a])]
     claims.append(Claim(
         "The first peak agrees with v_n √(K_s m_eff) to within 20% (paper's method).",
         bool(rel_p) and all(abs(r) <= 0.2 for _, r in rel_p),
-        ", ".join(f"{a:g}°: {100 * r:+.1f}%" for a, r in rel_p),
+        ", ".join(f"{a:g}°: {100 * r:+.1f}%" for a, r in rel_p) or NO_EVIDENCE,
     ))
     return claims
 
@@ -188,6 +194,7 @@ def report_markdown(results: dict, claims: list[Claim], wall_s: float, figures: 
     ]
     lines += [f"- **{c.verdict}**: {c.text}  \n  Measured: {c.evidence}" for c in claims]
     lines += ["", "## First three impacts per run", "", markdown_table(results)]
+    lines += runs_without_impact(results)
     lines += stopped_runs(results)
     lines += impact_conditions(results, claims)
     lines += ["## Figures", ""]
@@ -203,6 +210,19 @@ def report_markdown(results: dict, claims: list[Claim], wall_s: float, figures: 
     for name in figures:
         lines += [f"![{captions[name]}]({name})", "", captions[name], ""]
     return "\n".join(lines)
+
+
+def runs_without_impact(results: dict) -> list[str]:
+    """Report lines for the runs that never reached the wall (a high `impact.threshold`, a
+    slow joint-speed limit): their columns in the table and their claims have no numbers."""
+    missing = [key for key, res in results.items() if not res.episodes]
+    if not missing:
+        return []
+    lines = ["## Runs without impact", "",
+             f"{len(missing)} of {len(results)} runs recorded no impact (no contact force above `impact.threshold` "
+             "before the end of the run); the table shows — for them and the claims that need their numbers fail.", ""]
+    lines += [f"- α = {a:g}°, {s}" for a, s in missing]
+    return lines + [""]
 
 
 def stopped_runs(results: dict) -> list[str]:
@@ -221,6 +241,8 @@ def impact_conditions(results: dict, claims: list[Claim]) -> list[str]:
     both factors at the first impact of the paper's method (m_eff = 1/m(q; n) at the onset)."""
     if all(c.passed for c in claims if c.text == PEAK_FALLS):
         return []
+    if not any(res.episodes for (_, strategy), res in results.items() if strategy == PAPER_METHOD):
+        return []  # runs_without_impact says why
     lines = ["## Why the peak does not fall with α", "",
              "The first peak is v_n √(K_s m_eff) (the last claim checks it). The normal speed v_n falls as "
              "cos α; whether the peak falls depends on how m_eff = 1/m(q; n) at the onset moves against it:", "",
@@ -281,6 +303,9 @@ def reproduce(out: Path, base: Scenario | None = None, force: bool = False, echo
         save_figure(fig, out / f"{name}.png")
     write_text(out / "report.md", report_markdown(results, claims, wall, [f"{name}.png" for name in figures]))
     echo(text_table(results))
+    without = runs_without_impact(results)
+    if without:
+        echo(without[2])
     for line in stopped_runs(results)[4:-1]:
         echo(line)
     for line in impact_conditions(results, claims)[4:-1]:

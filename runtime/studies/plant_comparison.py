@@ -155,8 +155,13 @@ def compare_markdown(base: Scenario, by_model: dict[str, list[RunPair]], claims:
             m_effs = [p.m_eff_first for p in pairs if p.m_eff_first]
             lines += ["", f"Native contact: impedance d = {CONTACT_IMPEDANCE:g} (the share of the controller's push it "
                       f"cancels at once), stiffness k = K_s/m_eff and MuJoCo's Ã = 1/m_eff, m_eff = 1/(nᵀΛ⁻¹n) at the first substep the "
-                      f"contact is listed (within 1 mm of the wall), again at each new contact; at the first contacts "
-                      f"m_eff ranged {min(m_effs):.3f} to {max(m_effs):.3f} kg."]
+                      f"contact is listed (within 1 mm of the wall), again at each new contact; "
+                      + (f"at the first contacts m_eff ranged {min(m_effs):.3f} to {max(m_effs):.3f} kg."
+                         if m_effs else "no run made contact, so no m_eff was set.")]
+        without = [p for p in pairs if not p.embedded.episodes or not p.mujoco.episodes]
+        if without:
+            lines += ["", f"{len(without)} of {len(pairs)} runs without impact on at least one plant (— in the table): "
+                      + ", ".join(f"α = {p.alpha:g}° {p.strategy}" for p in without) + "."]
         lines.append("")
     lines += ["![Contact force on each plant](forces.png)", "",
               "Contact force on each plant, α = 45°, the paper's method (or the first run compared).", ""]

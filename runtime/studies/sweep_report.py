@@ -25,7 +25,7 @@ def sweep_and_report(spec: SweepSpec, out: Path, *, workers: int | None = None, 
                      force: bool = False) -> str:
     """Run `spec` into `out` and write its report; returns the table the command prints, and
     the line naming what was written."""
-    prepare_out_dir(out, {"chunks", "sweep.json", *SWEEP_REPORT}, force)
+    prepare_out_dir(out, {"chunks", "sweep.json", *SWEEP_REPORT}, force, adopt=resume)
     with file_set(out, SWEEP_REPORT, marker="summary.md") as staging:
         info: dict[str, Any] = run_sweep(spec, out, workers=workers, scheduler=scheduler, resume=resume,
                                          progress=progress, table_format=table_format, table_dir=staging)

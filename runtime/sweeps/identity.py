@@ -38,7 +38,7 @@ def sweep_identity(spec: SweepSpec, n_samples: int) -> dict[str, Any]:
     """The fields that decide a sweep's runs (JSON-ready)."""
     base = spec.base.to_dict()
     robot = base.pop("robot")
-    return {
+    return canonical({
         "name": spec.name,
         "sampling": spec.sampling,
         "samples": n_samples,
@@ -50,7 +50,13 @@ def sweep_identity(spec: SweepSpec, n_samples: int) -> dict[str, Any]:
         "base": base,
         "robot": robot,
         "code_version": code_version(),
-    }
+    })
+
+
+def canonical(value: Any) -> Any:
+    """`value` as JSON reads it back: tuples become lists, keys strings, so an identity made in
+    this process compares equal to the same identity read from sweep.json."""
+    return json.loads(json.dumps(value))
 
 
 def _differences(old: Any, new: Any, path: str = "") -> list[str]:
@@ -80,7 +86,7 @@ def check_identity(out: Path, identity: dict[str, Any]) -> None:
     """Refuse to resume `out` unless it was started by the same sweep."""
     path = Path(out) / IDENTITY_FILE
     try:
-        old = json.loads(path.read_text())
+        old = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise SweepMismatch(
             f"cannot resume {out}: it holds chunks but no {IDENTITY_FILE} (written by an older version), "
@@ -88,7 +94,7 @@ def check_identity(out: Path, identity: dict[str, Any]) -> None:
         ) from None
     except (OSError, ValueError) as exc:
         raise SweepMismatch(f"cannot resume {out}: {path} is unreadable ({exc}); choose another --out") from None
-    diffs = _differences(old, identity)
+    diffs = _differences(canonical(old), canonical(identity))
     if diffs:
         shown = "; ".join(diffs[:6]) + (f"; … {len(diffs) - 6} more" if len(diffs) > 6 else "")
         raise SweepMismatch(

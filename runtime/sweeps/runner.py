@@ -19,6 +19,7 @@ import itertools
 import json
 import math
 import os
+import threading
 import time
 import warnings
 from collections.abc import Callable, Iterable, Iterator, Mapping
@@ -218,7 +219,7 @@ def _parse(value: str) -> Any:
 
 
 def read_rows_csv(path: Path) -> list[dict[str, Any]]:
-    with open(path, newline="") as fh:
+    with open(path, newline="", encoding="utf-8") as fh:
         rows = [{k: _parse(v) for k, v in r.items()} for r in csv.DictReader(fh)]
     for r in rows:  # text columns stay text: "" is an empty message, "12" a string
         for key in TEXT_COLUMNS:
@@ -227,8 +228,66 @@ def read_rows_csv(path: Path) -> list[dict[str, Any]]:
     return rows
 
 
-def existing_rows(out: Path) -> list[dict[str, Any]]:
-    return [row for path in sorted((out / "chunks").glob("chunk-*.csv")) for row in read_rows_csv(path)]
+KEY_COLUMNS = ("sample", "strategy", "run_hash", "status")
+"""Columns every chunk row must fill: without them a row cannot be matched to its planned run."""
+
+
+class DamagedChunk(ValueError):
+    """A chunk file that is not a table of rows this sweep wrote (cut short, overwritten, a directory)."""
+
+
+def read_chunk(path: Path) -> list[dict[str, Any]]:
+    """The rows of one chunk file, or DamagedChunk saying what is wrong with it.
+
+    Chunks are written atomically, so a damaged one was damaged from outside: every row must
+    have every field of the header, its key columns filled and numbers in the numeric columns."""
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            reader = csv.DictReader(fh)
+            header = reader.fieldnames
+            raw = list(reader)
+    except IsADirectoryError:
+        raise DamagedChunk("a directory, not a file") from None
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise DamagedChunk(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
+    missing = [c for c in KEY_COLUMNS if c not in (header or ())]
+    if missing:
+        raise DamagedChunk(f"no {missing[0]} column")
+    numeric = set(COLUMNS) - set(TEXT_COLUMNS)
+    for line, r in enumerate(raw, start=2):
+        if None in r or any(x is None for x in r.values()):
+            raise DamagedChunk(f"line {line} has {'more' if None in r else 'fewer'} fields than the header")
+        row = {k: _parse(x) for k, x in r.items()}
+        if not isinstance(row["sample"], int) or any(row[c] in (None, "") for c in KEY_COLUMNS):
+            raise DamagedChunk(f"line {line} lacks its sample, strategy, run hash or status")
+        bad = next((c for c in numeric if isinstance(row.get(c), str)), None)
+        if bad is not None:
+            raise DamagedChunk(f"line {line}: {bad} = {row[bad]!r} is not a number")
+    return read_rows_csv(path)
+
+
+def _set_aside(path: Path) -> Path:
+    """Rename a damaged chunk out of the chunk-*.csv pattern, never over an earlier one."""
+    for i in itertools.count():
+        target = path.with_name(f"{path.name}.damaged" + (f"-{i}" if i else ""))
+        if not target.exists():
+            os.replace(path, target)
+            return target
+    raise AssertionError("unreachable")
+
+
+def existing_rows(out: Path, echo: Callable[[str], object] = print) -> list[dict[str, Any]]:
+    """The rows of every chunk in `out`. A damaged chunk is set aside (renamed to
+    chunk-N.csv.damaged, kept for inspection) with one line, and its runs count as not done,
+    so the resume runs them again: they are deterministic, so nothing is lost."""
+    rows: list[dict[str, Any]] = []
+    for path in sorted((out / "chunks").glob("chunk-*.csv")):
+        try:
+            rows += read_chunk(path)
+        except DamagedChunk as exc:
+            kept = _set_aside(path)
+            echo(f"warning: damaged chunk {path} ({exc}); kept as {kept.name}, its runs are run again")
+    return rows
 
 
 def merge_rows(rows: list[dict], runs: list[dict]) -> list[dict]:
@@ -336,6 +395,38 @@ def _execute_local(tasks: list[list[dict]], workers: int, on_done: Callable[[lis
     run_local(run_chunk, tasks, workers, on_done)
 
 
+SCHEDULER_TIMEOUT_S = 10.0
+"""How long `--scheduler` may take to answer (docs/sweeps-and-studies.md)."""
+
+
+def _connect_dask(client_class: Any, address: str, timeout: float = SCHEDULER_TIMEOUT_S) -> Any:
+    """A Dask client of the scheduler at `address`, or one NullimpactError within `timeout` seconds.
+
+    distributed's own timeout bounds the TCP connect but not the wait for the scheduler's reply, so a
+    peer that accepts and never answers would hang the sweep: the client is made in a daemon thread
+    and abandoned when the deadline passes (its loop thread is a daemon too, so it never holds the exit)."""
+    result: dict[str, Any] = {}
+
+    def connect() -> None:
+        try:
+            result["client"] = client_class(address, timeout=f"{timeout:g}s")
+        except BaseException as exc:  # reported in the caller's thread
+            result["error"] = exc
+
+    thread = threading.Thread(target=connect, name="nullimpact-dask-connect", daemon=True)
+    thread.start()
+    thread.join(timeout + 2.0)  # distributed's own timeout first, when it applies
+    if thread.is_alive():
+        raise NullimpactError(f"cannot reach the Dask scheduler at {address}: no answer within {timeout:g} s "
+                              "(is it a Dask scheduler, and is its port the scheduler's?)")
+    exc = result.get("error")
+    if isinstance(exc, (OSError, TimeoutError, ValueError)):  # ValueError: a malformed address
+        raise NullimpactError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
+    if exc is not None:
+        raise exc
+    return result["client"]
+
+
 def _execute_dask(tasks: list[list[dict]], address: str, on_done: Callable[[list[dict]], None]) -> None:
     try:
         from distributed import Client, as_completed
@@ -343,10 +434,7 @@ def _execute_dask(tasks: list[list[dict]], address: str, on_done: Callable[[list
         raise NullimpactError(
             "--scheduler needs Dask: pip install 'nullimpact[cluster]' (dask and distributed)"
         ) from None
-    try:
-        client = Client(address, timeout="10s")
-    except (OSError, TimeoutError, ValueError) as exc:  # ValueError: a malformed address
-        raise NullimpactError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
+    client = _connect_dask(Client, address)
     try:
         futures = client.map(run_chunk, tasks, pure=False)
         for fut in as_completed(futures):
@@ -416,12 +504,12 @@ def _run_locked(spec: SweepSpec, out: Path, workers: int | None, scheduler: str 
         check_identity(out, identity)
     else:
         record_identity(out, identity)
-    done = merge_rows(existing_rows(out), runs) if chunk_files else []
+    done = merge_rows(existing_rows(out, echo), runs) if chunk_files else []
     done_keys = {run_key(r) for r in done}
     todo = [r for r in runs if run_key(r) not in done_keys]
     per_task = spec.chunk * len(spec.strategies) * len(spec.flows)
     tasks = list(chunked(todo, per_task))
-    next_id = 1 + max((int(p.stem.split("-")[1]) for p in chunk_files), default=-1)
+    next_id = 1 + max((int(p.stem[6:]) for p in chunk_files if p.stem[6:].isdigit()), default=-1)
     counts: dict[str, int] = {Status.OK: 0}
     bar = _progress_bar(len(todo), progress)
     written = [next_id]
@@ -452,7 +540,7 @@ def _run_locked(spec: SweepSpec, out: Path, workers: int | None, scheduler: str 
         if bar is not None:
             bar.close()
     elapsed = time.perf_counter() - start
-    rows = merge_rows(existing_rows(out), runs)
+    rows = merge_rows(existing_rows(out, echo), runs)
     if len(rows) != len(runs):
         raise SweepTableError(f"{len(runs) - len(rows)} planned runs have no row in {chunks_dir}")
     table = write_table(table_dir, rows, table_format, table_metadata(spec, identity, runs))

@@ -71,10 +71,24 @@ class SweepSpec:
     source_text: str | None = None  # the sweep file as written (kept in the runs table's metadata)
     null_flows: tuple[str, ...] = ()  # each sample runs every flow listed (paired); () = the base's
 
+    def __post_init__(self) -> None:
+        """Strategies and flows key the runs table with the sample: a repeated one would plan two runs
+        under one key, found only after every run, so it is refused when the spec is made."""
+        _check_distinct(self.strategies, self.source or self.name, "sweep.strategies")
+        _check_distinct(self.null_flows, self.source or self.name, "null flows (--null-flow)")
+
     @property
     def flows(self) -> tuple[str, ...]:
         """The null-space flows every sample runs with."""
         return self.null_flows or (self.base.gains.null_flow,)
+
+
+def _check_distinct(entries: tuple[str, ...], source: str, where: str) -> None:
+    """Refuse a list whose entries repeat: each entry is one column of the runs table's key."""
+    for i, entry in enumerate(entries):
+        if entry in entries[:i]:
+            raise ConfigError(f"{source}: {where}[{i}] = {entry!r} repeats {where}[{entries.index(entry)}]: "
+                              "each entry runs once per sample, list it once")
 
 
 def apply_parameters(base: dict, params: Mapping[str, Any], source: str = "sweep") -> Scenario:
@@ -187,6 +201,7 @@ def sweep_from_dict(data: Mapping[str, Any], source: str = "sweep", base_dir: Pa
     if not isinstance(strategies, list) or not strategies:
         raise v.fail(source, "sweep.strategies", strategies, "a non-empty list of strategies")
     strategies = tuple(v.choice(s, STRATEGIES, source, f"sweep.strategies[{i}]") for i, s in enumerate(strategies))
+    _check_distinct(strategies, source, "sweep.strategies")
     params = sw.get("parameters", {})
     if not isinstance(params, Mapping):
         raise v.fail(source, "sweep.parameters", params, 'a table of "section.key" = values or {min, max}')

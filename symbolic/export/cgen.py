@@ -16,6 +16,7 @@ from pathlib import Path
 import casadi as ca
 
 from nullimpact.errors import BuildError
+from nullimpact.symbolic.codegen import c_comment_text
 from nullimpact.symbolic.large_kernels import cheapen_large_kernels
 
 KERNELS = "ni_kernels"
@@ -82,14 +83,14 @@ def generate_kernels(
     """Write ni_kernels.c/.h into `out` with the dispatcher `dispatch` = (symbol, kernels);
     return the work sizes (max over the kernels). The called kernels named in `cheap` (and any
     very large one) are written for a gcc time linear in their size (`large_kernels`)."""
-    header = HEADER.format(casadi=ca.__version__, robot=robot)  # type: ignore[attr-defined]  # not in casadi's stubs
+    header = HEADER.format(casadi=ca.__version__, robot=c_comment_text(robot))  # type: ignore[attr-defined]  # not in casadi's stubs
     gen = ca.CodeGenerator(f"{KERNELS}.c", {"with_header": True, "casadi_int": "int"})
     for f in functions.values():
         gen.add(f)
     with tempfile.TemporaryDirectory() as tmp:
         gen.generate(f"{tmp}{os.sep}")  # the argument is a path prefix: no chdir needed
-        c_text = (Path(tmp) / f"{KERNELS}.c").read_text()
-        h_text = (Path(tmp) / f"{KERNELS}.h").read_text()
+        c_text = (Path(tmp) / f"{KERNELS}.c").read_text(encoding="utf-8")
+        h_text = (Path(tmp) / f"{KERNELS}.h").read_text(encoding="utf-8")
     source, declaration = _dispatcher(*dispatch)
     closing = '#ifdef __cplusplus\n} /* extern "C" */'
     for name, text in ((f"{KERNELS}.c", c_text), (f"{KERNELS}.h", h_text)):
@@ -98,8 +99,8 @@ def generate_kernels(
     c_text = _void_unused(cheapen_large_kernels(c_text, cheap)[0]).replace(closing, source + "\n" + closing)
     h_text = h_text.replace(closing, declaration + "\n" + closing)
     _check_no_mutable_statics(c_text, f"{KERNELS}.c")
-    (out / f"{KERNELS}.c").write_text(header + c_text)
-    (out / f"{KERNELS}.h").write_text(header + h_text)
+    (out / f"{KERNELS}.c").write_text(header + c_text, encoding="utf-8")
+    (out / f"{KERNELS}.h").write_text(header + h_text, encoding="utf-8")
     return {
         "arg": max(f.sz_arg() for f in functions.values()),
         "res": max(f.sz_res() for f in functions.values()),

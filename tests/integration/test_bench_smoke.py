@@ -36,8 +36,9 @@ def test_bench_runs_and_its_implementations_agree():
 
 def test_period_exponent_is_the_log_log_slope():
     rows = [{"n": n, "period_us": 0.5 * n**1.7} for n in (3, 5, 8, 12)]
-    assert abs(period_exponent(rows) - 1.7) < 1e-12
-    assert np.isnan(period_exponent(rows[:1]))
+    exponent = period_exponent(rows)
+    assert exponent is not None and abs(exponent - 1.7) < 1e-12
+    assert period_exponent(rows[:1]) is None, "one size fits no slope"
 
 
 def test_spatial_bench_row_runs(panda_model):

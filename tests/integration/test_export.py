@@ -281,7 +281,8 @@ def test_planar_robot_file_exports_and_builds(tmp_path, toolchain):
     assert main(["export", "--robot", str(robot), "--out", str(pkg)]) == 0
     _make(pkg, toolchain)
     config = (pkg / "ni_config.h").read_text()
-    assert "#define NI_N_JOINTS 4" in config and '#define NI_ROBOT_NAME "four _link_ __= _"' in config
+    # escaped, not replaced: the literal holds the name's UTF-8 bytes, and no trigraph
+    assert "#define NI_N_JOINTS 4" in config and r'#define NI_ROBOT_NAME "four \"link\" \?\?= \303\251"' in config
 
 
 def test_export_errors_are_one_line(tmp_path, capsys):

@@ -220,10 +220,13 @@ def test_spatial_ipopt_answer_passes_the_check_and_a_failed_status_is_checked(mo
         optimal_q0_spatial(chain, point, u, seed)
 
 
-def test_a_local_infeasibility_is_retried_with_the_adaptive_barrier():
+def test_a_local_infeasibility_is_retried_with_the_adaptive_barrier(monkeypatch):
     """iiwa14, its study's sample 57 (seed 2026): from the robot's seed, whose tool point is the
     start, IPOPT's monotone barrier ends 'Infeasible_Problem_Detected' 0.23 m off the point. The
-    adaptive barrier from the same seed finds the constrained maximum, which the check accepts."""
+    adaptive barrier from the same seed finds the constrained maximum, which the check accepts.
+    The case was found with the bounds 0.05 rad inside every limit, which it keeps (the retry is
+    what is tested; the default margin, a share of each range, no longer meets this sample)."""
+    monkeypatch.setattr(initial, "LIMIT_MARGIN_SHARE", 0.0)
     from nullimpact.description.robot import load_robot
 
     chain = load_robot("iiwa14")

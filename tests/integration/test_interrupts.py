@@ -17,7 +17,7 @@ from pathlib import Path
 import psutil
 import pytest
 
-from nullimpact.reports.outputs import clean_leftovers, prepare_out_dir
+from nullimpact.reports.outputs import OWNER_MARKER, clean_leftovers, prepare_out_dir
 
 pytestmark = pytest.mark.slow
 
@@ -68,7 +68,7 @@ def test_a_file_set_killed_at_any_rename_is_never_mixed_after_the_next_start(tmp
         prepare_out_dir(out, set(SET), force=False)  # the next start
         after = _contents(out)
         assert after in ({n: "old" for n in SET}, {"summary.json": "new", "trajectory.csv": "new"}), (kill_at, after)
-        assert sorted(p.name for p in out.iterdir()) == sorted(after), "no leftovers"
+        assert sorted(p.name for p in out.iterdir() if p.name != OWNER_MARKER) == sorted(after), "no leftovers"
         outcomes.add(after["summary.json"])
         if not killed:
             break
@@ -93,7 +93,7 @@ def test_run_force_killed_while_writing_keeps_the_old_set_and_the_next_start_cle
     out = tmp_path / "run"
     first = _run_cli(["run", "--alpha", "30", "--duration", "0.5", "--out", str(out)], umask=0o027)
     assert first.wait(timeout=300) == 0, first.communicate()
-    modes = {p.name: stat.S_IMODE(p.stat().st_mode) for p in out.iterdir()}
+    modes = {p.name: stat.S_IMODE(p.stat().st_mode) for p in out.iterdir() if p.name != OWNER_MARKER}
     assert modes == {n: 0o640 for n in SET}, "files follow the umask (0666 & ~027), not mkstemp's 0600"
     old = json.loads((out / "summary.json").read_text())
 
@@ -112,7 +112,7 @@ def test_run_force_killed_while_writing_keeps_the_old_set_and_the_next_start_cle
 
     third = _run_cli(["run", "--force", "--alpha", "0", "--duration", "0.5", "--out", str(out)])
     assert third.wait(timeout=300) == 0, third.communicate()
-    assert sorted(p.name for p in out.iterdir()) == sorted(SET), "the staging leftovers are gone"
+    assert sorted(p.name for p in out.iterdir() if p.name != OWNER_MARKER) == sorted(SET), "the staging leftovers are gone"
     assert json.loads((out / "summary.json").read_text())["alpha_deg"] == 0.0
 
 

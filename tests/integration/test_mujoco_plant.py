@@ -30,6 +30,7 @@ pytestmark = pytest.mark.mujoco
 mujoco = pytest.importorskip("mujoco")
 
 from nullimpact.plants.mujoco_plant import MujocoPlant, _NativeWall, build_mj_model  # noqa: E402
+from nullimpact.reports.outputs import OWNER_MARKER  # noqa: E402
 
 PAPER = replace(PAPER_SCENARIO, q0="paper")  # the paper's method, eq. 17's null flow
 PENALTY = replace(PAPER, plant="mujoco")
@@ -177,7 +178,8 @@ def test_compare_plants_side_by_side(tmp_path):
     from nullimpact.studies.plant_comparison import compare_plants
 
     by_model = compare_plants(tmp_path / "cmp", PAPER, echo=lambda _: None, alphas=(45.0,), strategies=("velocity+force",))
-    assert {p.name for p in (tmp_path / "cmp").iterdir()} == {"compare.md", "compare.json", "forces.png"}
+    written = {p.name for p in (tmp_path / "cmp").iterdir()} - {OWNER_MARKER}
+    assert written == {"compare.md", "compare.json", "forces.png"}
     penalty, native = by_model["penalty"][0].row(), by_model["mujoco"][0].row()
     assert penalty["max_dq_pre_impact_rad"] <= 1e-6 and abs(penalty["peak1_rel"]) <= 0.01 and abs(penalty["peak2_rel"]) <= 0.01
     assert native["max_dq_pre_impact_rad"] <= 1e-6 and abs(native["peak1_rel"]) <= 1e-3

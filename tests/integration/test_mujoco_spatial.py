@@ -27,13 +27,15 @@ SAMPLES = 200
 
 
 def _worst_differences(sc, mass_matrix, gravity, tool_point) -> tuple[float, ...]:
-    """Over 200 q uniform within the URDF limits: max relative |M_mj − M|, |g_mj − g| / max|g|, |p_mj − p| (m)."""
+    """Over 200 q uniform within the URDF limits (continuous joints: ±π): max relative |M_mj − M|, |g_mj − g| / max|g|, |p_mj − p| (m)."""
     m, _ = build_mj_model(mujoco, sc)
     d = mujoco.MjData(m)
     full = np.zeros((m.nv, m.nv))
     chain = sc.robot
     worst = np.zeros(3)
-    for q in np.random.default_rng(13).uniform(chain.lower, chain.upper, size=(SAMPLES, chain.n)):
+    lower = np.where(np.isfinite(chain.lower), chain.lower, -np.pi)  # a continuous joint: one turn
+    upper = np.where(np.isfinite(chain.upper), chain.upper, np.pi)
+    for q in np.random.default_rng(13).uniform(lower, upper, size=(SAMPLES, chain.n)):
         d.qpos[:] = q
         d.qvel[:] = 0.0
         mujoco.mj_forward(m, d)

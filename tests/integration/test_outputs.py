@@ -70,10 +70,37 @@ def test_output_dir_with_other_files_needs_force(tmp_path):
         prepare_out_dir(tmp_path, {"summary.json"}, force=False)
     prepare_out_dir(tmp_path, {"summary.json"}, force=True)
     assert (tmp_path / "notes.txt").read_text() == "mine", "--force never deletes anything"
-    own = tmp_path / "own"
-    own.mkdir()
+    own = prepare_out_dir(tmp_path / "own", {"summary.json"}, force=False)
     (own / "summary.json").write_text("{}")
     prepare_out_dir(own, {"summary.json"}, force=False)  # our own previous result: fine
+
+
+def test_a_same_named_file_of_the_user_is_not_overwritten_without_force(tmp_path):
+    """`run` into a directory where the user keeps a trajectory.csv of their own: the name is one
+    run writes, but no marker says nullimpact wrote it, so it is refused, naming the file."""
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "trajectory.csv").write_text("t,q\n0,1\n")
+    proc = subprocess.run([sys.executable, "-m", "nullimpact.commands.cli", "run", "--out", str(out), "--no-plot",
+                           "--duration", "0.05"], capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.count("\n") == 1 and "holds trajectory.csv, which nullimpact did not write" in proc.stderr
+    assert (out / "trajectory.csv").read_text() == "t,q\n0,1\n"
+    again = [sys.executable, "-m", "nullimpact.commands.cli", "run", "--out", str(tmp_path / "ours"), "--no-plot",
+             "--duration", "0.05"]
+    for _ in range(2):  # a directory the same command wrote before is rewritten without --force
+        proc = subprocess.run(again, capture_output=True, text=True, cwd=ROOT)
+        assert proc.returncode == 0, proc.stderr
+
+
+def test_force_adopts_the_overwritten_files_only(tmp_path):
+    (tmp_path / "summary.json").write_text("{}")
+    (tmp_path / "notes.txt").write_text("mine")
+    prepare_out_dir(tmp_path, {"summary.json"}, force=True)
+    with pytest.raises(OutputDirError, match=r"other files \(notes\.txt\)"):
+        prepare_out_dir(tmp_path, {"summary.json"}, force=False)
+    (tmp_path / "notes.txt").unlink()
+    prepare_out_dir(tmp_path, {"summary.json"}, force=False)  # summary.json was overwritten: it is ours now
 
 
 def test_cli_refuses_foreign_output_dir(tmp_path):

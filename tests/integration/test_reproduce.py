@@ -67,3 +67,36 @@ def test_reproduce_writes_everything(tmp_path):
         assert f"]({fig})" in report
         assert (tmp_path / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "velocity+force" in lines[0]
+
+
+def test_reproduce_without_any_impact(tmp_path):
+    """A legitimate outcome, not a crash: a run too short to reach the wall gives no episode,
+    and the study still writes every file and says how many runs had no impact."""
+    from nullimpact.description.scenario import with_values
+
+    short = with_values(PAPER_SCENARIO, {"timing.duration": 0.05}, "test")
+    lines: list[str] = []
+    _, claims = reproduce(tmp_path, short, echo=lines.append)
+    names = {p.name for p in tmp_path.iterdir()}
+    assert {"summary.json", "table.md", "report.md", *FIGURES} <= names
+    assert len(json.loads((tmp_path / "summary.json").read_text())) == len(PAPER_ALPHAS_DEG) * len(STRATEGIES)
+    report = (tmp_path / "report.md").read_text(encoding="utf-8")
+    assert "## Runs without impact" in report and "16 of 16 runs recorded no impact" in report
+    assert any("16 of 16 runs recorded no impact" in line for line in lines)
+    speed = next(c for c in claims if c.text.startswith("Pre-impact speed"))
+    assert not speed.passed and "without impact" in speed.evidence
+
+
+def test_compare_plants_without_any_impact(tmp_path):
+    """compare-plants on the same outcome: every file written, the runs without impact counted."""
+    pytest.importorskip("mujoco")
+    from nullimpact.description.scenario import with_values
+    from nullimpact.studies.plant_comparison import COMPARE_FILES, compare_plants
+
+    short = with_values(PAPER_SCENARIO, {"timing.duration": 0.05}, "test")
+    compare_plants(tmp_path, short, wall_models=("mujoco",), echo=lambda _line: None,
+                   alphas=(0.0, 45.0), strategies=("none", "velocity+force"))
+    assert COMPARE_FILES <= {p.name for p in tmp_path.iterdir()}
+    text = (tmp_path / "compare.md").read_text(encoding="utf-8")
+    assert "4 of 4 runs without impact" in text and "no run made contact" in text
+    assert json.loads((tmp_path / "compare.json").read_text())["mujoco"]["runs"]

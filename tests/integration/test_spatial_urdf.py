@@ -60,13 +60,13 @@ REFUSALS: dict[str, tuple[dict[str, Any], dict[str, Any], list[str]]] = {
     "unknown tool link": (dict(), {"tool_link": "gripper"}, ["unknown tool link 'gripper'"]),
     "unknown base link": (dict(), {"base_link": "floor"}, ["unknown base link 'floor'"]),
     "missing inertial": (dict(links={"l4": '<link name="l4"/>'}), {}, ["'l4'", "j4", "no <inertial>"]),
-    "non-PD inertia": (dict(links={"l3": _bad_inertia(0.01, -0.02, 0.01)}), {}, ["'l3'", "not positive definite"]),
+    "non-PD inertia": (dict(links={"l3": _bad_inertia(0.01, -0.02, 0.01)}), {}, ["'l3'", "not positive semi-definite"]),
     "triangle inequality": (dict(links={"l3": _bad_inertia(0.01, 0.01, 0.05)}), {}, ["'l3'", "triangle inequality"]),
     "zero mass": (
         dict(links={"l2": '<link name="l2"><inertial><mass value="0"/>'
                           '<inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link>'}),
         {},
-        ["'l2'", "<mass> = 0.0"],
+        ["'l2'", "'j2'", "a moving body needs mass"],
     ),
     "prismatic on the chain": (
         dict(joints={"j3": _joint("j3", "l2", "l3", kind="prismatic")}),

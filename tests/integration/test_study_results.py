@@ -19,6 +19,7 @@ import pytest
 
 from nullimpact import load_study
 from nullimpact.commands.cli import main as cli_main
+from nullimpact.reports.outputs import OWNER_MARKER
 from nullimpact.reports.schema import METADATA_KEY, SCHEMA_VERSION, json_schema
 from nullimpact.reports.study_loader import StudyLoadError
 from nullimpact.reports.sweep_summary import median_ci, paired_reduction_ci, strategy_stats
@@ -260,7 +261,7 @@ def test_table_and_report_are_replaced_as_one_set(studies, tmp_path):
     code = cli_main(["study", "unknown-wall", "--samples", "6", "--seed", "4", "--workers", "1", "--out", str(out),
                      "--no-progress", "--format", "csv", "--resume"])
     assert code == 0
-    names = {p.name for p in out.iterdir() if p.name != ".sweep.lock"}  # the lock file stays, as filelock's do
+    names = {p.name for p in out.iterdir() if p.name not in (".sweep.lock", OWNER_MARKER)}  # the lock stays, as filelock's do
     assert names == {"chunks", "sweep.json", "runs.csv", "runs.meta.json", "summary.md", "peaks.png", "misalignment.png"}
     assert "0 were already done" not in (out / "summary.md").read_text() and "stale" not in (out / "summary.md").read_text()
 

@@ -123,10 +123,21 @@ def test_sampling_is_deterministic_and_lhs_is_stratified():
     ({"sweep": {"samples": 0}}, r"sweep\.samples = 0"),
     ({"sweep": {"sample": 10}}, r"unknown key 'sweep\.sample'"),
     ({"sweep": {"parameters": {"strategy": ["none"]}}}, r"list them in sweep\.strategies"),
+    ({"sweep": {"strategies": ["velocity", "normal", "velocity"]}},
+     r"sweep\.strategies\[2\] = 'velocity' repeats sweep\.strategies\[0\]"),
 ])
 def test_bad_sweep_files_name_the_key(data, match):
     with pytest.raises(ConfigError, match=match):
         sweep_from_dict(data, source="bad.toml")
+
+
+def test_a_repeated_null_flow_is_refused_before_any_run(tmp_path):
+    """The flows are the third column of the runs table's key: a repeated one is refused when the
+    spec is made, not after every run with "planned runs have no row"."""
+    from dataclasses import replace
+
+    with pytest.raises(ConfigError, match=r"null flows \(--null-flow\)\[1\] = 'stable' repeats"):
+        replace(small_spec(samples=2), null_flows=("stable", "stable"))
 
 
 def test_sweep_file_with_base_path(tmp_path):

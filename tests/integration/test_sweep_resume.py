@@ -113,6 +113,17 @@ def test_resume_with_another_base_or_robot_is_refused(tmp_path, serial, base, ma
         run_sweep(spec_of(sweep, base), tmp_path, workers=1, resume=True, progress=False, echo=quiet)
 
 
+def test_resume_of_a_sweep_with_a_robot_table_gives_the_clean_rows(tmp_path, serial):
+    """The robot's and the base's tuples (gravity, q0, wall vectors) read back from sweep.json as lists:
+    the identity compares them as JSON, so resuming the same sweep is never refused."""
+    base = {**BASE, "robot": heavier_first_link()}
+    sweep = {"sampling": "uniform", "samples": 3, "seed": 7, "chunk": 1, "strategies": ["none", "velocity"],
+             "parameters": {"gains.kn": [40.0, 60.0]}}
+    clean = run_sweep(spec_of(sweep, base), tmp_path / "clean", workers=1, progress=False, echo=quiet)
+    resumed = interrupted_then_resumed(spec_of(sweep, base), tmp_path / "cut", serial, stop_after=2)
+    assert resumed["skipped"] == 4 and resumed["rows"] == clean["rows"]
+
+
 def test_a_chunk_of_another_sweep_is_never_merged(tmp_path, serial):
     """Even past the identity check (a hand-copied chunk): the table refuses unplanned runs."""
     sweep = {"sampling": "grid", "chunk": 1, "strategies": ["none"], "parameters": {"gains.kn": [40.0, 60.0]}}
@@ -183,3 +194,33 @@ def test_interrupt_at_any_chunk_then_resume_gives_the_clean_rows(tmp_path_factor
     assert resumed["rows"] == clean["rows"]
     keys = [(r["sample"], r["strategy"]) for r in resumed["rows"]]
     assert len(keys) == len(set(keys)) == len(plan_runs(spec))
+
+
+@pytest.mark.parametrize("damage", ["cut", "random", "directory", "empty", "extra_field"])
+def test_a_damaged_chunk_is_set_aside_and_its_runs_run_again(tmp_path, serial, damage):
+    """A chunk damaged from outside (chunks are written atomically): the resume says so in one
+    line, keeps it as chunk-N.csv.damaged and runs its runs again, giving the clean rows."""
+    sweep = {"sampling": "grid", "chunk": 1, "strategies": ["none", "velocity"], "parameters": {"gains.kn": [40.0, 60.0, 80.0]}}
+    clean = run_sweep(spec_of(sweep), tmp_path / "clean", workers=1, progress=False, echo=quiet)
+    out = tmp_path / "cut"
+    run_sweep(spec_of(sweep), out, workers=1, progress=False, echo=quiet)
+    chunk = out / "chunks" / "chunk-000001.csv"
+    raw = chunk.read_bytes()
+    if damage == "cut":
+        chunk.write_bytes(raw[: len(raw) // 2])
+    elif damage == "random":
+        chunk.write_bytes(bytes(range(256)) * 3)
+    elif damage == "directory":
+        chunk.unlink()
+        chunk.mkdir()
+    elif damage == "empty":
+        chunk.write_bytes(b"")
+    else:
+        lines = raw.decode().splitlines()
+        chunk.write_text("\n".join([lines[0], lines[1] + ",surplus", *lines[2:]]) + "\n")
+    said: list[str] = []
+    again = run_sweep(spec_of(sweep), out, workers=1, resume=True, progress=False, echo=said.append)
+    warnings = [line for line in said if line.startswith("warning: damaged chunk")]
+    assert len(warnings) == 1 and "chunk-000001.csv" in warnings[0] and "\n" not in warnings[0]
+    assert (out / "chunks" / "chunk-000001.csv.damaged").exists()
+    assert again["rows"] == clean["rows"] and again["runs"] == 2
