@@ -15,7 +15,7 @@ from typing import Any
 
 from nullimpact.build.manifest import CorruptBuild, prefix_for, verify_build
 from nullimpact.errors import BuildError
-from nullimpact.paths import write_error
+from nullimpact.paths import path_length_problem, shown_path, write_error
 
 log = logging.getLogger("nullimpact")
 
@@ -32,15 +32,24 @@ class CacheRoot:
 USER_CACHE_FIX = "set NULLIMPACT_CACHE (or --root) to a writable directory"
 
 
+def _check_length(root: str | Path, label: str) -> None:
+    """Refuse a chosen root whose path is too long for the builds under it (else ENAMETOOLONG, deep inside)."""
+    problem = path_length_problem(root)
+    if problem:
+        raise BuildError(f"cannot use the build cache {label} = {shown_path(root)}: {problem}")
+
+
 def cache_roots(root: str | Path | None = None) -> list[CacheRoot]:
     """Where builds are looked up, in order: the given root; else $NULLIMPACT_CACHE; else the source
     checkout's `generated/` (if it is a directory) and then ~/.cache/nullimpact as a fallback."""
     if root is not None:
         if not str(root):
             raise BuildError("--root is empty: give the build cache directory (or leave --root out)")
+        _check_length(root, "--root")
         return [CacheRoot(Path(root), "--root", True, "point --root at a writable directory")]
     env = os.environ.get("NULLIMPACT_CACHE")
     if env:
+        _check_length(env, "NULLIMPACT_CACHE")
         return [CacheRoot(Path(env), "NULLIMPACT_CACHE", True, "unset NULLIMPACT_CACHE or point it at a writable directory")]
     roots = []
     repo = Path(__file__).resolve().parents[2]  # runtime/build/cache.py -> the checkout
@@ -57,6 +66,9 @@ def default_root() -> Path:
 
 def _write_problem(path: Path) -> str | None:
     """Why builds cannot be written under `path` (None: they can), naming a blocking file."""
+    problem = path_length_problem(path)
+    if problem:
+        return problem
     ancestor = path
     while not ancestor.exists() and ancestor.parent != ancestor:
         ancestor = ancestor.parent

@@ -27,6 +27,7 @@ from typing import Any, Protocol
 
 from nullimpact.build.child import run_tied
 from nullimpact.errors import BuildError, clip_text
+from nullimpact.paths import read_regular_bytes
 
 FUNCTION_SET_VERSION = 1
 """Bump when the meaning of a generated function changes without a source change."""
@@ -149,7 +150,7 @@ def _normalised_digest(path: Path) -> bytes:
     raw = hashlib.sha256(path.read_bytes()).hexdigest()
     memo = default_root() / NORMALISED_MEMO / raw
     try:
-        known = memo.read_text(encoding="utf-8")
+        known = read_regular_bytes(memo, "digest memo", 64).decode("ascii")
         if len(known) == 64:
             return bytes.fromhex(known)
     except (OSError, ValueError):

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from nullimpact.errors import NullimpactError
+from nullimpact.paths import read_regular_bytes
 
 MANIFEST_NAME = "manifest.json"
 
@@ -30,6 +31,10 @@ class CorruptBuild(NullimpactError):
 class MissingBuild(CorruptBuild):
     """No build at all where one was looked for (nothing to warn about: just build it)."""
 
+
+
+MAX_MANIFEST_BYTES = 64 * 2**20
+"""A manifest is a few hundred KiB of JSON (the probe cases); anything past 64 MiB is not one."""
 
 
 def prefix_for(digest: str) -> str:
@@ -166,7 +171,7 @@ def verify_build(directory: Path, expected_hash: str | None = None) -> dict[str,
     """Return the manifest of a complete, untampered build, or raise CorruptBuild."""
     path = directory / MANIFEST_NAME
     try:
-        manifest = json.loads(path.read_text(encoding="utf-8"))
+        manifest = json.loads(read_regular_bytes(path, "build manifest", MAX_MANIFEST_BYTES))
     except FileNotFoundError:
         raise MissingBuild(f"{path} is missing (no complete build here)") from None
     except (OSError, ValueError, RecursionError) as exc:

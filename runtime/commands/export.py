@@ -31,11 +31,34 @@ def resolve_export_robot(value: str | None, sc: Scenario) -> Robot:
     return load_robot(value)
 
 
+PACKAGE_MARKER = "README.md"
+"""The package file moved in last: while it is present, the files beside it are of one export."""
+
+
+def write_package(spec: Robot, out: Path, params: dict[str, object], source: str, names: set[str]) -> list[str]:
+    """Write the package into a staging directory inside `out`, then move it into place as a whole.
+
+    A write that fails (a full disk, a quota) leaves the previous package, or nothing, in `out`,
+    never a truncated `ni_kernels.c` beside an old header; the failure is one OutputWriteError line.
+    The package's own files replace the set `names` (stale built programs of an older package go).
+    """
+    from nullimpact.reports.outputs import OutputWriteError, file_set
+    from nullimpact.symbolic.export import export_package
+
+    try:
+        with file_set(out, names, PACKAGE_MARKER) as staging:
+            files = export_package(spec, staging, params, source)
+    except OSError as exc:
+        raise OutputWriteError(f"cannot write the exported package to {out}: {exc.strerror or exc}; "
+                               "the previous contents of the directory are unchanged") from None
+    return files
+
+
 def _cmd_export(args: argparse.Namespace) -> int:
     from nullimpact.description.scenario import default_scenario, load_scenario
     from nullimpact.experiment.parameters import controller_params
     from nullimpact.reports.outputs import prepare_out_dir
-    from nullimpact.symbolic.export import PACKAGE_FILES, export_package
+    from nullimpact.symbolic.export import PACKAGE_FILES
 
     sc = load_scenario(args.config) if args.config else default_scenario()
     spec = resolve_export_robot(args.robot, sc)
@@ -49,7 +72,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
     else:
         sc = default_scenario(spec)
         source = f"the default {spec.name} scenario (`nullimpact run --robot {spec.name}`)"
-    files = export_package(spec, out, controller_params(sc), source)
+    files = write_package(spec, out, controller_params(sc), source, set(PACKAGE_FILES))
     print(f"{spec.name} (n={spec.n}): wrote {len(files)} files to {out}/; build with: make -C {out}")
     return 0
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import io
 import json
 import os
 import tempfile
@@ -33,10 +34,50 @@ from nullimpact.build.key import source_digest
 from nullimpact.description.builtin import BUILTIN_ROBOTS, builtin_urdf, chain_from_mapping
 from nullimpact.description.urdf_chain import SpatialChain, check_chain, read_urdf_bytes
 from nullimpact.errors import ConfigError
+from nullimpact.paths import os_path, read_regular_bytes
 
 STORE_DIR = "robots"
 STORE_FORMAT = 2
 """Version of an entry's layout ({"format", "sha256", "chain"}); entries of another are re-read."""
+MAX_ENTRY_BYTES = 64 * 2**20
+"""An entry is a chain of at most a few hundred bodies as JSON; a larger file is damage, not an entry."""
+
+
+MAX_URDF_ELEMENTS = 1000
+"""Most <link> (and most <joint>) elements a URDF may have. Real descriptions have tens to a few hundred
+(the largest in example-robot-data, humanoids with hands, stay below 300); MuJoCo refuses a body tree
+deeper than 1,024 ("depth limit exceeded"), which a chain of more links can reach, and parsing and
+merging cost grow with the count. Checked on a streaming count, before the file is parsed as a tree."""
+
+
+def check_urdf_size(urdf_bytes: bytes, source: str) -> None:
+    """Refuse (one ConfigError) a URDF with more than MAX_URDF_ELEMENTS links or joints, counting the
+    <robot>'s direct children as the parser streams them; XML errors are left to the reader to name."""
+    from lxml import etree
+
+    counts = {"link": 0, "joint": 0}
+    depth = 0
+    events = etree.iterparse(io.BytesIO(urdf_bytes), events=("start", "end"), resolve_entities=False, load_dtd=False,
+                             no_network=True, remove_comments=True, remove_pis=True)
+    try:
+        for event, element in events:
+            if event == "end":
+                depth -= 1
+                if depth == 1:  # a child of <robot> is done: drop it, so memory stays flat
+                    element.clear()
+                    while element.getprevious() is not None:
+                        del element.getparent()[0]
+                continue
+            depth += 1
+            if depth == 2 and element.tag in counts:
+                counts[element.tag] += 1
+                if counts[element.tag] > MAX_URDF_ELEMENTS:
+                    raise ConfigError(
+                        f"{source}: the URDF has more than {MAX_URDF_ELEMENTS:,} <{element.tag}> elements: a robot may "
+                        f"have at most {MAX_URDF_ELEMENTS:,} (real arms have tens; MuJoCo refuses body trees deeper "
+                        "than 1,024); is this a generated file?")
+    except etree.XMLSyntaxError:
+        return  # the reader refuses it with its own message
 
 
 def _urdf_file(urdf: Any, base_dir: Path | None) -> Path | None:
@@ -45,7 +86,7 @@ def _urdf_file(urdf: Any, base_dir: Path | None) -> Path | None:
         return None
     if urdf in BUILTIN_ROBOTS:
         return builtin_urdf(urdf)
-    path = Path(urdf)
+    path = Path(os_path(urdf))
     return base_dir / path if base_dir is not None and not path.is_absolute() else path
 
 
@@ -78,7 +119,7 @@ def _chain_digest(data: Any) -> str:
 def _read(path: Path, file: Path | None) -> SpatialChain | None:
     """The stored chain, or None when the entry is missing, damaged or fails `check_chain`."""
     try:
-        entry = json.loads(path.read_text(encoding="utf-8"))
+        entry = json.loads(read_regular_bytes(path, "chain store entry", MAX_ENTRY_BYTES))
         if not isinstance(entry, dict) or entry.get("format") != STORE_FORMAT:
             return None
         data = entry["chain"]
@@ -116,13 +157,23 @@ def load_chain(
     """`chain_from_mapping` through the store: parse the URDF only when its inputs are new."""
     if not isinstance(data, Mapping):
         raise ConfigError(f"{source}: {path} = {data!r}: expected a [robot] table")
-    key = request_key(data, base_dir)
     file = _urdf_file(data.get("urdf"), base_dir)
+    if file is not None:
+        try:
+            urdf_bytes = read_urdf_bytes(file, str(file))
+        except ConfigError:
+            pass  # the reader names the problem
+        else:
+            check_urdf_size(urdf_bytes, f"{source}: {path}.urdf = {data['urdf']!r}" if path else str(file))
+    key = request_key(data, base_dir)
     store = (Path(root) if root is not None else default_root()) / STORE_DIR / f"{key}.json" if key else None
     if store is not None and store.is_file():
         chain = _read(store, file)
         if chain is not None:
             return chain
+    urdf = data.get("urdf")
+    if isinstance(urdf, str) and urdf not in BUILTIN_ROBOTS and "\0" not in urdf and os_path(urdf) != urdf:
+        data = {**data, "urdf": os_path(urdf)}  # the reader opens it as given: in the form this locale can encode
     chain = chain_from_mapping(data, source, path, base_dir)
     if store is not None:
         _write(store, chain)

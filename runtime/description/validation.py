@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from nullimpact.errors import ConfigError
+from nullimpact.paths import NotRegularFile, read_regular_text
 
 MAX_SHOWN = 80
 """Characters of a value quoted in a message: a 10-million-element list must not make a 52 MB line."""
@@ -142,14 +143,12 @@ def read_toml(path: str | Path, what: str) -> dict[str, Any]:
     end), oversized or malformed file is a ConfigError naming it."""
     path = Path(path)
     try:
-        if path.exists() and not path.is_file():
-            raise ConfigError(f"{what} file {show(str(path))} is not a regular file")
-        if path.exists() and path.stat().st_size > MAX_TOML_BYTES:
-            raise ConfigError(f"{what} file {show(str(path))} has {path.stat().st_size:,} bytes, more than "
-                              f"the {MAX_TOML_BYTES:,} a config file may have")
-        text = path.read_text(encoding="utf-8")
-    except ConfigError:
-        raise
+        text = read_regular_text(path, f"{what} file", MAX_TOML_BYTES)
+    except NotRegularFile as exc:  # reworded with the path shown safely (a name may hold control characters)
+        if exc.size is None:
+            raise ConfigError(f"{what} file {show(str(path))} is not a regular file") from None
+        raise ConfigError(f"{what} file {show(str(path))} has {exc.size:,} bytes, more than "
+                          f"the {MAX_TOML_BYTES:,} a config file may have") from None
     except FileNotFoundError:
         raise ConfigError(f"{what} file {path} does not exist") from None
     except (OSError, UnicodeDecodeError, ValueError) as exc:  # ValueError: e.g. a NUL byte in the name

@@ -27,7 +27,6 @@ import math
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from pathlib import Path
 from types import ModuleType
 from typing import Any, cast
 
@@ -35,8 +34,9 @@ import numpy as np
 
 from nullimpact.description.planar import RobotSpec
 from nullimpact.description.robot import Robot
-from nullimpact.description.urdf_chain import SpatialChain, joint_motion, merge_inertias
+from nullimpact.description.urdf_chain import MAX_URDF_BYTES, SpatialChain, joint_motion, merge_inertias
 from nullimpact.errors import ConfigError
+from nullimpact.paths import read_regular_text
 from nullimpact.vocab import RobotKind
 
 URDF_COMPILER: dict[str, Any] = {  # str values; Any as it is passed as **kwargs to SubElement
@@ -184,9 +184,10 @@ def _chain_urdf(chain: SpatialChain) -> str:
     if not path:
         raise ConfigError(f"robot {chain.name!r}: plant = 'mujoco' needs the URDF the chain came from, and none is recorded")
     try:
-        return Path(path).read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"robot {chain.name!r}: cannot read its URDF {path} for the MuJoCo plant ({exc.strerror})") from None
+        return read_regular_text(path, "URDF", MAX_URDF_BYTES)
+    except (OSError, ValueError) as exc:
+        detail = exc.strerror if isinstance(exc, OSError) else str(exc)
+        raise ConfigError(f"robot {chain.name!r}: cannot read its URDF {path} for the MuJoCo plant ({detail})") from None
 
 
 def _origin(joint: ET.Element) -> np.ndarray:

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from nullimpact.errors import NullimpactError
-from nullimpact.paths import write_error
+from nullimpact.paths import path_length_problem, read_regular_bytes, shown_path, write_error
 
 
 class OutputDirError(NullimpactError):
@@ -68,6 +68,9 @@ def _pid_alive(pid: int) -> bool:
 def ensure_writable_dir(path: Path) -> Path:
     """Create `path` if needed and prove that files can be created in it."""
     path = Path(path)
+    problem = path_length_problem(path)
+    if problem:
+        raise OutputDirError(f"output directory (--out) {shown_path(path)}: {problem}")
     if path.exists() and not path.is_dir():
         raise OutputDirError(f"output path {path} exists and is not a directory")
     exc = write_error(path, prefix=f"{PROBE_PREFIX}{os.getpid()}-")
@@ -156,7 +159,7 @@ def commit_file_set(staging: Path, out: Path, names: Iterable[str], marker: str)
 
 
 def _roll_forward(staging: Path, out: Path) -> None:
-    journal = json.loads((staging / COMPLETE).read_text(encoding="utf-8"))
+    journal = json.loads(read_regular_bytes(staging / COMPLETE, "staging journal"))
     marker = journal["marker"]
     if (staging / marker).exists():  # else the marker is in: the commit had finished
         (out / marker).unlink(missing_ok=True)
@@ -205,7 +208,7 @@ Only files it lists may be rewritten without --force; a same-named file without 
 def _owned_names(path: Path) -> set[str] | None:
     """The file names the marker of `path` lists, or None when there is no readable marker."""
     try:
-        data = json.loads((path / OWNER_MARKER).read_text(encoding="utf-8"))
+        data = json.loads(read_regular_bytes(path / OWNER_MARKER, "output marker"))
     except (OSError, ValueError):
         return None
     files = data.get("files") if isinstance(data, dict) else None

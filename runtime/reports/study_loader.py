@@ -8,11 +8,13 @@ the code version and the build keys. pandas is an optional extra
 
 from __future__ import annotations
 
+import io
 import json
 from pathlib import Path
 from typing import Any, NamedTuple
 
 from nullimpact.errors import NullimpactError
+from nullimpact.paths import read_regular_bytes
 from nullimpact.reports.schema import INTEGER_COLUMNS, METADATA_KEY, SCHEMA_VERSION, TEXT_COLUMNS
 
 
@@ -64,7 +66,9 @@ def _read_parquet(parquet: Path) -> tuple[Any, dict[str, Any]]:
     import pyarrow.parquet as pq
 
     try:
-        table = pq.read_table(parquet)
+        import pyarrow as pa
+
+        table = pq.read_table(pa.BufferReader(read_regular_bytes(parquet, "runs table")))
         raw = (table.schema.metadata or {}).get(METADATA_KEY)
         metadata = _json_object(raw, parquet) if raw else {}
         return table.to_pandas(), metadata
@@ -78,14 +82,15 @@ def _read_csv(pd: Any, csv: Path, meta_path: Path) -> tuple[Any, dict[str, Any]]
     metadata: dict[str, Any] = {}
     if meta_path.exists():
         try:
-            text = meta_path.read_bytes()
-        except OSError as exc:
+            text = read_regular_bytes(meta_path, "study metadata")
+        except (OSError, ValueError) as exc:
             raise _damaged(meta_path, exc) from None
         metadata = _json_object(text, meta_path)
     dtypes = {c: "int64" for c in INTEGER_COLUMNS} | {c: str for c in TEXT_COLUMNS}  # as Parquet's
     try:
-        columns = pd.read_csv(csv, nrows=0, encoding="utf-8").columns
-        runs = pd.read_csv(csv, dtype=dtypes, keep_default_na=False, encoding="utf-8",
+        data = read_regular_bytes(csv, "runs table")
+        columns = pd.read_csv(io.BytesIO(data), nrows=0, encoding="utf-8").columns
+        runs = pd.read_csv(io.BytesIO(data), dtype=dtypes, keep_default_na=False, encoding="utf-8",
                            na_values={c: [""] for c in columns if c not in TEXT_COLUMNS})
     except Exception as exc:  # pandas: EmptyDataError, ParserError, UnicodeDecodeError, a bad dtype (ValueError), …
         raise _damaged(csv, exc) from None
@@ -100,10 +105,10 @@ def load_study(directory: str | Path) -> Study:
     pd = _pandas()
     directory = Path(directory)
     parquet, csv = directory / "runs.parquet", directory / "runs.csv"
-    if parquet.is_file():
+    if parquet.exists():  # a FIFO or directory of that name is refused by the reader, not skipped
         runs, metadata = _read_parquet(parquet)
         table_path = parquet
-    elif csv.is_file():
+    elif csv.exists():
         runs, metadata = _read_csv(pd, csv, directory / "runs.meta.json")
         table_path = csv
     else:

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from nullimpact.errors import NullimpactError
+from nullimpact.paths import read_regular_bytes
 from nullimpact.reports.outputs import write_json
 from nullimpact.sweeps.spec import SweepSpec
 
@@ -86,7 +87,7 @@ def check_identity(out: Path, identity: dict[str, Any]) -> None:
     """Refuse to resume `out` unless it was started by the same sweep."""
     path = Path(out) / IDENTITY_FILE
     try:
-        old = json.loads(path.read_text(encoding="utf-8"))
+        old = json.loads(read_regular_bytes(path, "sweep identity"))
     except FileNotFoundError:
         raise SweepMismatch(
             f"cannot resume {out}: it holds chunks but no {IDENTITY_FILE} (written by an older version), "

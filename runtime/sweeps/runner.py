@@ -31,6 +31,7 @@ import numpy as np
 from filelock import FileLock, Timeout
 
 from nullimpact.errors import NullimpactError, interrupt_behind
+from nullimpact.paths import NotRegularFile, read_regular_text
 from nullimpact.reports.outputs import atomic_write, clean_leftovers, write_json
 from nullimpact.reports.schema import METADATA_KEY, SCHEMA_VERSION, TEXT_COLUMNS, column_type
 from nullimpact.reports.summary import run_summary
@@ -219,7 +220,8 @@ def _parse(value: str) -> Any:
 
 
 def read_rows_csv(path: Path) -> list[dict[str, Any]]:
-    with open(path, newline="", encoding="utf-8") as fh:
+    """The rows of a CSV table this sweep wrote (a FIFO or device is refused unread: NotRegularFile)."""
+    with io.StringIO(read_regular_text(path, "sweep table"), newline="") as fh:
         rows = [{k: _parse(v) for k, v in r.items()} for r in csv.DictReader(fh)]
     for r in rows:  # text columns stay text: "" is an empty message, "12" a string
         for key in TEXT_COLUMNS:
@@ -242,12 +244,14 @@ def read_chunk(path: Path) -> list[dict[str, Any]]:
     Chunks are written atomically, so a damaged one was damaged from outside: every row must
     have every field of the header, its key columns filled and numbers in the numeric columns."""
     try:
-        with open(path, newline="", encoding="utf-8") as fh:
+        with io.StringIO(read_regular_text(path, "chunk"), newline="") as fh:
             reader = csv.DictReader(fh)
             header = reader.fieldnames
             raw = list(reader)
     except IsADirectoryError:
         raise DamagedChunk("a directory, not a file") from None
+    except NotRegularFile as exc:  # a FIFO or device: reading it would block or never end
+        raise DamagedChunk(str(exc)) from None
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
         raise DamagedChunk(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
     missing = [c for c in KEY_COLUMNS if c not in (header or ())]
@@ -405,12 +409,13 @@ def _connect_dask(client_class: Any, address: str, timeout: float = SCHEDULER_TI
     distributed's own timeout bounds the TCP connect but not the wait for the scheduler's reply, so a
     peer that accepts and never answers would hang the sweep: the client is made in a daemon thread
     and abandoned when the deadline passes (its loop thread is a daemon too, so it never holds the exit)."""
+    _check_tls(address)
     result: dict[str, Any] = {}
 
     def connect() -> None:
         try:
             result["client"] = client_class(address, timeout=f"{timeout:g}s")
-        except BaseException as exc:  # reported in the caller's thread
+        except BaseException as exc:  # reported in the caller's thread (a MemoryError too: see below)
             result["error"] = exc
 
     thread = threading.Thread(target=connect, name="nullimpact-dask-connect", daemon=True)
@@ -420,11 +425,48 @@ def _connect_dask(client_class: Any, address: str, timeout: float = SCHEDULER_TI
         raise NullimpactError(f"cannot reach the Dask scheduler at {address}: no answer within {timeout:g} s "
                               "(is it a Dask scheduler, and is its port the scheduler's?)")
     exc = result.get("error")
-    if isinstance(exc, (OSError, TimeoutError, ValueError)):  # ValueError: a malformed address
-        raise NullimpactError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
-    if exc is not None:
+    if exc is None:
+        return result["client"]
+    if isinstance(exc, (KeyboardInterrupt, SystemExit)):
         raise exc
-    return result["client"]
+    if isinstance(exc, MemoryError):  # a peer that is no scheduler: its first bytes read as a frame length of exabytes
+        raise NullimpactError(f"cannot reach the Dask scheduler at {address}: the peer's answer is not Dask's protocol "
+                              "(it announced a message too large to allocate); is the address a Dask scheduler's?") from None
+    # Anything else distributed or the peer raises (OSError, a timeout, a malformed address, a garbled or HTTP
+    # reply, CommClosedError, TypeError of a TLS setup): one line, never a traceback.
+    detail = _first_line(exc)
+    if not isinstance(exc, (OSError, TimeoutError)):
+        detail += " (with a well-formed address, the peer does not speak Dask's protocol: is it a Dask scheduler's port?)"
+    raise NullimpactError(f"cannot reach the Dask scheduler at {address}: {detail}") from None
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    first = text.splitlines()[0][:300] if text else ""
+    return f"{type(exc).__name__}: {first}" if first and not isinstance(exc, (OSError, TimeoutError)) else (first or type(exc).__name__)
+
+
+TLS_SETTINGS = ("DASK_DISTRIBUTED__COMM__TLS__CA_FILE", "DASK_DISTRIBUTED__COMM__TLS__CLIENT__CERT",
+                "DASK_DISTRIBUTED__COMM__TLS__CLIENT__KEY")
+"""The environment variables (Dask's config keys `distributed.comm.tls.*`) that give the client its TLS context."""
+
+
+def _check_tls(address: str) -> None:
+    """Refuse a `tls://` address when Dask's configuration gives the client no TLS context (else distributed
+    fails deep in its connector with a TypeError)."""
+    if not address.lower().startswith("tls://"):
+        return
+    try:
+        from distributed.security import Security
+
+        context = Security().get_connection_args("client").get("ssl_context")
+    except Exception as exc:  # a configured file that is missing or not a certificate
+        raise NullimpactError(f"--scheduler {address}: the Dask TLS configuration is unusable: {_first_line(exc)}") from None
+    if context is None:
+        raise NullimpactError(
+            f"--scheduler {address}: a tls:// scheduler needs a TLS security context, and none is configured; set "
+            f"{', '.join(TLS_SETTINGS[:-1])} and {TLS_SETTINGS[-1]} (or distributed.comm.tls.* in the Dask config), "
+            "or use a tcp:// address")
 
 
 def _execute_dask(tasks: list[list[dict]], address: str, on_done: Callable[[list[dict]], None]) -> None:

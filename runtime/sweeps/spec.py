@@ -35,6 +35,7 @@ from nullimpact.budget import SWEEP_RUN_BYTES, check_memory
 from nullimpact.description import validation as v
 from nullimpact.description.scenario import MAX_COORDINATE, STRATEGIES, Scenario, load_scenario, scenario_from_dict
 from nullimpact.errors import ConfigError
+from nullimpact.paths import read_regular_text
 from nullimpact.plants.embedded import check_run_size, planned_log_bytes
 
 SAMPLINGS = ("grid", "uniform", "lhs", "sobol")
@@ -42,6 +43,25 @@ MAX_SAMPLES = 10**9  # samples, grid values or chunk size: the memory budget usu
 MAX_RANGE = 1e12  # |min|, |max| of a range: keeps max - min finite
 DERIVED = ("wall.angle_deg", "wall.distance", "wall.tilt_deg", "wall.azimuth_deg")
 """Wall placement relative to the start point: normal (cos φ, sin φ), start − d·normal on it."""
+
+PLANAR_DERIVED = ("wall.angle_deg",)
+SPATIAL_DERIVED = ("wall.tilt_deg", "wall.azimuth_deg")
+"""Derived parameters that apply to one robot kind only (wall.distance applies to both)."""
+
+
+def _check_derived_kind(base: dict, derived: Mapping[str, Any], source: str) -> None:
+    """Refuse a derived parameter of the other robot kind, naming it as the user wrote it (not the
+    wall.normal it would have produced, which the user never wrote)."""
+    spatial = len(base["trajectory"]["start"]) == 3
+    wrong = [p for p in (PLANAR_DERIVED if spatial else SPATIAL_DERIVED) if p in derived]
+    if not wrong:
+        return
+    if spatial:
+        raise ConfigError(f"{source}: sweep parameter {wrong[0]}: a planar parameter; a spatial arm's wall is set by "
+                          "wall.tilt_deg and wall.azimuth_deg")
+    raise ConfigError(f"{source}: sweep parameter {wrong[0]}: a spatial parameter; a planar arm's wall is set by "
+                      "wall.angle_deg")
+
 
 _PATH = re.compile(r"^(?P<section>[a-z_]+)\.(?P<key>[a-z_]+)(\[(?P<index>\d+)\])?$")
 _ROBOT_PATH = re.compile(r"^robot\.links\[(?P<link>\d+)\]\.(?P<key>length|com|mass|inertia)$")
@@ -128,6 +148,7 @@ def apply_parameters(base: dict, params: Mapping[str, Any], source: str = "sweep
             section[m["key"]] = vec
         else:
             section[m["key"]] = value
+    _check_derived_kind(base, derived, source)
     if derived and ("wall.tilt_deg" in derived or "wall.azimuth_deg" in derived):
         _spatial_wall(data, derived, source)
     elif derived:
@@ -251,7 +272,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
     path = Path(path)
     data = v.read_toml(path, "sweep")
     spec = sweep_from_dict(data, source=str(path), base_dir=path.parent)
-    return replace(spec, source_text=path.read_text(encoding="utf-8", errors="replace"))
+    return replace(spec, source_text=read_regular_text(path, "sweep", v.MAX_TOML_BYTES, errors="replace"))
 
 
 def sample_parameters(spec: SweepSpec) -> list[dict[str, Any]]:
