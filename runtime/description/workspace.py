@@ -36,6 +36,11 @@ default `limits.max_condition` is far higher; a default scenario should not come
 PAST_THE_WALL = 0.01
 """m a checked path runs beyond the wall plane: the impact's penetration, and more."""
 
+JACOBIAN_CONDITION_LIMIT = 10.0
+"""cond(J) above which a default path counts as next to a singularity of the arm: the run's own
+guard is cond(J M⁻¹ Jᵀ) ≤ limits.max_condition (1,000 on the spatial arms), and cond(J)² with
+the inertia's spread on top reaches it well before cond(J) itself does."""
+
 SAMPLES = 4096
 """Postures sampled to find a seed (a fixed count and seed: the choice is deterministic)."""
 
@@ -121,14 +126,16 @@ Kinematics = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 def walk_path(chain: SpatialChain, q_start: np.ndarray, points: np.ndarray, margin_share: float = PATH_MARGIN_SHARE,
               condition_limit: float = SPLIT_CONDITION_LIMIT, tolerance: float = 1e-4,
-              kinematics: Kinematics | None = None) -> PathCheck:
-    """Follow the tool points `points` (k×3, from the start's own tool point) with damped
-    least-squares steps that keep q inside the margin box; the first point missed, or a split
-    condition over the limit, ends the walk."""
+              kinematics: Kinematics | None = None, jacobian_condition_limit: float = JACOBIAN_CONDITION_LIMIT) -> PathCheck:
+    """Follow the tool points `points` (k×3, from the start's own tool point) with minimum-norm
+    (damped least-squares) steps, as a controller without null-space motion would, and stop at
+    the first point that takes a joint outside the margin box, is missed, or is next to a
+    singularity: cond(J) over `jacobian_condition_limit` or cond(J_a) over `condition_limit`.
+    The steps are not clipped to the limits: a real controller does not avoid them either."""
     lower, upper = limits_box(chain, margin_share)
     task = chain.task_joints or tuple(range(3))
     kin = kinematics or (lambda q: jacobian(chain, q))
-    q = np.clip(np.asarray(q_start, float), lower, upper)
+    q = np.asarray(q_start, float).copy()
     worst = 0.0
     for k, target in enumerate(points):
         for _ in range(30):
@@ -136,16 +143,22 @@ def walk_path(chain: SpatialChain, q_start: np.ndarray, points: np.ndarray, marg
             err = target - p
             if float(np.linalg.norm(err)) < tolerance:
                 break
-            damping = 1e-4
-            step = J.T @ np.linalg.solve(J @ J.T + damping * np.eye(3), err)
-            q = np.clip(q + step, lower, upper)
+            q = q + J.T @ np.linalg.solve(J @ J.T + 1e-8 * np.eye(3), err)
         J, p = kin(q)
+        outside = np.flatnonzero((q < lower) | (q > upper))
+        if outside.size:
+            j = int(outside[0])
+            return PathCheck(False, f"at point {k} of the path joint {chain.joints[j].name} leaves its range "
+                             f"less {margin_share:.0%} ({q[j]:.3f} rad)", worst, q)
         miss = float(np.linalg.norm(target - p))
+        if miss > 10 * tolerance:
+            return PathCheck(False, f"the tool cannot reach point {k} of the path ({miss:.2g} m short)", worst, q)
+        s = np.linalg.svd(J, compute_uv=False)
+        if s[-1] <= 0 or s[0] / s[-1] > jacobian_condition_limit:
+            return PathCheck(False, f"the path passes a singularity of the arm at point {k} "
+                             f"(cond(J) = {s[0] / max(s[-1], 1e-300):.3g} > {jacobian_condition_limit:g})", worst, q)
         cond = split_condition(J, task)
         worst = max(worst, cond)
-        if miss > 10 * tolerance:
-            return PathCheck(False, f"the tool cannot reach point {k} of the path ({miss:.2g} m short) "
-                             f"within {margin_share:.0%} of the joint limits", worst, q)
         if cond > condition_limit:
             return PathCheck(False, f"the path passes the KD-JSD split's singularity at point {k} "
                              f"(cond(J_a) = {cond:.3g} > {condition_limit:g})", worst, q)
