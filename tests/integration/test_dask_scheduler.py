@@ -1,5 +1,7 @@
-"""`--scheduler` at an address that answers, but not as a Dask scheduler (HTTP, garbage bytes that read
-as an exabyte frame length), or a `tls://` address without a TLS context: one line and exit 2, quickly."""
+"""`--scheduler` at an address that is not a usable Dask scheduler: one that accepts and never
+answers, one that answers HTTP or garbage bytes that read as an exabyte frame length, or a `tls://`
+address without a TLS context: one line and exit 2, quickly (distributed bounds its TCP connect,
+not the wait for the scheduler's reply; the sweep must not hang)."""
 
 from __future__ import annotations
 
@@ -18,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def _serve(reply: bytes) -> Iterator[str]:
-    """A TCP listener that sends `reply` to every connection, then keeps it open."""
+    """A TCP listener that sends `reply` (maybe nothing) to every connection, then keeps it open."""
     pytest.importorskip("distributed")
     server = socket.socket()
     server.bind(("127.0.0.1", 0))
@@ -35,7 +37,8 @@ def _serve(reply: bytes) -> Iterator[str]:
                 continue
             held.append(conn)
             try:
-                conn.sendall(reply)
+                if reply:
+                    conn.sendall(reply)
             except OSError:
                 pass
 
@@ -47,6 +50,11 @@ def _serve(reply: bytes) -> Iterator[str]:
     for conn in held:
         conn.close()
     server.close()
+
+
+@pytest.fixture
+def silent_server() -> Iterator[str]:
+    yield from _serve(b"")
 
 
 @pytest.fixture
@@ -88,3 +96,9 @@ def test_tls_without_context_is_refused(tmp_path: Path, http_server: str) -> Non
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.count("\n") == 1 and "needs a TLS security context" in proc.stderr, proc.stderr
     assert "DASK_DISTRIBUTED__COMM__TLS__CA_FILE" in proc.stderr
+
+
+def test_a_scheduler_that_never_answers_is_reported_in_one_line(tmp_path: Path, silent_server: str) -> None:
+    proc = _study(tmp_path, silent_server)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.count("\n") == 1 and "no answer within 10 s" in proc.stderr and silent_server in proc.stderr
