@@ -40,6 +40,11 @@ class Model:
             raise LibraryError(f"the manifest's robot is invalid: {exc}") from None
         self.n: int = int(manifest["n"])
         self.task_dim: int = self.robot.task_dim
+        lower, upper = np.asarray(self.robot.lower, float), np.asarray(self.robot.upper, float)
+        self.joint_limits: tuple[np.ndarray, np.ndarray] | None = (
+            (lower, upper) if np.isfinite(lower).any() or np.isfinite(upper).any() else None
+        )
+        """The joints' (lower, upper) angle limits, read once; None when every joint turns freely."""
         self.substeps: int = int(manifest["substeps"])
         self.chunk_periods: int = int(manifest["chunk"])
         layouts = manifest["layouts"]

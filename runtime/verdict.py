@@ -50,9 +50,12 @@ class RawRun:
 
 
 def first_outside_limits(m: Model, sub: np.ndarray) -> tuple[int, int] | None:
-    """(substep, joint) of the first joint angle outside its range (a planar arm's is unbounded)."""
+    """(substep, joint) of the first joint angle outside its range (none for unbounded joints)."""
+    if m.joint_limits is None:
+        return None
+    lower, upper = m.joint_limits
     q = sub[:, : m.n]
-    outside = (q < m.robot.lower) | (q > m.robot.upper)
+    outside = (q < lower) | (q > upper)
     rows = outside.any(axis=1)
     if not rows.any():
         return None
