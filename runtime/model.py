@@ -18,7 +18,7 @@ from nullimpact.description.planar import robot_from_dict
 from nullimpact.description.robot import Robot
 from nullimpact.description.urdf_chain import SpatialChain
 from nullimpact.errors import ConfigError
-from nullimpact.vocab import NullFlow, RobotKind
+from nullimpact.vocab import NullFlow, RobotKind, flow_analysis
 
 REQUIRED_FUNCTIONS = ("fk", "jacobian", "jdot_qd", "mass_matrix", "bias", "kinetic_energy",
                       "inverse_task_inertia", "index", "index_gradient", "chunk")
@@ -144,9 +144,10 @@ class Model:
         return dict(zip(self.library["null_terms"].output_names, self.library["null_terms"](q, qd, u, kappa), strict=False))
 
     def stable_null_terms(self, q: np.ndarray, qd: np.ndarray, u: np.ndarray, kappa: float,
-                          dt: float) -> dict[str, np.ndarray]:
-        """The stable flow's ν, ν_d, ν̇_d, Ẑ̇q̇, its unscaled rate bound ρ̄ and the scale s(ρ̄)."""
-        f = self.library["null_terms_stable"]
+                          dt: float, flow: str = NullFlow.STABLE) -> dict[str, np.ndarray]:
+        """A basis-free flow's ν, ν_d, ν̇_d, Ẑ̇q̇, V, V̇, its unscaled rate bound ρ̄ and the scale s(ρ̄)
+        (`flow`: "stable", or "stable-exact" where the library carries it)."""
+        f = self.library[flow_analysis(flow)]
         return dict(zip(f.output_names, f(q, qd, u, kappa, dt), strict=False))
 
     def null_flow_rate(self, q: np.ndarray, u: np.ndarray, kappa: float, flow: str = "paper",
@@ -169,7 +170,7 @@ class Model:
         if flow == NullFlow.PAPER:
             f, extra, slot, left = self.library["null_terms"], (), "nu_d_dot", None
         else:
-            f, extra, slot, left = self.library["null_terms_stable"], (dt,), "flow_dot", np.reshape(d["Zhat"], (r, self.n))
+            f, extra, slot, left = self.library[flow_analysis(flow)], (dt,), "flow_dot", np.reshape(d["Zhat"], (r, self.n))
         k = f.output_names.index(slot)
 
         def column(j: int) -> np.ndarray:

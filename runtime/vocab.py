@@ -24,7 +24,8 @@ class NullFlow(StrEnum):
     """The null-space flow, in the order of the generated code's `null_flow` index."""
 
     PAPER = "paper"  # eq. 17's ν_d = κ Zᵀ∇m
-    STABLE = "stable"  # the same direction with a rate bound that cannot diverge
+    STABLE = "stable"  # steepest ascent in the kinetic-energy metric, its rate along itself bounded
+    STABLE_EXACT = "stable-exact"  # the same ascent, its rate bounded in every null direction (the first formulation)
 
 
 class PlantKind(StrEnum):
@@ -60,6 +61,16 @@ class RobotKind(StrEnum):
 STRATEGIES: tuple[str, ...] = tuple(x.value for x in Strategy)
 NULL_FLOWS: tuple[str, ...] = tuple(x.value for x in NullFlow)
 """The flow order, defined here once: index i of the generated code's `null_flow` is NULL_FLOWS[i]."""
+
+
+def flow_kernel(flow: str) -> str:
+    """The generated function of a flow's null terms: `null_paper`, `null_stable`, `null_stable_exact`."""
+    return "null_" + flow.replace("-", "_")
+
+
+def flow_analysis(flow: str) -> str:
+    """The analysis function of a basis-free flow's terms (V, V̇, ρ̄, s): `null_terms_stable`, …"""
+    return "null_terms_" + flow.replace("-", "_")
 PLANTS: tuple[str, ...] = tuple(x.value for x in PlantKind)
 WALL_MODELS: tuple[str, ...] = tuple(x.value for x in WallModel)
 STATUSES: tuple[str, ...] = tuple(x.value for x in Status)

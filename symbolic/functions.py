@@ -37,7 +37,7 @@ from nullimpact.symbolic.models.spatial import body_points, build_spatial
 from nullimpact.symbolic.models.spatial_aba import plant_dynamics
 from nullimpact.symbolic.sensing import index_switch
 from nullimpact.symbolic.stable_kernels import stable_flow_function
-from nullimpact.vocab import RobotKind
+from nullimpact.vocab import NullFlow, RobotKind, flow_analysis, flow_kernel
 
 
 def _gains(th: dict) -> kdjsd.Gains:
@@ -190,22 +190,22 @@ def build_functions(spec: Robot, options: BuildOptions, prefix: str) -> dict[str
         ["Z", "Jsharp", "Zhat", "cond_ja", "cond_linv"],
     )
     flows = {}
-    for name, flow in kdjsd.flows_for(arm).items():
-        if flow is kdjsd.stable_null_terms:  # small kernels that call each other (stable_kernels.py)
-            kernel = stable_flow_function(arm, dec, fn, f"null_{name}", _null_outputs, NULL_OUTPUTS, prefix)
+    for name, flow in kdjsd.flows_for(arm, options.stable_exact).items():
+        if flow is kdjsd.stable_exact_null_terms:  # small kernels that call each other (stable_kernels.py)
+            kernel = stable_flow_function(arm, dec, fn, flow_kernel(name), _null_outputs, NULL_OUTPUTS, prefix)
         else:
             kernel = fn(
-                f"null_{name}",
+                flow_kernel(name),
                 [q, qd, u, kappa, dt],
                 _null_outputs(flow(arm, dec, u, kappa, dt), n),
                 ["q", "qd", "u", "kappa", "dt"],
                 NULL_OUTPUTS,
             )
-        out[f"null_{name}"] = kernel
+        out[flow_kernel(name)] = kernel
         flows[name] = kernel
+        if name != NullFlow.PAPER:
+            out[flow_analysis(name)] = _null_terms_stable(kernel, n, m, prefix, flow_analysis(name))
     out["null_terms"] = _null_terms(out["null_paper"], n, m, prefix)
-    if "null_stable" in out:
-        out["null_terms_stable"] = _null_terms_stable(out["null_stable"], n, m, prefix)
     p_d, pd_dot, pd_ddot = trajectory.desired(
         t, th["start"], th["direction"], th["speed"], th["ramp_time"]
     )
@@ -230,6 +230,19 @@ def build_functions(spec: Robot, options: BuildOptions, prefix: str) -> dict[str
     return out
 
 
+HOT_ENTRIES = ("chunk", "period", "control", "desired")
+"""The functions a simulation step calls: the embedded plant's `chunk`, and `control` and
+`desired` on the MuJoCo plant (and `period` for one-step use)."""
+
+
+def analysis_functions(functions: dict[str, ca.Function]) -> list[str]:
+    """The C names of the functions that no `HOT_ENTRIES` function calls, directly or through
+    MX calls: codegen puts them in the analysis unit, compiled without optimisation."""
+    hot = {name for entry in HOT_ENTRIES if entry in functions
+           for name in [functions[entry].name(), *(g.name() for g in functions[entry].find_functions())]}
+    return [f.name() for f in functions.values() if f.name() not in hot]
+
+
 def _function(name, ins, outs, in_names, out_names) -> ca.Function:
     """An SX Function with common subexpressions eliminated (about 25% fewer operations).
 
@@ -248,12 +261,12 @@ def _null_terms(kernel: ca.Function, n: int, m: int, prefix: str) -> ca.Function
     )
 
 
-def _null_terms_stable(kernel: ca.Function, n: int, m: int, prefix: str) -> ca.Function:
-    """The stable flow's terms for analysis: (q, qd, u, kappa, dt) → ν, ν_d, ν̇_d, Ẑ̇q̇, V, V̇, ρ̄, s."""
+def _null_terms_stable(kernel: ca.Function, n: int, m: int, prefix: str, name: str) -> ca.Function:
+    """A basis-free flow's terms for analysis: (q, qd, u, kappa, dt) → ν, ν_d, ν̇_d, Ẑ̇q̇, V, V̇, ρ̄, s."""
     ins = [ca.MX.sym("q", n), ca.MX.sym("qd", n), ca.MX.sym("u", m), ca.MX.sym("kappa"), ca.MX.sym("dt")]
     res = kernel(*ins)
     keep = [NULL_OUTPUTS.index(name) for name in STABLE_ANALYSIS_OUTPUTS]
-    return ca.Function(f"{prefix}_null_terms_stable", ins, [res[i] for i in keep],
+    return ca.Function(f"{prefix}_{name}", ins, [res[i] for i in keep],
                        ["q", "qd", "u", "kappa", "dt"], list(STABLE_ANALYSIS_OUTPUTS))
 
 
@@ -297,7 +310,7 @@ def _flow_then_law(law: ca.Function, flow: ca.Function, kit: ModelKit, name: str
     return make(name, [q, qd, t, u, theta], [tau, row], ["q", "qd", "t", "u", "theta"], ["tau", "log_ctrl"])
 
 
-FUSED_PLANAR_FLOWS = ("paper",)
+FUSED_PLANAR_FLOWS = ("paper", "stable")
 """Flows whose null terms a planar library fuses with the law (a spatial library fuses every SX flow)."""
 
 FUSED_PLANAR_UP_TO = 6

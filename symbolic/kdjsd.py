@@ -254,9 +254,68 @@ def stable_flow_scale(arm: ModelExpressions, rate_sq: ca.SX, V0: ca.SX, gain: ca
     return stable_scale(rate_sq, stable_speed_sq(V0, gain), dt, limit_sq)
 
 
+STABLE_ENERGY_FLOOR = 1e-12
+"""ε (J): below a flow kinetic-energy scale of ε the directional rate fades out smoothly,
+ρ² = ‖K V‖²_M / (‖V‖²_M + ε) with V = κ I_ref V₀. It keeps ρ defined (0/0) where the flow stops;
+at worst a mode the estimate misses there oscillates with ‖V‖²_M of order ε, 1e-12 J."""
+
+
+def stable_directional_rate_sq(arm: ModelExpressions, P: ca.SX, V0: ca.SX, gain: ca.SX) -> ca.SX:
+    """ρ² = ‖K V'‖²_M / (‖V'‖²_M + ε), V' = gain·V₀, K V' = gain²·P(∂V₀/∂q)V₀: how fast the flow
+    changes along itself, relative to itself, per second. One directional derivative of V₀
+    (a Hessian-vector product of m), not n. docs/theory/formulation.md, the stable flow."""
+    KV = P @ ca.jtimes(V0, arm.q, V0)  # K V₀ = P D P V₀ = P D V₀ (V₀ = P V₀)
+    speed_m = gain**2 * ca.dot(V0, arm.M @ V0)  # ‖V'‖²_M
+    return gain**4 * ca.dot(KV, arm.M @ KV) / (speed_m + STABLE_ENERGY_FLOOR)
+
+
 def stable_null_terms(arm: ModelExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX,
                       dt: ca.SX) -> NullTerms:
     """Steepest ascent of m on the self-motion manifold in the kinetic-energy metric, bounded in rate and step.
+
+    V₀ = Z(ZᵀMZ)⁻¹Zᵀ∇m = P M⁻¹∇m is the same for every null basis (P = I − J#J). Its rate along
+    itself is ρ = ‖K V'‖_M / ‖V'‖_M (`stable_directional_rate_sq`, K = P(∂V₀/∂q)P, V' = κ I_ref V₀):
+    one Hessian-vector product, the exact rate for r = 1, and for any r what decides whether one
+    held period of the ascent overshoots. V = κ I_ref s V₀ with s = (1 + x^p + y^p [+ z^p])^(−1/p),
+    x = ρ dt/β, y = ‖V'‖ dt/Δ, z the joint-speed caps (`stable_flow_scale`), and V̇ exact (u held).
+    docs/theory/formulation.md, the stable flow: why it cannot diverge.
+    """
+    index, grad, P, V0 = stable_base(arm, dec, u)
+    gain = kappa * model_reference_inertia(arm)
+    rate_sq = stable_directional_rate_sq(arm, P, V0, gain)
+    scale = stable_flow_scale(arm, rate_sq, V0, gain, dt)
+    held = gain * scale * ca.jtimes(V0, arm.q, arm.qd)  # s held over the period: V̇ = κ I_ref s V̇₀
+    return _flow_terms(arm, dec, index, grad, P, gain * scale * V0, rate_sq, scale, held)
+
+
+def _flow_terms(arm: ModelExpressions, dec: Decomposition, index: ca.SX, grad: ca.SX, P: ca.SX, V: ca.SX,
+                rate_sq: ca.SX, scale: ca.SX, V_dot: ca.SX | None = None) -> NullTerms:
+    """A basis-free flow V(q)'s terms: V̇ (exact unless given), the tracking pair, and ν_d = ẐV for the log."""
+    q, qd = arm.q, arm.qd
+    V_dot = ca.jtimes(V, q, qd) if V_dot is None else V_dot
+    Pqd = P @ qd
+    w = ca.SX.sym("w", arm.n)  # d/dt(ẐV) = Ẑ̇V + ẐV̇ with the V̇ the law uses: V is not differentiated twice
+    zhat_dot_w = ca.substitute(ca.jtimes(dec.null_velocity(w), q, qd), w, V)
+    nu = dec.null_velocity(qd)
+    return NullTerms(  # ν_d = ẐV for the log and the diagnosis; the law never forms Z
+        nu=nu,
+        nu_d=dec.null_velocity(V),
+        nu_d_dot=zhat_dot_w + dec.null_velocity(V_dot),
+        Zhat_dot_qd=ca.jtimes(nu, q, qd),
+        index=index,
+        grad=grad,
+        flow=V,
+        flow_dot=V_dot,
+        rate_bound=ca.sqrt(ca.fmax(rate_sq, 0.0)),
+        scale=scale,
+        tracking=(P @ (V_dot - ca.jtimes(Pqd, q, qd)), V - Pqd),
+        basis_free=1.0,
+    )
+
+
+def stable_exact_null_terms(arm: ModelExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX,
+                            dt: ca.SX) -> NullTerms:
+    """The first stable flow (`stable-exact`): the same ascent, its rate bounded in every null direction.
 
     V₀ = Z(ZᵀMZ)⁻¹Zᵀ∇m = P M⁻¹∇m is the same for every null basis (P = I − J#J). Its rate
     is the operator K = P(∂V₀/∂q)P on the null space (n Hessian-vector products); ρ̄ =
@@ -269,38 +328,32 @@ def stable_null_terms(arm: ModelExpressions, dec: Decomposition, u: ca.SX, kappa
     This is the flow as one inlined graph: the definition, which tests compare with the
     generated kernel (`stable_kernels`: the same pieces as small kernels that call each other).
     """
-    q, qd = arm.q, arm.qd
     index, grad, P, V0 = stable_base(arm, dec, u)
-    K = P @ ca.jtimes(V0, q, P)
+    K = P @ ca.jtimes(V0, arm.q, P)
     gain = kappa * model_reference_inertia(arm)
     rate_sq = stable_rate_sq(K, arm.M, gain)
     scale = stable_flow_scale(arm, rate_sq, V0, gain, dt)
-    V = gain * scale * V0
-    V_dot = ca.jtimes(V, q, qd)
-    Pqd = P @ qd
-    return _with_derivatives(  # ν_d = ẐV for the log and the diagnosis; the law never forms Z
-        arm, dec, dec.null_velocity(V), index, grad,
-        flow=V,
-        flow_dot=V_dot,
-        rate_bound=ca.sqrt(ca.fmax(rate_sq, 0.0)),
-        scale=scale,
-        tracking=(P @ (V_dot - ca.jtimes(Pqd, q, qd)), V - Pqd),
-        basis_free=1.0,
-    )
+    return _flow_terms(arm, dec, index, grad, P, gain * scale * V0, rate_sq, scale)
 
 
-NULL_FLOWS: dict[str, Callable[..., NullTerms]] = {"paper": paper_null_terms, "stable": stable_null_terms}
-"""The null-space flows, in the order of theta's `null_flow` code (0 = "paper", 1 = "stable").
+NULL_FLOWS: dict[str, Callable[..., NullTerms]] = {
+    "paper": paper_null_terms, "stable": stable_null_terms, "stable-exact": stable_exact_null_terms,
+}
+"""The null-space flows, in the order of theta's `null_flow` code (0 = "paper", 1 = "stable",
+2 = "stable-exact", vocab.NULL_FLOWS).
 
 Each gets its own generated kernel `null_<name>`; `period` runs only the selected one."""
 
 
-def flows_for(arm: ModelExpressions) -> dict[str, Callable[..., NullTerms]]:
-    """The flows a model's library carries: all of NULL_FLOWS for arms of up to
-    STABLE_MAX_JOINTS joints, else the paper's only."""
-    if arm.n <= STABLE_MAX_JOINTS:
-        return NULL_FLOWS
-    return {"paper": NULL_FLOWS["paper"]}
+def flows_for(arm: ModelExpressions, stable_exact: bool = False) -> dict[str, Callable[..., NullTerms]]:
+    """The flows a model's library carries, a prefix of NULL_FLOWS (so theta's code indexes it):
+    `paper` and `stable` for arms of up to STABLE_MAX_JOINTS joints, else the paper's only;
+    `stable-exact` too where `stable_exact` asks for it (BuildOptions.stable_exact), since its
+    n Hessian-vector products and their derivatives take most of a library's compile time."""
+    if arm.n > STABLE_MAX_JOINTS:
+        return {"paper": NULL_FLOWS["paper"]}
+    names = list(NULL_FLOWS) if stable_exact else ["paper", "stable"]
+    return {name: NULL_FLOWS[name] for name in names}
 
 
 def null_terms(arm: ModelExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX,

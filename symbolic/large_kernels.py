@@ -10,7 +10,7 @@ operations in the same order, and -std=c99 keeps floating-point contraction off 
 level, so the results are bit-identical.
 
 Only kernels off the hot path of the paper scenario are rewritten: those named by the caller
-(the stable flow's, `stable_kernels`) and any above LARGE_KERNEL_LINES, which occur only for
+(the `stable-exact` flow's, `stable_kernels`) and any above LARGE_KERNEL_LINES, which occur only for
 large arms, where gcc's time would otherwise dominate the build.
 """
 

@@ -1,7 +1,7 @@
-"""The stable null-space flow as three small SX kernels that an MX function calls.
+"""The `stable-exact` null-space flow as three small SX kernels that an MX function calls.
 
-Inlined as one graph (`kdjsd.stable_null_terms`), the flow grows as n × (third derivatives of
-m): 36k operations at n = 3, 264k at n = 7, 342k for the Panda, and gcc needs minutes and GB
+Inlined as one graph (`kdjsd.stable_exact_null_terms`), the flow grows as n × (third derivatives
+of m): 36k operations at n = 3, 264k at n = 7, 342k for the Panda, and gcc needs minutes and GB
 for one such function. Split, the C holds one copy of each kernel whatever n is:
 
 - `stable_base(q, q̇, u)`: m, V₀ = P M⁻¹∇m, V̇₀, P, Ṗ, M, Ṁ, Ẑ, Ẑ̇ (first and second

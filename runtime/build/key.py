@@ -59,6 +59,7 @@ class BuildOptions:
     chunk: int = 50  # control periods per `chunk` call (3-link run: 25 was −4% against 10, 50 −1.6% against 25)
     compiler: str | None = None  # None: $NULLIMPACT_CC, else "gcc"
     flags: tuple[str, ...] = DEFAULT_FLAGS
+    stable_exact: bool = False  # also carry the `stable-exact` flow (kdjsd.flows_for): built only when a run asks for it
 
     def resolved_compiler(self) -> str:
         return self.compiler or os.environ.get("NULLIMPACT_CC") or "gcc"
@@ -285,6 +286,7 @@ def build_key(spec: _KeyedRobot, options: BuildOptions) -> dict[str, Any]:
             "version": FUNCTION_SET_VERSION,
             "substeps": options.substeps,
             "chunk": options.chunk,
+            "stable_exact": options.stable_exact,
             "sources": source_digest(),
         },
         "casadi": casadi_version(),

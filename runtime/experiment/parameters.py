@@ -16,7 +16,7 @@ from nullimpact.description.planar import STABLE_MAX_JOINTS
 from nullimpact.description.scenario import NULL_FLOWS, Scenario
 from nullimpact.errors import ConfigError
 from nullimpact.model import Model
-from nullimpact.vocab import Strategy
+from nullimpact.vocab import Strategy, flow_kernel
 
 
 def controller_params(sc: Scenario) -> dict[str, Any]:
@@ -41,7 +41,7 @@ def controller_params(sc: Scenario) -> dict[str, Any]:
 
 def scenario_theta(model: Model, sc: Scenario) -> np.ndarray:
     """Pack a scenario into the generated code's parameter vector (controller and plant)."""
-    if f"null_{sc.gains.null_flow}" not in model.library.functions:
+    if flow_kernel(sc.gains.null_flow) not in model.library.functions:
         raise ConfigError(f"gains.null_flow = {sc.gains.null_flow!r}: not built for {model.robot.name} (n = {model.n}); "
                           f"the stable flow's kernels are built for arms of up to {STABLE_MAX_JOINTS} joints: use \"paper\"")
     c = controller_params(sc)

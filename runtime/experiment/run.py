@@ -32,7 +32,7 @@ from nullimpact.loader import load_model
 from nullimpact.model import Model
 from nullimpact.plants import Plant, plant_for
 from nullimpact.verdict import RawRun
-from nullimpact.vocab import Status
+from nullimpact.vocab import NullFlow, Status
 
 RK4_STABILITY_LIMIT = 2.785  # |hω| bound of classical RK4 on the imaginary axis
 MIN_SUBSTEPS_PER_CONTACT = 10
@@ -90,7 +90,12 @@ def speed_ratios(result: RunResult) -> np.ndarray:
 
 def model_for(sc: Scenario) -> Model:
     """The generated model for a scenario's robot and substep count (`load_model`'s cache)."""
-    return load_model(sc.robot, options=BuildOptions(substeps=sc.timing.substeps))
+    return load_model(sc.robot, options=build_options(sc))
+
+
+def build_options(sc: Scenario) -> BuildOptions:
+    """What a scenario asks of its library: the substeps, and the `stable-exact` flow if it runs it."""
+    return BuildOptions(substeps=sc.timing.substeps, stable_exact=sc.gains.null_flow == NullFlow.STABLE_EXACT)
 
 
 def resolve_q0(model: Model, sc: Scenario) -> np.ndarray:

@@ -38,7 +38,7 @@ from nullimpact.reports.summary import run_summary
 from nullimpact.sweeps.identity import check_identity, record_identity, sweep_identity
 from nullimpact.sweeps.pool import ignore_further_interrupts, run_local
 from nullimpact.sweeps.spec import SweepSpec, apply_parameters, sample_parameters
-from nullimpact.vocab import Status
+from nullimpact.vocab import NullFlow, Status
 
 if TYPE_CHECKING:
     from nullimpact.description.scenario import Scenario
@@ -370,10 +370,12 @@ def build_keys(runs: list[dict]) -> list[str]:
     seen: dict[str, str] = {}
     for r in runs:
         robot, substeps = r["scenario"]["robot"], r["scenario"]["timing"]["substeps"]
-        k = json.dumps([robot, substeps], sort_keys=True)
+        exact = r["scenario"]["gains"]["null_flow"] == NullFlow.STABLE_EXACT
+        k = json.dumps([robot, substeps, exact], sort_keys=True)
         if k not in seen:
             try:
-                seen[k] = key_hash(build_key(robot_from_manifest(robot, "sweep"), BuildOptions(substeps=substeps)))
+                options = BuildOptions(substeps=substeps, stable_exact=exact)
+                seen[k] = key_hash(build_key(robot_from_manifest(robot, "sweep"), options))
             except NullimpactError as exc:  # e.g. the compiler is gone: the table is still worth writing
                 seen[k] = f"unknown ({exc})"
     return list(seen.values())

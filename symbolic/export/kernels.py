@@ -104,7 +104,7 @@ def flow_kernel(kit: ModelKit, name: str, flow) -> ca.Function | None:
     Panda). None: a flow of SX null terms, which the caller fuses with the law."""
     if isinstance(flow, ca.Function):
         return flow
-    if flow is kdjsd.stable_null_terms:
+    if flow is kdjsd.stable_exact_null_terms:
         return stable_flow_function(kit.model, kit.dec, _function, _flow_name(name), _null_outputs, NULL_OUTPUTS)
     return None
 
@@ -116,7 +116,7 @@ def _flow_name(name: str) -> str:
 def cheap_kernels(flows: dict) -> list[str]:
     """Names of the stable flow's sub-kernels among `flows`: off the paper's hot path and large,
     so cgen compiles them as the runtime's library does (`large_kernels`: gcc time linear)."""
-    return [k for name, flow in flows.items() if flow is kdjsd.stable_null_terms for k in kernel_names(_flow_name(name))]
+    return [k for name, flow in flows.items() if flow is kdjsd.stable_exact_null_terms for k in kernel_names(_flow_name(name))]
 
 
 def _switch(force, mem, p: dict) -> tuple:
