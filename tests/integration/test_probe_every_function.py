@@ -25,11 +25,12 @@ ROBOT = RobotSpec("probe-all", (Link(0.33, 0.11, 2.5, 0.04), Link(0.28, 0.12, 2.
 FAST = tuple("-O0" if f == "-O3" else f for f in DEFAULT_FLAGS if f != "-march=native")
 
 PLUS_TO_MINUS = r"""#!/bin/sh
-# A compiler wrapper that turns the first `a = (b + c)` in the body of one function into `b - c`, then runs gcc.
+# A compiler wrapper that turns the first `a = (b + c)` in the body of one function into `b - c`, then runs gcc
+# (the library is two units compiled apart and then linked: only the one that holds the function is changed).
 if [ "$1" = "--version" ]; then exec gcc --version; fi
 src=""; for a in "$@"; do case "$a" in *.c) src="$a";; esac; done
 body=$(grep -A1 "^CASADI_SYMBOL_EXPORT int ni_[0-9a-f]*_@NAME@(" "$src" | sed -n 's/.*return \(casadi_f[0-9]*\)(.*/\1/p')
-[ -n "$body" ] || { echo "fakecc: no wrapper for @NAME@" >&2; exit 3; }
+[ -n "$body" ] || exec gcc "$@"  # the other unit (simulation or analysis), or the link step
 awk -v fn="$body" '
   index($0, "static int " fn "(") == 1 { inside = 1 }
   inside && !done && /^  [a-z][0-9]+=\([a-z][0-9]+\+[a-z][0-9]+\);$/ { sub(/\+/, "-"); done = 1; print "/* mutated */" }

@@ -1,6 +1,6 @@
 """The stable flow as small kernels that call each other, against its definition as one graph.
 
-`stable_kernels.stable_flow_function` reorders the arithmetic of `kdjsd.stable_null_terms`
+`stable_kernels.stable_flow_function` reorders the arithmetic of `kdjsd.stable_exact_null_terms`
 (one inlined SX graph, built here independently and evaluated by CasADi's interpreter): n
 Hessian-vector products by a mapped kernel, the rate bound's derivative by forward mode over
 (P, C, M) instead of over q. Both must agree on every output, for a planar arm with r = 2 (where
@@ -32,7 +32,7 @@ def _pair(robot):
     arm, dec = kit.model, kit.dec
     u, kappa, dt = ca.SX.sym("u", kit.m), ca.SX.sym("kappa"), ca.SX.sym("dt")
     inlined = ca.Function("inlined", [arm.q, arm.qd, u, kappa, dt],
-                          _null_outputs(kdjsd.stable_null_terms(arm, dec, u, kappa, dt), arm.n))
+                          _null_outputs(kdjsd.stable_exact_null_terms(arm, dec, u, kappa, dt), arm.n))
     split = stable_flow_function(arm, dec, lambda name, *a: _function(f"t_{name}", *a), "null_stable",
                                  _null_outputs, NULL_OUTPUTS, "t")
     return kit, inlined, split

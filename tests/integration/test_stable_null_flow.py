@@ -16,6 +16,7 @@ import pytest
 
 from _common import paper_theta, unit
 from nullimpact.symbolic.kdjsd import STABLE_KNEE, STABLE_RATE_MARGIN, STABLE_STEP
+from nullimpact.vocab import NULL_FLOWS
 
 KAPPA, DT = 30.0, 1e-3
 RTOL = 1e-9  # products of ~10 well-conditioned (cond <= 1e3) factors, each exact to ~1e-15
@@ -91,20 +92,28 @@ def test_scale_leaves_a_slow_flow_alone_and_caps_a_fast_one():
     assert both >= 0.98
 
 
-def test_time_derivatives_are_exact(model, configs):
-    """flow_dot and nu_d_dot (u held) against central differences along q̇."""
+def test_time_derivatives_hold_the_scale_over_the_period(model, configs):
+    """flow_dot = κ I_ref s V̇₀ (u held, s held over the control period: the feed-forward
+    differentiates V₀, not s) and nu_d_dot = Ẑ̇V + ẐV̇ with that V̇, both against central
+    differences along q̇ of V/s and of Ẑ at a fixed V."""
     for q, qd, u in configs:
         out = model.stable_null_terms(q, qd, u, KAPPA, DT)
         plus = model.stable_null_terms(q + FD_STEP * qd, qd, u, KAPPA, DT)
         minus = model.stable_null_terms(q - FD_STEP * qd, qd, u, KAPPA, DT)
-        for key, deriv in (("flow", "flow_dot"), ("nu_d", "nu_d_dot")):
-            fd = (np.atleast_1d(plus[key]) - np.atleast_1d(minus[key])) / (2 * FD_STEP)
-            scale = np.abs(fd).max() + np.abs(np.atleast_1d(out[key])).max()
-            assert np.allclose(out[deriv], fd, rtol=0, atol=FD_RTOL * scale), (key, out[deriv], fd)
+        unscaled = (np.ravel(plus["flow"]) / plus["scale"] - np.ravel(minus["flow"]) / minus["scale"]) / (2 * FD_STEP)
+        want = out["scale"] * unscaled
+        scale = np.abs(want).max() + np.abs(np.ravel(out["flow"])).max()
+        assert np.allclose(np.ravel(out["flow_dot"]), want, rtol=0, atol=FD_RTOL * scale)
+        zhat = {k: np.reshape(model.decomposition(x)["Zhat"], (1, 3)) for k, x in
+                (("+", q + FD_STEP * qd), ("-", q - FD_STEP * qd), ("0", q))}
+        flow, flow_dot = np.ravel(out["flow"]), np.ravel(out["flow_dot"])
+        want = (zhat["+"] - zhat["-"]) @ flow / (2 * FD_STEP) + zhat["0"] @ flow_dot
+        scale = np.abs(want).max() + np.abs(np.ravel(out["nu_d"])).max()
+        assert np.allclose(np.ravel(out["nu_d_dot"]), want, rtol=0, atol=FD_RTOL * scale)
 
 
 def _none_theta(model, flow: str):
-    return paper_theta(model, kappa=0.0, null_flow=float(["paper", "stable"].index(flow)))
+    return paper_theta(model, kappa=0.0, null_flow=float(NULL_FLOWS.index(flow)))
 
 
 def test_none_law_needs_no_partition(model):
@@ -156,51 +165,109 @@ from hypothesis import strategies as st  # noqa: E402
 from test_properties import robots  # noqa: E402  (the bounded random robots of the robot property)
 
 
-def _rates_at(spec, q: np.ndarray, u: np.ndarray, kappa: float, dt: float) -> tuple[float, float]:
-    """Rates (1/s) of the paper's and the stable flow at q: spectral radius of (∂ν_d/∂q)Z, by
-    the CasADi interpreter of the symbolic model (column j = ν̇_d with q̇ = Z e_j, exact)."""
-    import casadi as ca
-
+def _symbolic(spec):
+    """The symbolic model of a planar spec and its KD-JSD decomposition (CasADi interpreter, no C)."""
     from nullimpact.symbolic import kdjsd
     from nullimpact.symbolic.models.planar import build_arm
 
     arm = build_arm(spec)
-    dec = kdjsd.decompose(arm)
+    return arm, kdjsd.decompose(arm)
+
+
+def _rates_at(spec, q: np.ndarray, u: np.ndarray, kappa: float, dt: float) -> dict[str, float]:
+    """Rates (1/s) of every flow at q: spectral radius of (∂ν_d/∂q)Z, by the CasADi interpreter
+    of the symbolic model (column j = ν̇_d with q̇ = Z e_j; exact for the flows whose ν̇_d is,
+    and for `stable` wherever V₀ = 0, since the held term s·V̇₀ is then the whole derivative)."""
+    import casadi as ca
+
+    from nullimpact.symbolic import kdjsd
+
+    arm, dec = _symbolic(spec)
     us, ks, dts = ca.SX.sym("u", 2), ca.SX.sym("kappa"), ca.SX.sym("dt")
     flows = [make(arm, dec, us, ks, dts).nu_d_dot for make in kdjsd.NULL_FLOWS.values()]
     f = ca.Function("rates", [arm.q, arm.qd, us, ks, dts], [*flows, dec.Z])
     Z = np.array(f(q, np.zeros(spec.n), u, kappa, dt)[-1])
-    out = []
-    for slot in range(len(flows)):
+    out = {}
+    for slot, name in enumerate(kdjsd.NULL_FLOWS):
         A = np.column_stack([np.array(f(q, Z[:, j], u, kappa, dt)[slot]).ravel() for j in range(Z.shape[1])])
-        out.append(float(np.abs(np.linalg.eigvals(A)).max()))
-    return out[0], out[1]
+        out[name] = float(np.abs(np.linalg.eigvals(A)).max())
+    return out
 
 
-@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(spec=robots(), kappa=st.floats(1.0, 1e4), angle=st.floats(0.0, 2 * math.pi))
-def test_random_robot_stable_flow_rate_stays_inside_the_margin(spec, kappa, angle):
-    """At the index maximum on the self-motion manifold (IPOPT, as for q0 = "optimal") the
-    stable flow's rate times dt stays below β (STABLE_RATE_MARGIN) for any bounded robot and any κ, while the
-    paper's flow's rate scales with κ without bound (pole 1 − ρ·dt leaves the unit circle past 2)."""
+def _maximum(spec, kappa: float, angle: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(q*, u, p*): the index maximum on the self-motion manifold of a point at 0.55 × reach (IPOPT,
+    as for q0 = "optimal"), with u across the radial line (a well-posed maximum)."""
     from nullimpact.errors import NullimpactError
     from nullimpact.experiment.initial import optimal_q0
 
     point = 0.55 * spec.reach * np.array([math.cos(angle), math.sin(angle)])
-    u = np.array([-math.sin(angle), math.cos(angle)])  # across the radial line: a well-posed maximum
+    u = np.array([-math.sin(angle), math.cos(angle)])
     try:
         q = optimal_q0(spec, point, u)
     except NullimpactError:  # the point is outside this robot's annulus, or IPOPT did not converge
         assume(False)
-    paper, stable = _rates_at(spec, q, u, kappa, DT)
-    assume(np.isfinite(paper) and np.isfinite(stable))
-    assert stable * DT < STABLE_RATE_MARGIN * (1 + 1e-6), (paper * DT, stable * DT)
+    return q, u, point
+
+
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(spec=robots(), kappa=st.floats(1.0, 1e4), angle=st.floats(0.0, 2 * math.pi))
+def test_random_robot_stable_exact_flow_rate_stays_inside_the_margin(spec, kappa, angle):
+    """At the index maximum the `stable-exact` flow's rate times dt stays below β
+    (STABLE_RATE_MARGIN) for any bounded robot and any κ, while the paper's flow's rate scales with κ
+    without bound (pole 1 − ρ·dt leaves the unit circle past 2). Its bound holds in every null
+    direction; the `stable` flow's holds along the flow (the next test)."""
+    q, u, _ = _maximum(spec, kappa, angle)
+    rates = _rates_at(spec, q, u, kappa, DT)
+    assume(all(np.isfinite(r) for r in rates.values()))
+    assert rates["stable-exact"] * DT < STABLE_RATE_MARGIN * (1 + 1e-6), rates
+
+
+PERTURBATION = 0.05  # rad: the start's distance from the maximum along the self-motion manifold
+SAMPLED_STEPS = 300
+
+
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(spec=robots(), kappa=st.floats(1.0, 1e4), angle=st.floats(0.0, 2 * math.pi), seed=st.integers(0, 2**16))
+def test_random_robot_stable_flow_sampled_near_its_maximum_climbs_and_stays(spec, kappa, angle, seed):
+    """The `stable` flow's claim, on the sampled flow itself: started 0.05 rad from the index maximum
+    along the manifold and held for dt per step (q ← q + dt·V(q), then one Gauss-Newton step back to
+    p*), the index never falls below its start (the ascent is monotone: its rate along itself times
+    dt stays below β < 2), each step moves the joints less than Δ, and the arm stays near the maximum,
+    for any bounded robot and any κ up to 1e4 (where the paper flow's pole is far outside -1)."""
+    import casadi as ca
+
+    from nullimpact.symbolic import kdjsd
+    from nullimpact.symbolic.models.interface import impact_index
+
+    q_star, u, p_star = _maximum(spec, kappa, angle)
+    arm, dec = _symbolic(spec)
+    us = ca.SX.sym("u", 2)
+    flow = kdjsd.stable_null_terms(arm, dec, us, ca.SX(kappa), ca.SX(DT)).flow
+    step = ca.Function("step", [arm.q, us], [flow, arm.p, arm.J, impact_index(arm, us), kdjsd.null_projector(arm, dec)])
+    *_, P = step(q_star, u)
+    direction = np.array(P) @ np.random.default_rng(seed).normal(size=spec.n)
+    assume(np.linalg.norm(direction) > 1e-6)
+    q = q_star + PERTURBATION * direction / np.linalg.norm(direction)
+    for _ in range(3):  # onto the manifold p(q) = p*
+        _, p, J, *_ = step(q, u)
+        q = q - np.linalg.pinv(np.array(J)) @ (np.ravel(p) - p_star)
+    m_start = float(step(q, u)[3])
+    assume(np.isfinite(m_start))
+    for k in range(SAMPLED_STEPS):
+        V, *_ = step(q, u)
+        move = DT * np.ravel(V)
+        assert np.linalg.norm(move) < STABLE_STEP, (k, np.linalg.norm(move))
+        q = q + move
+        _, p, J, m, _ = step(q, u)
+        q = q - np.linalg.pinv(np.array(J)) @ (np.ravel(p) - p_star)
+        assert float(m) >= m_start * (1 - 1e-9), (k, float(m), m_start)
+        assert np.abs(q - q_star).max() < 3 * PERTURBATION + 1.0, (k, q - q_star)
 
 
 def test_on_a_urdf_arm_the_flow_stays_under_its_share_of_each_velocity_limit(panda_model):
     """Panda: the trust radius alone allows 100 rad/s, 40 × its joints' limits (2.2–2.6 rad/s). The
     stable flow must ask each joint for less than null_speed_share × its URDF limit, leave a slow
-    flow alone, and keep its time derivative exact (central differences along q̇) with the cap on."""
+    flow alone, and keep its feed-forward κ I_ref s V̇₀ (central differences along q̇) with the cap on."""
 
     model, chain = panda_model, panda_model.robot
     caps = chain.null_speed_share * np.array([j.velocity for j in chain.joints])
@@ -221,7 +288,8 @@ def test_on_a_urdf_arm_the_flow_stays_under_its_share_of_each_velocity_limit(pan
             assert float(out["scale"]) > 0.99
         plus = model.stable_null_terms(q + FD_STEP * qd, qd, u, KAPPA, DT)
         minus = model.stable_null_terms(q - FD_STEP * qd, qd, u, KAPPA, DT)
-        fd = (np.ravel(plus["flow"]) - np.ravel(minus["flow"])) / (2 * FD_STEP)
-        scale = np.abs(fd).max() + np.abs(V).max()
-        assert np.allclose(np.ravel(out["flow_dot"]), fd, rtol=0, atol=FD_RTOL * scale)
+        fd = (np.ravel(plus["flow"]) / plus["scale"] - np.ravel(minus["flow"]) / minus["scale"]) / (2 * FD_STEP)
+        want = float(out["scale"]) * fd  # s held over the period, V₀ differentiated
+        scale = np.abs(want).max() + np.abs(V).max()
+        assert np.allclose(np.ravel(out["flow_dot"]), want, rtol=0, atol=FD_RTOL * scale)
     assert capped >= 3, "the cap must be active on some of these samples, or the test says nothing"
