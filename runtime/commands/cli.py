@@ -252,22 +252,40 @@ def _cmd_study(args: argparse.Namespace) -> int:
     return _sweep_and_report(_with_null_flows(unknown_wall_spec(args.samples, args.seed, base), args.null_flow), args)
 
 
-def _with_null_flows(spec, choice: str | None):
-    """--null-flow on a sweep: one flow for every run, or `both` (each sample runs both, paired)."""
-    from nullimpact.description.scenario import NULL_FLOWS
+PAIRED_FLOWS = ("paper", "stable")
+"""What `--null-flow both` runs: the paper's flow and the default one, paired on every sample."""
 
+
+def _with_null_flows(spec, choice: str | None):
+    """--null-flow on a sweep: one flow for every run, `both`, or a comma-separated list (each
+    sample runs every flow listed, paired)."""
     if choice is None:
         return spec
-    return replace(spec, null_flows=NULL_FLOWS if choice == "both" else (choice,))
+    return replace(spec, null_flows=_flow_list(choice))
+
+
+def _flow_list(choice: str) -> tuple[str, ...]:
+    from nullimpact.description.scenario import NULL_FLOWS
+
+    flows = PAIRED_FLOWS if choice == "both" else tuple(part.strip() for part in choice.split(","))
+    for flow in flows:
+        if flow not in NULL_FLOWS:
+            raise ConfigError(f"option --null-flow: {flow!r}: expected one of {', '.join(NULL_FLOWS)}, "
+                              "both, or a comma-separated list of them")
+    return flows
 
 
 def _add_null_flow_arg(p: argparse.ArgumentParser, both: bool) -> None:
     from nullimpact.description.scenario import NULL_FLOWS
 
-    choices = NULL_FLOWS + (("both",) if both else ())
-    extra = "; both: every sample runs with each flow, paired" if both else ""
-    p.add_argument("--null-flow", choices=choices,
-                   help=f"null-space flow: stable (basis-free, bounded rate and step; default) or paper (eq. 17){extra}")
+    if not both:
+        p.add_argument("--null-flow", choices=NULL_FLOWS,
+                       help="null-space flow: stable (the default: bounded rate along the flow and step), "
+                            "paper (eq. 17) or stable-exact (the first stable flow, bounded in every direction)")
+        return
+    p.add_argument("--null-flow", metavar="FLOWS",
+                   help=f"null-space flow(s): one of {', '.join(NULL_FLOWS)}; both = paper,stable; or a "
+                        "comma-separated list: every sample runs with each flow, paired")
 
 
 def _add_execution_args(p: argparse.ArgumentParser, default_out: str) -> None:

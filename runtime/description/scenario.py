@@ -330,8 +330,7 @@ def default_scenario(robot: Robot | None = None) -> Scenario:
         robot=chain,
         wall=Wall(point=tuple((start + spatial_setup.WALL_AHEAD * inward).tolist()), normal=tuple((-inward).tolist())),
         trajectory=Trajectory(start=tuple(start.tolist()), alpha_deg=45.0),
-        # paper: the stable flow costs 5x per run on a 7-joint arm (docs/results, the stable flow's cost)
-        gains=Gains(kp=(d.kp,) * 3, kd=(d.kd,) * 3, kn=d.kn, kappa=d.kappa, null_flow="paper"),
+        gains=Gains(kp=(d.kp,) * 3, kd=(d.kd,) * 3, kn=d.kn, kappa=d.kappa),  # the default flow, stable
         q0_seed=d.seed,
     )
 
