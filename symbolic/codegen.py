@@ -145,7 +145,7 @@ def _run_tool(what: str, cmd: list[str], timeout: float = COMPILE_TIMEOUT_S, env
         raise BuildError(f"{what} {cmd[0]!r} cannot run ({exc}); command was: {shown}") from None
 
 
-def _compile(cc: str, flags: tuple[str, ...], sources: list[Path], target: Path) -> None:
+def _compile(cc: str, flags: tuple[str, ...], sources: list[Path], target: Path, what: str = "library") -> None:
     cmd = [*compiler_command(cc), *flags, "-o", str(target), *map(str, sources), "-lm"]
     res = _run_tool("C compiler", cmd)
     if res.returncode != 0:
@@ -155,7 +155,7 @@ def _compile(cc: str, flags: tuple[str, ...], sources: list[Path], target: Path)
         )
     if not target.is_file() or target.stat().st_size == 0:
         raise BuildError(
-            f"C compiler {cc!r} exited 0 but wrote no output to {target}; command was: {' '.join(cmd)}"
+            f"C compiler {cc!r} exited 0 but wrote no {what} to {target}; command was: {' '.join(cmd)}"
         )
 
 
@@ -171,8 +171,8 @@ def _compile_library(cc: str, flags: tuple[str, ...], hot: Path, analysis: Path,
     objects = (hot.with_suffix(".o"), analysis.with_suffix(".o"))
     hot_flags = tuple(f for f in flags if f != "-shared") + ("-c",)
     with ThreadPoolExecutor(max_workers=2) as pool:
-        jobs = [pool.submit(_compile, cc, hot_flags, [hot], objects[0]),
-                pool.submit(_compile, cc, analysis_flags(flags), [analysis], objects[1])]
+        jobs = [pool.submit(_compile, cc, hot_flags, [hot], objects[0], "object file"),
+                pool.submit(_compile, cc, analysis_flags(flags), [analysis], objects[1], "object file")]
         for job in jobs:
             job.result()
     _compile(cc, flags, list(objects), target)

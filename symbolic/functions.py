@@ -335,7 +335,7 @@ def _control(law: ca.Function, flows: dict[str, ca.Function], kit: ModelKit, pre
     theta = ca.MX.sym("theta", kit.theta.size)
     th = split_mx(kit.theta, theta)
     args, names = [q, qd, t, u, theta], ["q", "qd", "t", "u", "theta"]
-    kernels = [_flow_then_law(law, flow, kit, f"{prefix}_control_{name}", name in fused and flow.is_a("SXFunction"))
+    kernels = [_flow_then_law(law, flow, kit, f"{prefix}_control_{name.replace('-', '_')}", name in fused and flow.is_a("SXFunction"))
                for name, flow in flows.items()]
     if len(kernels) == 1:
         tau, row = kernels[0](*args)

@@ -255,18 +255,38 @@ def stable_flow_scale(arm: ModelExpressions, rate_sq: ca.SX, V0: ca.SX, gain: ca
 
 
 STABLE_ENERGY_FLOOR = 1e-12
-"""ε (J): below a flow kinetic-energy scale of ε the directional rate fades out smoothly,
-ρ² = ‖K V‖²_M / (‖V‖²_M + ε) with V = κ I_ref V₀. It keeps ρ defined (0/0) where the flow stops;
-at worst a mode the estimate misses there oscillates with ‖V‖²_M of order ε, 1e-12 J."""
+"""ε (J): below a flow kinetic-energy scale of ε the rate along the flow fades out smoothly,
+ρ₁² = ‖K V'‖²_M / (‖V'‖²_M + ε) with V' = κ I_ref V₀. It keeps ρ defined (0/0) where the flow stops;
+at worst a mode the estimate misses there oscillates with ‖V'‖²_M of order ε, 1e-12 J."""
+
+STABLE_RATE_FLOOR = 1e-24
+"""(J/s²): keeps the second power-iteration quotient ρ₂² = ‖K v₁‖²/(‖v₁‖² + ε ρ₁² + this) defined
+where v₁ = K V' vanishes (the flow has no curvature along itself); far below any real ‖v₁‖²."""
 
 
 def stable_directional_rate_sq(arm: ModelExpressions, P: ca.SX, V0: ca.SX, gain: ca.SX) -> ca.SX:
-    """ρ² = ‖K V'‖²_M / (‖V'‖²_M + ε), V' = gain·V₀, K V' = gain²·P(∂V₀/∂q)V₀: how fast the flow
-    changes along itself, relative to itself, per second. One directional derivative of V₀
-    (a Hessian-vector product of m), not n. docs/theory/formulation.md, the stable flow."""
-    KV = P @ ca.jtimes(V0, arm.q, V0)  # K V₀ = P D P V₀ = P D V₀ (V₀ = P V₀)
-    speed_m = gain**2 * ca.dot(V0, arm.M @ V0)  # ‖V'‖²_M
-    return gain**4 * ca.dot(KV, arm.M @ KV) / (speed_m + STABLE_ENERGY_FLOOR)
+    """ρ² of the stable flow: its rate along three directions of the null space, one
+    Hessian-vector product of m each (K = P(∂V₀/∂q)P, V' = gain·V₀, ‖x‖²_M = xᵀMx):
+
+    - ρ₁ = ‖K V'‖_M/‖V'‖_M: how fast the flow changes along itself, what one held period of the
+      ascent needs (docs/theory/formulation.md, why it cannot diverge);
+    - ρ₂ = ‖K v₁‖_M/‖v₁‖_M with v₁ = K V': a second power-iteration step, which weights each mode
+      of K by its rate squared, so a stiff mode the flow barely carries still shows;
+    - ρ₃ = ‖K w‖_M/‖w‖_M with w = P q̇, the arm's own null velocity: a mode can only grow in the
+      arm's motion, and there it shows within periods of its start, whatever the flow carries.
+
+    ρ⁴ = (ρ₁⁴ + ρ₂⁴ + ρ₃⁴)/3, a smooth maximum (within 3^¼ of the largest), exact for r = 1."""
+    q = arm.q
+    v1 = gain * P @ ca.jtimes(V0, q, gain * V0)  # K V' (V₀ = P V₀)
+    v2 = gain * P @ ca.jtimes(V0, q, v1)  # K v₁ (v₁ = P v₁)
+    w = P @ arm.qd
+    kw = gain * P @ ca.jtimes(V0, q, w)  # K w
+    n0 = gain**2 * ca.dot(V0, arm.M @ V0)  # ‖V'‖²_M (J)
+    n1, n2 = ca.dot(v1, arm.M @ v1), ca.dot(v2, arm.M @ v2)
+    r1_sq = n1 / (n0 + STABLE_ENERGY_FLOOR)
+    r2_sq = n2 / (n1 + STABLE_ENERGY_FLOOR * r1_sq + STABLE_RATE_FLOOR)
+    r3_sq = ca.dot(kw, arm.M @ kw) / (ca.dot(w, arm.M @ w) + STABLE_ENERGY_FLOOR)
+    return ca.sqrt((r1_sq**2 + r2_sq**2 + r3_sq**2) / 3)
 
 
 def stable_null_terms(arm: ModelExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX,
@@ -283,9 +303,11 @@ def stable_null_terms(arm: ModelExpressions, dec: Decomposition, u: ca.SX, kappa
     index, grad, P, V0 = stable_base(arm, dec, u)
     gain = kappa * model_reference_inertia(arm)
     rate_sq = stable_directional_rate_sq(arm, P, V0, gain)
+    held = ca.SX.sym("rate_sq_held")  # ρ² held over the period; the speed terms of s are not
+    V_held = gain * stable_flow_scale(arm, held, V0, gain, dt) * V0
+    V_dot = ca.substitute(ca.jtimes(V_held, arm.q, arm.qd), held, rate_sq)
     scale = stable_flow_scale(arm, rate_sq, V0, gain, dt)
-    held = gain * scale * ca.jtimes(V0, arm.q, arm.qd)  # s held over the period: V̇ = κ I_ref s V̇₀
-    return _flow_terms(arm, dec, index, grad, P, gain * scale * V0, rate_sq, scale, held)
+    return _flow_terms(arm, dec, index, grad, P, gain * scale * V0, rate_sq, scale, V_dot)
 
 
 def _flow_terms(arm: ModelExpressions, dec: Decomposition, index: ca.SX, grad: ca.SX, P: ca.SX, V: ca.SX,

@@ -21,8 +21,10 @@ from pathlib import Path
 
 import numpy as np
 
-EXPORT_TARGETS_US = {"panda": {"median_us": 10.0, "p999_us": 20.0}}
-"""ni_step budgets (µs) per robot: ≤ 2% of a 1 kHz period at the 99.9th percentile."""
+EXPORT_TARGETS_US = {("panda", "paper"): {"median_us": 10.0, "p999_us": 20.0},
+                     ("panda", "stable"): {"median_us": 10.0, "p999_us": 40.0}}
+"""ni_step budgets (µs) per (robot, null flow): the paper flow's p99.9 ≤ 2% of a 1 kHz period,
+the stable flow's ≤ 4%."""
 
 EXPORT_OPT = "-O3 -march=native -ffp-contract=fast"
 """Optimisation the bench builds the package with (the package's default is -O2). FMA
@@ -39,8 +41,7 @@ paced at 1 kHz under SCHED_FIFO (each falls back to normal scheduling where FIFO
 
 
 FLOWS = ("paper", "stable")
-"""Null flows timed per robot (every package carries both): the paper's is the default
-scenario's for the spatial arms and the one the targets are for."""
+"""Null flows timed per robot (every package carries both); `stable` is the default scenarios'."""
 
 
 def _export_case(robot: str, flow: str):
@@ -119,7 +120,7 @@ def export_bench(robots: tuple[str, ...] = ("DDArm-II", "panda", "iiwa14"), call
                 row.update(calls=best["calls"], median_us=best["median_us"], p999_us=best["p999_us"],
                            max_us=best["max_us"], floor_p999_us=best["floor_p999_us"], sched_fifo=bool(best["rt"]),
                            paced_median_us=row["paced"]["median_us"], paced_p999_us=row["paced"]["p999_us"])
-                targets = EXPORT_TARGETS_US.get(name.lower(), {}) if flow == FLOWS[0] else {}
+                targets = EXPORT_TARGETS_US.get((name.lower(), flow), {})
                 row["targets"] = {k: {"target": f"<= {lim:g}", "value": row[k], "met": row[k] <= lim}
                                   for k, lim in targets.items()}
                 out[name if flow == FLOWS[0] else f"{name}/{flow}"] = row

@@ -38,6 +38,7 @@ from typing import Any, cast
 import numpy as np
 
 from nullimpact.bench.export import export_bench
+from nullimpact.bench.flow_cost import flow_cost_row, flow_periods_us
 from nullimpact.bench.spatial import format_spatial, spatial_row
 from nullimpact.build.key import BuildOptions
 from nullimpact.description.planar import RobotSpec, tapered_arm
@@ -215,16 +216,11 @@ def _robot_toml(spec: RobotSpec, path: Path) -> Path:
 
 def _period_us(model, theta: np.ndarray, x0: np.ndarray, z0: np.ndarray, calls: int = 200) -> float:
     """Median of 5 timings of `calls` bare `period` calls on bound buffers (µs per call)."""
-    fn = model.library["period"]
-    fn.inputs[0][:, 0], fn.inputs[1][:, 0], fn.inputs[2][:, 0] = x0, z0, theta
-    call = fn.call
-    runs = []
-    for _ in range(6):  # the first is a warm-up
-        t = time.perf_counter()
-        for _ in range(calls):
-            call()
-        runs.append((time.perf_counter() - t) / calls * 1e6)
-    return statistics.median(runs[1:])
+    return flow_periods_us(model, {"": theta}, x0, z0, calls)[""]
+
+
+STABLE_RATIO_TARGETS = {3: 1.5, 8: 2.0, 12: 3.0, "panda": 2.0, "iiwa14": 2.0}
+"""Per-period cost of the stable flow over the paper's, by planar link count or spatial robot."""
 
 
 def _scaling_row(n: int, duration: float, tmp: Path) -> dict:
@@ -237,7 +233,8 @@ def _scaling_row(n: int, duration: float, tmp: Path) -> dict:
     sim = EmbeddedPlant(case.model)
     runs = [sim.run(case.theta, case.x0, case.z0, case.periods, case.sc) for _ in range(4)]  # 1 warm-up
     return {"n": n, "codegen_clean_s": clean_s, "period_us": _period_us(case.model, case.theta, case.x0, case.z0),
-            "run_ms": statistics.median(r.wall_time_s for r in runs[1:]) * 1e3, "status": runs[-1].status}
+            "run_ms": statistics.median(r.wall_time_s for r in runs[1:]) * 1e3, "status": runs[-1].status,
+            **flow_cost_row(case.model, case.sc, case.q0)}
 
 
 def period_exponent(rows: list[dict]) -> float | None:
@@ -325,6 +322,12 @@ def run_bench(rounds: int = 7, duration: float = 1.5, numpy_duration: float | No
             key = f"codegen_clean_s_n{row['n']}"
             record[key] = row["codegen_clean_s"]
             targets[key] = ("<=", SCALING_TARGETS[row["n"]])
+    for row in [*scaling, *spatial_rows]:
+        which = row.get("n", row.get("robot"))
+        if which in STABLE_RATIO_TARGETS:
+            key = f"stable_ratio_{'n' if isinstance(which, int) else ''}{which}"
+            record[key] = row["stable_ratio"]
+            targets[key] = ("<=", STABLE_RATIO_TARGETS[which])
     record["targets"] = {k: _target(record[k], op, lim) for k, (op, lim) in targets.items()}
     if record["period_exponent"] is None:
         record["targets"]["period_exponent"]["note"] = "no fit: the scaling rows need at least two sizes (--robots)"
@@ -378,9 +381,11 @@ def format_bench(rec: dict) -> str:
             continue
         lines.append(f"{'PASS' if t['met'] else 'FAIL'}  {k:<20} {t['value']:>10.3f}   target {t['target']}")
     if rec["scaling"]:
-        lines += ["", f"{'n':>3} {'codegen clean s':>16} {'period µs':>10} {'run ms':>8}  status"]
+        lines += ["", f"{'n':>3} {'codegen clean s':>16} {'period µs':>10} {'run ms':>8}  {'paper µs':>9} {'stable µs':>9} "
+                      f"{'stable/paper':>12}  status"]
         for row in rec["scaling"]:
-            lines.append(f"{row['n']:>3} {row['codegen_clean_s']:>16.1f} {row['period_us']:>10.2f} {row['run_ms']:>8.2f}  {row['status']}")
+            lines.append(f"{row['n']:>3} {row['codegen_clean_s']:>16.1f} {row['period_us']:>10.2f} {row['run_ms']:>8.2f}  "
+                         f"{row['period_paper_us']:>9.2f} {row['period_stable_us']:>9.2f} {row['stable_ratio']:>12.2f}  {row['status']}")
         exponent = rec["period_exponent"]
         lines.append(f"period ∝ n^{exponent:.2f}" if exponent is not None else "period ∝ n^k: no fit from a single size")
     a = rec["agreement"]

@@ -31,6 +31,7 @@ from typing import Any, cast
 
 import numpy as np
 
+from nullimpact.bench.flow_cost import flow_cost_row
 from nullimpact.description.robot import load_robot
 from nullimpact.description.scenario import Scenario, default_scenario
 from nullimpact.description.urdf_chain import SpatialChain
@@ -218,6 +219,7 @@ def spatial_row(robot: str, rounds: int, duration: float, codegen: Callable[[str
         "codegen_noop_s": noop_s,
         "run_ms": med["run"],
         "control_us": control_call_us(model, sc, q0),
+        **flow_cost_row(model, sc, q0),
         "mujoco_ms": med.get("mujoco"),
         "pinocchio_ms": med.get("pinocchio"),
     }
@@ -233,7 +235,7 @@ def spatial_row(robot: str, rounds: int, duration: float, codegen: Callable[[str
 def format_spatial(rows: list[dict]) -> str:
     """The spatial rows as a table plus their target verdicts."""
     head = (f"{'robot':<8} {'codegen s':>9} {'no-op s':>8} {'run ms':>8} {'control µs':>10} "
-            f"{'mujoco ms':>10} {'pin ms':>8} {'×mujoco':>8} {'×pin':>6}")
+            f"{'mujoco ms':>10} {'pin ms':>8} {'×mujoco':>8} {'×pin':>6} {'period paper/stable µs':>23} {'ratio':>6}")
     lines = ["spatial (default scenario, α = 45°, velocity+force):", head]
 
     def f(x, spec):
@@ -242,7 +244,8 @@ def format_spatial(rows: list[dict]) -> str:
     for r in rows:
         lines.append(f"{r['robot']:<8} {f(r['codegen_clean_s'], '9.2f')} {f(r['codegen_noop_s'], '8.2f')} {r['run_ms']:>8.2f} "
                      f"{r['control_us']:>10.2f} {f(r['mujoco_ms'], '10.1f')} {f(r['pinocchio_ms'], '8.1f')} "
-                     f"{f(r['speedup_mujoco'], '8.1f')} {f(r['speedup_pinocchio'], '6.1f')}")
+                     f"{f(r['speedup_mujoco'], '8.1f')} {f(r['speedup_pinocchio'], '6.1f')} "
+                     f"{r['period_paper_us']:>11.2f} / {r['period_stable_us']:<9.2f} {r['stable_ratio']:>6.2f}")
     for r in rows:
         for k, t in r["targets"].items():
             lines.append(f"{'PASS' if t['met'] else 'FAIL'}  {r['robot']} {k:<18} {t['value']:>10.3f}   target {t['target']}")

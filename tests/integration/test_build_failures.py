@@ -68,7 +68,7 @@ def _fk_reference(q: np.ndarray) -> np.ndarray:
         ("printf 'int x;\\n' > \"$OUT.c\" && gcc -shared -fPIC -o \"$OUT\" \"$OUT.c\"",
          r"fails its load check, so it was not cached: .*lacks symbol|has no ABI probe"),
         # exits 0 and writes nothing
-        ("exit 0", r"exited 0 but wrote no library to .*libni_"),
+        ("exit 0", r"exited 0 but wrote no object file to .*ni_[0-9a-f]+(_analysis)?\.o"),
         # exits 0 with the real code, except every cos is a sin: the library loads, the numbers are wrong
         ("src=\"\"; for a in \"$@\"; do case \"$a\" in *.c) src=\"$a\";; esac; done; "
          "sed -i 's/\\bcos(/sin(/g' \"$src\" && exec gcc \"$@\"",
