@@ -374,8 +374,7 @@ def flows_for(arm: ModelExpressions, stable_exact: bool = False) -> dict[str, Ca
     n Hessian-vector products and their derivatives take most of a library's compile time."""
     if arm.n > STABLE_MAX_JOINTS:
         return {"paper": NULL_FLOWS["paper"]}
-    names = list(NULL_FLOWS) if stable_exact else ["paper", "stable"]
-    return {name: NULL_FLOWS[name] for name in names}
+    return {name: flow for name, flow in NULL_FLOWS.items() if stable_exact or name != "stable-exact"}
 
 
 def null_terms(arm: ModelExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX,

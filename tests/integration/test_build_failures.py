@@ -71,7 +71,7 @@ def _fk_reference(q: np.ndarray) -> np.ndarray:
         ("exit 0", r"exited 0 but wrote no object file to .*ni_[0-9a-f]+(_analysis)?\.o"),
         # exits 0 with the real code, except every cos is a sin: the library loads, the numbers are wrong
         ("src=\"\"; for a in \"$@\"; do case \"$a\" in *.c) src=\"$a\";; esac; done; "
-         "sed -i 's/\\bcos(/sin(/g' \"$src\" && exec gcc \"$@\"",
+         "if [ -n \"$src\" ]; then sed -i 's/\\bcos(/sin(/g' \"$src\"; fi; exec gcc \"$@\"",
          r"fails its load check, so it was not cached: .*computes fk p = .*the compiled code is wrong"),
     ],
     ids=["other-library", "no-output", "wrong-numbers"],
@@ -282,10 +282,12 @@ def test_kill_9_of_codegen_leaves_no_compiler_running(tmp_path):
     while time.time() < deadline and (not pids.exists() or len(pids.read_text().split()) < 2):
         assert builder.poll() is None, "the builder ended before the compiler started"
         time.sleep(0.05)
+    time.sleep(0.5)  # the library is two units compiled at once: let the second compiler start too
     children = [int(p) for p in pids.read_text().split()]
-    assert len(children) == 2 and all(_alive(p) for p in children)
+    assert len(children) >= 2 and all(_alive(p) for p in children)
     os.kill(builder.pid, signal.SIGKILL)
     builder.wait()
+    children = [int(p) for p in pids.read_text().split()]  # any that started in between
     deadline = time.time() + 10  # the kernel signals at once; allow for a loaded machine
     while time.time() < deadline and any(_alive(p) for p in children):
         time.sleep(0.05)

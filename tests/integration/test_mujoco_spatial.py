@@ -161,8 +161,9 @@ def test_clipped_torques_are_clipped_alike_on_both_plants(panda_model):
     """limits.clip_torques at α = 30°, where the law demands 3.5x joint 2's effort: MuJoCo gets
     qfrc_applied clipped as the generated period clips τ, so the whole runs (contacts included) stay
     equal to rounding (measured 2e-14 rad; without the clip on one side they differ by 0.015 rad)."""
-    sc = default_scenario(panda_model.robot)
-    sc = replace(sc, trajectory=replace(sc.trajectory, alpha_deg=30.0), limits=replace(sc.limits, clip_torques=True))
+    sc = default_scenario(panda_model.robot)  # the paper flow: its impacts exceed the efforts
+    sc = replace(sc, trajectory=replace(sc.trajectory, alpha_deg=30.0), limits=replace(sc.limits, clip_torques=True),
+                 gains=replace(sc.gains, null_flow="paper"))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         embedded = run_scenario(sc)

@@ -43,7 +43,7 @@ def _env(tmp_path: Path, cache: Path) -> dict[str, str]:
     o = SPATIAL_TEST_OPTIONS
     (hook / "sitecustomize.py").write_text(textwrap.dedent(f"""\
         import nullimpact.build.key as key
-        key.BuildOptions.__init__.__defaults__ = ({o.substeps!r}, {o.chunk!r}, {o.compiler!r}, {o.flags!r})
+        key.BuildOptions.__init__.__defaults__ = ({o.substeps!r}, {o.chunk!r}, {o.compiler!r}, {o.flags!r}, {o.stable_exact!r})
         """), encoding="utf-8")
     env = dict(os.environ, NULLIMPACT_CACHE=str(cache), PYTHONPATH=os.pathsep.join(filter(None, [str(hook),
                os.environ.get("PYTHONPATH")])))

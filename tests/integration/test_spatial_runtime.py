@@ -125,7 +125,14 @@ def _impact_soon(base, clip: bool):
     return scenario_from_dict(d, "test")
 
 
+def _paper_flow(sc):
+    """The paper flow: its impacts ask more than the drives give, which the mechanics below need
+    (the default stable flow keeps the default Panda runs within the efforts and speed limits)."""
+    return dataclasses.replace(sc, gains=dataclasses.replace(sc.gains, null_flow="paper"))
+
+
 def test_torque_ratio_and_clipping_in_the_plant(panda_model, base):
+    base = _paper_flow(base)
     free = run_scenario(_impact_soon(base, clip=False))
     clipped = run_scenario(_impact_soon(base, clip=True))
     ratio = run_summary(free)["torque_ratio"]
@@ -153,8 +160,8 @@ def test_torque_ratio_and_clipping_in_the_plant(panda_model, base):
 
 def test_speed_ratio_is_the_largest_joint_speed_over_its_urdf_limit(panda_model, base):
     """Per joint max |q̇_i|/q̇_max,i over the logged substeps; the impact drives some joint past
-    its limit (the simulation does not enforce joint speeds, the summary says so)."""
-    res = run_scenario(_impact_soon(base, clip=False))
+    its limit with the paper flow (the simulation does not enforce joint speeds, the summary says so)."""
+    res = run_scenario(_impact_soon(_paper_flow(base), clip=False))
     ratio = run_summary(res)["speed_ratio"]
     assert list(ratio) == list(panda_model.robot.joint_names)
     n = panda_model.n

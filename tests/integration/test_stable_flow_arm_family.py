@@ -142,8 +142,11 @@ def test_stable_flow_rate_is_basis_free_where_the_partition_is_singular(cache):
     fold where cond(J_a) reaches 2e4. The rate that the diagnosis reads for the stable flow must be
     that of the tracked joint velocity V, ρ(Ẑ(∂V/∂q)Z), here by central differences with Ẑ from
     M; the logged ν_d = ẐV adds (∂Ẑ/∂q)V, which made the run `diverged` with "flow too stiff"
-    (rate·dt = 47) while V's own rate·dt stayed under 1. The arm crossed the singularity of
-    J M⁻¹ Jᵀ between two samples, so the run stops `singular` there."""
+    (rate·dt = 47) while V's own rate·dt stayed under 1. The path leaves the workspace (the run
+    warns so at its start) and the arm reaches the singularity of J M⁻¹ Jᵀ at t ≈ 1.12 s: the
+    run stops `singular` there, or (the `stable` flow, 3 ms later than `stable-exact`'s stop)
+    `diverged` as the joint speeds pass 1000 rad/s in the crossing, without the flow to blame.
+    Here V's rate is read with ρ held, as the feed-forward differentiates it."""
     from nullimpact.experiment.diagnosis import null_flow_rates
     from nullimpact.studies.unknown_wall import unknown_wall_spec
     from nullimpact.sweeps.spec import apply_parameters
@@ -157,7 +160,8 @@ def test_stable_flow_rate_is_basis_free_where_the_partition_is_singular(cache):
               "trajectory.start[1]": 0.5728024302936015}
     sc = replace(apply_parameters(unknown_wall_spec(1, None, base).base.to_dict(), sample), strategy="velocity")
     res = run_scenario(sc)
-    assert res.raw.status == "singular" and "between two control samples" in res.raw.message, res.raw.message
+    crossing = res.raw.status == "singular" and "between two control samples" in res.raw.message
+    assert crossing or (res.raw.status == "diverged" and "too stiff" not in res.raw.message), res.raw.message
     n, dt, N = model.n, sc.timing.dt, model.substeps
     u_slice = slice(*model.control_layout.offsets()["u"])
     cond_ja = res.raw.ctrl[:, model.control_layout.offsets()["cond_ja"][0]]
@@ -165,14 +169,13 @@ def test_stable_flow_rate_is_basis_free_where_the_partition_is_singular(cache):
     assert cond_ja[k] > 1e3  # the partition is near-singular here, J M⁻¹ Jᵀ is not yet
     q, u = res.raw.sub[k * N, :n], res.raw.ctrl[k, u_slice]
     f = model.library["null_terms_stable"]
-    flow = lambda qq: np.ravel(f(qq, np.zeros(n), u, sc.gains.kappa, dt)[f.output_names.index("flow")])  # noqa: E731
     Z, M = np.reshape(model.decomposition(q)["Z"], (n, n - 2)), model.mass_matrix(q)
     Zhat = np.linalg.solve(Z.T @ M @ Z, Z.T @ M)
-    h = 1e-7
-    D = np.column_stack([(flow(q + h * Z[:, j]) - flow(q - h * Z[:, j])) / (2 * h) for j in range(n - 2)])
-    want = np.abs(np.linalg.eigvals(Zhat @ D)).max()
+    flow_dot = f.output_names.index("flow_dot")
+    D = np.column_stack([np.ravel(f(q, Z[:, j], u, sc.gains.kappa, dt)[flow_dot]) for j in range(n - 2)])
+    want = np.abs(np.linalg.eigvals(Zhat @ D)).max()  # V's rate on the manifold, ρ held (basis-free: Ẑ from M)
     got = float(null_flow_rates(model, res.raw, sc.gains.kappa, range(k, k + 1), "stable", dt)[0])
-    assert got == pytest.approx(want, rel=1e-4)
+    assert got == pytest.approx(want, rel=1e-9)
     assert got * dt < 1.0
     nu_d_dot = f.output_names.index("nu_d_dot")
     partition = np.column_stack([np.ravel(f(q, Z[:, j], u, sc.gains.kappa, dt)[nu_d_dot]) for j in range(n - 2)])

@@ -92,16 +92,34 @@ def test_scale_leaves_a_slow_flow_alone_and_caps_a_fast_one():
     assert both >= 0.98
 
 
-def test_time_derivatives_hold_the_scale_over_the_period(model, configs):
-    """flow_dot = κ I_ref s V̇₀ (u held, s held over the control period: the feed-forward
-    differentiates V₀, not s) and nu_d_dot = Ẑ̇V + ẐV̇ with that V̇, both against central
-    differences along q̇ of V/s and of Ẑ at a fixed V."""
+def held_rate_flow(out_at_q: dict, out_here: dict, gain: float, caps: np.ndarray | None = None) -> np.ndarray:
+    """V at another point with the rate ρ held at its value at q (`out_at_q`) and the speed terms
+    of s taken where the flow is (`out_here`): the flow whose derivative the feed-forward is."""
+    V0 = np.ravel(out_here["flow"]) / (gain * float(out_here["scale"]))
+    x = float(out_at_q["rate_bound"]) * DT / STABLE_RATE_MARGIN
+    y = gain * np.linalg.norm(V0) * DT / STABLE_STEP
+    total = 1 + x**STABLE_KNEE + y**STABLE_KNEE
+    if caps is not None:
+        total += np.linalg.norm(gain * V0 / caps) ** STABLE_KNEE
+    return gain * total ** (-1 / STABLE_KNEE) * V0
+
+
+def model_reference_inertia_of(model) -> float:
+    """I_ref: the robot's closed form, else M₁₁ at q = 0 (symbolic/kdjsd.py model_reference_inertia)."""
+    closed = model.robot.reference_inertia()
+    return float(closed) if closed is not None else float(model.mass_matrix(np.zeros(model.n))[0, 0])
+
+
+def test_time_derivatives_hold_the_rate_over_the_period(model, configs):
+    """flow_dot is the exact time derivative of V with the rate bound ρ held at its sampled value
+    (its derivative is a third derivative of m); the speed term of s is differentiated. And
+    nu_d_dot = Ẑ̇V + ẐV̇ with that V̇. Both against central differences along q̇."""
+    gain = KAPPA * model.robot.reference_inertia()
     for q, qd, u in configs:
         out = model.stable_null_terms(q, qd, u, KAPPA, DT)
         plus = model.stable_null_terms(q + FD_STEP * qd, qd, u, KAPPA, DT)
         minus = model.stable_null_terms(q - FD_STEP * qd, qd, u, KAPPA, DT)
-        unscaled = (np.ravel(plus["flow"]) / plus["scale"] - np.ravel(minus["flow"]) / minus["scale"]) / (2 * FD_STEP)
-        want = out["scale"] * unscaled
+        want = (held_rate_flow(out, plus, gain) - held_rate_flow(out, minus, gain)) / (2 * FD_STEP)
         scale = np.abs(want).max() + np.abs(np.ravel(out["flow"])).max()
         assert np.allclose(np.ravel(out["flow_dot"]), want, rtol=0, atol=FD_RTOL * scale)
         zhat = {k: np.reshape(model.decomposition(x)["Zhat"], (1, 3)) for k, x in
@@ -232,8 +250,9 @@ def test_random_robot_stable_flow_sampled_near_its_maximum_climbs_and_stays(spec
     """The `stable` flow's claim, on the sampled flow itself: started 0.05 rad from the index maximum
     along the manifold and held for dt per step (q ← q + dt·V(q), then one Gauss-Newton step back to
     p*), the index never falls below its start (the ascent is monotone: its rate along itself times
-    dt stays below β < 2), each step moves the joints less than Δ, and the arm stays near the maximum,
-    for any bounded robot and any κ up to 1e4 (where the paper flow's pole is far outside -1)."""
+    dt stays below β < 2; the arm's velocity is the last step's flow), each step moves the joints
+    less than Δ, and the arm stays near the maximum, for any bounded robot and any κ up to 1e4
+    (where the paper flow's pole is far outside -1)."""
     import casadi as ca
 
     from nullimpact.symbolic import kdjsd
@@ -243,7 +262,13 @@ def test_random_robot_stable_flow_sampled_near_its_maximum_climbs_and_stays(spec
     arm, dec = _symbolic(spec)
     us = ca.SX.sym("u", 2)
     flow = kdjsd.stable_null_terms(arm, dec, us, ca.SX(kappa), ca.SX(DT)).flow
-    step = ca.Function("step", [arm.q, us], [flow, arm.p, arm.J, impact_index(arm, us), kdjsd.null_projector(arm, dec)])
+    assert flow is not None  # a basis-free flow carries V
+    f = ca.Function("step", [arm.q, arm.qd, us], [flow, arm.p, arm.J, impact_index(arm, us), kdjsd.null_projector(arm, dec)])
+    qd = np.zeros(spec.n)  # the arm's velocity: the last step's flow (the rate bound reads P q̇)
+
+    def step(q, u):
+        return f(q, qd, u)
+
     *_, P = step(q_star, u)
     direction = np.array(P) @ np.random.default_rng(seed).normal(size=spec.n)
     assume(np.linalg.norm(direction) > 1e-6)
@@ -256,6 +281,7 @@ def test_random_robot_stable_flow_sampled_near_its_maximum_climbs_and_stays(spec
     for k in range(SAMPLED_STEPS):
         V, *_ = step(q, u)
         move = DT * np.ravel(V)
+        qd = np.ravel(V)
         assert np.linalg.norm(move) < STABLE_STEP, (k, np.linalg.norm(move))
         q = q + move
         _, p, J, m, _ = step(q, u)
@@ -267,7 +293,7 @@ def test_random_robot_stable_flow_sampled_near_its_maximum_climbs_and_stays(spec
 def test_on_a_urdf_arm_the_flow_stays_under_its_share_of_each_velocity_limit(panda_model):
     """Panda: the trust radius alone allows 100 rad/s, 40 × its joints' limits (2.2–2.6 rad/s). The
     stable flow must ask each joint for less than null_speed_share × its URDF limit, leave a slow
-    flow alone, and keep its feed-forward κ I_ref s V̇₀ (central differences along q̇) with the cap on."""
+    flow alone, and keep its feed-forward exact with the rate held (central differences along q̇) with the cap on."""
 
     model, chain = panda_model, panda_model.robot
     caps = chain.null_speed_share * np.array([j.velocity for j in chain.joints])
@@ -288,8 +314,8 @@ def test_on_a_urdf_arm_the_flow_stays_under_its_share_of_each_velocity_limit(pan
             assert float(out["scale"]) > 0.99
         plus = model.stable_null_terms(q + FD_STEP * qd, qd, u, KAPPA, DT)
         minus = model.stable_null_terms(q - FD_STEP * qd, qd, u, KAPPA, DT)
-        fd = (np.ravel(plus["flow"]) / plus["scale"] - np.ravel(minus["flow"]) / minus["scale"]) / (2 * FD_STEP)
-        want = float(out["scale"]) * fd  # s held over the period, V₀ differentiated
+        gain = KAPPA * model_reference_inertia_of(model)
+        want = (held_rate_flow(out, plus, gain, caps) - held_rate_flow(out, minus, gain, caps)) / (2 * FD_STEP)
         scale = np.abs(want).max() + np.abs(V).max()
         assert np.allclose(np.ravel(out["flow_dot"]), want, rtol=0, atol=FD_RTOL * scale)
     assert capped >= 3, "the cap must be active on some of these samples, or the test says nothing"

@@ -125,6 +125,7 @@ def test_the_fitted_default_scenario_runs_the_paper_study_with_the_impacts_reach
 
     name, _, chain = arm
     base = default_scenario(chain)
+    base = replace(base, gains=replace(base.gains, null_flow="paper"))  # as `nullimpact reproduce` runs it
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         results, _ = reproduce(tmp_path / "out", base, echo=lambda *a, **k: None)
