@@ -275,15 +275,20 @@ def stable_directional_rate_sq(arm: ModelExpressions, P: ca.SX, V0: ca.SX, gain:
     - ρ₃ = ‖K w‖_M/‖w‖_M with w = P q̇, the arm's own null velocity: a mode can only grow in the
       arm's motion, and there it shows within periods of its start, whatever the flow carries.
 
-    ρ⁴ = (ρ₁⁴ + ρ₂⁴ + ρ₃⁴)/3, a smooth maximum (within 3^¼ of the largest), exact for r = 1."""
+    ρ⁴ = (ρ₁⁴ + ρ₂⁴ + ρ₃⁴)/3, a smooth maximum (within 3^¼ of the largest). With one redundant
+    joint (r = 1) the null space is a line, the three are the same number, the exact rate, and ρ₁
+    alone is computed."""
     q = arm.q
     v1 = gain * P @ ca.jtimes(V0, q, gain * V0)  # K V' (V₀ = P V₀)
+    n0 = gain**2 * ca.dot(V0, arm.M @ V0)  # ‖V'‖²_M (J)
+    n1 = ca.dot(v1, arm.M @ v1)
+    r1_sq = n1 / (n0 + STABLE_ENERGY_FLOOR)
+    if arm.n - arm.task_dim == 1:
+        return r1_sq
     v2 = gain * P @ ca.jtimes(V0, q, v1)  # K v₁ (v₁ = P v₁)
     w = P @ arm.qd
     kw = gain * P @ ca.jtimes(V0, q, w)  # K w
-    n0 = gain**2 * ca.dot(V0, arm.M @ V0)  # ‖V'‖²_M (J)
-    n1, n2 = ca.dot(v1, arm.M @ v1), ca.dot(v2, arm.M @ v2)
-    r1_sq = n1 / (n0 + STABLE_ENERGY_FLOOR)
+    n2 = ca.dot(v2, arm.M @ v2)
     r2_sq = n2 / (n1 + STABLE_ENERGY_FLOOR * r1_sq + STABLE_RATE_FLOOR)
     r3_sq = ca.dot(kw, arm.M @ kw) / (ca.dot(w, arm.M @ w) + STABLE_ENERGY_FLOOR)
     return ca.sqrt((r1_sq**2 + r2_sq**2 + r3_sq**2) / 3)
