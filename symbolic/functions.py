@@ -237,10 +237,13 @@ HOT_ENTRIES = ("chunk", "period", "control", "desired")
 
 def analysis_functions(functions: dict[str, ca.Function]) -> list[str]:
     """The C names of the functions that no `HOT_ENTRIES` function calls, directly or through
-    MX calls: codegen puts them in the analysis unit, compiled without optimisation."""
+    MX calls, and that call none that one does: codegen puts them in the analysis unit, compiled
+    without optimisation. (A wrapper of a hot kernel, such as `null_terms_stable` where the law
+    calls `null_stable`, stays with it: in the other unit it would be a second copy to compile.)"""
     hot = {name for entry in HOT_ENTRIES if entry in functions
            for name in [functions[entry].name(), *(g.name() for g in functions[entry].find_functions())]}
-    return [f.name() for f in functions.values() if f.name() not in hot]
+    return [f.name() for f in functions.values()
+            if f.name() not in hot and not any(g.name() in hot for g in f.find_functions())]
 
 
 def _function(name, ins, outs, in_names, out_names) -> ca.Function:
