@@ -69,7 +69,7 @@ class Model:
         agree, or a tampered manifest would let the C write past the buffers."""
         n, k, mem = self.n, self.chunk_periods, self.memory_layout.size
         expected = {
-            "inputs": [(2 * n, 1), (mem, 1), (self.theta_layout.size, 1)],
+            "inputs": [(2 * n, 1), (mem, 1), (self.theta_layout.size, 1), (self.task_dim, k)],
             "outputs": [(2 * n, k), (mem, k), (self.substep_layout.size, k * self.substeps),
                         (self.control_layout.size, k)],
         }
@@ -213,10 +213,11 @@ class Model:
         return self.library["rk4_period"](x, tau, t, theta)
 
     def period(
-        self, x: np.ndarray, z: np.ndarray, theta: np.ndarray
+        self, x: np.ndarray, z: np.ndarray, theta: np.ndarray, noise: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Sense, switch, control and integrate one period: (x_next, z_next, log_sub, log_ctrl)."""
-        return self.library["period"](x, z, theta)
+        """Sense, switch, control, actuate and integrate one period: (x_next, z_next, log_sub,
+        log_ctrl); `noise`, the sensor's unit-variance samples of the period (None: zeros)."""
+        return self.library["period"](x, z, theta, np.zeros(self.task_dim) if noise is None else noise)
 
 
 def robot_from_manifest(data: dict[str, Any], source: str) -> Robot:

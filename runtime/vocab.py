@@ -36,10 +36,26 @@ class PlantKind(StrEnum):
 
 
 class WallModel(StrEnum):
-    """How the MuJoCo plant renders the wall."""
+    """The wall's contact law (and, on the MuJoCo plant, who computes it)."""
 
-    PENALTY = "penalty"  # the project's spring-damper, applied as an external force
-    MUJOCO = "mujoco"  # MuJoCo's own soft contact
+    PENALTY = "penalty"  # the paper's linear spring(-damper), K δ + D δ̇
+    MUJOCO = "mujoco"  # MuJoCo's own soft contact (MuJoCo plant only)
+    HUNT_CROSSLEY = "hunt-crossley"  # k δⁿ + λ δⁿ δ̇ (symbolic/contact.py)
+
+
+class SensorPreset(StrEnum):
+    """Force sensors with datasheet figures (nullimpact.description.sensors)."""
+
+    IDEAL = "ideal"  # the true contact force, at once: the paper's setting
+    WRIST_FT = "wrist-ft"  # a 6-axis F/T sensor at the wrist (ATI Mini45 class)
+    JOINT_TORQUE_ESTIMATE = "joint-torque-estimate"  # the external force estimated from joint torques (Panda-like)
+
+
+class Drives(StrEnum):
+    """What the joints' drives do with the URDF's effort and velocity limits (spatial arms)."""
+
+    IDEAL = "ideal"  # nothing: any torque, any speed (the paper's setting)
+    DATASHEET = "datasheet"  # torques saturate at the effort, the null motion respects the velocity limits, a drive faults past them
 
 
 class Status(StrEnum):
@@ -49,6 +65,7 @@ class Status(StrEnum):
     DIVERGED = "diverged"
     SINGULAR = "singular"
     JOINT_LIMIT = "joint_limit"
+    VELOCITY_LIMIT = "velocity_limit"  # a drive fault: a joint faster than its limit by more than limits.velocity_tolerance
 
 
 class RobotKind(StrEnum):
@@ -73,4 +90,6 @@ def flow_analysis(flow: str) -> str:
     return "null_terms_" + flow.replace("-", "_")
 PLANTS: tuple[str, ...] = tuple(x.value for x in PlantKind)
 WALL_MODELS: tuple[str, ...] = tuple(x.value for x in WallModel)
+SENSOR_PRESETS: tuple[str, ...] = tuple(x.value for x in SensorPreset)
+DRIVES: tuple[str, ...] = tuple(x.value for x in Drives)
 STATUSES: tuple[str, ...] = tuple(x.value for x in Status)

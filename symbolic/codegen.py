@@ -205,24 +205,40 @@ def _probe(spec: Robot, functions: dict[str, ca.Function]) -> dict:
     tip = np.asarray(_flat(functions["fk"](q)))
     t, kappa, dt = 0.1, 30.0, 1e-3
 
-    def theta(wall_ahead: float, null_flow: int = 0, kappa: float = kappa) -> np.ndarray:
+    def theta(wall_ahead: float, null_flow: int = 0, kappa: float = kappa, **extra: float) -> np.ndarray:
         values = {  # the paper's gains and wall (tests/_common.py paper_theta), damping on
             "start": tip, "direction": direction, "speed": 0.4, "ramp_time": 0.2, "kp": [150.0] * m,
             "kd": [30.0] * m, "kn": 50.0, "kappa": kappa, "wall_point": tip + wall_ahead * direction,
             "wall_normal": -direction, "wall_stiffness": 2e5, "wall_damping": 50.0, "threshold": 1.0,
             "force_switch": 1.0, "dt": dt, "null_flow": float(null_flow), "torque_clip": 1.0,
+            "trust_force": 2.0, "hc": 0.0, "hc_exponent": 1.5, "hc_damping": 0.0, "friction": 0.3,
+            "slip_velocity": 0.01, "noise_std": 0.5, "bias": [0.1] * m, "lowpass": [0.2, 0.2, 0.6],
+            "resolution": 0.01, "sense_delay": 1.0, "control_delay": 1.0, "speed_cap": 1.0,
+            **extra,
         }
         return np.concatenate([np.broadcast_to(np.asarray(values[name], float), (size,)) for name, size in theta_layout.fields])
 
+    memory = layouts(spec)["memory"]
+
+    def z(time: float, periods: float, lines: float) -> np.ndarray:
+        """A memory: u, not impacted, the sensor's filter and delay lines at `lines` N (N m)."""
+        values = {"u": u, "impacted": 0.0, "t": time, "periods": periods}
+        return np.concatenate([np.atleast_1d(np.asarray(values[name], float)) if name in values else np.full(size, lines)
+                               for name, size in memory.fields])
+
     contact, free = theta(-1e-3), theta(0.5, kappa=3.0)
-    free_start = {"theta": free, "z": np.concatenate([u, [0.0, 0.0]])}
+    chunk = functions["chunk"].size_in("noise")[1] if "chunk" in functions else 1
+    free_start = {"theta": free, "z": z(0.0, 0.0, 0.0), "noise": rng.normal(size=(m, chunk))}
     point: dict[str, np.ndarray] = {
         "q": q, "qd": qd, "tau": tau, "u": u, "t": np.array([t]), "kappa": np.array([kappa]), "dt": np.array([dt]),
-        "theta": contact, "x": np.concatenate([q, qd]), "z": np.concatenate([u, [0.0, t]]),
+        "theta": contact, "x": np.concatenate([q, qd]), "z": z(t, 3.0, 0.5), "cap": np.array([1.0]),
+        "noise": rng.normal(size=m), "f": rng.normal(size=m) * 5.0,
     }
     flows = [name for name in NULL_FLOWS if flow_kernel(name) in functions]
     variants: dict[str, list[dict[str, np.ndarray]]] = {
-        "period": [{}, free_start],
+        "period": [{}, {**free_start, "noise": free_start["noise"][:, 0]}],
+        "contact_force": [{}, {"theta": theta(-1e-3, hc=1.0)}],
+        "sense": [{}, {"theta": theta(-1e-3, sense_delay=0.0, resolution=0.0)}],
         "control": [{"theta": theta(-1e-3, code)} for code in range(len(flows))],
         "control_law": [],
     }

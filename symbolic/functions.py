@@ -8,10 +8,13 @@ each generated once, and thin MX functions that call them (the calls stay calls 
 - `control_law`: task PD + null velocity loop → τ and the control-log row, given the null terms;
 - `contact_force`: the wall force at the sample;
 - `rk4_step`: one RK4 substep with τ held: four forward dynamics, the log row;
+- `sense` and `actuate`: the sensor, the eq. 18 switch, the control delay and the torque limit
+  (sensing.py), which `period` inlines and the MuJoCo plant calls;
 - `control` (MX) = the control of the flow theta selects: one fused SX kernel of its null
   terms and the law (`control_<flow>`: the spatial flows, the planar paper flow up to
   `FUSED_PLANAR_UP_TO` links), or its null kernel, then `control_law`; `rk4_period` (MX) = `substeps`
-  calls of `rk4_step`; `period` (MX) = sense, switch (eq. 18), control, integrate; `chunk` = K periods.
+  calls of `rk4_step`; `period` (MX) = sense, switch (eq. 18), control, actuate, integrate; `chunk` = K
+  periods, with the sensor's noise samples of each period as an input.
 
 So the C grows with one copy of each kernel, not with substeps × stages, and gcc's time
 does not depend on the number of substeps.
@@ -30,12 +33,11 @@ from nullimpact.build.layouts import Layout, control_layout, memory_layout, subs
 from nullimpact.description.planar import RobotSpec
 from nullimpact.description.robot import Robot
 from nullimpact.description.urdf_chain import SpatialChain
-from nullimpact.symbolic import contact, kdjsd, trajectory
+from nullimpact.symbolic import contact, kdjsd, sensing, trajectory
 from nullimpact.symbolic.models.interface import ModelExpressions, kinetic_energy
 from nullimpact.symbolic.models.planar import build_arm, impact_index, planar_plant
 from nullimpact.symbolic.models.spatial import body_points, build_spatial
 from nullimpact.symbolic.models.spatial_aba import plant_dynamics
-from nullimpact.symbolic.sensing import index_switch
 from nullimpact.symbolic.stable_kernels import stable_flow_function
 from nullimpact.vocab import NullFlow, RobotKind, flow_analysis, flow_kernel
 
@@ -45,9 +47,7 @@ def _gains(th: dict) -> kdjsd.Gains:
 
 
 def _wall(p: ca.SX, pdot: ca.SX, th: dict) -> ca.SX:
-    return contact.wall_force(
-        p, pdot, th["wall_point"], th["wall_normal"], th["wall_stiffness"], th["wall_damping"]
-    )
+    return contact.wall_force(p, pdot, th["wall_point"], th["wall_normal"], contact.WallLaw.from_theta(th))
 
 
 def _null_outputs(null: kdjsd.NullTerms, n: int) -> list[ca.SX]:
@@ -100,7 +100,7 @@ def _planar_kit(spec: RobotSpec) -> ModelKit:
     def dynamics(q, qd, tau, th):
         return planar_plant(spec, q, qd, tau, lambda p, pdot: _wall(p, pdot, th))
 
-    return ModelKit(arm, kdjsd.decompose(arm), theta_layout(2), memory_layout(2), dynamics, False)
+    return ModelKit(arm, kdjsd.decompose(arm), theta_layout(2), memory_layout(2, spec.n), dynamics, False)
 
 
 def _spatial_kit(chain: SpatialChain) -> ModelKit:
@@ -111,15 +111,15 @@ def _spatial_kit(chain: SpatialChain) -> ModelKit:
     fk = ca.Function("fk", [model.q], [model.p])  # for the log row only (the plant needs no world pose)
 
     def dynamics(q, qd, tau, th):
-        def magnitude(gap, speed):
-            return contact.normal_force(gap, speed, th["wall_stiffness"], th["wall_damping"])
-
-        qdd, force = plant(q, qd, tau, th["wall_normal"], th["wall_point"], magnitude)
+        law = contact.WallLaw.from_theta(th)
+        qdd, force = plant(q, qd, tau, th["wall_normal"], th["wall_point"],
+                           lambda gap, speed: contact.normal_force(gap, speed, law),
+                           lambda phi, v, n: contact.friction_force(phi, v, n, law))
         return qdd, fk(q), force
 
     gravity = any(chain.gravity)
     efforts = tuple(float(j.effort) for j in chain.joints)
-    return ModelKit(model, kdjsd.decompose(model), theta_layout(3), memory_layout(3), dynamics, gravity,
+    return ModelKit(model, kdjsd.decompose(model), theta_layout(3), memory_layout(3, chain.n), dynamics, gravity,
                     efforts, lambda q: body_points(chain, q))
 
 
@@ -143,7 +143,7 @@ def layouts(robot: Robot) -> dict[str, Layout]:
     m = robot.task_dim
     return {
         "theta": theta_layout(m),
-        "memory": memory_layout(m),
+        "memory": memory_layout(m, robot.n),
         "substep": substep_layout(robot.n, m),
         "control": control_layout(robot.n, m),
     }
@@ -160,6 +160,7 @@ def build_functions(spec: Robot, options: BuildOptions, prefix: str) -> dict[str
     theta = ca.SX.sym("theta", kit.theta.size)
     kappa = ca.SX.sym("kappa")
     dt = ca.SX.sym("dt")
+    cap = ca.SX.sym("cap")
     th = kit.theta.split(theta)
 
     def fn(name, ins, outs, in_names, out_names):
@@ -196,9 +197,9 @@ def build_functions(spec: Robot, options: BuildOptions, prefix: str) -> dict[str
         else:
             kernel = fn(
                 flow_kernel(name),
-                [q, qd, u, kappa, dt],
-                _null_outputs(flow(arm, dec, u, kappa, dt), n),
-                ["q", "qd", "u", "kappa", "dt"],
+                [q, qd, u, kappa, dt, cap],
+                _null_outputs(flow(arm, dec, u, kappa, dt, cap), n),
+                kdjsd.FLOW_INPUTS,
                 NULL_OUTPUTS,
             )
         out[flow_kernel(name)] = kernel
@@ -219,6 +220,8 @@ def build_functions(spec: Robot, options: BuildOptions, prefix: str) -> dict[str
     )
     out["control_law"] = _control_law(kit, th, theta, u, t, prefix)
     out["rk4_step"] = _rk4_step(kit, options.substeps, prefix)
+    out["sense"] = _sense(kit, prefix)
+    out["actuate"] = _actuate(kit, prefix)
     if spec.kind is RobotKind.SPATIAL:
         fused = tuple(flows)
     else:
@@ -230,9 +233,9 @@ def build_functions(spec: Robot, options: BuildOptions, prefix: str) -> dict[str
     return out
 
 
-HOT_ENTRIES = ("chunk", "period", "control", "desired")
-"""The functions a simulation step calls: the embedded plant's `chunk`, and `control` and
-`desired` on the MuJoCo plant (and `period` for one-step use)."""
+HOT_ENTRIES = ("chunk", "period", "control", "desired", "sense", "actuate")
+"""The functions a simulation step calls: the embedded plant's `chunk`, and `control`, `desired`,
+`sense` and `actuate` on the MuJoCo plant (and `period` for one-step use)."""
 
 
 def analysis_functions(functions: dict[str, ca.Function]) -> list[str]:
@@ -258,16 +261,17 @@ def _function(name, ins, outs, in_names, out_names) -> ca.Function:
 def _null_terms(kernel: ca.Function, n: int, m: int, prefix: str) -> ca.Function:
     """The paper flow's null terms with the analysis API's inputs (q, qd, u, kappa)."""
     q, qd, u, kappa = ca.MX.sym("q", n), ca.MX.sym("qd", n), ca.MX.sym("u", m), ca.MX.sym("kappa")
-    res = cast("Sequence[ca.MX]", kernel(q, qd, u, kappa, 0))  # a tuple of outputs (the stubs say one MX)
+    res = cast("Sequence[ca.MX]", kernel(q, qd, u, kappa, 0, 0))  # a tuple of outputs (the stubs say one MX)
     return ca.Function(
         f"{prefix}_null_terms", [q, qd, u, kappa], res[:4], ["q", "qd", "u", "kappa"], NULL_OUTPUTS[:4]
     )
 
 
 def _null_terms_stable(kernel: ca.Function, n: int, m: int, prefix: str, name: str) -> ca.Function:
-    """A basis-free flow's terms for analysis: (q, qd, u, kappa, dt) → ν, ν_d, ν̇_d, Ẑ̇q̇, V, V̇, ρ̄, s."""
+    """A basis-free flow's terms for analysis: (q, qd, u, kappa, dt) → ν, ν_d, ν̇_d, Ẑ̇q̇, V, V̇, ρ̄, s,
+    with the joints' speed caps on (drives as on the datasheet)."""
     ins = [ca.MX.sym("q", n), ca.MX.sym("qd", n), ca.MX.sym("u", m), ca.MX.sym("kappa"), ca.MX.sym("dt")]
-    res = kernel(*ins)
+    res = kernel(*ins, 1)
     keep = [NULL_OUTPUTS.index(name) for name in STABLE_ANALYSIS_OUTPUTS]
     return ca.Function(f"{prefix}_{name}", ins, [res[i] for i in keep],
                        ["q", "qd", "u", "kappa", "dt"], list(STABLE_ANALYSIS_OUTPUTS))
@@ -289,7 +293,7 @@ def _control_law(kit: ModelKit, th: dict, theta, u, t, prefix: str) -> ca.Functi
     law = kdjsd.control_law(arm, dec, _gains(th), u, p_d, pd_dot, pd_ddot, null)
     tau = law.tau + arm.g if kit.gravity else law.tau
     ctrl_row = ca.vertcat(tau, u, index, nu, nu_d, kdjsd.condition(dec.Ja), kdjsd.condition(arm.Linv))
-    assert ctrl_row.shape[0] == control_layout(n, m).size
+    assert ctrl_row.shape[0] == control_layout(n, m).size - m - n  # the period appends F sensed, τ applied
     return _function(
         f"{prefix}_control_law",
         [arm.q, arm.qd, t, u, theta, *null_in],
@@ -307,7 +311,7 @@ def _flow_then_law(law: ca.Function, flow: ca.Function, kit: ModelKit, name: str
     q, qd, t, u = sym.sym("q", kit.n), sym.sym("qd", kit.n), sym.sym("t"), sym.sym("u", kit.m)
     theta = sym.sym("theta", kit.theta.size)
     th = kit.theta.split(theta)
-    null = flow(q, qd, u, th["kappa"], th["dt"])
+    null = flow(q, qd, u, th["kappa"], th["dt"], th.get("speed_cap", 0))
     tau, row = law(q, qd, t, u, theta, *null[:LAW_INPUTS])
     make = _function if fuse else ca.Function
     return make(name, [q, qd, t, u, theta], [tau, row], ["q", "qd", "t", "u", "theta"], ["tau", "log_ctrl"])
@@ -404,43 +408,75 @@ def _rk4_period(step: ca.Function, kit: ModelKit, substeps: int, prefix: str) ->
     )
 
 
+def _sense(kit: ModelKit, prefix: str) -> ca.Function:
+    """Kernel: the sensor and the eq. 18 switch at one sample (sensing.sense): (F, w, z, θ) →
+    (F read, the memory's u, impacted and sensor fields after it). The MuJoCo plant calls it."""
+    m = kit.m
+    force, noise = ca.SX.sym("f", m), ca.SX.sym("noise", m)
+    z, theta = ca.SX.sym("z", kit.memory.size), ca.SX.sym("theta", kit.theta.size)
+    s = sensing.sense(force, noise, kit.memory.split(z), kit.theta.split(theta))
+    return _function(f"{prefix}_sense", [force, noise, z, theta],
+                     [s.force, s.u, s.impacted, s.sensor_in, s.sensor_out, s.force_line],
+                     ["f", "noise", "z", "theta"], ["f_read", *SENSE_MEMORY])
+
+
+SENSE_MEMORY = ["u", "impacted", "sensor_in", "sensor_out", "force_line"]
+"""The memory fields `sense` updates, in its output order (after the force read)."""
+
+
+def _actuate(kit: ModelKit, prefix: str) -> ca.Function:
+    """Kernel: (τ computed, z, θ) → (τ acting, torque line): the control delay, then the drives'
+    torque limit where the robot has one (sensing.actuate)."""
+    tau = ca.SX.sym("tau", kit.n)
+    z, theta = ca.SX.sym("z", kit.memory.size), ca.SX.sym("theta", kit.theta.size)
+    limit = ca.DM(kit.tau_max) if kit.tau_max is not None else None
+    applied, line = sensing.actuate(tau, kit.memory.split(z), kit.theta.split(theta), limit)
+    return _function(f"{prefix}_actuate", [tau, z, theta], [applied, line], ["tau", "z", "theta"],
+                     ["tau_applied", "torque_line"])
+
+
 def _period(f: dict[str, ca.Function], kit: ModelKit, prefix: str) -> ca.Function:
-    """MX: sense, switch the index direction (eq. 18), control, integrate one period."""
-    n = kit.n
+    """MX: sense, switch the index direction (eq. 18), control, actuate, integrate one period.
+
+    The sensor reads the true force at the sample with this period's noise samples `noise`
+    (unit variance; theta's σ scales them); the log keeps the demanded τ, the force the
+    controller read and the τ that acted."""
+    n, m = kit.n, kit.m
     x = ca.MX.sym("x", 2 * n)
     z = ca.MX.sym("z", kit.memory.size)
     theta = ca.MX.sym("theta", kit.theta.size)
+    noise = ca.MX.sym("noise", m)
     th = split_mx(kit.theta, theta)
     mem = split_mx(kit.memory, z)
     q, qd, t = x[:n], x[n:], mem["t"]
     force = f["contact_force"](q, qd, theta)
-    u, impacted, _ = index_switch(force, mem["u"], mem["impacted"], th["threshold"], th["force_switch"])
-    tau, ctrl_row = f["control"](q, qd, t, u, theta)  # the log keeps the demanded τ
-    if kit.tau_max is not None:  # a drive saturates: the plant gets τ clipped to ±τ_max
-        limit = ca.DM(kit.tau_max)
-        tau = ca.if_else(th["torque_clip"] > 0.5, ca.fmin(ca.fmax(tau, -limit), limit), tau)
-    x_next, log_sub = f["rk4_period"](x, tau, t, theta)
-    z_next = ca.vertcat(u, impacted, t + th["dt"])
+    read, u, impacted, sensor_in, sensor_out, force_line = f["sense"](force, noise, z, theta)
+    tau, ctrl_row = f["control"](q, qd, t, u, theta)
+    applied, torque_line = f["actuate"](tau, z, theta)
+    x_next, log_sub = f["rk4_period"](x, applied, t, theta)
+    z_next = ca.vertcat(u, impacted, t + th["dt"], sensor_in, sensor_out, force_line, torque_line, mem["periods"] + 1)
     return ca.Function(
         f"{prefix}_period",
-        [x, z, theta],
-        [x_next, z_next, log_sub, ctrl_row],
-        ["x", "z", "theta"],
+        [x, z, theta, noise],
+        [x_next, z_next, log_sub, ca.vertcat(ctrl_row, read, applied)],
+        ["x", "z", "theta", "noise"],
         ["x_next", "z_next", "log_sub", "log_ctrl"],
     )
 
 
 def _chunk(period: ca.Function, kit: ModelKit, k: int, prefix: str) -> ca.Function:
-    """K periods in one call: states after each period plus the stacked logs."""
+    """K periods in one call: states after each period plus the stacked logs (`noise`: m × K, the
+    sensor's unit-variance samples, one column per period)."""
     acc = period.mapaccum(f"{prefix}_chunk_acc", k, [0, 1], [0, 1])
     x = ca.MX.sym("x", 2 * kit.n)
     z = ca.MX.sym("z", kit.memory.size)
     theta = ca.MX.sym("theta", kit.theta.size)
-    xs, zs, log_sub, log_ctrl = acc(x, z, ca.repmat(theta, 1, k))
+    noise = ca.MX.sym("noise", kit.m, k)
+    xs, zs, log_sub, log_ctrl = acc(x, z, ca.repmat(theta, 1, k), noise)
     return ca.Function(
         f"{prefix}_chunk",
-        [x, z, theta],
+        [x, z, theta, noise],
         [xs, zs, log_sub, log_ctrl],
-        ["x", "z", "theta"],
+        ["x", "z", "theta", "noise"],
         ["xs", "zs", "log_sub", "log_ctrl"],
     )

@@ -140,11 +140,22 @@ class NullTerms:
 
 
 def paper_null_terms(arm: ModelExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX,
-                     dt: ca.SX | None = None) -> NullTerms:
-    """The paper's flow ν_d = κ Zᵀ∇m; its rate grows with ‖Z‖² (`dt` is unused)."""
+                     dt: ca.SX | None = None, cap: ca.SX | None = None) -> NullTerms:
+    """The paper's flow ν_d = κ Zᵀ∇m; its rate grows with ‖Z‖² (`dt` is unused).
+
+    With `cap` = 1 on an arm with joint velocity limits, ν_d is scaled by s = (1 + z⁴)^(−1/4),
+    z² = Σ_i ((Zν_d)_i / cap_i)² (`joint_speed_caps`), so that the null motion it commands
+    keeps every joint under its cap, as a drive would insist; smooth, so ν̇_d stays exact.
+    With `cap` = 0 (or None) it is the paper's flow, bit for bit."""
     index = impact_index(arm, u)
     grad = ca.gradient(index, arm.q)
-    return _with_derivatives(arm, dec, kappa * (dec.Z.T @ grad), index, grad)
+    nu_d = kappa * (dec.Z.T @ grad)
+    caps = joint_speed_caps(arm)
+    if caps and cap is not None:
+        joint = dec.Z @ nu_d
+        z_sq = sum(((joint[i] / c) ** 2 for i, c in caps), ca.SX(0.0))
+        nu_d = nu_d * (1.0 + cap * z_sq**2) ** (-0.25)
+    return _with_derivatives(arm, dec, nu_d, index, grad)
 
 
 def _with_derivatives(arm: ModelExpressions, dec: Decomposition, nu_d: ca.SX, index: ca.SX, grad: ca.SX,
@@ -247,10 +258,14 @@ def stable_scale(rate_sq: ca.SX, speed_sq: ca.SX, dt: ca.SX, limit_sq: ca.SX | N
     return total ** (-1.0 / STABLE_KNEE)
 
 
-def stable_flow_scale(arm: ModelExpressions, rate_sq: ca.SX, V0: ca.SX, gain: ca.SX, dt: ca.SX) -> ca.SX:
-    """The stable flow's s for this model: with the joint-speed term where the joints have limits."""
+def stable_flow_scale(arm: ModelExpressions, rate_sq: ca.SX, V0: ca.SX, gain: ca.SX, dt: ca.SX,
+                      cap: ca.SX | None = None) -> ca.SX:
+    """The stable flow's s for this model: with the joint-speed term where the joints have limits
+    (times `cap`, the drives' switch, when given: 0 leaves the joints' speeds free)."""
     caps = joint_speed_caps(arm)
     limit_sq = stable_limit_sq(V0, gain, caps) if caps else None
+    if limit_sq is not None and cap is not None:
+        limit_sq = cap * limit_sq
     return stable_scale(rate_sq, stable_speed_sq(V0, gain), dt, limit_sq)
 
 
@@ -295,7 +310,7 @@ def stable_directional_rate_sq(arm: ModelExpressions, P: ca.SX, V0: ca.SX, gain:
 
 
 def stable_null_terms(arm: ModelExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX,
-                      dt: ca.SX) -> NullTerms:
+                      dt: ca.SX, cap: ca.SX | None = None) -> NullTerms:
     """Steepest ascent of m on the self-motion manifold in the kinetic-energy metric, bounded in rate and step.
 
     V₀ = Z(ZᵀMZ)⁻¹Zᵀ∇m = P M⁻¹∇m is the same for every null basis (P = I − J#J). Its rate along
@@ -309,9 +324,9 @@ def stable_null_terms(arm: ModelExpressions, dec: Decomposition, u: ca.SX, kappa
     gain = kappa * model_reference_inertia(arm)
     rate_sq = stable_directional_rate_sq(arm, P, V0, gain)
     held = ca.SX.sym("rate_sq_held")  # ρ² held over the period; the speed terms of s are not
-    V_held = gain * stable_flow_scale(arm, held, V0, gain, dt) * V0
+    V_held = gain * stable_flow_scale(arm, held, V0, gain, dt, cap) * V0
     V_dot = ca.substitute(ca.jtimes(V_held, arm.q, arm.qd), held, rate_sq)
-    scale = stable_flow_scale(arm, rate_sq, V0, gain, dt)
+    scale = stable_flow_scale(arm, rate_sq, V0, gain, dt, cap)
     return _flow_terms(arm, dec, index, grad, P, gain * scale * V0, rate_sq, scale, V_dot)
 
 
@@ -341,7 +356,7 @@ def _flow_terms(arm: ModelExpressions, dec: Decomposition, index: ca.SX, grad: c
 
 
 def stable_exact_null_terms(arm: ModelExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX,
-                            dt: ca.SX) -> NullTerms:
+                            dt: ca.SX, cap: ca.SX | None = None) -> NullTerms:
     """The first stable flow (`stable-exact`): the same ascent, its rate bounded in every null direction.
 
     V₀ = Z(ZᵀMZ)⁻¹Zᵀ∇m = P M⁻¹∇m is the same for every null basis (P = I − J#J). Its rate
@@ -359,9 +374,13 @@ def stable_exact_null_terms(arm: ModelExpressions, dec: Decomposition, u: ca.SX,
     K = P @ ca.jtimes(V0, arm.q, P)
     gain = kappa * model_reference_inertia(arm)
     rate_sq = stable_rate_sq(K, arm.M, gain)
-    scale = stable_flow_scale(arm, rate_sq, V0, gain, dt)
+    scale = stable_flow_scale(arm, rate_sq, V0, gain, dt, cap)
     return _flow_terms(arm, dec, index, grad, P, gain * scale * V0, rate_sq, scale)
 
+
+FLOW_INPUTS = ["q", "qd", "u", "kappa", "dt", "cap"]
+"""The inputs of every null-flow kernel: the state, the index direction, the rate κ, the control
+period and the drives' switch `cap` (1: the null motion keeps each joint under its velocity limit)."""
 
 NULL_FLOWS: dict[str, Callable[..., NullTerms]] = {
     "paper": paper_null_terms, "stable": stable_null_terms, "stable-exact": stable_exact_null_terms,
@@ -383,9 +402,9 @@ def flows_for(arm: ModelExpressions, stable_exact: bool = False) -> dict[str, Ca
 
 
 def null_terms(arm: ModelExpressions, dec: Decomposition, u: ca.SX, kappa: ca.SX,
-               dt: ca.SX | None = None) -> NullTerms:
+               dt: ca.SX | None = None, cap: ca.SX | None = None) -> NullTerms:
     """The paper's ν, ν_d = κ Zᵀ∇m and the exact time derivatives ν̇_d (u held) and Ẑ̇q̇."""
-    return paper_null_terms(arm, dec, u, kappa, dt)
+    return paper_null_terms(arm, dec, u, kappa, dt, cap)
 
 
 @dataclass(frozen=True)

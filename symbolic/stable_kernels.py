@@ -46,7 +46,7 @@ def _vec(*mats: ca.SX) -> ca.SX:
 def stable_flow_function(arm: ModelExpressions, dec: kdjsd.Decomposition, fn: KernelFactory, name: str,
                          outputs: Callable[[kdjsd.NullTerms, int], list], out_names: list[str],
                          prefix: str = "") -> ca.Function:
-    """MX `<prefix>_<name>`: (q, q̇, u, κ, dt) → `outputs(null terms, n)` (named `out_names`),
+    """MX `<prefix>_<name>`: (q, q̇, u, κ, dt, cap) → `outputs(null terms, n)` (named `out_names`),
     calling the three kernels `<name>_base|direction|assemble`, which `fn` makes (it adds the
     caller's prefix and eliminates common subexpressions)."""
     q, qd, n, r = arm.q, arm.qd, arm.n, arm.n - arm.task_dim
@@ -66,12 +66,12 @@ def stable_flow_function(arm: ModelExpressions, dec: kdjsd.Decomposition, fn: Ke
     sym = {key: ca.SX.sym(key, *shape) for key, shape in
            [("qd", (n, 1)), ("V0", (n, 1)), ("V0_dot", (n, 1)), ("P", (n, n)), ("P_dot", (n, n)),
             ("C", (n, n)), ("C_dot", (n, n)), ("M", (n, n)), ("M_dot", (n, n)),
-            ("Zhat", (r, n)), ("Zhat_dot", (r, n)), ("kappa", (1, 1)), ("dt", (1, 1))]}
+            ("Zhat", (r, n)), ("Zhat_dot", (r, n)), ("kappa", (1, 1)), ("dt", (1, 1)), ("cap", (1, 1))]}
     s = sym  # short: the formulas below read as the math
     K = s["P"] @ s["C"]
     gain = s["kappa"] * kdjsd.model_reference_inertia(arm)
     rate_sq = kdjsd.stable_rate_sq(K, s["M"], gain)
-    scale = kdjsd.stable_flow_scale(arm, rate_sq, s["V0"], gain, s["dt"])
+    scale = kdjsd.stable_flow_scale(arm, rate_sq, s["V0"], gain, s["dt"], s["cap"])
     scale_dot = ca.jtimes(scale, _vec(s["P"], s["C"], s["M"], s["V0"]),
                           _vec(s["P_dot"], s["C_dot"], s["M_dot"], s["V0_dot"]))
     V = gain * scale * s["V0"]
@@ -94,11 +94,11 @@ def stable_flow_function(arm: ModelExpressions, dec: kdjsd.Decomposition, fn: Ke
     assemble = fn(f"{name}_assemble", [null.index, *sym.values()], outputs(null, n), ["m", *sym], out_names)
 
     mq, mqd, mu = ca.MX.sym("q", n), ca.MX.sym("qd", n), ca.MX.sym("u", arm.task_dim)
-    mkappa, mdt = ca.MX.sym("kappa"), ca.MX.sym("dt")
+    mkappa, mdt, mcap = ca.MX.sym("kappa"), ca.MX.sym("dt"), ca.MX.sym("cap")
     b = dict(zip(BASE_OUTPUTS, base(mq, mqd, mu), strict=False))
     C, C_dot = direction.map(n, "serial")(mq, mqd, mu, b["P"], b["P_dot"])
     res = cast("Sequence[ca.MX]",  # a tuple of outputs (the stubs say one MX)
                assemble(b["index"], mqd, b["V0"], b["V0_dot"], b["P"], b["P_dot"], C, C_dot, b["M"], b["M_dot"],
-                        b["Zhat"], b["Zhat_dot"], mkappa, mdt))
+                        b["Zhat"], b["Zhat_dot"], mkappa, mdt, mcap))
     full = f"{prefix}_{name}" if prefix else name
-    return ca.Function(full, [mq, mqd, mu, mkappa, mdt], res, ["q", "qd", "u", "kappa", "dt"], out_names)
+    return ca.Function(full, [mq, mqd, mu, mkappa, mdt, mcap], res, kdjsd.FLOW_INPUTS, out_names)

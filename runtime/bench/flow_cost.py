@@ -13,7 +13,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from nullimpact.experiment.parameters import scenario_theta
+from nullimpact.experiment.parameters import initial_memory, scenario_theta
 
 
 def flow_periods_us(model, thetas: dict[str, np.ndarray], x0: np.ndarray, z0: np.ndarray,
@@ -38,7 +38,7 @@ def flow_cost_row(model, sc, q0: np.ndarray) -> dict[str, float]:
     """The per-period cost of the stable flow against the paper's on one library: both µs and the ratio."""
     flows = {flow: scenario_theta(model, replace(sc, gains=replace(sc.gains, null_flow=flow))) for flow in ("paper", "stable")}
     x0 = np.concatenate([q0, np.zeros(model.n)])
-    z0 = np.concatenate([sc.initial_index_direction(), [0.0, 0.0]])
+    z0 = initial_memory(model, sc)
     us = flow_periods_us(model, flows, x0, z0)
     return {"period_paper_us": us["paper"], "period_stable_us": us["stable"], "stable_ratio": us["stable"] / us["paper"]}
 

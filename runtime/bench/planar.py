@@ -43,7 +43,7 @@ from nullimpact.bench.spatial import format_spatial, spatial_row
 from nullimpact.build.key import BuildOptions
 from nullimpact.description.planar import RobotSpec, tapered_arm
 from nullimpact.description.scenario import PAPER_SCENARIO
-from nullimpact.experiment.parameters import scenario_theta
+from nullimpact.experiment.parameters import initial_memory, scenario_theta
 from nullimpact.experiment.run import model_for, resolve_q0
 from nullimpact.loader import load_model
 from nullimpact.plants.embedded import EmbeddedPlant
@@ -89,7 +89,7 @@ class _Case:
         self.q0 = resolve_q0(self.model, self.sc)
         self.theta = scenario_theta(self.model, self.sc)
         self.x0 = np.concatenate([self.q0, np.zeros(self.model.n)])
-        self.z0 = np.concatenate([self.sc.initial_index_direction(), [0.0, 0.0]])
+        self.z0 = initial_memory(self.model, self.sc)
         self.periods = self.sc.timing.n_periods
 
 

@@ -35,7 +35,7 @@ from nullimpact.bench.flow_cost import flow_cost_row
 from nullimpact.description.robot import load_robot
 from nullimpact.description.scenario import Scenario, default_scenario
 from nullimpact.description.urdf_chain import SpatialChain
-from nullimpact.experiment.parameters import scenario_theta
+from nullimpact.experiment.parameters import initial_memory, scenario_theta
 from nullimpact.experiment.run import model_for, resolve_q0
 from nullimpact.model import Model
 from nullimpact.plants.embedded import EmbeddedPlant
@@ -65,7 +65,7 @@ def _project(model: Model, sc: Scenario, q0: np.ndarray) -> Callable[[], float]:
     sim = EmbeddedPlant(model)
     theta = scenario_theta(model, sc)
     x0 = np.concatenate([q0, np.zeros(model.n)])
-    z0 = np.concatenate([sc.initial_index_direction(), [0.0, 0.0]])
+    z0 = initial_memory(model, sc)
 
     def once() -> float:
         t = time.perf_counter()

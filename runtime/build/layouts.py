@@ -47,10 +47,11 @@ class Layout:
 def theta_layout(m: int = 2) -> Layout:
     """Runtime scenario parameters for an m-dimensional task (2: planar, 3: spatial).
 
-    A spatial arm has one more field, `torque_clip` (1: the plant gets τ clipped to the URDF
-    efforts, as a drive does); the planar layout is unchanged.
+    A spatial arm has two more fields, `torque_clip` (1: the plant gets τ clipped to the URDF
+    efforts, as a drive does) and `speed_cap` (1: the null flows keep each joint under its URDF
+    velocity limit); a planar arm has no drive limits.
     """
-    spatial = (("torque_clip", 1),) if m == 3 else ()
+    spatial = (("torque_clip", 1), ("speed_cap", 1)) if m == 3 else ()
     return Layout(
         (
             ("start", m),  # p(0) of the straight-line path (m)
@@ -69,21 +70,41 @@ def theta_layout(m: int = 2) -> Layout:
             ("force_switch", 1),  # 1: index direction follows the measured force (eq. 18)
             ("dt", 1),  # control period (s)
             ("null_flow", 1),  # which null-space flow runs: index into kdjsd.NULL_FLOWS (0 = "paper", 1 = "stable")
+            ("trust_force", 1),  # N: u follows F/|F| (eq. 18) only for a sensed |F| above this (>= threshold)
+            ("hc", 1),  # 1: Hunt-Crossley wall k δ^e + λ δ^e δ̇ (wall_stiffness = k), 0: linear K δ + D δ̇
+            ("hc_exponent", 1),  # e of the Hunt-Crossley wall
+            ("hc_damping", 1),  # λ of the Hunt-Crossley wall (N s/m^(e+1))
+            ("friction", 1),  # Coulomb coefficient μ, tangential to the wall
+            ("slip_velocity", 1),  # m/s: the regularisation of the friction's sign, |F_t| = μ F_n |v_t|/√(|v_t|² + ε²)
+            ("noise_std", 1),  # N: σ of the sensor's white noise per axis (the samples come in unit-variance)
+            ("bias", m),  # N: the sensor's constant offset per task axis
+            ("lowpass", 3),  # the sensor's first-order filter y = b0 x + b1 x' + a1 y' (1, 0, 0: none)
+            ("resolution", 1),  # N: the sensor's quantisation step (0: none)
+            ("sense_delay", 1),  # control periods between the sensor's sample and the controller's read
+            ("control_delay", 1),  # control periods between the controller's sample and the torque acting
             *spatial,
         )
     )
 
 
-def memory_layout(m: int = 2) -> Layout:
-    """Controller memory carried between periods: index direction, impact flag, time."""
-    return Layout((("u", m), ("impacted", 1), ("t", 1)))
+MAX_DELAY = 20
+"""The longest sensing or control delay (control periods) the generated period holds: the delay
+lines in the memory have this many slots (20 ms at the 1 kHz default)."""
+
+
+def memory_layout(m: int = 2, n: int = 0) -> Layout:
+    """Controller memory carried between periods: index direction, impact flag, time; then the
+    sensor's filter state (its last input and output), the delay lines of the sensed force and of
+    the torque (slot j: j + 1 periods old; n = 0 leaves the torque line out) and the period count."""
+    return Layout((("u", m), ("impacted", 1), ("t", 1), ("sensor_in", m), ("sensor_out", m),
+                   ("force_line", MAX_DELAY * m), ("torque_line", MAX_DELAY * n), ("periods", 1)))
 
 
 THETA = theta_layout(2)
 """Runtime scenario parameters of the planar arm."""
 
 MEMORY = memory_layout(2)
-"""Controller memory of the planar arm."""
+"""The controller memory of a planar arm up to the torque line (whose size is n)."""
 
 
 def substep_layout(n: int, m: int = 2) -> Layout:
@@ -103,5 +124,7 @@ def control_layout(n: int, m: int = 2) -> Layout:
             ("nu_d", r),
             ("cond_ja", 1),
             ("cond_linv", 1),
+            ("force_sensed", m),  # what the controller read this period (after noise, filter, delay)
+            ("tau_applied", n),  # what acted on the plant this period (after the control delay and clipping)
         )
     )

@@ -226,8 +226,14 @@ class Library:
                (got if isinstance(got, tuple) else (got,))]
         widths = [_shape(e)[1] for e in self.manifest["functions"][acc["step"]]["outputs"]]
         repeats = _shape(self.manifest["functions"][acc["function"]]["outputs"][0])[1] // widths[0]
-        args = [np.asarray(v, float) for v in acc["inputs"]]
+        whole_in = [np.asarray(v, float) for v in acc["inputs"]]
+        step_in = [_shape(e) for e in self.manifest["functions"][acc["step"]]["inputs"]]
+        fn_in = [_shape(e) for e in self.manifest["functions"][acc["function"]]["inputs"]]
+        args = list(whole_in)
         for k in range(repeats):
+            for i, (a, b) in enumerate(zip(step_in, fn_in, strict=False)):
+                if a != b:  # an input with one column block per step (the sensor's noise)
+                    args[i] = whole_in[i].reshape(b, order="F")[:, k * a[1]:(k + 1) * a[1]].ravel(order="F")
             outs = step(*args)
             outs = outs if isinstance(outs, tuple) else (outs,)
             for name, width, value, whole in zip(step.output_names, widths, outs, got, strict=False):

@@ -16,14 +16,29 @@ from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
-from nullimpact.description import spatial_setup
+from nullimpact.build.layouts import MAX_DELAY
+from nullimpact.description import sensors, spatial_setup
 from nullimpact.description import validation as v
 from nullimpact.description.builtin import is_spatial_robot
 from nullimpact.description.chain_store import load_chain, resolve_spatial
 from nullimpact.description.planar import DDARM_II, RobotSpec, load_planar_robot, robot_from_dict
 from nullimpact.description.urdf_chain import SpatialChain
 from nullimpact.errors import ConfigError
-from nullimpact.vocab import NULL_FLOWS, PLANTS, STRATEGIES, WALL_MODELS, NullFlow, PlantKind, RobotKind, Strategy, WallModel  # noqa: F401 (re-exported)
+from nullimpact.vocab import (  # noqa: F401 (re-exported)
+    DRIVES,
+    NULL_FLOWS,
+    PLANTS,
+    SENSOR_PRESETS,
+    STRATEGIES,
+    WALL_MODELS,
+    Drives,
+    NullFlow,
+    PlantKind,
+    RobotKind,
+    SensorPreset,
+    Strategy,
+    WallModel,
+)
 
 if TYPE_CHECKING:
     from nullimpact.description.robot import Robot
@@ -36,13 +51,18 @@ PAPER_ALPHAS_DEG = (0.0, 30.0, 45.0, 60.0)
 
 @dataclass(frozen=True)
 class Wall:
-    """Half-plane wall: a point on it, unit normal into the free side, spring and damper."""
+    """Half-plane wall: a point on it, unit normal into the free side, its contact law
+    (symbolic/contact.py) and Coulomb friction along it."""
 
     point: tuple[float, float] = (-0.4, 0.0)
     normal: tuple[float, float] = (1 / math.sqrt(2), -1 / math.sqrt(2))
-    stiffness: float = 2.0e5
-    damping: float = 0.0
+    stiffness: float = 2.0e5  # K (N/m) of the linear wall; k (N/m^hc_exponent) of the Hunt-Crossley wall
+    damping: float = 0.0  # D (N s/m) of the linear wall
     model: str = "penalty"  # WALL_MODELS
+    friction: float = 0.0  # μ
+    hc_exponent: float = 1.5  # n of k δⁿ + λ δⁿ δ̇ (Hertz)
+    hc_damping: float = 0.0  # λ (N s/m^(n+1)); λ = 1.5 α k for a restitution e ≈ 1 − α v (Marhefka and Orin 1999)
+    slip_velocity: float = 0.01  # m/s: ε of the regularised Coulomb law (|F_t| = μ F_n at slip ≫ ε)
 
 
 @dataclass(frozen=True)
@@ -71,6 +91,7 @@ class Timing:
     dt: float = 1e-3  # control period (s)
     substeps: int = 5  # RK4 substeps per period
     duration: float = 1.5  # simulated time (s)
+    control_delay: int = 0  # periods between the controller's sample and its torque acting
 
     @property
     def n_periods(self) -> int:
@@ -84,6 +105,33 @@ class Limits:
     max_joint_speed: float = 1.0e3  # rad/s
     max_condition: float = 1.0e3  # cond(J_a) or cond(J M⁻¹ Jᵀ); the paper runs stay below 20
     clip_torques: bool = False  # spatial: the plant gets τ clipped to the URDF efforts (a drive)
+    drives: str = Drives.IDEAL  # spatial: DRIVES; "datasheet" clips torques, caps the null motion's joint speeds, faults past them
+    velocity_tolerance: float = 0.1  # spatial, drives "datasheet": a joint faster than (1 + this) × its limit faults
+
+
+@dataclass(frozen=True)
+class Sensor:
+    """The force sensor between the plant and the controller (nullimpact.description.sensors)."""
+
+    preset: str = SensorPreset.IDEAL  # SENSOR_PRESETS; the keys below override its values
+    noise_std: float = 0.0  # N per axis: σ of the white noise
+    bias: tuple[float, ...] = (0.0, 0.0)  # N, one per task axis
+    cutoff_hz: float = 0.0  # the first-order low-pass's cutoff (0: none)
+    delay: int = 0  # control periods between the sample and the controller reading it
+    resolution: float = 0.0  # N: the quantisation step (0: none)
+    seed: int = 0  # the noise's seed: the same seed, the same samples
+
+    @property
+    def ideal(self) -> bool:
+        """The true force, at once: no noise, bias, filter, quantisation or delay."""
+        return (self.noise_std == 0 and not any(self.bias) and self.cutoff_hz == 0 and self.delay == 0
+                and self.resolution == 0)
+
+
+def preset_sensor(preset: str, m: int, seed: int = 0) -> Sensor:
+    """The `[sensor]` values of a preset for an m-dimensional task."""
+    f = sensors.PRESETS[preset]
+    return Sensor(preset, f.noise_std, (f.bias,) * m, f.cutoff_hz, f.delay, f.resolution, seed)
 
 
 @dataclass(frozen=True)
@@ -99,6 +147,7 @@ class Scenario:
     q0: str | tuple[float, ...] = "optimal"  # "optimal", "paper" or explicit angles
     plant: str = "embedded"  # PLANTS
     q0_seed: tuple[float, ...] | None = None  # spatial: IPOPT's start for q0 = "optimal" (None: the robot's)
+    sensor: Sensor = field(default_factory=Sensor)
 
     @property
     def spatial(self) -> bool:
@@ -116,6 +165,11 @@ class Scenario:
         inward = -np.asarray(self.wall.normal)
         c, s = math.cos(-a), math.sin(-a)
         return np.array([c * inward[0] - s * inward[1], s * inward[0] + c * inward[1]])
+
+    @property
+    def datasheet_drives(self) -> bool:
+        """The drives limit torque and speed as the URDF says (`limits.drives = "datasheet"`)."""
+        return self.spatial and self.limits.drives == Drives.DATASHEET
 
     @property
     def kappa_applied(self) -> float:
@@ -142,7 +196,7 @@ class Scenario:
         if self.q0_seed is not None:
             d["q0_seed"] = list(self.q0_seed)
         keys = SPATIAL_FIELDS if self.spatial else FIELDS  # a planar scenario has no spatial-only keys
-        for name in ("wall", "trajectory", "gains", "timing", "limits"):
+        for name in ("wall", "trajectory", "gains", "timing", "limits", "sensor"):
             d[name] = {k: list(x) if isinstance(x, tuple) else x for k, x in asdict(getattr(self, name)).items()
                        if k in keys[name]}
         return d
@@ -188,6 +242,10 @@ def fields(m: int = 2) -> dict[str, dict[str, Check]]:
             "stiffness": _num("N/m", gt=0, le=1e12),
             "damping": _num("N s/m", ge=0, le=1e9),
             "model": lambda x, source, path: v.choice(x, WALL_MODELS, source, path),
+            "friction": _num("", ge=0, le=10),  # μ; skin is 0.2 to above 1 (docs/sensing.md)
+            "hc_exponent": _num("", gt=0, le=10),
+            "hc_damping": _num("N s/m^(n+1)", ge=0, le=1e15),
+            "slip_velocity": _num("m/s", gt=0, le=10),
         },
         "trajectory": {
             "start": _vec("m", m, ge=-MAX_COORDINATE, le=MAX_COORDINATE),
@@ -206,17 +264,29 @@ def fields(m: int = 2) -> dict[str, dict[str, Check]]:
             "dt": _num("s", ge=1e-7, le=1),  # 10 MHz control; smaller underflows duration / dt
             "substeps": lambda x, source, path: v.integer(x, source, path, ge=1, le=MAX_SUBSTEPS),
             "duration": _num("s", gt=0, le=MAX_DURATION),
+            "control_delay": lambda x, source, path: v.integer(x, source, path, ge=0, le=MAX_DELAY),
         },
         "impact": {"threshold": _num("N", gt=0, le=1e9)},
         "limits": {
             "max_joint_speed": _num("rad/s", ge=1e-3, le=1e6),
             "max_condition": _num("", gt=1, le=1e16),  # beyond 1/eps a condition number means nothing
         },
+        "sensor": {
+            "preset": lambda x, source, path: v.choice(x, SENSOR_PRESETS, source, path),
+            "noise_std": _num("N", ge=0, le=1e6),
+            "bias": _vec("N", m, ge=-1e6, le=1e6),
+            "cutoff_hz": _num("Hz", ge=0, le=1e9),  # 0: no filter; below the Nyquist rate (checked with timing.dt)
+            "delay": lambda x, source, path: v.integer(x, source, path, ge=0, le=MAX_DELAY),
+            "resolution": _num("N", ge=0, le=1e6),
+            "seed": lambda x, source, path: v.integer(x, source, path, ge=0, le=2**63 - 1),
+        },
     }
     if m == 3:
         table["trajectory"]["beta_deg"] = _num("degrees", ge=-360, le=360)
         table["trajectory"]["azimuth_reference"] = _unit(3)
         table["limits"]["clip_torques"] = _flag
+        table["limits"]["drives"] = lambda x, source, path: v.choice(x, DRIVES, source, path)
+        table["limits"]["velocity_tolerance"] = _num("", ge=0, le=10)
     return table
 
 
@@ -254,7 +324,8 @@ def _values(data: Mapping[str, Any], name: str, defaults: Mapping[str, Any], sou
 
 def scenario_from_dict(data: Mapping[str, Any], source: str = "scenario", base_dir: Path | None = None) -> Scenario:
     """Validate a scenario table (TOML layout) on top of the defaults."""
-    top = ("plant", "strategy", "q0", "q0_seed", "robot", "wall", "trajectory", "gains", "timing", "impact", "limits")
+    top = ("plant", "strategy", "q0", "q0_seed", "robot", "wall", "trajectory", "gains", "timing", "impact", "limits",
+           "sensor")
     v.check_keys(data, top, source, "")
     robot: RobotSpec | SpatialChain = DDARM_II
     if "robot" in data:
@@ -293,7 +364,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "scenario", base_d
     timing = Timing(**_values(data, "timing", asdict(base.timing), source, table))
     if timing.duration < timing.dt:
         raise v.fail(source, "timing.duration", timing.duration, f"at least one control period (dt = {timing.dt:g})")
-    limits = Limits(**_values(data, "limits", asdict(base.limits), source, table))
+    limits = _limits(data, base.limits, source, table)
     threshold = _values(data, "impact", {"threshold": base.impact_threshold}, source, table)["threshold"]
     strategy = v.choice(data.get("strategy", base.strategy), STRATEGIES, source, "strategy")
     q0 = parse_q0(data.get("q0", base.q0), robot.n, source, "q0")
@@ -307,7 +378,53 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "scenario", base_d
         _check_inside(cast(SpatialChain, robot), seed, source, "q0_seed")  # m == 3: a chain
     if m == 3 and not isinstance(q0, str):
         _check_inside(cast(SpatialChain, robot), q0, source, "q0")
-    return Scenario(robot, wall, traj, gains, timing, limits, strategy, threshold, q0, plant, seed)
+    sensor = _sensor(data, m, source, table)
+    _check_timing(wall, timing, sensor, source)
+    return Scenario(robot, wall, traj, gains, timing, limits, strategy, threshold, q0, plant, seed, sensor)
+
+
+def _limits(data: Mapping[str, Any], base: Limits, source: str, table: Mapping[str, Mapping[str, Check]]) -> Limits:
+    """`[limits]`; `clip_torques` follows `drives` unless it is given ("datasheet" clips)."""
+    given = data.get("limits", {})
+    values = _values(data, "limits", asdict(base), source, table)
+    if isinstance(given, Mapping) and "drives" in given and "clip_torques" not in given:
+        values["clip_torques"] = values["drives"] == Drives.DATASHEET
+    if values.get("drives") == Drives.DATASHEET and not values.get("clip_torques"):
+        raise v.fail(source, "limits.clip_torques", False, 'true with limits.drives = "datasheet" (its drives saturate), '
+                     'or limits.drives = "ideal"')
+    return Limits(**values)
+
+
+def _sensor(data: Mapping[str, Any], m: int, source: str, table: Mapping[str, Mapping[str, Check]]) -> Sensor:
+    """`[sensor]`: the preset's values, then the keys given."""
+    raw = _section(data, "sensor", source, table)
+    preset = table["sensor"]["preset"](raw.get("preset", SensorPreset.IDEAL), source, "sensor.preset")
+    return Sensor(**_values(data, "sensor", asdict(preset_sensor(preset, m)), source, table))
+
+
+def _check_timing(wall: Wall, timing: Timing, sensor: Sensor, source: str) -> None:
+    """Keys that are only wrong together: a cutoff above the Nyquist rate, a delay as long as the
+    run, a linear damping on a Hunt-Crossley wall, friction on MuJoCo's frictionless native wall."""
+    nyquist = 0.5 / timing.dt
+    if sensor.cutoff_hz >= nyquist:
+        raise v.fail(source, "sensor.cutoff_hz", sensor.cutoff_hz, f"below the Nyquist rate {nyquist:g} Hz of "
+                     f"timing.dt = {timing.dt:g} s (0: no filter){_preset_note(sensor, 'cutoff_hz')}")
+    for path, delay in (("sensor.delay", sensor.delay), ("timing.control_delay", timing.control_delay)):
+        if delay >= timing.n_periods:
+            raise v.fail(source, path, delay, f"fewer control periods than the run has ({timing.n_periods} of "
+                         f"timing.dt = {timing.dt:g} s in timing.duration = {timing.duration:g} s)")
+    if wall.model == WallModel.HUNT_CROSSLEY and wall.damping != 0:
+        raise v.fail(source, "wall.damping", wall.damping, '0 with wall.model = "hunt-crossley" (its damping is wall.hc_damping)')
+    if wall.model == WallModel.MUJOCO and wall.friction != 0:
+        raise v.fail(source, "wall.friction", wall.friction, '0 with wall.model = "mujoco" (the native wall is frictionless; '
+                     'use "penalty" or "hunt-crossley" for friction on the MuJoCo plant)')
+
+
+def _preset_note(sensor: Sensor, key: str) -> str:
+    """' (the value of preset P)' when a bad value came from the preset, not from the file."""
+    if sensor.preset == SensorPreset.IDEAL:
+        return ""
+    return f" (preset {sensor.preset!r} sets it; override sensor.{key})"
 
 
 def _check_inside(chain: SpatialChain, q: tuple[float, ...], source: str, path: str) -> None:
@@ -331,7 +448,9 @@ def default_scenario(robot: Robot | None = None) -> Scenario:
         wall=Wall(point=tuple((start + spatial_setup.WALL_AHEAD * inward).tolist()), normal=tuple((-inward).tolist())),
         trajectory=Trajectory(start=tuple(start.tolist()), alpha_deg=45.0),
         gains=Gains(kp=(d.kp,) * 3, kd=(d.kd,) * 3, kn=d.kn, kappa=d.kappa),  # the default flow, stable
+        limits=Limits(clip_torques=True, drives=Drives.DATASHEET),  # drives as on the datasheet (docs/sensing.md)
         q0_seed=d.seed,
+        sensor=Sensor(bias=(0.0,) * 3),
     )
 
 
@@ -345,9 +464,13 @@ def with_values(sc: Scenario, values: Mapping[str, Any], source: str) -> Scenari
     """`sc` with dotted keys replaced ("timing.duration", "q0"), validated as a scenario file is:
     the command line's options go through here, so an option and its TOML key accept the same."""
     data = sc.to_dict()
+    if "sensor.preset" in values:  # a new preset brings its own values, except those also given
+        data["sensor"] = {"seed": sc.sensor.seed}
+    if "limits.drives" in values:  # and new drives their clipping
+        data["limits"].pop("clip_torques", None)
     for path, value in values.items():
         section, _, key = path.rpartition(".")
-        (data[section] if section else data)[key] = value
+        (data.setdefault(section, {}) if section else data)[key] = value
     return scenario_from_dict(data, source)
 
 
@@ -442,7 +565,7 @@ def default_toml(s: Scenario | None = None, robot_name: str | None = None) -> st
         lines[4] = f"# robot: the [robot] table below ({s.robot.name}{f', from {robot_name}' if robot_name else ''})"
     if robot_table:
         lines += robot_table + [""]
-    for section in ("wall", "trajectory", "gains", "timing", "impact", "limits"):
+    for section in ("wall", "trajectory", "gains", "timing", "impact", "limits", "sensor"):
         lines.append(f"[{section}]")
         for k, x in d[section].items():
             lines.append(f"{k} = {fmt(x)}")

@@ -14,13 +14,32 @@ import numpy as np
 
 from nullimpact.description.planar import STABLE_MAX_JOINTS
 from nullimpact.description.scenario import NULL_FLOWS, Scenario
+from nullimpact.description.sensors import thresholds, tustin_lowpass
 from nullimpact.errors import ConfigError
 from nullimpact.model import Model
-from nullimpact.vocab import Strategy, flow_kernel
+from nullimpact.vocab import Strategy, WallModel, flow_kernel
+
+
+def sensor_bias(sc: Scenario) -> list[float]:
+    """The sensor's bias per task axis (a scenario built in Python may leave the default's zeros)."""
+    m = len(sc.trajectory.start)
+    bias = list(sc.sensor.bias)
+    if len(bias) != m:
+        if any(bias):
+            raise ConfigError(f"sensor.bias = {bias}: expected {m} values, one per task axis")
+        bias = [0.0] * m
+    return bias
 
 
 def controller_params(sc: Scenario) -> dict[str, Any]:
-    """The controller's parameters of a scenario (the exported `ni_params` struct, by name)."""
+    """The controller's parameters of a scenario (the exported `ni_params` struct, by name).
+
+    `impact_threshold` and `trust_force` are the switch's forces behind the scenario's sensor
+    (`Sensor.thresholds`: the configured threshold for the ideal sensor, raised above the noise
+    floor of a real one)."""
+    bias = sensor_bias(sc)
+    f = sc.sensor
+    th = thresholds(sc.impact_threshold, f.noise_std, tuple(bias), f.cutoff_hz, f.resolution, sc.timing.dt)
     return {
         "start": list(sc.trajectory.start),
         "direction": sc.direction.tolist(),
@@ -31,11 +50,18 @@ def controller_params(sc: Scenario) -> dict[str, Any]:
         "kn": sc.gains.kn,
         "kappa": sc.gains.kappa,
         "null_flow": sc.gains.null_flow,
-        "impact_threshold": sc.impact_threshold,
+        "impact_threshold": th.detect,
+        "trust_force": th.trust,
         "strategy": sc.strategy,
         "wall_normal": list(sc.wall.normal),
         "dt": sc.timing.dt,
         "max_condition": sc.limits.max_condition,
+        "noise_std": sc.sensor.noise_std,
+        "bias": bias,
+        "lowpass": list(tustin_lowpass(sc.sensor.cutoff_hz, sc.timing.dt)),
+        "resolution": sc.sensor.resolution,
+        "sense_delay": sc.sensor.delay,
+        "control_delay": sc.timing.control_delay,
     }
 
 
@@ -45,8 +71,10 @@ def scenario_theta(model: Model, sc: Scenario) -> np.ndarray:
         raise ConfigError(f"gains.null_flow = {sc.gains.null_flow!r}: not built for {model.robot.name} (n = {model.n}); "
                           f"the stable flow's kernels are built for arms of up to {STABLE_MAX_JOINTS} joints: use \"paper\"")
     c = controller_params(sc)
-    # the drives' torque limit, where the robot's layout has one (URDF efforts)
-    plant = {"torque_clip": 1.0 if sc.limits.clip_torques else 0.0} if "torque_clip" in model.theta_layout.offsets() else {}
+    # the drives' torque limit and speed caps, where the robot's layout has them (URDF efforts and velocities)
+    plant = ({"torque_clip": 1.0 if sc.limits.clip_torques else 0.0, "speed_cap": 1.0 if sc.datasheet_drives else 0.0}
+             if "torque_clip" in model.theta_layout.offsets() else {})
+    w = sc.wall
     return model.theta(
         **plant,
         start=c["start"],
@@ -57,12 +85,37 @@ def scenario_theta(model: Model, sc: Scenario) -> np.ndarray:
         kd=c["kd"],
         kn=c["kn"],
         kappa=sc.kappa_applied,  # the generated period has no strategy: "none" is kappa = 0
-        wall_point=sc.wall.point,
+        wall_point=w.point,
         wall_normal=c["wall_normal"],
-        wall_stiffness=sc.wall.stiffness,
-        wall_damping=sc.wall.damping,
+        wall_stiffness=w.stiffness,
+        wall_damping=w.damping,
         threshold=c["impact_threshold"],
         force_switch=1.0 if sc.strategy == Strategy.VELOCITY_FORCE else 0.0,
         dt=c["dt"],
         null_flow=float(NULL_FLOWS.index(sc.gains.null_flow)),  # the order of kdjsd.NULL_FLOWS
+        trust_force=c["trust_force"],
+        hc=1.0 if w.model == WallModel.HUNT_CROSSLEY else 0.0,
+        hc_exponent=w.hc_exponent,
+        hc_damping=w.hc_damping,
+        friction=w.friction,
+        slip_velocity=w.slip_velocity,
+        noise_std=c["noise_std"],
+        bias=c["bias"],
+        lowpass=c["lowpass"],
+        resolution=c["resolution"],
+        sense_delay=float(c["sense_delay"]),
+        control_delay=float(c["control_delay"]),
     )
+
+
+def initial_memory(model: Model, sc: Scenario) -> np.ndarray:
+    """The controller's memory at t = 0: u, not impacted, the sensor's filter settled on its bias
+    (the wall is not touched at the start), empty delay lines, no period yet."""
+    z = np.zeros(model.memory_layout.size)
+    offs = model.memory_layout.offsets()
+    bias = sensor_bias(sc)
+    z[slice(*offs["u"])] = sc.initial_index_direction()
+    z[slice(*offs["sensor_in"])] = bias
+    z[slice(*offs["sensor_out"])] = bias
+    return z
+

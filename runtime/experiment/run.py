@@ -27,7 +27,7 @@ from nullimpact.experiment.initial import (
     path_leaves_workspace,
     workspace_bounds,
 )
-from nullimpact.experiment.parameters import scenario_theta
+from nullimpact.experiment.parameters import initial_memory, scenario_theta
 from nullimpact.loader import load_model
 from nullimpact.model import Model
 from nullimpact.plants import Plant, plant_for
@@ -221,7 +221,7 @@ def run_scenario(sc: Scenario, simulator: Plant | None = None, q0: np.ndarray | 
     sim = simulator or plant_for(model, sc)
     theta = scenario_theta(model, sc)
     x0 = np.concatenate([q0, np.zeros(model.n)])
-    z0 = np.concatenate([sc.initial_index_direction(), [0.0, 0.0]])
+    z0 = initial_memory(model, sc)
     setup = time.perf_counter() - t0
     raw = sim.run(theta, x0, z0, sc.timing.n_periods, sc)
     diagnosis = None

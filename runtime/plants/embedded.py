@@ -1,7 +1,8 @@
 """The simulation loop: generated `chunk` calls on buffers allocated once.
 
-Everything per step (sensing, the eq. 18 index switch, control, 5 RK4 substeps,
-contact, logging) happens inside the generated code. Python only moves the
+Everything per step (sensing, the eq. 18 index switch, control, the drives, 5 RK4 substeps,
+contact, logging) happens inside the generated code. Python draws the sensor's noise
+samples once per run (from the scenario's seed, into a buffer allocated once) and moves the
 output pointers along preallocated logs and, once per chunk, checks the last
 state so a diverging run stops early. After the loop one vectorised scan finds
 the first step that is non-finite, too fast or too ill-conditioned.
@@ -16,6 +17,7 @@ import numpy as np
 from nullimpact.budget import check_memory
 from nullimpact.build.layouts import control_layout, memory_layout, substep_layout
 from nullimpact.description.scenario import Scenario
+from nullimpact.description.sensors import noise_samples
 from nullimpact.model import Model
 from nullimpact.verdict import RawRun, finish_run, over_speed
 
@@ -39,7 +41,7 @@ def log_bytes(model: Model, n_periods: int) -> float:
 
 def planned_log_bytes(n: int, substeps: int, n_periods: int) -> float:
     """The same estimate before a library exists (the planar layouts), for planning a sweep."""
-    per_period = 2 * n + memory_layout().size + control_layout(n).size + substeps * substep_layout(n).size
+    per_period = 2 * n + memory_layout(2, n).size + control_layout(n).size + substeps * substep_layout(n).size
     return _log_bytes(n_periods, 1, per_period)
 
 
@@ -74,12 +76,15 @@ class EmbeddedPlant:
         self._zs = np.zeros((cap, m.memory_layout.size))
         self._sub = np.zeros((cap * m.substeps, m.substep_layout.size))
         self._ctrl = np.zeros((cap, m.control_layout.size))
+        self._noise = np.zeros((cap, m.task_dim))  # column-major m × cap: one column per period
         bases = [a.ctypes.data for a in (self._xs, self._zs, self._sub, self._ctrl)]
         strides = [a.strides[0] * rows for a, rows in ((self._xs, k), (self._zs, k), (self._sub, k * m.substeps), (self._ctrl, k))]
         self._out_ptrs = [[b + c * s for b, s in zip(bases, strides, strict=False)] for c in range(self._chunks)]
         row_x, row_z = self._xs.strides[0], self._zs.strides[0]
-        self._in_ptrs = [(self._x0.ctypes.data, self._z0.ctypes.data)] + [
-            (bases[0] + (c * k - 1) * row_x, bases[1] + (c * k - 1) * row_z) for c in range(1, self._chunks)
+        noise, row_w = self._noise.ctypes.data, self._noise.strides[0]
+        self._in_ptrs = [(self._x0.ctypes.data, self._z0.ctypes.data, noise)] + [
+            (bases[0] + (c * k - 1) * row_x, bases[1] + (c * k - 1) * row_z, noise + c * k * row_w)
+            for c in range(1, self._chunks)
         ]
         self._last_qd = [self._xs[(c + 1) * k - 1, m.n :] for c in range(self._chunks)]
 
@@ -89,6 +94,7 @@ class EmbeddedPlant:
         self._allocate(n_periods)
         self._x0[:] = x0
         self._z0[:] = z0
+        noise_samples(sc.sensor.noise_std, sc.sensor.seed, self._noise)
         fn = self._fn
         fn.inputs[2][:, 0] = theta
         fn.bind_input(2, fn.inputs[2].ctypes.data)
@@ -98,7 +104,7 @@ class EmbeddedPlant:
         start = time.perf_counter()
         done = 0
         for c in range(self._chunks):
-            arg[0:2] = in_ptrs[c]  # type: ignore[call-overload]  # ctypes takes any sequence; typeshed says list
+            arg[0], arg[1], arg[3] = in_ptrs[c]
             res[0:4] = out_ptrs[c]
             call()
             done = c + 1

@@ -45,11 +45,15 @@ def _to_parent(R: ca.SX, p: ca.DM, A, B, C, n, f):
 
 
 def plant_dynamics(chain: SpatialChain) -> Callable:
-    """(q, qd, tau, normal, point, magnitude) -> (q̈, F) with the wall's force F = φ n on the tool point.
+    """(q, qd, tau, normal, point, magnitude, tangential) -> (q̈, F) with the wall's force F = φ n + F_t
+    on the tool point.
 
-    The wall is the plane through `point` with unit `normal` (world); φ = magnitude(gap, speed)
-    from the gap (p − point)·n and the normal speed ṗ·n (contact.normal_force). Both come from n
-    carried into the body frames, one matrix-vector product per joint, not from the world pose.
+    The wall is the plane through `point` with unit `normal` (world): φ = magnitude(gap, speed)
+    from the gap (p − point)·n and the normal speed ṗ·n (contact.normal_force), and F_t =
+    tangential(φ, v, n) from the tool's velocity v (contact.friction_force; None: frictionless),
+    all in the last body's frame (n carried into the body frames, one matrix-vector
+    product per joint, not from the world pose). The logged world force rotates only F_t back,
+    by the product of the joints' rotations (φ n is already in the world).
     """
     joints = chain.joints
     tool = _const(np.array(chain.tool_point))
@@ -62,7 +66,7 @@ def plant_dynamics(chain: SpatialChain) -> Callable:
         skew_s = np.array([[0, -s[2], s[1]], [s[2], 0, -s[0]], [-s[1], s[0], 0]])
         inertias.append((_const(A), _const(skew_s), _const(m * np.eye(3))))
 
-    def dynamics(q, qd, tau, normal, point, magnitude):
+    def dynamics(q, qd, tau, normal, point, magnitude, tangential=None):
         n = len(joints)
         local = local_transforms(chain, q)
         R, p = [t[0] for t in local], [t[1] for t in local]
@@ -86,8 +90,10 @@ def plant_dynamics(chain: SpatialChain) -> Callable:
             hn, hf = A @ om + B @ v, B.T @ om + C @ v  # I v
             IA.append([A, B, C])
             pA.append([ca.cross(om, hn) + ca.cross(v, hf), ca.cross(om, hf)])  # v ×_f I v
-        phi = magnitude(gap + ca.dot(n_i, tool), ca.dot(n_i, v + ca.cross(om, tool)))
-        F_body = phi * n_i
+        v_tool = v + ca.cross(om, tool)
+        phi = magnitude(gap + ca.dot(n_i, tool), ca.dot(n_i, v_tool))
+        F_t = tangential(phi, v_tool, n_i) if tangential is not None else ca.SX.zeros(3)
+        F_body = phi * n_i + F_t
         pA[-1][0] = pA[-1][0] - ca.cross(tool, F_body)  # the wall's force on the last body
         pA[-1][1] = pA[-1][1] - F_body
 
@@ -121,6 +127,11 @@ def plant_dynamics(chain: SpatialChain) -> Callable:
             al = al_new
             qdd[i] = (u[i] - ca.dot(U[i][0], al) - ca.dot(U[i][1], ao)) * Dinv[i]
             al = al + axes[i] * qdd[i]
-        return ca.vertcat(*qdd), phi * normal
+        if tangential is None:
+            return ca.vertcat(*qdd), phi * normal
+        to_world = R[0]
+        for Ri in R[1:]:
+            to_world = to_world @ Ri
+        return ca.vertcat(*qdd), phi * normal + to_world @ F_t
 
     return dynamics
