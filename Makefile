@@ -4,7 +4,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: all install codegen test test-fast lint fuzz run bench study clean distclean
+.PHONY: all install codegen test test-fast lint fuzz run bench study study-robustness clean distclean
 
 all: test
 
@@ -49,6 +49,11 @@ bench: codegen
 study: codegen
 	rm -rf results/study
 	$(VENV)/bin/nullimpact study unknown-wall --out results/study
+
+# the planar robustness study (docs/sweeps-and-studies.md): 100 walls x 37 cases x 3 strategies x 2 flows
+study-robustness: codegen
+	rm -rf results/robustness
+	$(VENV)/bin/nullimpact study robustness --out results/robustness
 
 clean:
 	rm -rf generated/ni_* generated/sources-v* generated/.tmp-* generated/.*.lock results bench.json .pytest_cache build/typecheck

@@ -3,7 +3,8 @@
 The public face of `nullimpact.symbolic.export` (which needs CasADi and is imported only when
 a package is written). The package's example parameters come from a scenario through
 `nullimpact.experiment.parameters.controller_params`, the one mapping from a scenario to the
-controller's parameters.
+controller's parameters (`package_params` adds the low-pass's cutoff, from which the C
+computes the coefficients the runtime's theta holds, and theta's speed cap).
 """
 
 from __future__ import annotations
@@ -27,21 +28,34 @@ def export_package(robot: Any = None, out: str | Path = "export", scenario: Scen
     """
     from nullimpact.description.robot import load_robot
     from nullimpact.description.scenario import default_scenario
-    from nullimpact.experiment.parameters import controller_params
     from nullimpact.symbolic.export import export_package as write_package
 
     spec = load_robot(robot)
     sc = scenario if scenario is not None else default_scenario(spec)
-    return write_package(spec, Path(out), controller_params(sc), source or f"the default {spec.name} scenario")
+    return write_package(spec, Path(out), package_params(sc), source or f"the default {spec.name} scenario")
+
+
+def package_params(sc: Scenario) -> dict[str, Any]:
+    """The package's `ni_params` of a scenario, by field name: `controller_params` plus the
+    sensor's low-pass cutoff (`cutoff_hz`; the C derives theta's `lowpass` from it and dt) and
+    the drives' speed cap on the null motion (`speed_cap`: theta's, 1 with the datasheet drives)."""
+    from nullimpact.experiment.parameters import controller_params
+
+    return {**controller_params(sc), "cutoff_hz": sc.sensor.cutoff_hz, "speed_cap": 1 if sc.datasheet_drives else 0}
 
 
 def control_samples(result: RunResult) -> np.ndarray:
-    """One row per control period of a run: t, q, q̇, sensed force at the sample.
+    """One row per control period of a run: t, q, q̇, the true contact force at the sample and
+    the sensor's unit-variance noise samples of the period (ni_step's `f_sensed` and `noise`).
 
     t is the controller's own clock (the memory's t, accumulated in steps of dt), and the
-    state and force are the first substep row of each period: exactly what `period` saw.
+    state and force are the first substep row of each period: exactly what `period` saw. The
+    noise is drawn again from the run's scenario (`noise_samples` of its sensor's σ and seed,
+    which the plant drew for the run: zeros for a noiseless sensor).
     """
     import numpy as np
+
+    from nullimpact.description.sensors import noise_samples
 
     model = result.model
     raw = result.raw
@@ -49,13 +63,21 @@ def control_samples(result: RunResult) -> np.ndarray:
     rows = raw.sub[:: model.substeps]
     t = np.concatenate([[0.0], raw.z[:-1, model.memory_layout.offsets()["t"][0]]])
     cols = [rows[:, slice(*offs[name])] for name in ("q", "qd", "force")]
-    return np.column_stack([t, *cols])
+    sensor = result.scenario.sensor
+    noise = noise_samples(sensor.noise_std, sensor.seed, np.zeros((rows.shape[0], model.task_dim)))
+    return np.column_stack([t, *cols, noise])
 
 
 def write_samples_csv(path: Path, samples: np.ndarray, n: int, m: int) -> None:
-    """The example programs' input CSV, printed with %.17g (bit-exact)."""
+    """The example programs' input CSV, printed with %.17g (bit-exact): t, q, q̇, f and, when
+    `samples` has those columns too, the noise samples w (`control_samples`)."""
     import numpy as np
 
     header = ["t", *[f"q_{i + 1}" for i in range(n)], *[f"qd_{i + 1}" for i in range(n)],
               *[f"f_{i + 1}" for i in range(m)]]
+    if samples.shape[1] == len(header) + m:
+        header += [f"w_{i + 1}" for i in range(m)]
+    elif samples.shape[1] != len(header):
+        raise ValueError(f"samples have {samples.shape[1]} columns: expected {len(header)} (t, q, qd, f) "
+                         f"or {len(header) + m} (t, q, qd, f, w) for n = {n}, m = {m}")
     np.savetxt(path, samples, fmt="%.17g", delimiter=",", header=",".join(header), comments="")

@@ -63,6 +63,21 @@ def first_outside_limits(m: Model, sub: np.ndarray) -> tuple[int, int] | None:
     return row, int(np.argmax(outside[row]))
 
 
+def first_over_velocity(m: Model, sc: Scenario, sub: np.ndarray) -> tuple[int, int] | None:
+    """(substep, joint) of the first joint faster than (1 + limits.velocity_tolerance) × its URDF
+    velocity limit, where the drives are as on the datasheet (a real drive faults there); else None."""
+    if not sc.datasheet_drives:
+        return None
+    limits = np.asarray(m.robot.velocity_limits, float) * (1.0 + sc.limits.velocity_tolerance)
+    a, b = m.substep_layout.offsets()["qd"]
+    over = np.abs(sub[:, a:b]) > limits
+    rows = over.any(axis=1)
+    if not rows.any():
+        return None
+    row = int(np.argmax(rows))
+    return row, int(np.argmax(over[row]))
+
+
 def _times(count: int, step: float) -> np.ndarray:
     """k·step for k < count: the values of np.arange(count) * step, without the integer temporary."""
     t = np.arange(count, dtype=float)
@@ -98,6 +113,10 @@ def finish_run(
         bad_cells = ~np.isfinite(sub) | too_fast
         first_state = int(np.argmax(bad_cells.any(axis=1)))
     limit_hit = first_outside_limits(m, sub)
+    fault = first_over_velocity(m, sc, sub)
+    limit_status = Status.JOINT_LIMIT
+    if fault is not None and (limit_hit is None or fault[0] < limit_hit[0]):
+        limit_hit, limit_status = fault, Status.VELOCITY_LIMIT
     if limit_hit is not None and (first_state is None or limit_hit[0] < first_state):
         first_state = None  # the joint left its range first: that is the verdict
     else:
@@ -120,12 +139,20 @@ def finish_run(
     elif limit_hit is not None:
         row, j = limit_hit
         cut = row // N
-        lower, upper = float(m.robot.lower[j]), float(m.robot.upper[j])
-        status = Status.JOINT_LIMIT
-        message = (
-            f"joint {m.robot.joint_names[j]} left its range [{lower:.4f}, {upper:.4f}] rad at "
-            f"t = {row * dt / N:.5f} s: q = {float(sub[row, j]):.4f} rad"
-        )
+        status = limit_status
+        if status == Status.VELOCITY_LIMIT:
+            limit = float(m.robot.velocity_limits[j])
+            message = (
+                f"joint {m.robot.joint_names[j]} exceeded its velocity limit {limit:.4f} rad/s by more than "
+                f"limits.velocity_tolerance = {sc.limits.velocity_tolerance:g} at t = {row * dt / N:.5f} s: "
+                f"q̇ = {float(sub[row, qd_a + j]):.4f} rad/s (a drive fault)"
+            )
+        else:
+            lower, upper = float(m.robot.lower[j]), float(m.robot.upper[j])
+            message = (
+                f"joint {m.robot.joint_names[j]} left its range [{lower:.4f}, {upper:.4f}] rad at "
+                f"t = {row * dt / N:.5f} s: q = {float(sub[row, j]):.4f} rad"
+            )
     elif first_state is not None:
         cut = first_state // N
         col = int(np.argmax(bad_cells[first_state]))

@@ -231,13 +231,14 @@ def _probe(spec: Robot, functions: dict[str, ca.Function]) -> dict:
     free_start = {"theta": free, "z": z(0.0, 0.0, 0.0), "noise": rng.normal(size=(m, chunk))}
     point: dict[str, np.ndarray] = {
         "q": q, "qd": qd, "tau": tau, "u": u, "t": np.array([t]), "kappa": np.array([kappa]), "dt": np.array([dt]),
-        "theta": contact, "x": np.concatenate([q, qd]), "z": z(t, 3.0, 0.5), "cap": np.array([1.0]),
-        "noise": rng.normal(size=m), "f": rng.normal(size=m) * 5.0,
+        "theta": contact, "x": np.concatenate([q, qd]), "z": z(t, 3.0, 5.0), "cap": np.array([1.0]),
+        "noise": rng.normal(size=m), "f": rng.normal(size=m) * 5.0, "p": tip, "pdot": rng.normal(size=m) * 0.3,
     }
     flows = [name for name in NULL_FLOWS if flow_kernel(name) in functions]
     variants: dict[str, list[dict[str, np.ndarray]]] = {
         "period": [{}, {**free_start, "noise": free_start["noise"][:, 0]}],
         "contact_force": [{}, {"theta": theta(-1e-3, hc=1.0)}],
+        "wall_law": [{}, {"theta": theta(-1e-3, hc=1.0, hc_damping=1e3)}],
         "sense": [{}, {"theta": theta(-1e-3, sense_delay=0.0, resolution=0.0)}],
         "control": [{"theta": theta(-1e-3, code)} for code in range(len(flows))],
         "control_law": [],

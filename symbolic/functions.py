@@ -6,7 +6,7 @@ each generated once, and thin MX functions that call them (the calls stay calls 
 
 - `null_<flow>` (one per `kdjsd.NULL_FLOWS` entry): index, ν, ν_d and the exact ν̇_d, Ẑ̇q̇;
 - `control_law`: task PD + null velocity loop → τ and the control-log row, given the null terms;
-- `contact_force`: the wall force at the sample;
+- `contact_force`: the wall force at the sample; `wall_law`: the same law on a point (p, ṗ);
 - `rk4_step`: one RK4 substep with τ held: four forward dynamics, the log row;
 - `sense` and `actuate`: the sensor, the eq. 18 switch, the control delay and the torque limit
   (sensing.py), which `period` inlines and the MuJoCo plant calls;
@@ -215,6 +215,8 @@ def build_functions(spec: Robot, options: BuildOptions, prefix: str) -> dict[str
     )
     qdd, _, force = kit.dynamics(q, qd, tau, th)
     out["contact_force"] = fn("contact_force", [q, qd, theta], [force], ["q", "qd", "theta"], ["F"])
+    point, velocity = ca.SX.sym("p", m), ca.SX.sym("pdot", m)  # the law on a point (the MuJoCo plant's wall)
+    out["wall_law"] = fn("wall_law", [point, velocity, theta], [_wall(point, velocity, th)], ["p", "pdot", "theta"], ["F"])
     out["forward_dynamics"] = fn(
         "forward_dynamics", [q, qd, tau, theta], [qdd], ["q", "qd", "tau", "theta"], ["qdd"]
     )
@@ -233,9 +235,9 @@ def build_functions(spec: Robot, options: BuildOptions, prefix: str) -> dict[str
     return out
 
 
-HOT_ENTRIES = ("chunk", "period", "control", "desired", "sense", "actuate")
+HOT_ENTRIES = ("chunk", "period", "control", "desired", "sense", "actuate", "wall_law")
 """The functions a simulation step calls: the embedded plant's `chunk`, and `control`, `desired`,
-`sense` and `actuate` on the MuJoCo plant (and `period` for one-step use)."""
+`sense`, `actuate` and `wall_law` on the MuJoCo plant (and `period` for one-step use)."""
 
 
 def analysis_functions(functions: dict[str, ca.Function]) -> list[str]:

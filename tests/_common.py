@@ -34,9 +34,27 @@ def paper_theta(m, **overrides) -> np.ndarray:
         threshold=1.0,
         force_switch=1.0,
         dt=DT,
+        **IDEAL_WORLD,
     )
     fields.update(overrides)
+    if "threshold" in overrides and "trust_force" not in overrides:
+        fields["trust_force"] = overrides["threshold"]
     return m.theta(**fields)
+
+
+IDEAL_WORLD = dict(trust_force=1.0, hc=0.0, hc_exponent=1.5, hc_damping=0.0, friction=0.0, slip_velocity=0.01,
+                   noise_std=0.0, bias=0.0, lowpass=[1.0, 0.0, 0.0], resolution=0.0, sense_delay=0.0, control_delay=0.0)
+"""The theta fields of the paper's ideal world: a linear frictionless wall, the true force read
+at once, the torque acting at once (a threshold-sized trust force: the paper's switch)."""
+
+
+def initial_memory(m, u) -> np.ndarray:
+    """The controller memory at t = 0 of a model `m` for index direction u (the rest zero: no
+    impact, ideal sensor, empty delay lines)."""
+    z = np.zeros(m.memory_layout.size)
+    a, b = m.memory_layout.offsets()["u"]
+    z[a:b] = u
+    return z
 
 
 def random_q(rng: np.random.Generator, n: int) -> np.ndarray:

@@ -135,9 +135,9 @@ def _casadi_call(case: _Case):
     def once() -> tuple[float, np.ndarray]:
         log = np.zeros((case.periods * N, rows))
         t = time.perf_counter()
-        x, z = case.x0, case.z0
+        x, z, noise = case.x0, case.z0, np.zeros(case.model.task_dim)
         for k in range(case.periods):
-            xn, zn, sub, _ = period(x, z, case.theta)
+            xn, zn, sub, _ = period(x, z, case.theta, noise)
             x, z = np.asarray(xn).ravel(), np.asarray(zn).ravel()
             log[k * N : (k + 1) * N] = np.asarray(sub).T
         return time.perf_counter() - t, log
@@ -153,7 +153,8 @@ def _numpy(case: _Case):
 
     def once() -> tuple[float, np.ndarray]:
         t = time.perf_counter()
-        res = ref.simulate(robot, case.theta, case.x0, case.z0, case.periods, case.sc.timing.substeps, arm=arm)
+        z0 = case.z0[: ref.IDEAL_MEMORY.size]  # the reference's memory: u, impacted, t
+        res = ref.simulate(robot, case.theta, case.x0, z0, case.periods, case.sc.timing.substeps, arm=arm)
         return time.perf_counter() - t, res.log_sub
 
     return once

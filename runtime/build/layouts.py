@@ -87,9 +87,10 @@ def theta_layout(m: int = 2) -> Layout:
     )
 
 
-MAX_DELAY = 20
+MAX_DELAY = 10
 """The longest sensing or control delay (control periods) the generated period holds: the delay
-lines in the memory have this many slots (20 ms at the 1 kHz default)."""
+lines in the memory have this many slots (10 ms at the 1 kHz default, the longest FRI send
+period). The memory is logged every period, so each slot costs m + n doubles per period of a run."""
 
 
 def memory_layout(m: int = 2, n: int = 0) -> Layout:

@@ -139,8 +139,19 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from nullimpact.studies.paper import reproduce
 
-    reproduce(Path(args.out), _paper_flow_unless_asked(_scenario(args), args), force=args.force)
+    reproduce(Path(args.out), _paper_drives_unless_configured(_paper_flow_unless_asked(_scenario(args), args), args),
+              force=args.force)
     return 0
+
+
+def _paper_drives_unless_configured(sc, args: argparse.Namespace):
+    """reproduce --robot keeps the paper's idealised drives (no torque limit, no speed caps or
+    faults), as the planar study does; a --config file says what it wants itself."""
+    from nullimpact.vocab import Drives
+
+    if sc.spatial and not getattr(args, "config", None):
+        sc = replace(sc, limits=replace(sc.limits, drives=Drives.IDEAL, clip_torques=False))
+    return sc
 
 
 def _paper_flow_unless_asked(sc, args: argparse.Namespace):
@@ -223,13 +234,18 @@ SCHEDULER_ADDRESS = re.compile(r"^([a-z]+://)?(\[[0-9a-fA-F:.]+\]|[^\s/:\[\]]+):
 """A Dask scheduler address: [protocol://]host:port."""
 
 
-def _sweep_and_report(spec, args: argparse.Namespace) -> int:
-    from nullimpact.studies.sweep_report import sweep_and_report
-
+def _check_execution(args: argparse.Namespace) -> None:
+    """--workers and --scheduler, checked before any run."""
     if args.workers is not None:
         _count("--workers", args.workers, 1, max_workers())
     if args.scheduler is not None and not SCHEDULER_ADDRESS.match(args.scheduler):
         raise ConfigError(f"--scheduler = {args.scheduler!r}: expected an address like tcp://host:8786")
+
+
+def _sweep_and_report(spec, args: argparse.Namespace) -> int:
+    from nullimpact.studies.sweep_report import sweep_and_report
+
+    _check_execution(args)
     print(sweep_and_report(spec, Path(args.out), workers=args.workers, scheduler=args.scheduler, resume=args.resume,
                            progress=not args.no_progress, table_format=args.format, force=args.force))
     return 0
@@ -242,14 +258,42 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return _sweep_and_report(_with_null_flows(load_sweep(args.config), args.null_flow), args)
 
 
+UNKNOWN_WALL_SAMPLES = 2500
+STUDY_OUT = {"unknown-wall": "results/study", "robustness": "results/robustness"}
+
+
 def _cmd_study(args: argparse.Namespace) -> int:
+    _budget(args)
+    if args.out is None:
+        args.out = STUDY_OUT[args.name]
+    base = _robot_scenario(args) if args.robot is not None else None
+    if args.name == "robustness":
+        return _cmd_robustness(args, base)
     from nullimpact.studies.unknown_wall import unknown_wall_spec
 
-    _budget(args)
-    if args.samples < 2:  # the study's statistics need two; the upper bound is sweep.samples's
-        raise ConfigError(f"option --samples: sweep.samples = {v.show(args.samples)}: expected an integer >= 2")
-    base = _robot_scenario(args) if args.robot is not None else None
-    return _sweep_and_report(_with_null_flows(unknown_wall_spec(args.samples, args.seed, base), args.null_flow), args)
+    samples = _study_samples(args, UNKNOWN_WALL_SAMPLES)
+    return _sweep_and_report(_with_null_flows(unknown_wall_spec(samples, args.seed, base), args.null_flow), args)
+
+
+def _study_samples(args: argparse.Namespace, default: int) -> int:
+    samples = default if args.samples is None else args.samples
+    if samples < 2:  # the study's statistics need two; the upper bound is sweep.samples's
+        raise ConfigError(f"option --samples: sweep.samples = {v.show(samples)}: expected an integer >= 2")
+    return samples
+
+
+def _cmd_robustness(args: argparse.Namespace, base) -> int:
+    """`study robustness`: both null flows unless --null-flow says otherwise (docs/sweeps-and-studies.md)."""
+    from nullimpact.studies.robustness import default_samples, robustness_design
+    from nullimpact.studies.robustness_report import robustness_and_report
+
+    _check_execution(args)
+    design = robustness_design(_study_samples(args, default_samples(base)), args.seed, base)
+    design = replace(design, spec=replace(design.spec, null_flows=_flow_list(args.null_flow or "both")))
+    print(robustness_and_report(design, Path(args.out), workers=args.workers, scheduler=args.scheduler,
+                                resume=args.resume, progress=not args.no_progress, table_format=args.format,
+                                force=args.force))
+    return 0
 
 
 PAIRED_FLOWS = ("paper", "stable")
@@ -288,11 +332,11 @@ def _add_null_flow_arg(p: argparse.ArgumentParser, both: bool) -> None:
                         "comma-separated list: every sample runs with each flow, paired")
 
 
-def _add_execution_args(p: argparse.ArgumentParser, default_out: str) -> None:
+def _add_execution_args(p: argparse.ArgumentParser, default_out: str | None, out_help: str | None = None) -> None:
     where = p.add_mutually_exclusive_group()
     where.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: core count)")
     where.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler, e.g. tcp://host:8786 (pip install '.[cluster]')")
-    p.add_argument("--out", default=default_out, metavar="DIR", help=f"output directory (default {default_out})")
+    p.add_argument("--out", default=default_out, metavar="DIR", help=f"output directory (default {out_help or default_out})")
     p.add_argument("--resume", action="store_true", help="continue an interrupted sweep in DIR, skipping finished runs")
     p.add_argument("--force", action="store_true", help="write into a directory that holds other files")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -377,13 +421,16 @@ def build_parser() -> argparse.ArgumentParser:
     _add_execution_args(p, "results/sweep")
     p.set_defaults(func=_cmd_sweep)
 
-    p = sub.add_parser("study", help="built-in studies; unknown-wall: random walls the controller does not know")
-    p.add_argument("name", choices=["unknown-wall"], help="which study")
-    p.add_argument("--samples", type=int, default=2500, help="random walls (each runs all four strategies)")
+    p = sub.add_parser("study", help="built-in studies; unknown-wall: random walls the controller does not know; "
+                                     "robustness: the same walls with real sensors, latency, friction, walls and drives")
+    p.add_argument("name", choices=["unknown-wall", "robustness"], help="which study")
+    p.add_argument("--samples", type=int, default=None,
+                   help="random walls (unknown-wall: default 2500, each runs all four strategies; robustness: walls "
+                        "per case, default 100 planar, 30 spatial)")
     p.add_argument("--seed", type=int, default=None, help="sampling seed (default 2026)")
     p.add_argument("--robot", metavar="ROBOT", help=ROBOT_HELP + " (spatial: random planes and β)")
     _add_null_flow_arg(p, both=True)
-    _add_execution_args(p, "results/study")
+    _add_execution_args(p, None, "results/study; robustness: results/robustness")
     p.set_defaults(func=_cmd_study)
 
     from nullimpact.commands.export import add_export_parser

@@ -1,7 +1,8 @@
 """`nullimpact export`: the controller as a self-contained C99 package for a real-time loop.
 
 Also the bridge between a simulated run and the package: the scenario's `ni_params` and the
-per-sample inputs (t, q, q̇, sensed force) that `example_replay` and `bench_step` read.
+per-sample inputs (t, q, q̇, the force at the sample, the sensor's noise samples) that
+`example_replay` and `bench_step` read.
 """
 
 from __future__ import annotations
@@ -56,7 +57,7 @@ def write_package(spec: Robot, out: Path, params: dict[str, object], source: str
 
 def _cmd_export(args: argparse.Namespace) -> int:
     from nullimpact.description.scenario import default_scenario, load_scenario
-    from nullimpact.experiment.parameters import controller_params
+    from nullimpact.export import package_params
     from nullimpact.reports.outputs import prepare_out_dir
     from nullimpact.symbolic.export import PACKAGE_FILES
 
@@ -72,7 +73,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
     else:
         sc = default_scenario(spec)
         source = f"the default {spec.name} scenario (`nullimpact run --robot {spec.name}`)"
-    files = write_package(spec, out, controller_params(sc), source, set(PACKAGE_FILES))
+    files = write_package(spec, out, package_params(sc), source, set(PACKAGE_FILES))
     print(f"{spec.name} (n={spec.n}): wrote {len(files)} files to {out}/; build with: make -C {out}")
     return 0
 

@@ -384,14 +384,12 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "scenario", base_d
 
 
 def _limits(data: Mapping[str, Any], base: Limits, source: str, table: Mapping[str, Mapping[str, Check]]) -> Limits:
-    """`[limits]`; `clip_torques` follows `drives` unless it is given ("datasheet" clips)."""
+    """`[limits]`; `clip_torques` follows `drives` unless it is given ("datasheet" clips; a
+    datasheet run may still turn the clipping off, to see what the law asks for)."""
     given = data.get("limits", {})
     values = _values(data, "limits", asdict(base), source, table)
     if isinstance(given, Mapping) and "drives" in given and "clip_torques" not in given:
         values["clip_torques"] = values["drives"] == Drives.DATASHEET
-    if values.get("drives") == Drives.DATASHEET and not values.get("clip_torques"):
-        raise v.fail(source, "limits.clip_torques", False, 'true with limits.drives = "datasheet" (its drives saturate), '
-                     'or limits.drives = "ideal"')
     return Limits(**values)
 
 
@@ -407,12 +405,12 @@ def _check_timing(wall: Wall, timing: Timing, sensor: Sensor, source: str) -> No
     run, a linear damping on a Hunt-Crossley wall, friction on MuJoCo's frictionless native wall."""
     nyquist = 0.5 / timing.dt
     if sensor.cutoff_hz >= nyquist:
-        raise v.fail(source, "sensor.cutoff_hz", sensor.cutoff_hz, f"below the Nyquist rate {nyquist:g} Hz of "
+        raise v.fail(source, "sensor.cutoff_hz", sensor.cutoff_hz, f"< {nyquist:g} Hz, the Nyquist rate of "
                      f"timing.dt = {timing.dt:g} s (0: no filter){_preset_note(sensor, 'cutoff_hz')}")
     for path, delay in (("sensor.delay", sensor.delay), ("timing.control_delay", timing.control_delay)):
         if delay >= timing.n_periods:
-            raise v.fail(source, path, delay, f"fewer control periods than the run has ({timing.n_periods} of "
-                         f"timing.dt = {timing.dt:g} s in timing.duration = {timing.duration:g} s)")
+            raise v.fail(source, path, delay, f"< {timing.n_periods} control periods, the run's length "
+                         f"(timing.duration = {timing.duration:g} s at timing.dt = {timing.dt:g} s)")
     if wall.model == WallModel.HUNT_CROSSLEY and wall.damping != 0:
         raise v.fail(source, "wall.damping", wall.damping, '0 with wall.model = "hunt-crossley" (its damping is wall.hc_damping)')
     if wall.model == WallModel.MUJOCO and wall.friction != 0:

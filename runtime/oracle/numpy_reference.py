@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from nullimpact.build.layouts import MEMORY, THETA, control_layout, substep_layout
+from nullimpact.build.layouts import MEMORY, THETA, Layout, control_layout, substep_layout
 from nullimpact.description.planar import TASK_DIM, RobotSpec
 from nullimpact.errors import NullimpactError
 
@@ -71,8 +71,17 @@ class SingularityError(NullimpactError, ArithmeticError):
 # ----------------------------------------------------------------------------- parameters
 
 
-_DEFAULTS = {"null_flow": 0.0}
-"""Fields a parameter mapping may omit (0 = the paper's null-space flow)."""
+_DEFAULTS = {"null_flow": 0.0, "trust_force": 0.0, "hc": 0.0, "hc_exponent": 1.5, "hc_damping": 0.0, "friction": 0.0,
+             "slip_velocity": 0.01, "noise_std": 0.0, "bias": np.zeros(2), "lowpass": np.array([1.0, 0.0, 0.0]),
+             "resolution": 0.0, "sense_delay": 0.0, "control_delay": 0.0}
+"""Fields a parameter mapping may omit: the paper's null-space flow, a trust force at the
+threshold (0 here: at most the threshold, the paper's switch), the ideal sensor and drives."""
+
+IDEAL_SENSOR = {"noise_std": 0.0, "resolution": 0.0, "sense_delay": 0.0, "control_delay": 0.0}
+"""This reference reads the true force at once and applies the torque at once: it refuses other values."""
+
+IDEAL_MEMORY = Layout(MEMORY.fields[:3])
+"""The reference's controller memory: u, impacted, t (it has no sensor state or delay lines)."""
 
 
 def unpack_params(params: Mapping[str, Any] | np.ndarray) -> dict[str, Any]:
@@ -410,12 +419,21 @@ class NumpyArm:
 
     @staticmethod
     def _force(p: np.ndarray, pdot: np.ndarray, prm: Mapping[str, Any]) -> np.ndarray:
+        """The wall: linear K δ − D ṗ·n or Hunt-Crossley δⁿ (k − λ ṗ·n), clipped at 0, plus
+        regularised Coulomb friction −μ φ v_t/√(‖v_t‖² + ε²) (docs/sensing.md, "Walls")."""
         normal = prm["wall_normal"]
         gap = float((p - prm["wall_point"]) @ normal)
         if gap >= 0.0:
             return np.zeros(2)
-        push = prm["wall_stiffness"] * (-gap) - prm["wall_damping"] * float(pdot @ normal)
-        return max(push, 0.0) * normal
+        speed = float(pdot @ normal)
+        if prm["hc"] > 0.5:
+            push = (-gap) ** prm["hc_exponent"] * (prm["wall_stiffness"] - prm["hc_damping"] * speed)
+        else:
+            push = prm["wall_stiffness"] * (-gap) - prm["wall_damping"] * speed
+        phi = max(push, 0.0)
+        slip = pdot - speed * normal
+        rub = -prm["friction"] * phi * slip / np.sqrt(float(slip @ slip) + prm["slip_velocity"] ** 2)
+        return phi * normal + rub
 
     def control(
         self,
@@ -496,7 +514,7 @@ def simulate(
     """Run `n_periods` control periods: sense, switch the index direction, control, and
     `substeps` RK4 steps with the torque held (zero-order hold).
 
-    `x0 = [q, qd]`, `z0 = [u, impacted, t]` (the `MEMORY` layout). Each period mirrors
+    `x0 = [q, qd]`, `z0 = [u, impacted, t]` (`IDEAL_MEMORY`). Each period mirrors
     the generated `period`: F at the sample; if |F| > threshold and force_switch > 0.5,
     u = F/|F|; impacted = max(impacted, |F| > threshold); then tau = control(...).
     """
@@ -505,9 +523,12 @@ def simulate(
     n = arm.n
     x = np.asarray(x0, dtype=float).reshape(-1).copy()
     z = np.asarray(z0, dtype=float).reshape(-1).copy()
-    if x.size != 2 * n or z.size != MEMORY.size:
-        raise ValueError(f"x0 needs {2 * n} entries and z0 {MEMORY.size}, got {x.size} and {z.size}")
-    mem = MEMORY.offsets()
+    if x.size != 2 * n or z.size != IDEAL_MEMORY.size:
+        raise ValueError(f"x0 needs {2 * n} entries and z0 {IDEAL_MEMORY.size}, got {x.size} and {z.size}")
+    other = {k: prm[k] for k, v in IDEAL_SENSOR.items() if prm[k] != v}
+    if other or np.any(prm["bias"]) or not np.array_equal(prm["lowpass"], [1.0, 0.0, 0.0]):
+        raise ValueError(f"the NumPy reference has the ideal sensor and drives only, got {other or 'a bias or a filter'}")
+    mem = IDEAL_MEMORY.offsets()
     ua, ub = mem["u"]
     i_imp, i_t = mem["impacted"][0], mem["t"][0]
     dt = prm["dt"]
@@ -518,7 +539,7 @@ def simulate(
     log_ctrl = np.empty((n_periods, n_ctrl))
     t_ctrl = np.empty(n_periods)
     xs = np.empty((n_periods + 1, 2 * n))
-    zs = np.empty((n_periods + 1, MEMORY.size))
+    zs = np.empty((n_periods + 1, IDEAL_MEMORY.size))
     xs[0], zs[0] = x, z
 
     def rhs(state: np.ndarray, tau: np.ndarray) -> np.ndarray:
@@ -529,9 +550,11 @@ def simulate(
         force = arm._force(arm.fk(q), arm.jacobian(q) @ qd, prm)
         fnorm = float(np.hypot(force[0], force[1]))
         hit = fnorm > prm["threshold"]
-        u = force / fnorm if (hit and prm["force_switch"] > 0.5) else z[ua:ub].copy()
+        trusted = fnorm > prm["trust_force"]
+        u = force / fnorm if (hit and trusted and prm["force_switch"] > 0.5) else z[ua:ub].copy()
         impacted = max(z[i_imp], 1.0 if hit else 0.0)
-        tau, log_ctrl[k] = arm.control(q, qd, t, u, prm)
+        tau, law_row = arm.control(q, qd, t, u, prm)
+        log_ctrl[k] = np.concatenate([law_row, force, tau])  # the force read and the torque acting: the true ones
         t_ctrl[k] = t
         for j in range(substeps):
             tj = t + j * h

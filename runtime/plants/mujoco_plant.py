@@ -3,10 +3,10 @@
 The arm comes from the same robot description (runtime/plants/mjcf.py: MJCF for a
 planar arm, MuJoCo's own URDF import for a spatial one, gravity in MuJoCo); MuJoCo's
 RK4 integrates it at the scenario's substep (timestep = dt / substeps). Once per
-control period the generated `control` function runs on MuJoCo's own state with
-the force sensed at the sample, after the eq. 18 index switch; its torque goes
-straight into `qfrc_applied` (clipped to the URDF efforts when `limits.clip_torques`)
-and is held over the period, as in the embedded plant.
+control period the generated `sense` (the sensor model and the eq. 18 index switch),
+`control` and `actuate` (the control delay and the torque limit) run on MuJoCo's own
+state and the force at the sample, as in the embedded plant's period; the torque that
+acts goes straight into `qfrc_applied` and is held over the period.
 (With MuJoCo's contact the force also depends on the torque; the sample reads it
 with the torque that acted up to that instant, then the accelerations are redone
 with the new one.)
@@ -17,7 +17,8 @@ checks), so the log row is taken at the substep's start like the embedded log.
 
 Two walls (`wall.model`):
 
-- "penalty": MuJoCo contact off; the project's spring(-damper) law at the tool
+- "penalty" and "hunt-crossley": MuJoCo contact off; the project's wall law (linear or
+  Hunt–Crossley, with friction; the generated `wall_law`, symbolic/contact.py) at the tool
   site, from MuJoCo's kinematics, added as Jᵀ F to `qfrc_passive` (`mj_applyFT`)
   by a passive callback. MuJoCo calls it inside every RK4 stage, so the wall is evaluated where
   the embedded plant evaluates it (a force held over a step would be first order).
@@ -38,15 +39,15 @@ Two walls (`wall.model`):
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, cast
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from nullimpact.description.scenario import Scenario
+from nullimpact.description.sensors import noise_samples
 from nullimpact.model import Model
 from nullimpact.plants import require_mujoco
 from nullimpact.plants.mjcf import robot_spec
@@ -54,7 +55,7 @@ from nullimpact.verdict import RawRun, finish_run, over_speed
 from nullimpact.vocab import WallModel
 
 if TYPE_CHECKING:
-    from nullimpact.description.urdf_chain import SpatialChain
+    pass
 
 TOOL_SITE = "tool"
 TOOL_SPHERE = "tool_sphere"
@@ -85,7 +86,7 @@ def build_mj_model(mujoco, sc: Scenario):
     tool = spec.body(mr.tool_body)
     tool.add_site(name=TOOL_SITE, pos=list(mr.tool_offset))
     spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_LIMIT  # a joint limit ends a run with a status, it is no constraint
-    if sc.wall.model == WallModel.PENALTY:
+    if sc.wall.model != WallModel.MUJOCO:
         spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
     else:
         normal = _vec3(sc.wall.normal)
@@ -102,33 +103,13 @@ def build_mj_model(mujoco, sc: Scenario):
     return spec.compile(), spec
 
 
-def _torque_clip(model: Model, sc: Scenario) -> np.ndarray | None:
-    """±τ_max per joint when a spatial scenario clips torques to the URDF efforts, else None."""
-    if not (model.spatial and sc.limits.clip_torques):
-        return None
-    return np.array([j.effort for j in cast("SpatialChain", model.robot).joints])  # spatial: a chain
-
-
-def index_switch(force: np.ndarray, u: np.ndarray, impacted: float, threshold: float, follow: bool) -> tuple[np.ndarray, float]:
-    """Eq. 18 at one sample, as `_period` in symbolic/functions.py does it in the generated code.
-
-    From the first sample whose sensed |F| exceeds the threshold on, u = F/|F| while in
-    contact and held otherwise (only for strategy velocity+force); `impacted` latches.
-    """
-    fnorm = math.sqrt(float(force @ force))
-    hit = fnorm > threshold
-    if hit and follow:
-        u = force / fnorm
-    return u, max(impacted, 1.0 if hit else 0.0)
-
-
 class _PenaltyWall:
-    """The project's spring(-damper) wall as a MuJoCo passive-force callback (every RK4 stage)."""
+    """The project's wall law as a MuJoCo passive-force callback (every RK4 stage)."""
 
-    def __init__(self, mujoco, m, d, sc: Scenario, site: int) -> None:
+    def __init__(self, mujoco, m, d, sc: Scenario, site: int, law, theta: np.ndarray) -> None:
         self._set_cb = mujoco.set_mjcb_passive
         self.force = np.zeros(3)
-        self._callback = _penalty_callback(mujoco, m, d, sc, site, self.force)
+        self._callback = _penalty_callback(mujoco, m, d, sc, site, self.force, law, theta)
 
     def install(self) -> None:
         _PASSIVE_CALLBACK.acquire()
@@ -142,32 +123,35 @@ class _PenaltyWall:
         """Nothing to do: the callback already set `force` at this state."""
 
 
-def _penalty_callback(mujoco, m, d, sc: Scenario, site: int, force: np.ndarray):
-    """mjcb_passive: F = max(0, K_s δ − D ṗ·n) n while the tool site is in the wall, Jᵀ F into qfrc_passive.
+def _penalty_callback(mujoco, m, d, sc: Scenario, site: int, force: np.ndarray, law, theta: np.ndarray):
+    """mjcb_passive: the wall law F(p, ṗ) (the generated `wall_law`) while the tool site is in the
+    wall, Jᵀ F into qfrc_passive.
 
-    The same law as symbolic/contact.py, on MuJoCo's site position and velocity;
-    `mj_applyFT` maps F at the site to joint torques (Jᵀ F) in C. The free-space path
-    is one dot product: the callback runs four times per substep.
+    The law is symbolic/contact.py's, on MuJoCo's site position and velocity; `mj_applyFT` maps
+    F at the site to joint torques (Jᵀ F) in C. The free-space path is one dot product: the
+    callback runs four times per substep.
     """
     apply_ft, object_velocity = mujoco.mj_applyFT, mujoco.mj_objectVelocity
     site_type = int(mujoco.mjtObj.mjOBJ_SITE)
     body = int(m.site_bodyid[site])
     xpos, qfrc = d.site_xpos[site], d.qfrc_passive
+    dim = len(sc.wall.normal)
     normal = _vec3(sc.wall.normal)
     offset = float(_vec3(sc.wall.point) @ normal)
-    stiffness, damping = sc.wall.stiffness, sc.wall.damping
     velocity, no_torque = np.zeros(6), np.zeros(3)
+    p_in, pdot_in = law.inputs[0], law.inputs[1]
+    law.inputs[2][:, 0] = theta
+    law.bind_output(0, force.ctypes.data)  # F (dim entries) straight into the force buffer
+    call = law.call
     touching = [False]
 
     def callback(m, d) -> None:
-        gap = xpos.dot(normal) - offset
-        if gap < 0:
-            magnitude = -stiffness * gap
-            if damping:
-                object_velocity(m, d, site_type, site, velocity, 0)  # [angular; linear], world frame
-                magnitude -= damping * velocity[3:].dot(normal)
-            if magnitude > 0:
-                np.multiply(normal, magnitude, out=force)
+        if xpos.dot(normal) - offset < 0:
+            object_velocity(m, d, site_type, site, velocity, 0)  # [angular; linear], world frame
+            p_in[:, 0] = xpos[:dim]
+            pdot_in[:, 0] = velocity[3:3 + dim]
+            call()
+            if force.any():
                 apply_ft(m, d, force, no_torque, xpos, body, qfrc)
                 touching[0] = True
                 return
@@ -234,6 +218,63 @@ class _Compiled:
     d: Any
 
 
+class _ControllerLoop:
+    """The controller's side of one period on MuJoCo, as the embedded period runs it: the
+    generated `sense` (sensor and eq. 18), `control` and `actuate` (control delay, torque
+    limit) on bound buffers, the memory carried in `z`, the acting τ written into qfrc_applied."""
+
+    def __init__(self, model: Model, d, theta: np.ndarray, z0: np.ndarray, force: np.ndarray,
+                 ctrl: np.ndarray, zs: np.ndarray, noise: np.ndarray) -> None:
+        lib = model.library
+        self.z = np.array(z0, float)
+        self._mem = {k: slice(*v) for k, v in model.memory_layout.offsets().items()}
+        self._ctrl_offs = {k: slice(*v) for k, v in model.control_layout.offsets().items()}
+        self._ctrl, self._zs, self._noise, self._dt = ctrl, zs, noise, float(theta[slice(*model.theta_layout.offsets()["dt"])][0])
+        self._sense, self._control, self._actuate = lib["sense"], lib["control"], lib["actuate"]
+        for fn in (self._sense, self._control, self._actuate):
+            fn.inputs[fn.input_names.index("theta")][:, 0] = theta
+            fn.bind_input(fn.input_names.index("theta"), fn.inputs[fn.input_names.index("theta")].ctypes.data)
+        self._sense.bind_input(0, force.ctypes.data)
+        self._sense.bind_input(2, self.z.ctypes.data)
+        self._noise_in = self._sense.inputs[1]
+        self._sense.bind_input(1, self._noise_in.ctypes.data)
+        ctl = self._control
+        names = ctl.input_names
+        ctl.bind_input(names.index("q"), d.qpos.ctypes.data)
+        ctl.bind_input(names.index("qd"), d.qvel.ctypes.data)
+        self._t_in, self._u_in = ctl.inputs[names.index("t")], ctl.inputs[names.index("u")]
+        for name in ("t", "u"):
+            ctl.bind_input(names.index(name), ctl.inputs[names.index(name)].ctypes.data)
+        self._tau = np.zeros(model.n)
+        ctl.bind_output(0, self._tau.ctypes.data)
+        self._actuate.bind_input(0, self._tau.ctypes.data)
+        self._actuate.bind_input(1, self.z.ctypes.data)
+        self._actuate.bind_output(0, d.qfrc_applied.ctypes.data)
+        self._qfrc = d.qfrc_applied
+
+    def step(self, k: int) -> None:
+        """Period k: read the force, update the memory, write τ into qfrc_applied and log the rows."""
+        z, mem, sense = self.z, self._mem, self._sense
+        self._noise_in[:, 0] = self._noise[k]
+        sense.call()
+        f_read, u, impacted, s_in, s_out, f_line = sense.outputs
+        self._t_in[0, 0] = z[mem["t"]][0]
+        self._u_in[:, 0] = u[:, 0]
+        row = self._ctrl[k]
+        self._control.res_table[1] = row.ctypes.data  # the law's row: the first columns of the log row
+        self._control.call()
+        self._actuate.call()  # reads the torque line of z before this period's update
+        t_line = self._actuate.outputs[1]
+        c = self._ctrl_offs
+        row[c["force_sensed"]] = f_read[:, 0]
+        row[c["tau_applied"]] = self._qfrc
+        z[mem["u"]], z[mem["impacted"]] = u[:, 0], impacted[:, 0]
+        z[mem["sensor_in"]], z[mem["sensor_out"]], z[mem["force_line"]] = s_in[:, 0], s_out[:, 0], f_line[:, 0]
+        z[mem["torque_line"]] = t_line[:, 0]
+        z[mem["t"]] += self._dt
+        z[mem["periods"]] += 1.0
+        self._zs[k] = z
+
 class MujocoPlant:
     """Runs scenarios on MuJoCo with the generated controller of `model` (same `run` as `EmbeddedPlant`)."""
 
@@ -269,28 +310,23 @@ class MujocoPlant:
         ctrl = np.zeros((n_periods, model.control_layout.size))
         zs = np.zeros((n_periods, model.memory_layout.size))
         xs = np.zeros((n_periods, 2 * n))
+        noise = noise_samples(sc.sensor.noise_std, sc.sensor.seed, np.zeros((n_periods, dim)))
         offs = model.substep_layout.offsets()
         qs, ps, fs = slice(*offs["q"]), slice(*offs["p"]), slice(*offs["force"])
         vs = slice(*offs["qd"])
-        th = {k: theta[a:b] for k, (a, b) in model.theta_layout.offsets().items()}
-        threshold, follow = float(th["threshold"][0]), bool(th["force_switch"][0] > 0.5)
         dt = sc.timing.dt
         limit = sc.limits.max_joint_speed
         limit_sq = limit**2
         self.calibrations = []
         site = m.site(TOOL_SITE).id
-        wall: _PenaltyWall | _NativeWall = (_PenaltyWall(mj, m, d, sc, site) if sc.wall.model == WallModel.PENALTY
-                                            else _NativeWall(mj, m, d, sc, model, self.calibrations))
+        wall: _PenaltyWall | _NativeWall = (_NativeWall(mj, m, d, sc, model, self.calibrations) if sc.wall.model == WallModel.MUJOCO
+                                            else _PenaltyWall(mj, m, d, sc, site, model.library["wall_law"], theta))
         force = wall.force[:dim]
         xpos = d.site_xpos[site][:dim]
         qpos, qvel = d.qpos, d.qvel
-        ctl, t_in, u_in = self._bind_control(d, theta)
-        u, impacted = np.array(z0[:dim], float), float(z0[dim])
+        loop = _ControllerLoop(model, d, theta, z0, force, ctrl, zs, noise)
         forward, forward_skip, rk4 = mj.mj_forward, mj.mj_forwardSkip, mj.mj_RungeKutta
         vel_stage = int(mj.mjtStage.mjSTAGE_VEL)
-        res, call = ctl.res_table, ctl.call
-        clip = _torque_clip(model, sc)
-        tau = d.qfrc_applied
         start = time.perf_counter()
         wall.install()
         try:
@@ -299,12 +335,7 @@ class MujocoPlant:
                 t = k * dt
                 forward(m, d)
                 wall.after_forward(t)
-                u, impacted = index_switch(force, u, impacted, threshold, follow)
-                t_in[0, 0], u_in[:, 0] = t, u
-                res[1] = ctrl[k].ctypes.data
-                call()  # τ straight into qfrc_applied, the control row into the log
-                if clip is not None:  # a drive saturates, as the generated period does it
-                    np.clip(tau, -clip, clip, out=tau)
+                loop.step(k)  # sense, control, actuate: the acting τ in qfrc_applied, the rows logged
                 forward_skip(m, d, vel_stage, 1)  # accelerations (and contact force) with the new torque
                 wall.after_forward(t)
                 for j in range(N):
@@ -316,7 +347,6 @@ class MujocoPlant:
                     rk4(m, d, 4)
                     i += 1
                 xs[k, :n], xs[k, n:] = qpos, qvel
-                zs[k, :dim], zs[k, dim], zs[k, dim + 1] = u, impacted, t + dt
                 done = k + 1
                 if over_speed(qvel, limit, limit_sq):  # early stop
                     break
@@ -328,18 +358,6 @@ class MujocoPlant:
         self._fill_desired(sub[: done * N], theta, dt / N, offs["p_d"][0])
         elapsed = time.perf_counter() - start
         return finish_run(model, sc, done, sub, ctrl, zs, xs, x0, elapsed)
-
-    def _bind_control(self, d, theta: np.ndarray):
-        """The generated `control` reading q, q̇ from MuJoCo and writing τ into qfrc_applied."""
-        ctl = self.model.library["control"]
-        names = ctl.input_names
-        ctl.inputs[names.index("theta")][:, 0] = theta
-        ctl.bind_input(names.index("q"), d.qpos.ctypes.data)
-        ctl.bind_input(names.index("qd"), d.qvel.ctypes.data)
-        ctl.bind_output(0, d.qfrc_applied.ctypes.data)
-        for name in ("t", "u", "theta"):
-            ctl.bind_input(names.index(name), ctl.inputs[names.index(name)].ctypes.data)
-        return ctl, ctl.inputs[names.index("t")], ctl.inputs[names.index("u")]
 
     def _fill_desired(self, sub: np.ndarray, theta: np.ndarray, h: float, col: int) -> None:
         """p_d at every substep, by the generated `desired` writing straight into the log rows."""

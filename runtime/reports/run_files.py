@@ -19,7 +19,9 @@ RUN_FILES = {"summary.json", "trajectory.csv", "run.png"}
 
 
 def trajectory_table(result: RunResult) -> tuple[list[str], np.ndarray]:
-    """Header and one row per substep: t, q, qd, p, p_d, force, index value and direction."""
+    """Header and one row per substep: t, q, qd, p, p_d, the true force, then per period (held over
+    its substeps) the index value and direction, the force the controller read (`fs`: after the
+    sensor's noise, filter and delay) and the torque that acted (`tau_applied`)."""
     model = result.model
     raw = result.raw
     n, N = model.n, model.substeps
@@ -27,9 +29,10 @@ def trajectory_table(result: RunResult) -> tuple[list[str], np.ndarray]:
     axes = "xyz"[: model.task_dim]
     for prefix in ("p", "pd", "f"):
         names += [f"{prefix}{a}" for a in axes]
-    names += ["index"] + [f"u{a}" for a in axes]
+    names += ["index"] + [f"u{a}" for a in axes] + [f"fs{a}" for a in axes] + [f"tau_applied{i + 1}" for i in range(n)]
     coffs = model.control_layout.offsets()
-    per_period = raw.ctrl[:, [coffs["index"][0], *range(*coffs["u"])]]
+    per_period = raw.ctrl[:, [coffs["index"][0], *range(*coffs["u"]), *range(*coffs["force_sensed"]),
+                              *range(*coffs["tau_applied"])]]
     table = np.column_stack([raw.t_sub, raw.sub, np.repeat(per_period, N, axis=0)])
     return names, table
 

@@ -2,7 +2,7 @@
 
 `DIR/sweep.json` holds everything that decides the planned runs: the name, the
 sampling plan (sampler, sample count, seed), the strategies, the swept
-parameters, the base scenario, the robot and the code version. A resume whose
+parameters and the cases, the base scenario, the robot and the code version. A resume whose
 sweep differs in any of them is refused with the fields that differ, so chunks of
 two sweeps are never merged. The chunk size is not part of it: it groups the same
 runs differently.
@@ -39,6 +39,7 @@ def sweep_identity(spec: SweepSpec, n_samples: int) -> dict[str, Any]:
     """The fields that decide a sweep's runs (JSON-ready)."""
     base = spec.base.to_dict()
     robot = base.pop("robot")
+    cases = {"cases": [[c.label, dict(c.values)] for c in spec.cases]} if spec.cases else {}  # none: as before
     return canonical({
         "name": spec.name,
         "sampling": spec.sampling,
@@ -51,6 +52,7 @@ def sweep_identity(spec: SweepSpec, n_samples: int) -> dict[str, Any]:
         "base": base,
         "robot": robot,
         "code_version": code_version(),
+        **cases,
     })
 
 

@@ -13,6 +13,11 @@ chunk = 25                        # samples per task sent to a worker
 "wall.angle_deg" = {min = -80.0, max = -10.0}    # direction of the wall normal (derived)
 "wall.distance" = {min = 0.10, max = 0.25}       # start point to wall, m (derived)
 "gains.kappa" = [10.0, 30.0]                     # a list: grid values, or a random choice
+"sensor.delay" = [0, 1, 2, 5]                    # integer keys take integers (a range draws integers)
+"sensor.preset" = ["ideal", "wrist-ft"]          # a new preset brings its own values, as in a scenario file
+[sweep.cases]                                    # optional: every sample also runs at each case (paired)
+nominal = {}
+"mu=0.5" = {"wall.friction" = 0.5}
 ```
 
 Every sample is a full scenario, validated by the same checks as a scenario file.
@@ -25,7 +30,7 @@ import math
 import re
 import warnings
 from collections.abc import Mapping
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, cast
 
@@ -33,7 +38,16 @@ import numpy as np
 
 from nullimpact.budget import SWEEP_RUN_BYTES, check_memory
 from nullimpact.description import validation as v
-from nullimpact.description.scenario import MAX_COORDINATE, STRATEGIES, Scenario, load_scenario, scenario_from_dict
+from nullimpact.description.scenario import (
+    FIELDS,
+    MAX_COORDINATE,
+    SPATIAL_FIELDS,
+    STRATEGIES,
+    Scenario,
+    load_scenario,
+    preset_sensor,
+    scenario_from_dict,
+)
 from nullimpact.errors import ConfigError
 from nullimpact.paths import read_regular_text
 from nullimpact.plants.embedded import check_run_size, planned_log_bytes
@@ -43,6 +57,10 @@ MAX_SAMPLES = 10**9  # samples, grid values or chunk size: the memory budget usu
 MAX_RANGE = 1e12  # |min|, |max| of a range: keeps max - min finite
 DERIVED = ("wall.angle_deg", "wall.distance", "wall.tilt_deg", "wall.azimuth_deg")
 """Wall placement relative to the start point: normal (cos φ, sin φ), start − d·normal on it."""
+
+CASE = "case"
+"""The parameter that names a sweep case (`[sweep.cases]`): a label kept in the runs table as
+`param:case`, never a scenario key."""
 
 PLANAR_DERIVED = ("wall.angle_deg",)
 SPATIAL_DERIVED = ("wall.tilt_deg", "wall.azimuth_deg")
@@ -78,6 +96,15 @@ class Dimension:
 
 
 @dataclass(frozen=True)
+class Case:
+    """Fixed scenario values that every sample also runs with (`[sweep.cases]`): the same random
+    walls at each case, so cases compare paired, wall by wall."""
+
+    label: str
+    values: tuple[tuple[str, Any], ...] = ()  # (key path, value), applied like a swept parameter
+
+
+@dataclass(frozen=True)
 class SweepSpec:
     base: Scenario
     dimensions: tuple[Dimension, ...]
@@ -90,12 +117,14 @@ class SweepSpec:
     source: str = ""  # the sweep file's path, or what built the spec
     source_text: str | None = None  # the sweep file as written (kept in the runs table's metadata)
     null_flows: tuple[str, ...] = ()  # each sample runs every flow listed (paired); () = the base's
+    cases: tuple[Case, ...] = ()  # each drawn sample runs at every case; () = one case, the base itself
 
     def __post_init__(self) -> None:
         """Strategies and flows key the runs table with the sample: a repeated one would plan two runs
         under one key, found only after every run, so it is refused when the spec is made."""
         _check_distinct(self.strategies, self.source or self.name, "sweep.strategies")
         _check_distinct(self.null_flows, self.source or self.name, "null flows (--null-flow)")
+        _check_distinct(tuple(c.label for c in self.cases), self.source or self.name, "sweep.cases")
 
     @property
     def flows(self) -> tuple[str, ...]:
@@ -112,10 +141,19 @@ def _check_distinct(entries: tuple[str, ...], source: str, where: str) -> None:
 
 
 def apply_parameters(base: dict, params: Mapping[str, Any], source: str = "sweep") -> Scenario:
-    """A validated Scenario: `base` (Scenario.to_dict layout) with `params` applied."""
+    """A validated Scenario: `base` (Scenario.to_dict layout) with `params` applied.
+
+    As in a scenario file and `with_values`: a swept `sensor.preset` brings that preset's values
+    (the other `sensor.*` parameters of the sample override them), a swept `limits.drives` its
+    torque clipping (unless `limits.clip_torques` is swept too); an integral float for an integer
+    key (a {min, max, num} grid of `sensor.delay`) is that integer."""
     data = {k: (dict(x) if isinstance(x, dict) else x) for k, x in base.items()}
     if "links" in base["robot"]:  # planar: link parameters can be swept
         data["robot"] = {"name": base["robot"]["name"], "links": [dict(link) for link in base["robot"]["links"]]}
+    if "sensor.preset" in params and isinstance(base.get("sensor"), dict):
+        data["sensor"] = _preset_section(params["sensor.preset"], base["sensor"], source)
+    if "limits.drives" in params and "limits.clip_torques" not in params and isinstance(base.get("limits"), dict):
+        data["limits"] = {k: x for k, x in base["limits"].items() if k != "clip_torques"}
     derived = {}
     for path, value in params.items():
         if path in DERIVED:
@@ -123,6 +161,8 @@ def apply_parameters(base: dict, params: Mapping[str, Any], source: str = "sweep
             continue
         if path == "strategy":
             data["strategy"] = value  # set by the sweep's pairing, never by a parameter
+            continue
+        if path == CASE:  # the case's label: its values are parameters of their own
             continue
         m = _ROBOT_PATH.match(path)
         if m:
@@ -135,9 +175,12 @@ def apply_parameters(base: dict, params: Mapping[str, Any], source: str = "sweep
         m = _PATH.match(path)
         if not m or m["section"] not in data or not isinstance(data[m["section"]], dict):
             raise ConfigError(f"{source}: unknown sweep parameter {path!r}")
+        known = base[m["section"]]
+        if m["key"] not in known:
+            raise ConfigError(f"{source}: unknown sweep parameter {path!r} (no key {m['key']!r} in [{m['section']}]"
+                              f"{_spatial_only(m['section'], m['key'])})")
         section = data[m["section"]] = dict(data[m["section"]])
-        if m["key"] not in section:
-            raise ConfigError(f"{source}: unknown sweep parameter {path!r} (no key {m['key']!r} in [{m['section']}])")
+        value = _integral(value, known[m["key"]])
         if m["index"] is not None:
             vec, i = section[m["key"]], int(m["index"])
             if not isinstance(vec, (list, tuple)) or i >= len(vec):
@@ -164,6 +207,27 @@ def apply_parameters(base: dict, params: Mapping[str, Any], source: str = "sweep
             start = np.asarray(data["trajectory"]["start"], float)
             wall["point"] = (start - d * n).tolist()
     return scenario_from_dict(data, source=source)
+
+
+def _preset_section(preset: Any, sensor: Mapping[str, Any], source: str) -> dict[str, Any]:
+    """`[sensor]` as the preset `preset` sets it, keeping the base's noise seed."""
+    name = FIELDS["sensor"]["preset"](preset, source, "sensor.preset")
+    values = asdict(preset_sensor(name, len(sensor["bias"]), seed=sensor.get("seed", 0)))
+    return {k: list(x) if isinstance(x, tuple) else x for k, x in values.items()}
+
+
+def _integral(value: Any, like: Any) -> Any:
+    """`value` as an int where the key takes integers (`like`, the base's value, is one) and it is
+    an integral float; anything else unchanged, for the scenario's own check to judge."""
+    if isinstance(like, int) and not isinstance(like, bool) and isinstance(value, float) and value.is_integer():
+        return int(value)
+    return value
+
+
+def _spatial_only(section: str, key: str) -> str:
+    """', a spatial arm's key' for a key that only spatial scenarios have (limits.drives on a planar base)."""
+    planar, spatial = FIELDS.get(section, {}), SPATIAL_FIELDS.get(section, {})
+    return "; it is a spatial arm's key" if key in spatial and key not in planar else ""
 
 
 def _spatial_wall(data: dict, derived: Mapping[str, Any], source: str) -> None:
@@ -210,7 +274,7 @@ def sweep_from_dict(data: Mapping[str, Any], source: str = "sweep", base_dir: Pa
     else:
         raise v.fail(source, "base", raw_base, "a scenario TOML path or a [base] table")
     sw = data.get("sweep", {})
-    v.check_keys(sw, ("sampling", "samples", "seed", "strategies", "chunk", "parameters"), source, "sweep")
+    v.check_keys(sw, ("sampling", "samples", "seed", "strategies", "chunk", "parameters", "cases"), source, "sweep")
     name = data.get("name", "sweep")
     if not isinstance(name, str) or not 0 < len(name) <= 200:
         raise v.fail(source, "name", name, "a non-empty string of at most 200 characters")
@@ -238,15 +302,66 @@ def sweep_from_dict(data: Mapping[str, Any], source: str = "sweep", base_dir: Pa
             if d.values is None:
                 raise v.fail(source, f"sweep.parameters.{d.path!r}", {"min": d.low, "max": d.high},
                              "a list of values or {min, max, num} for grid sampling")
+    base_values = base.to_dict()
+    for d in dims:
+        _check_integer_range(d, base_values, source)
+    cases = _cases(sw.get("cases"), dims, source)
     # grid: every dimension has its values (checked above)
     count = math.prod(len(cast("tuple[Any, ...]", d.values)) for d in dims) if sampling == "grid" and dims else samples
+    count *= max(1, len(cases))
     check_memory(count * len(strategies) * SWEEP_RUN_BYTES,
                  f"{source}: {count:,} samples x {len(strategies)} strategies = {count * len(strategies):,} runs need")
     _check_longest_run(base, dims, source)
-    spec = SweepSpec(base, dims, sampling, samples, seed, strategies, chunk, name, source)
+    spec = SweepSpec(base, dims, sampling, samples, seed, strategies, chunk, name, source, cases=cases)
     for params in sample_parameters(replace(spec, samples=1)):  # fail early on a bad path or value
         apply_parameters(base.to_dict(), params, source)
     return spec
+
+
+def _cases(raw: Any, dims: tuple[Dimension, ...], source: str) -> tuple[Case, ...]:
+    """`[sweep.cases]`: label = {"section.key" = value, ...}; every sample runs at each case."""
+    if raw is None:
+        return ()
+    expected = 'a non-empty table of label = {"section.key" = value, ...}'
+    if not isinstance(raw, Mapping) or not raw:
+        raise v.fail(source, "sweep.cases", raw, expected)
+    swept = {d.path for d in dims}
+    out = []
+    for label, values in raw.items():
+        where = f"sweep.cases.{label!r}"
+        if not isinstance(label, str) or not 0 < len(label) <= 200:
+            raise v.fail(source, "sweep.cases", label, "labels that are non-empty strings of at most 200 characters")
+        if not isinstance(values, Mapping):
+            raise v.fail(source, where, values, 'a table of "section.key" = value (an empty one: the base itself)')
+        for path in values:
+            if not isinstance(path, str) or path in ("strategy", CASE):
+                raise v.fail(source, where, path, 'keys that are scenario keys ("section.key"), not strategy or case')
+            if path in swept:
+                raise v.fail(source, f"{where}.{path!r}", values[path],
+                             "a key the samples do not draw: it is also in sweep.parameters")
+        out.append(Case(label, tuple(values.items())))
+    return tuple(out)
+
+
+def _base_value(base: Mapping[str, Any], path: str) -> Any:
+    """The base scenario's value of a `section.key` parameter (None for a derived or robot one)."""
+    m = _PATH.match(path)
+    section = base.get(m["section"]) if m else None
+    return section.get(m["key"]) if isinstance(section, Mapping) and m and m["index"] is None else None
+
+
+def _takes_integers(base: Mapping[str, Any], path: str) -> bool:
+    value = _base_value(base, path)
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _check_integer_range(d: Dimension, base: Mapping[str, Any], source: str) -> None:
+    """A {min, max} range of an integer key (sensor.delay) draws integers: it must hold one."""
+    if d.values is None and _takes_integers(base, d.path):
+        assert d.low is not None and d.high is not None
+        if math.ceil(d.low) > math.floor(d.high):
+            raise v.fail(source, f"sweep.parameters.{d.path!r}", {"min": d.low, "max": d.high},
+                         f"a range that holds an integer ({d.path} takes integers)")
 
 
 def _check_longest_run(base: Scenario, dims: tuple[Dimension, ...], source: str) -> None:
@@ -276,7 +391,18 @@ def load_sweep(path: str | Path) -> SweepSpec:
 
 
 def sample_parameters(spec: SweepSpec) -> list[dict[str, Any]]:
-    """The parameter sets, deterministic in the seed (one per sample, before pairing)."""
+    """The parameter sets, deterministic in the seed (one per sample, before pairing).
+
+    With cases, sample c·N + i is drawn sample i at case c (its label under `case`): the same N
+    draws at every case, so a case's runs pair with another's wall by wall."""
+    drawn = _drawn_parameters(spec)
+    if not spec.cases:
+        return drawn
+    return [{CASE: c.label, **dict(c.values), **p} for c in spec.cases for p in drawn]
+
+
+def _drawn_parameters(spec: SweepSpec) -> list[dict[str, Any]]:
+    """The swept parameters' values, one set per drawn sample."""
     dims = spec.dimensions
     if not dims:
         return [{}]
@@ -285,12 +411,18 @@ def sample_parameters(spec: SweepSpec) -> list[dict[str, Any]]:
         return [dict(zip((d.path for d in dims), combo, strict=False))
                 for combo in itertools.product(*(cast("tuple[Any, ...]", d.values) for d in dims))]
     unit = unit_samples(spec.sampling, spec.samples, len(dims), spec.seed)
+    base = spec.base.to_dict()
+    integers = {d.path for d in dims if _takes_integers(base, d.path)}
     out = []
     for row in unit:
-        params = {}
+        params: dict[str, Any] = {}
         for d, x in zip(dims, row, strict=False):
             if d.values is not None:
                 params[d.path] = d.values[min(int(x * len(d.values)), len(d.values) - 1)]
+            elif d.path in integers:  # each integer in [min, max] equally likely
+                assert d.low is not None and d.high is not None
+                low, high = math.ceil(d.low), math.floor(d.high)
+                params[d.path] = low + min(int(x * (high - low + 1)), high - low)
             else:
                 assert d.low is not None and d.high is not None  # a dimension without values is a range
                 params[d.path] = float(d.low + x * (d.high - d.low))

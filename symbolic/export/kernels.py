@@ -1,8 +1,12 @@
-"""The exported controller as CasADi functions: sensing, the eq. 18 switch, the control law.
+"""The exported controller as CasADi functions: the sensor, the eq. 18 switch, the control
+law and the control delay.
 
-Built from the symbolic control law (`kdjsd.decompose`, `kdjsd.control_law`) directly, so
-the export follows the model rather than the simulator's fused period. The wall and the
-integrator are not part of it: a real robot senses the force instead.
+Built from the symbolic definitions directly: the sensor and the switch are `sensing.sense`,
+the law `kdjsd.decompose`/`kdjsd.control_law`, the control delay `sensing.actuate` (without
+the drives' torque limit: a real robot's drive applies its own), so the step does exactly what
+the simulator's period does between the true contact force and the torque that acts. The
+wall, the torque limit and the integrator are not part of it: a real robot senses the force
+and its drives saturate on their own.
 """
 
 from __future__ import annotations
@@ -11,11 +15,10 @@ import re
 
 import casadi as ca
 
-from nullimpact.build.layouts import Layout
+from nullimpact.build.layouts import MAX_DELAY, Layout
 from nullimpact.errors import BuildError
-from nullimpact.symbolic import kdjsd, trajectory
+from nullimpact.symbolic import kdjsd, sensing, trajectory
 from nullimpact.symbolic.functions import LAW_INPUTS, NULL_OUTPUTS, ModelKit, _null_outputs, split_mx
-from nullimpact.symbolic.sensing import index_switch
 from nullimpact.symbolic.stable_kernels import kernel_names, stable_flow_function
 
 STEP = "ni_k_step"
@@ -35,7 +38,10 @@ def step_symbol(flow: str) -> str:
 
 
 def controller_params(m: int) -> Layout:
-    """The kernel's parameter vector for task dimension m (packed by nullimpact_controller.c)."""
+    """The kernel's parameter vector for task dimension m (packed by nullimpact_controller.c).
+
+    The sensor's fields carry the names of the runtime's theta (`layouts.theta_layout`), so
+    `sensing.sense` and `sensing.actuate` read them from either."""
     return Layout(
         (
             ("start", m),  # p_d(0) (m, base frame)
@@ -49,56 +55,80 @@ def controller_params(m: int) -> Layout:
             ("threshold", 1),  # impact detection force (N)
             ("force_switch", 1),  # 1: u follows the sensed force (eq. 18)
             ("dt", 1),  # control period (s), for the null flows that use it
+            ("trust_force", 1),  # N: u follows F/|F| only for a read |F| above this (>= threshold)
+            ("noise_std", 1),  # N: σ scaling the unit-variance noise samples of the step
+            ("bias", m),  # N: the sensor's constant offset per task axis
+            ("lowpass", 3),  # (b0, b1, a1) of the first-order filter y = b0 x + b1 x' + a1 y' ((1, 0, 0): none)
+            ("resolution", 1),  # N: quantisation step (0: none)
+            ("sense_delay", 1),  # periods between the force's sample and the controller reading it
+            ("control_delay", 1),  # periods between the torque computed and the torque out
+            ("speed_cap", 1),  # 1: the null flows keep each joint under its velocity limit (no effect without limits)
         )
     )
 
 
-def memory_layout(m: int) -> Layout:
-    """Controller memory between samples: index direction and first-impact flag."""
-    return Layout((("u", m), ("impacted", 1)))
+def memory_layout(m: int, n: int) -> Layout:
+    """Controller memory between samples, with the runtime's field names (`layouts.memory_layout`
+    without t, which `ni_step` takes as an argument): index direction, first-impact flag, the
+    filter's last input and output, the delay lines of the read force and of the torque (slot j:
+    j + 1 periods old) and the number of periods so far."""
+    return Layout((("u", m), ("impacted", 1), ("sensor_in", m), ("sensor_out", m),
+                   ("force_line", MAX_DELAY * m), ("torque_line", MAX_DELAY * n), ("periods", 1)))
 
 
-DIAG = Layout((("index", 1), ("cond_ja", 1), ("cond_linv", 1), ("force_norm", 1)))
-"""Diagnostics of one step: m(q; u), the two condition numbers, ‖F‖."""
+def diag_layout(m: int, n: int) -> Layout:
+    """Diagnostics of one step: m(q; u), the two condition numbers, ‖F read‖, the force the
+    switch read (after noise, filter, quantisation and the sensing delay) and the torque the law
+    computed (which acts `control_delay` periods later)."""
+    return Layout((("index", 1), ("cond_ja", 1), ("cond_linv", 1), ("force_norm", 1), ("force_read", m),
+                   ("tau_law", n)))
 
 
 def controller_functions(kit: ModelKit) -> dict[str, ca.Function]:
     """The kernels of the exported package keyed by C symbol: p(q), then one step kernel
     per null flow, in the order of `kdjsd.flows_for` (the C code of the flow).
 
+    A step kernel is (q, q̇, t, F, w, mem, par) → (τ out, mem next, diag): F the true contact
+    force (on a real robot the sensor's reading), w the period's unit-variance noise samples;
+    τ out is the torque the law computed `control_delay` periods ago.
+
     `kit` is the robot's model family (`functions.model_kit`: planar arm or spatial chain);
     τ = M q̈* + h, plus the model's own g when it has gravity, as in the runtime's law. A flow
-    that gives SX null terms is fused with the law into one SX kernel (M, J and their
-    factorisations computed once); a flow that is a CasADi Function (an MX function calling
-    SX sub-kernels, say) is called from an MX step kernel between the switch and the law.
+    that gives SX null terms is fused with the sensor, the law and the delay into one SX kernel
+    (M, J and their factorisations computed once); a flow that is a CasADi Function (an MX
+    function calling SX sub-kernels, say) is called from an MX step kernel between the sensor's
+    and the law's.
     """
-    arm, dec, m = kit.model, kit.dec, kit.m
+    arm, dec, n, m = kit.model, kit.dec, kit.n, kit.m
     t = ca.SX.sym("t")
-    force = ca.SX.sym("f", m)
-    mem = ca.SX.sym("mem", memory_layout(m).size)
+    force, noise = ca.SX.sym("f", m), ca.SX.sym("noise", m)
+    mem = ca.SX.sym("mem", memory_layout(m, n).size)
     par = ca.SX.sym("par", controller_params(m).size)
-    p = controller_params(m).split(par)
-    u, impacted, fnorm = _switch(force, mem, p)
+    z, p = memory_layout(m, n).split(mem), controller_params(m).split(par)
+    s = sensing.sense(force, noise, z, p)
     out = {FK: _function(FK, [arm.q], [arm.p], ["q"], ["p"])}
-    ins, in_names = [arm.q, arm.qd, t, force, mem, par], ["q", "qd", "t", "f", "mem", "par"]
+    ins = [arm.q, arm.qd, t, force, noise, mem, par]
     for name, flow in kdjsd.flows_for(arm).items():  # the library's flows: null_flow exports as it runs
         symbol = step_symbol(name)
         kernel = flow_kernel(kit, name, flow)
         if kernel is not None:
             out[symbol] = _composed_step(kit, symbol, kernel)
             continue
-        terms = flow(arm, dec, u, p["kappa"], p["dt"])
-        tau, cond_ja, cond_linv = _law(kit, t, u, p, terms)
-        out[symbol] = _function(symbol, ins, [tau, ca.vertcat(u, impacted), _diag(terms.index, cond_ja, cond_linv, fnorm)],
-                                in_names, STEP_OUTPUTS)
+        terms = flow(arm, dec, s.u, p["kappa"], p["dt"], p["speed_cap"])
+        tau, cond_ja, cond_linv = _law(kit, t, s.u, p, terms)
+        applied, torque_line = sensing.actuate(tau, z, p, None)
+        mem_next = _memory_next(s.u, s.impacted, s.sensor_in, s.sensor_out, s.force_line, torque_line, z["periods"])
+        out[symbol] = _function(symbol, ins, [applied, mem_next, _diag(terms.index, cond_ja, cond_linv, s.force, tau)],
+                                STEP_INPUTS, STEP_OUTPUTS)
     return out
 
 
+STEP_INPUTS = ["q", "qd", "t", "f", "noise", "mem", "par"]
 STEP_OUTPUTS = ["tau", "mem_next", "diag"]
 
 
 def flow_kernel(kit: ModelKit, name: str, flow) -> ca.Function | None:
-    """The flow as a CasADi Function (q, q̇, u, κ, dt) → NULL_OUTPUTS when it comes as one:
+    """The flow as a CasADi Function (q, q̇, u, κ, dt[, cap]) → NULL_OUTPUTS when it comes as one:
     a Function itself, or the stable flow, which the runtime's library builds as small SX
     kernels under an MX function (`stable_kernels`; inlined, it is ~342k operations for the
     Panda). None: a flow of SX null terms, which the caller fuses with the law."""
@@ -119,10 +149,9 @@ def cheap_kernels(flows: dict) -> list[str]:
     return [k for name, flow in flows.items() if flow is kdjsd.stable_exact_null_terms for k in kernel_names(_flow_name(name))]
 
 
-def _switch(force, mem, p: dict) -> tuple:
-    """(u, impacted, ‖F‖) after the eq. 18 switch on the sample's force."""
-    z = memory_layout(force.shape[0]).split(mem)
-    return index_switch(force, z["u"], z["impacted"], p["threshold"], p["force_switch"])
+def _memory_next(u, impacted, sensor_in, sensor_out, force_line, torque_line, periods):
+    """The memory after a step, in `memory_layout`'s order."""
+    return ca.vertcat(u, impacted, sensor_in, sensor_out, force_line, torque_line, periods + 1)
 
 
 def _law(kit: ModelKit, t, u, p: dict, null: kdjsd.NullTerms) -> tuple:
@@ -135,49 +164,59 @@ def _law(kit: ModelKit, t, u, p: dict, null: kdjsd.NullTerms) -> tuple:
     return tau, kdjsd.condition(dec.Ja), kdjsd.condition(arm.Linv)
 
 
-def _diag(index, cond_ja, cond_linv, fnorm):
-    diag = ca.vertcat(index, cond_ja, cond_linv, fnorm)
-    assert diag.shape[0] == DIAG.size
+def _diag(index, cond_ja, cond_linv, force_read, tau):
+    diag = ca.vertcat(index, cond_ja, cond_linv, ca.norm_2(force_read), force_read, tau)
+    assert diag.shape[0] == diag_layout(force_read.shape[0], tau.shape[0]).size
     return diag
 
 
 def _composed_step(kit: ModelKit, symbol: str, flow: ca.Function) -> ca.Function:
-    """MX step kernel: switch (SX) → the flow Function (q, qd, u, κ, dt) → law (SX).
+    """MX step kernel: sensor and switch (SX) → the flow Function (q, qd, u, κ, dt[, cap]) → law
+    and control delay (SX). A flow of five inputs has no speed cap.
 
     The flow's outputs are `functions.NULL_OUTPUTS`; the law reads the first LAW_INPUTS.
     CasADi's code generator emits the called functions as static C functions of ni_kernels.c
     that work in the caller's arg/res/iw/w arrays (sizes in ni_config.h).
     """
     arm, n, m = kit.model, kit.n, kit.m
-    expected = [n, n, m, 1, 1]
-    if flow.n_in() != 5 or [flow.nnz_in(i) for i in range(5)] != expected or flow.n_out() < LAW_INPUTS:
-        raise BuildError(f"null flow kernel {flow.name()}: expected inputs (q, qd, u, kappa, dt) of sizes {expected} "
-                         f"and at least {LAW_INPUTS} outputs, got {flow}")
-    t, force = ca.SX.sym("t"), ca.SX.sym("f", m)
-    mem, par = ca.SX.sym("mem", memory_layout(m).size), ca.SX.sym("par", controller_params(m).size)
-    p = controller_params(m).split(par)
-    u, impacted, fnorm = _switch(force, mem, p)
-    switch = _function(f"{symbol}_switch", [force, mem, par], [u, impacted, fnorm], ["f", "mem", "par"],
-                       ["u", "impacted", "force_norm"])
+    expected = [n, n, m, 1, 1, 1][:flow.n_in()]
+    if flow.n_in() not in (5, 6) or [flow.nnz_in(i) for i in range(flow.n_in())] != expected \
+            or flow.n_out() < LAW_INPUTS:
+        raise BuildError(f"null flow kernel {flow.name()}: expected inputs (q, qd, u, kappa, dt[, cap]) of sizes "
+                         f"{[n, n, m, 1, 1, 1]} and at least {LAW_INPUTS} outputs, got {flow}")
+    mem_layout, par_layout = memory_layout(m, n), controller_params(m)
+    force, noise = ca.SX.sym("f", m), ca.SX.sym("noise", m)
+    mem, par = ca.SX.sym("mem", mem_layout.size), ca.SX.sym("par", par_layout.size)
+    z, p = mem_layout.split(mem), par_layout.split(par)
+    s = sensing.sense(force, noise, z, p)
+    sense = _function(f"{symbol}_sense", [force, noise, mem, par],
+                      [s.u, s.impacted, s.force, s.sensor_in, s.sensor_out, s.force_line],
+                      ["f", "noise", "mem", "par"], ["u", "impacted", "f_read", "sensor_in", "sensor_out", "force_line"])
     sizes = [flow.nnz_out(i) for i in range(LAW_INPUTS)]
     null_in = [ca.SX.sym(name, size) for name, size in zip(NULL_OUTPUTS[:LAW_INPUTS], sizes, strict=False)]
     nu, nu_d, nu_d_dot, zhat_dot_qd, index, track_a, track_b, basis_free = null_in
     null = kdjsd.NullTerms(nu=nu, nu_d=nu_d, nu_d_dot=nu_d_dot, Zhat_dot_qd=zhat_dot_qd, index=index, grad=None,
                            tracking=(track_a, track_b), basis_free=basis_free)
-    u_sym = ca.SX.sym("u", m)
+    t, u_sym = ca.SX.sym("t"), ca.SX.sym("u", m)
     tau, cond_ja, cond_linv = _law(kit, t, u_sym, p, null)
     law = _function(f"{symbol}_law", [arm.q, arm.qd, t, u_sym, par, *null_in], [tau, cond_ja, cond_linv],
                     ["q", "qd", "t", "u", "par", *NULL_OUTPUTS[:LAW_INPUTS]], ["tau", "cond_ja", "cond_linv"])
+    tau_sym = ca.SX.sym("tau", n)
+    applied, torque_line = sensing.actuate(tau_sym, z, p, None)
+    actuate = _function(f"{symbol}_actuate", [tau_sym, mem, par], [applied, torque_line], ["tau", "mem", "par"],
+                        ["tau_applied", "torque_line"])
     q, qd, t_mx = ca.MX.sym("q", n), ca.MX.sym("qd", n), ca.MX.sym("t")
-    f_mx, mem_mx = ca.MX.sym("f", m), ca.MX.sym("mem", memory_layout(m).size)
-    par_mx = ca.MX.sym("par", controller_params(m).size)
-    pm = split_mx(controller_params(m), par_mx)
-    u_mx, impacted_mx, fnorm_mx = switch(f_mx, mem_mx, par_mx)
-    res = flow(q, qd, u_mx, pm["kappa"], pm["dt"])
+    f_mx, w_mx, mem_mx = ca.MX.sym("f", m), ca.MX.sym("noise", m), ca.MX.sym("mem", mem_layout.size)
+    par_mx = ca.MX.sym("par", par_layout.size)
+    pm, zm = split_mx(par_layout, par_mx), split_mx(mem_layout, mem_mx)
+    u_mx, impacted_mx, f_read, sensor_in, sensor_out, force_line = sense(f_mx, w_mx, mem_mx, par_mx)
+    res = flow(q, qd, u_mx, pm["kappa"], pm["dt"], *([pm["speed_cap"]] if flow.n_in() == 6 else []))
     tau_mx, cja, clinv = law(q, qd, t_mx, u_mx, par_mx, *res[:LAW_INPUTS])
-    return ca.Function(symbol, [q, qd, t_mx, f_mx, mem_mx, par_mx],
-                       [tau_mx, ca.vertcat(u_mx, impacted_mx), _diag(res[4], cja, clinv, fnorm_mx)],
-                       ["q", "qd", "t", "f", "mem", "par"], STEP_OUTPUTS)
+    applied_mx, torque_line_mx = actuate(tau_mx, mem_mx, par_mx)
+    mem_next = _memory_next(u_mx, impacted_mx, sensor_in, sensor_out, force_line, torque_line_mx, zm["periods"])
+    return ca.Function(symbol, [q, qd, t_mx, f_mx, w_mx, mem_mx, par_mx],
+                       [applied_mx, mem_next, _diag(res[4], cja, clinv, f_read, tau_mx)],
+                       STEP_INPUTS, STEP_OUTPUTS)
 
 
 def _function(name: str, ins: list, outs: list, in_names: list, out_names: list) -> ca.Function:

@@ -15,19 +15,20 @@ from typing import Any, SupportsFloat, cast
 
 import casadi as ca
 
-from nullimpact.build.layouts import Layout
+from nullimpact.build.layouts import MAX_DELAY, Layout
 from nullimpact.description.planar import STABLE_MAX_JOINTS, RobotSpec
 from nullimpact.description.robot import Robot
+from nullimpact.description.sensors import tustin_lowpass
 from nullimpact.description.urdf_chain import SpatialChain
 from nullimpact.symbolic import kdjsd
 from nullimpact.symbolic.codegen import c_comment_text, c_string_literal
 from nullimpact.symbolic.export.cgen import HEADER, KERNELS, generate_kernels
 from nullimpact.symbolic.export.kernels import (
-    DIAG,
     STEP,
     cheap_kernels,
     controller_functions,
     controller_params,
+    diag_layout,
     flow_identifier,
     memory_layout,
     step_symbol,
@@ -60,8 +61,12 @@ PACKAGE_FILES = frozenset(COPIED + GENERATED + BUILT)
 PARAM_FIELDS = (
     "start", "direction", "speed", "ramp_time", "kp", "kd", "kn", "kappa", "null_flow",
     "impact_threshold", "strategy", "wall_normal", "dt", "max_condition",
+    "trust_force", "noise_std", "bias", "cutoff_hz", "resolution", "sense_delay", "control_delay", "speed_cap",
 )
 """The ni_params fields, in the order example_params.txt lists them."""
+
+INTEGER_FIELDS = ("sense_delay", "control_delay", "speed_cap")
+"""The ni_params fields of type int (written without a decimal point)."""
 
 
 def _defines(prefix: str, layout: Layout) -> list[str]:
@@ -71,6 +76,7 @@ def _defines(prefix: str, layout: Layout) -> list[str]:
 
 
 def _config_header(spec: Robot, m: int, work: dict[str, int], flows: tuple[str, ...]) -> str:
+    n = spec.n
     lines = [
         "#ifndef NI_CONFIG_H",
         "#define NI_CONFIG_H",
@@ -85,10 +91,13 @@ def _config_header(spec: Robot, m: int, work: dict[str, int], flows: tuple[str, 
         *[f"#define NI_NULL_FLOW_{flow_identifier(name).upper()} {i}" for i, name in enumerate(flows)],
         "#define NI_NULL_FLOW_NAMES {" + ", ".join(c_string_literal(name) for name in flows) + "}",
         "",
+        "/* The longest sense_delay and control_delay (control periods) the memory holds. */",
+        f"#define NI_MAX_DELAY {MAX_DELAY}",
+        "",
         "/* Offsets into the kernel's flat vectors (private to nullimpact_controller.c). */",
         *_defines("NI_PAR", controller_params(m)),
-        *_defines("NI_MEM", memory_layout(m)),
-        *_defines("NI_DIAG", DIAG),
+        *_defines("NI_MEM", memory_layout(m, n)),
+        *_defines("NI_DIAG", diag_layout(m, n)),
         "",
         "/* Kernel work array sizes (at least 1: C99 has no empty arrays). */",
         *[f"#define NI_SZ_{k.upper()} {max(v, 1)}" for k, v in work.items()],
@@ -109,15 +118,54 @@ def _format_value(value: object) -> str:
     return repr(x)
 
 
+def _format_integer(key: str, value: object) -> str:
+    x = float(cast(SupportsFloat, value))
+    if not x.is_integer():
+        raise ValueError(f"parameter {key} = {value!r} is not a whole number of periods")
+    return str(int(x))
+
+
+def cutoff_from_lowpass(lowpass: Sequence[float], dt: float) -> float:
+    """The cutoff (Hz) whose `tustin_lowpass` at `dt` gives the coefficients `lowpass` (0: none).
+
+    For a caller that has the filter as its coefficients (`controller_params` of the runtime):
+    K = b0/(1 − b0) inverted through tan, then the nearest of a few neighbouring doubles whose
+    coefficients are those given bit for bit (the C recomputes them from the cutoff)."""
+    b0, b1, a1 = (float(x) for x in lowpass)
+    if (b0, b1, a1) == (1.0, 0.0, 0.0):
+        return 0.0
+    if not (0.0 < b0 < 1.0):
+        raise ValueError(f"lowpass = {list(lowpass)}: not the coefficients of a first-order Tustin low-pass")
+    guess = math.atan(b0 / (1.0 - b0)) / (math.pi * dt)
+    candidates = [guess]
+    for direction in (math.inf, -math.inf):
+        x = guess
+        for _ in range(64):
+            x = math.nextafter(x, direction)
+            candidates.append(x)
+    target = (b0, b1, a1)
+    exact = [f for f in candidates if tustin_lowpass(f, dt) == target]
+    return min(exact, key=lambda f: abs(f - guess)) if exact else guess
+
+
 def params_text(values: Mapping[str, object], source: str, note: str = "") -> str:
     """example_params.txt: one `field value…` line per ni_params field; `source` and `note` go into its
-    first line, a comment (made inert: one line of printable ASCII)."""
+    first line, a comment (made inert: one line of printable ASCII). Without `cutoff_hz` the
+    cutoff comes from `lowpass` and `dt` (`cutoff_from_lowpass`); without `speed_cap` the null
+    flows run uncapped (0), the runtime's `controller_params` having neither field
+    (`nullimpact.export.package_params` gives both)."""
+    values = dict(values)
+    values.setdefault("speed_cap", 0)
+    if "cutoff_hz" not in values and "lowpass" in values and "dt" in values:
+        values["cutoff_hz"] = cutoff_from_lowpass(cast("Sequence[float]", values["lowpass"]),
+                                                  float(cast(SupportsFloat, values["dt"])))
     missing = [k for k in PARAM_FIELDS if k not in values]
     if missing:
         raise ValueError(f"parameters missing: {', '.join(missing)}")
     lines = [f"# GENERATED by nullimpact export from {c_comment_text(source)}: the ni_params of example_replay and bench_step; "
              f"units in README.md{c_comment_text('; ' + note) if note else ''}"]
-    lines += [f"{key} {_format_value(values[key])}" for key in PARAM_FIELDS]
+    lines += [f"{key} {_format_integer(key, values[key]) if key in INTEGER_FIELDS else _format_value(values[key])}"
+              for key in PARAM_FIELDS]
     return "\n".join(lines) + "\n"
 
 

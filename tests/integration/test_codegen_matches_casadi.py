@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from _common import DT, KAPPA, KD, KN, KP, WALL_NORMAL, unit
+from _common import DT, IDEAL_WORLD, KAPPA, KD, KN, KP, WALL_NORMAL, unit
 from nullimpact.build.key import BuildOptions
 from nullimpact.build.layouts import Layout
 from nullimpact.symbolic.functions import build_functions
@@ -57,6 +57,9 @@ FUNCTIONS = [
     "null_terms_stable",
     "desired",
     "contact_force",
+    "wall_law",
+    "sense",
+    "actuate",
     "forward_dynamics",
     "control_law",
     "control",
@@ -89,6 +92,17 @@ def _kappa(model, rng, q, qd, directions):
     return min(KAPPA, 2.0 / rate)
 
 
+def _memory(model, rng, u, t: float) -> np.ndarray:
+    """A controller memory: u, a random impact flag, t, random sensor state and delay lines."""
+    z = rng.normal(size=model.memory_layout.size) * 5.0
+    offs = model.memory_layout.offsets()
+    z[slice(*offs["u"])] = u
+    z[offs["impacted"][0]] = float(rng.integers(2))
+    z[offs["t"][0]] = t
+    z[offs["periods"][0]] = float(rng.integers(6))
+    return z
+
+
 def _theta(model, rng, q, qd, u, flow: int = 0):
     """A sensible scenario around configuration q: paper gains, a wall with a random contact state.
 
@@ -116,7 +130,21 @@ def _theta(model, rng, q, qd, u, flow: int = 0):
         force_switch=float(rng.integers(2)),
         dt=DT,
         null_flow=float(flow),
+        **_world(rng),
     )
+
+
+def _world(rng: np.random.Generator) -> dict[str, Any]:
+    """A random sensor, drives and wall law: each sample is either the ideal world or a noisy,
+    filtered, delayed, quantised sensor with a Hunt-Crossley or frictional wall."""
+    if rng.integers(2) == 0:
+        return dict(IDEAL_WORLD)
+    k = np.tan(np.pi * rng.uniform(10, 400) * DT)
+    return dict(trust_force=float(rng.uniform(1, 20)), hc=float(rng.integers(2)), hc_exponent=float(rng.uniform(1, 2)),
+                hc_damping=float(rng.uniform(0, 1e4)), friction=float(rng.uniform(0, 1)), slip_velocity=0.01,
+                noise_std=float(rng.uniform(0, 3)), bias=rng.uniform(-2, 2, 2), lowpass=[k / (1 + k), k / (1 + k), (1 - k) / (1 + k)],
+                resolution=float(rng.choice([0.0, 0.0625])), sense_delay=float(rng.integers(4)),
+                control_delay=float(rng.integers(4)))
 
 
 @pytest.fixture(scope="module")
@@ -144,11 +172,17 @@ def samples(model):
             theta=theta,
             tau=rng.uniform(-20.0, 20.0, n),
             x=np.concatenate([q, qd]),
-            z=np.array([u[0], u[1], float(rng.integers(2)), t]),
+            z=_memory(model, rng, u, t),
+            noise=rng.normal(size=2),
+            cap=0.0,
+            f=rng.normal(size=2) * 20.0,
+            p=np.asarray(model.fk(q), float).ravel() + rng.uniform(-2e-3, 2e-3, 2),
+            pdot=rng.normal(size=2) * 0.3,
         )
+        sample["chunk_noise"] = rng.normal(size=(2, model.chunk_periods))
         # control_law's null-term inputs: what the selected flow's kernel gives at this sample
         null = model.function(("null_paper", "null_stable")[flow])
-        sample.update(zip(null.output_names, null(q, qd, u, sample["kappa"], DT), strict=False))
+        sample.update(zip(null.output_names, null(q, qd, u, sample["kappa"], DT, 0.0), strict=False))
         out.append(sample)
     return out
 
@@ -200,7 +234,7 @@ def test_compiled_matches_interpreter(model, reference, samples, name):
     worst = 0.0
     diverged = 0
     for k, s in enumerate(samples):
-        args = [s[e["name"]] for e in info["inputs"]]
+        args = [s["chunk_noise" if (name, e["name"]) == ("chunk", "noise") else e["name"]] for e in info["inputs"]]
         got = compiled(*args)
         got = got if isinstance(got, tuple) else (got,)
         want = ref_fn.call([np.asarray(a, dtype=float) for a in args])
@@ -237,6 +271,6 @@ def test_samples_exercise_contact_and_switching(model, samples):
     assert (forces == 0.0).sum() >= 10  # free
     switched = 0
     for s in samples:
-        _, z_next, _, _ = model.period(s["x"], s["z"], s["theta"])
+        _, z_next, _, _ = model.period(s["x"], s["z"], s["theta"], s["noise"])
         switched += not np.array_equal(z_next[:2], s["z"][:2])
     assert switched >= 5  # eq. 18 direction switch taken in some samples

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from _common import KD, KN, KP, paper_theta
+from _common import KD, KN, KP, initial_memory, paper_theta
 
 T_END = 0.5
 PERTURBATION = np.array([0.03, -0.04, 0.05])  # rad: puts p about 1 cm off p_d(0)
@@ -48,7 +48,7 @@ def simulate(model, q, qd, kappa, dt, t_end=T_END):
     sub, ctl = model.substep_layout.offsets(), model.control_layout.offsets()
     desired = model.function("desired")
     x = np.concatenate([q, qd])
-    z = np.array([0.0, 1.0, 0.0, 0.0])  # u = v = (0, 1), not impacted, t = 0
+    z = initial_memory(model, [0.0, 1.0])  # u = v = (0, 1), not impacted, t = 0
     out: dict[str, list[Any]] = {key: [] for key in ("t", "e", "edot", "nu", "nu_d", "cond_ja")}
     for k in range(int(round(t_end / dt))):
         t = z[3]

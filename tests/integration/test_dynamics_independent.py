@@ -41,7 +41,8 @@ import pytest
 from nullimpact import load_model
 from nullimpact.description.planar import DDARM_II, Link, RobotSpec
 from nullimpact.errors import NullimpactError
-from nullimpact.oracle.numpy_reference import NumpyArm, SingularityError, pack_params
+from nullimpact.build.layouts import Layout
+from nullimpact.oracle.numpy_reference import NumpyArm, SingularityError, pack_params, unpack_params
 
 RTOL = 1e-10
 COND_MAX = 1e4  # redraw configurations with cond(J_a) above this
@@ -237,7 +238,7 @@ def test_contact_force_and_forward_dynamics(model, arm, samples):
     contact = model.function("contact_force")
     errs, in_contact = [], 0
     for s in samples:
-        theta = model.theta(**s["params"])
+        theta = model.theta(**unpack_params(s["params"]))  # the reference's defaults for the keys not given
         np.testing.assert_array_equal(theta, pack_params(s["params"]))
         want_f = arm.contact_force(s["q"], s["qd"], s["params"])
         in_contact += bool(np.any(want_f))
@@ -256,13 +257,14 @@ def test_control(model, arm, samples):
     """KD-JSD torque and the whole control-log row [tau, u, m, nu, nu_d, cond_ja, cond_linv]."""
     errs = []
     for s in samples:
-        theta = model.theta(**s["params"])
+        theta = model.theta(**unpack_params(s["params"]))
         tau, row = model.control(s["q"], s["qd"], s["t"], s["u"], theta)
         tau_np, row_np = arm.control(s["q"], s["qd"], s["t"], s["u"], s["params"])
         tol = s["rtol_z"]
         errs.append((_close("control tau", tau, tau_np, tol), tol))
-        assert row.shape == row_np.shape == (model.control_layout.size,)
-        for name, (a, b) in model.control_layout.offsets().items():
+        law = Layout(model.control_layout.fields[:-2])  # the law's row; the period appends the force read and τ applied
+        assert row.shape == row_np.shape == (law.size,)
+        for name, (a, b) in law.offsets().items():
             errs.append((_close(f"control log[{name}]", row[a:b], row_np[a:b], tol), tol))
     _report("control", errs)
 

@@ -23,8 +23,8 @@ from nullimpact.symbolic import kdjsd
 from nullimpact.symbolic.functions import LAW_INPUTS, build_functions
 
 
-def _doubled(arm, dec, u, kappa, dt):
-    null = kdjsd.null_terms(arm, dec, u, kappa, dt)
+def _doubled(arm, dec, u, kappa, dt, cap=None):
+    null = kdjsd.null_terms(arm, dec, u, kappa, dt, cap)
     return dataclasses.replace(null, nu_d=2 * null.nu_d, nu_d_dot=2 * null.nu_d_dot)
 
 
@@ -58,7 +58,7 @@ def test_code_selects_the_flow_in_the_interpreter(two_flows):
     law = two_flows["control_law"]
     for code, tau, kernel in ((0, tau0, "null_paper"), (1, tau1, "null_doubled")):
         q, qd, t, u, theta = _inputs(code)
-        null = two_flows[kernel].call([q, qd, u, theta[THETA.offsets()["kappa"][0]], 1e-3])
+        null = two_flows[kernel].call([q, qd, u, theta[THETA.offsets()["kappa"][0]], 1e-3, 0.0])
         want = np.array(law.call([q, qd, t, u, theta, *null[:LAW_INPUTS]])[0]).ravel()
         np.testing.assert_array_equal(tau, want)
     assert np.abs(tau1 - tau0).max() > 1e-3 * np.abs(tau0).max()

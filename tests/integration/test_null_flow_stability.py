@@ -16,7 +16,7 @@ import pytest
 
 from nullimpact.description.scenario import PAPER_SCENARIO, Scenario, scenario_from_dict
 from nullimpact.experiment.diagnosis import HELD_INPUT_STABILITY_LIMIT, STIFF_NULL_FLOW, null_flow_rates
-from nullimpact.experiment.parameters import scenario_theta
+from nullimpact.experiment.parameters import initial_memory, scenario_theta
 from nullimpact.experiment.run import NullimpactWarning, run_scenario
 from nullimpact.reports.summary import run_summary
 from nullimpact.symbolic.kdjsd import STABLE_RATE_MARGIN
@@ -63,7 +63,7 @@ def test_rate_dt_of_two_is_where_the_sampled_loop_loses_stability(model, divergi
     sc, res = diverging
     raw, n, N, dt = res.raw, model.n, model.substeps, sc.timing.dt
     theta = scenario_theta(model, sc)
-    z0 = np.concatenate([sc.initial_index_direction(), [0.0, 0.0]])
+    z0 = initial_memory(model, sc)
     periods = range(0, len(raw.t_ctrl) - 3, 3)  # the last periods are already blowing up
     rate_dt = null_flow_rates(model, raw, sc.gains.kappa, periods) * dt
     radius = np.array([

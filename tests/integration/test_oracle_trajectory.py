@@ -45,6 +45,8 @@ from nullimpact.description.planar import DDARM_II, PAPER_Q0, tapered_arm
 from nullimpact.experiment.initial import optimal_q0
 from nullimpact.oracle.numpy_reference import simulate
 
+from _common import IDEAL_WORLD, initial_memory
+
 pytestmark = pytest.mark.slow
 
 PSI = np.deg2rad(135.0 - 45.0)
@@ -71,8 +73,8 @@ RTOL_CONTACT = 1e-6
 
 
 def _run_generated(model, params: dict, x0: np.ndarray, z0: np.ndarray, n_periods: int):
-    theta = model.theta(**params)
-    x, z = x0.copy(), z0.copy()
+    theta = model.theta(**{**IDEAL_WORLD, "trust_force": params["threshold"], **params})
+    x, z = x0.copy(), initial_memory(model, z0[:2])
     subs, ctrls, xs, zs = [], [], [x], [z]
     for _ in range(n_periods):
         x, z, log_sub, log_ctrl = model.period(x, z, theta)

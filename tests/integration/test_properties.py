@@ -186,7 +186,7 @@ from nullimpact.description.scenario import FIELDS, Scenario, with_values  # noq
 MAX_MESSAGE = 600  # characters: a message quotes at most ~80 characters of any value
 
 any_number = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-10**400, 10**400))
-NUMERIC = [(s, k) for s, keys in FIELDS.items() for k in keys if k not in ("normal", "model", "null_flow")]
+NUMERIC = [(s, k) for s, keys in FIELDS.items() for k in keys if k not in ("normal", "model", "null_flow", "preset")]
 
 
 @settings(max_examples=examples(300), deadline=None)

@@ -18,6 +18,8 @@ from nullimpact.errors import ConfigError
 from nullimpact.experiment.initial import optimal_q0
 from nullimpact.loader import load_model
 
+from _common import IDEAL_WORLD, initial_memory
+
 pytestmark = pytest.mark.slow
 
 CHEAP_FLAGS = tuple("-O0" if flag == "-O3" else flag for flag in DEFAULT_FLAGS)
@@ -37,13 +39,13 @@ def test_the_largest_chain_builds_and_matches_the_interpreter(largest):
     reference = build_functions(largest.robot, BuildOptions(), "ref")
     q0 = optimal_q0(largest.robot, np.array([0.0, 0.15]), np.array([0.0, 1.0]))
     x = np.concatenate([q0, np.full(n, 0.05)])
-    z = np.array([0.0, 1.0, 0.0, 0.0])
-    theta = largest.theta(start=[0.0, 0.15], direction=[0.0, 1.0], speed=0.4, ramp_time=0.2, kp=[150, 150],
-                          kd=[30, 30], kn=50.0, kappa=1.0, wall_point=[-0.4, 0.0],
-                          wall_normal=np.array([1.0, -1.0]) / np.sqrt(2), wall_stiffness=2e5, threshold=1.0,
-                          force_switch=1.0, dt=1e-3)
+    z = initial_memory(largest, [0.0, 1.0])
+    theta = largest.theta(**{**IDEAL_WORLD, **dict(
+        start=[0.0, 0.15], direction=[0.0, 1.0], speed=0.4, ramp_time=0.2, kp=[150, 150], kd=[30, 30], kn=50.0,
+        kappa=1.0, wall_point=[-0.4, 0.0], wall_normal=np.array([1.0, -1.0]) / np.sqrt(2), wall_stiffness=2e5,
+        threshold=1.0, force_switch=1.0, dt=1e-3)})
     got = largest.period(x, z, theta)
-    want = reference["period"].call([x, z, theta])
+    want = reference["period"].call([x, z, theta, np.zeros(2)])
     for g, w in zip(got, want, strict=False):
         w = np.asarray(w, dtype=float).reshape(np.shape(g))
         assert np.all(np.isfinite(w))

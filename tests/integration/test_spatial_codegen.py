@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from _spatial import pinocchio_arm
+from _common import IDEAL_WORLD
 from conftest import SPATIAL_TEST_OPTIONS
 from nullimpact.build.library import Library
 from nullimpact.symbolic.functions import build_functions, layouts
@@ -41,6 +42,7 @@ def _theta(chain, f, q, rng):
         start=p0, direction=-normal, speed=0.4, ramp_time=0.2, kp=[150, 120, 180], kd=[30, 25, 35],
         kn=50, kappa=1.5, wall_point=p0 - 0.002 * normal, wall_normal=normal, wall_stiffness=2e5,
         wall_damping=20.0, threshold=1.0, force_switch=1, dt=1e-3, null_flow=0,
+        **{**IDEAL_WORLD, "bias": [0.0] * 3, "friction": 0.3, "noise_std": 0.5, "control_delay": 1.0},
     )
     for name, value in values.items():
         a, b = offsets[name]
@@ -65,20 +67,21 @@ def test_generated_functions_match_casadi_and_pinocchio(built):
         u = rng.normal(size=3)
         u /= np.linalg.norm(u)
         theta = _theta(chain, lib, q, rng)
-        z = np.concatenate([u, [0.0, 0.0]])
-        assert z.size == layout["memory"].size
+        z = np.zeros(layout["memory"].size)
+        z[:3] = u
         x = np.concatenate([q, qd])
+        noise = rng.normal(size=(3, lib["chunk"].inputs[3].shape[1]))
         calls = {
             "fk": (q,), "jacobian": (q,), "jdot_qd": (q, qd), "mass_matrix": (q,), "bias": (q, qd),
             "gravity": (q,), "inverse_task_inertia": (q,), "index_gradient": (q, u), "kdjsd": (q,),
             "null_terms": (q, qd, u, 1.5), "contact_force": (q, qd, theta),
             "forward_dynamics": (q, qd, tau, theta), "control": (q, qd, 0.1, u, theta),
-            "rk4_step": (x, tau, 0.1, theta), "period": (x, z, theta), "chunk": (x, z, theta),
-            "null_stable": (q, qd, u, 1.5, 1e-3),
+            "rk4_step": (x, tau, 0.1, theta), "period": (x, z, theta, noise[:, 0]), "chunk": (x, z, theta, noise),
+            "null_stable": (q, qd, u, 1.5, 1e-3, 1.0),
         }
         stable = theta.copy()  # the stable flow's kernels through the period's switch on null_flow
         stable[slice(*layout["theta"].offsets()["null_flow"])] = 1
-        calls.update({"control@stable": (q, qd, 0.1, u, stable), "period@stable": (x, z, stable)})
+        calls.update({"control@stable": (q, qd, 0.1, u, stable), "period@stable": (x, z, stable, noise[:, 0])})
         for key, args in calls.items():
             name = key.split("@")[0]
             ours = lib[name](*args)

@@ -219,7 +219,7 @@ def test_largest_stable_arm_builds_and_its_flow_matches_the_definition(cache):
     for _ in range(2):
         q, qd = rng.uniform(-1.0, 1.0, spec.n), rng.uniform(-1.0, 1.0, spec.n)
         args = (q, qd, np.array([0.6, 0.8]), 30.0, 0.01)
-        for name, a, b in zip(NULL_OUTPUTS, compiled(*args), inlined(*args), strict=False):
+        for name, a, b in zip(NULL_OUTPUTS, compiled(*args, 1.0), inlined(*args), strict=False):
             b = np.asarray(b).ravel()
             assert np.all(np.isfinite(b))
             # ~10⁶ operations in another order; entries O(1): 1e-9 relative to the largest entry

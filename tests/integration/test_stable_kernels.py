@@ -57,7 +57,7 @@ def test_split_kernels_compute_the_inlined_flow(robot):
     kit, inlined, split = _pair(spec)
     scales = []
     for q, qd, u, kappa, dt in _samples(kit.n, kit.m, seed=3):
-        a = [np.asarray(x) for x in split(q, qd, u, kappa, dt)]
+        a = [np.asarray(x) for x in split(q, qd, u, kappa, dt, 1.0)]  # caps on, as the inlined flow without a cap
         b = [np.asarray(x) for x in inlined(q, qd, u, kappa, dt)]
         assert np.all(np.isfinite(np.concatenate([x.ravel() for x in b])))
         for name, x, y in zip(NULL_OUTPUTS, a, b, strict=False):

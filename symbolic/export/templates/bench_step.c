@@ -8,7 +8,8 @@
  * stack, with `rt` SCHED_FIFO (other processes cannot preempt the loop); 1000 warm-up calls,
  * timed and reported but not counted (cold caches, first touches of the work arrays).
  * Then CALLS rounds (default 100000), cycling through the samples of IN.csv (the
- * example_replay input format); each round times, alone and in this order:
+ * example_replay input format, noise columns included when it has them); each round times,
+ * alone and in this order:
  *   - one ni_step call;
  *   - the floor: a plain arithmetic loop calibrated to ni_step's warm median, i.e. the same
  *     time on the CPU without ni_step's memory traffic; its tail is what interrupts, the
@@ -163,7 +164,7 @@ int main(int argc, char **argv)
     for (i = 0; i < WARMUP; ++i) { /* timed, reported, not counted */
         const double *r = rows[i % n_rows];
         clock_gettime(CLOCK_MONOTONIC, &t0);
-        sink += (double) ni_step(&state, &params, r[0], r + 1, r + 1 + NI_N_JOINTS, r + 1 + 2 * NI_N_JOINTS, tau);
+        sink += (double) ni_step(&state, &params, r[0], r + 1, r + 1 + NI_N_JOINTS, r + NI_COL_F, r + NI_COL_NOISE, tau);
         clock_gettime(CLOCK_MONOTONIC, &t1);
         warm_us[i] = elapsed(&t0, &t1);
     }
@@ -187,7 +188,7 @@ int main(int argc, char **argv)
             }
         }
         clock_gettime(CLOCK_MONOTONIC, &t0);
-        status = ni_step(&state, &params, r[0], r + 1, r + 1 + NI_N_JOINTS, r + 1 + 2 * NI_N_JOINTS, tau);
+        status = ni_step(&state, &params, r[0], r + 1, r + 1 + NI_N_JOINTS, r + NI_COL_F, r + NI_COL_NOISE, tau);
         clock_gettime(CLOCK_MONOTONIC, &t1);
         step_us[i] = elapsed(&t0, &t1);
         sink += tau[0] + (double) status;

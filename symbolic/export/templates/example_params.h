@@ -2,8 +2,8 @@
  * Reading an ni_params and a samples CSV, for the example programs (not part of the
  * library, which does no I/O). One parameter per line: its ni_params field name, then its
  * value(s) separated by spaces; `#` starts a comment. strategy is a name: none, normal,
- * velocity or velocity+force; null_flow is a name of NI_NULL_FLOW_NAMES (ni_config.h).
- * Every field must be given.
+ * velocity or velocity+force; null_flow is a name of NI_NULL_FLOW_NAMES (ni_config.h);
+ * sense_delay, control_delay and speed_cap are whole numbers. Every field must be given.
  */
 #ifndef NI_EXAMPLE_PARAMS_H
 #define NI_EXAMPLE_PARAMS_H
@@ -15,14 +15,22 @@
 #include "nullimpact_controller.h"
 
 #define NI_LINE_MAX 8192
-#define NI_COLUMNS (1 + 2 * NI_N_JOINTS + NI_TASK_DIM) /* t, q, qd, f of one sample */
+#define NI_COL_F (1 + 2 * NI_N_JOINTS)          /* column of f_1 in a sample row */
+#define NI_COL_NOISE (NI_COL_F + NI_TASK_DIM)   /* column of w_1 */
+#define NI_COLUMNS (NI_COL_NOISE + NI_TASK_DIM) /* t, q, qd, f, w of one sample */
 
-/* Parse `count` numbers from text into out; returns 0 on success. */
-static int ni_parse_numbers(const char *text, double *out, int count)
+static int ni_at_end(const char *text)
+{
+    return *text == '\0' || *text == '\n' || *text == '\r' || *text == '#';
+}
+
+/* Parse up to `count` numbers from text into out; returns how many, or -1 if anything but
+ * separators and a comment follows them. */
+static int ni_parse_some(const char *text, double *out, int count)
 {
     char *end;
     int i;
-    for (i = 0; i < count; ++i) {
+    for (i = 0; i < count && !ni_at_end(text); ++i) {
         out[i] = strtod(text, &end);
         if (end == text) {
             return -1;
@@ -32,7 +40,27 @@ static int ni_parse_numbers(const char *text, double *out, int count)
             ++text;
         }
     }
-    return (*text == '\0' || *text == '\n' || *text == '\r' || *text == '#') ? 0 : -1;
+    return ni_at_end(text) ? i : -1;
+}
+
+/* Parse exactly `count` numbers from text into out; returns 0 on success. */
+static int ni_parse_numbers(const char *text, double *out, int count)
+{
+    return ni_parse_some(text, out, count) == count ? 0 : -1;
+}
+
+/* One sample row: t, q_1..q_n, qd_1..qd_n, f_1..f_m, then optionally the noise samples
+ * w_1..w_m (zeros when the row has none: a recording of a real robot). Returns 0 on success. */
+static int ni_parse_sample(const char *text, double *row)
+{
+    int i, got = ni_parse_some(text, row, NI_COLUMNS);
+    if (got == NI_COL_NOISE) {
+        for (i = NI_COL_NOISE; i < NI_COLUMNS; ++i) {
+            row[i] = 0.0;
+        }
+        return 0;
+    }
+    return got == NI_COLUMNS ? 0 : -1;
 }
 
 /* Look the first word of text up in names[0..count-1]; its index goes to out. */
@@ -53,7 +81,19 @@ struct ni_field {
     const char *name;
     int count;
     double *target;
+    int *integer; /* a whole number (count 1, target NULL) */
 };
+
+/* One whole number of text into out; returns 0 on success. */
+static int ni_parse_integer(const char *text, int *out)
+{
+    double x;
+    if (ni_parse_numbers(text, &x, 1) != 0 || !(x >= -1e9 && x <= 1e9) || x != (double) (int) x) {
+        return -1;
+    }
+    *out = (int) x;
+    return 0;
+}
 
 /* Returns 0 on success; on failure prints one line naming the file, line and key. */
 static int ni_read_params(const char *path, ni_params *p)
@@ -62,20 +102,28 @@ static int ni_read_params(const char *path, ni_params *p)
     static const char *const strategies[] = {"none", "normal", "velocity", "velocity+force"};
     static const char *const flows[] = NI_NULL_FLOW_NAMES;
     const struct ni_field fields[] = {
-        {"start", NI_TASK_DIM, p->start},
-        {"direction", NI_TASK_DIM, p->direction},
-        {"speed", 1, &p->speed},
-        {"ramp_time", 1, &p->ramp_time},
-        {"kp", NI_TASK_DIM, p->kp},
-        {"kd", NI_TASK_DIM, p->kd},
-        {"kn", 1, &p->kn},
-        {"kappa", 1, &p->kappa},
-        {"impact_threshold", 1, &p->impact_threshold},
-        {"wall_normal", NI_TASK_DIM, p->wall_normal},
-        {"dt", 1, &p->dt},
-        {"max_condition", 1, &p->max_condition},
-        {"strategy", 0, NULL},
-        {"null_flow", 0, NULL}
+        {"start", NI_TASK_DIM, p->start, NULL},
+        {"direction", NI_TASK_DIM, p->direction, NULL},
+        {"speed", 1, &p->speed, NULL},
+        {"ramp_time", 1, &p->ramp_time, NULL},
+        {"kp", NI_TASK_DIM, p->kp, NULL},
+        {"kd", NI_TASK_DIM, p->kd, NULL},
+        {"kn", 1, &p->kn, NULL},
+        {"kappa", 1, &p->kappa, NULL},
+        {"impact_threshold", 1, &p->impact_threshold, NULL},
+        {"wall_normal", NI_TASK_DIM, p->wall_normal, NULL},
+        {"dt", 1, &p->dt, NULL},
+        {"max_condition", 1, &p->max_condition, NULL},
+        {"trust_force", 1, &p->trust_force, NULL},
+        {"noise_std", 1, &p->noise_std, NULL},
+        {"bias", NI_TASK_DIM, p->bias, NULL},
+        {"cutoff_hz", 1, &p->cutoff_hz, NULL},
+        {"resolution", 1, &p->resolution, NULL},
+        {"sense_delay", 1, NULL, &p->sense_delay},
+        {"control_delay", 1, NULL, &p->control_delay},
+        {"speed_cap", 1, NULL, &p->speed_cap},
+        {"strategy", 0, NULL, NULL},
+        {"null_flow", 0, NULL, NULL}
     };
     const int n_fields = (int) (sizeof fields / sizeof fields[0]);
     int seen[sizeof fields / sizeof fields[0]];
@@ -104,6 +152,8 @@ static int ni_read_params(const char *path, ni_params *p)
             if (strcmp(key, fields[i].name) == 0) {
                 if (fields[i].target) {
                     bad = ni_parse_numbers(value, fields[i].target, fields[i].count);
+                } else if (fields[i].integer) {
+                    bad = ni_parse_integer(value, fields[i].integer);
                 } else if (strcmp(key, "strategy") == 0) {
                     bad = ni_parse_name(value, strategies, 4, &p->strategy);
                 } else {

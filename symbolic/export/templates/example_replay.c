@@ -4,9 +4,12 @@
  *   example_replay PARAMS.txt IN.csv [OUT.csv]
  *
  * IN.csv: one header line, then one row per control sample:
- *   t, q_1..q_n, qd_1..qd_n, f_1..f_m      (s, rad, rad/s, N; see README.md)
+ *   t, q_1..q_n, qd_1..qd_n, f_1..f_m[, w_1..w_m]   (s, rad, rad/s, N, -; see README.md)
+ * f is the contact force the sensor sees, w the sample's unit-variance noise (ni_step's
+ * `noise`; a row without w steps with noise NULL, as on a real robot).
  * OUT.csv (default: standard output): a header line, then per row
- *   t, tau_1..tau_n, status, u_1..u_m, impacted   (N m; status 0 = NI_OK)
+ *   t, tau_1..tau_n, status, u_1..u_m, impacted, fr_1..fr_m
+ * (N m; status 0 = NI_OK; fr: the force the switch read, state.force_read, N)
  * Doubles are printed with %.17g, so they read back bit-exactly.
  * The controller is initialised at the first row's q. Exit code: 0 if every sample was
  * NI_OK, 1 if some were not (their rows hold tau = 0 and the status), 2 on bad input.
@@ -29,7 +32,11 @@ static void write_header(FILE *out)
     for (i = 0; i < NI_TASK_DIM; ++i) {
         fprintf(out, ",u_%d", i + 1);
     }
-    fprintf(out, ",impacted\n");
+    fprintf(out, ",impacted");
+    for (i = 0; i < NI_TASK_DIM; ++i) {
+        fprintf(out, ",fr_%d", i + 1);
+    }
+    fprintf(out, "\n");
 }
 
 static void write_row(FILE *out, double t, const double *tau, int status, const ni_state *s)
@@ -43,7 +50,11 @@ static void write_row(FILE *out, double t, const double *tau, int status, const 
     for (i = 0; i < NI_TASK_DIM; ++i) {
         fprintf(out, ",%.17g", s->u[i]);
     }
-    fprintf(out, ",%d\n", s->impacted);
+    fprintf(out, ",%d", s->impacted);
+    for (i = 0; i < NI_TASK_DIM; ++i) {
+        fprintf(out, ",%.17g", s->force_read[i]);
+    }
+    fprintf(out, "\n");
 }
 
 int main(int argc, char **argv)
@@ -77,8 +88,9 @@ int main(int argc, char **argv)
         if (number == 1) {
             continue; /* header */
         }
-        if (ni_parse_numbers(line, row, NI_COLUMNS) != 0) {
-            fprintf(stderr, "%s:%d: expected %d numbers (t, q, qd, f)\n", argv[2], number, NI_COLUMNS);
+        if (ni_parse_sample(line, row) != 0) {
+            fprintf(stderr, "%s:%d: expected %d numbers (t, q, qd, f) or %d (t, q, qd, f, w)\n", argv[2], number,
+                    NI_COL_NOISE, NI_COLUMNS);
             failures = -1;
             break;
         }
@@ -91,8 +103,8 @@ int main(int argc, char **argv)
             }
             initialised = 1;
         }
-        status = ni_step(&state, &params, row[0], row + 1, row + 1 + NI_N_JOINTS,
-                         row + 1 + 2 * NI_N_JOINTS, tau);
+        status = ni_step(&state, &params, row[0], row + 1, row + 1 + NI_N_JOINTS, row + NI_COL_F,
+                         row + NI_COL_NOISE, tau);
         if (status != NI_OK) {
             ++failures;
         }

@@ -1,5 +1,5 @@
 /*
- * Reading a whole samples CSV (t, q, qd, f per row) into memory, for bench_step and tests
+ * Reading a whole samples CSV (t, q, qd, f and optionally w per row) into memory, for bench_step and tests
  * (example_replay streams its input instead). Not part of the library.
  */
 #ifndef NI_EXAMPLE_SAMPLES_H
@@ -7,8 +7,9 @@
 
 #include "example_params.h"
 
-/* Read up to max_rows samples (t, q, qd, f) of a CSV with one header line; returns the
- * number read, or -1 (with one line on stderr) if the file cannot be read or a row is bad. */
+/* Read up to max_rows samples (t, q, qd, f[, w]; w = 0 where a row has none) of a CSV with one
+ * header line; returns the number read, or -1 (with one line on stderr) if the file cannot be
+ * read or a row is bad. */
 static int ni_read_samples(const char *path, double (*rows)[NI_COLUMNS], int max_rows)
 {
     char line[NI_LINE_MAX];
@@ -22,8 +23,9 @@ static int ni_read_samples(const char *path, double (*rows)[NI_COLUMNS], int max
         if (++number == 1) {
             continue; /* header */
         }
-        if (ni_parse_numbers(line, rows[n], NI_COLUMNS) != 0) {
-            fprintf(stderr, "%s:%d: expected %d numbers (t, q, qd, f)\n", path, number, NI_COLUMNS);
+        if (ni_parse_sample(line, rows[n]) != 0) {
+            fprintf(stderr, "%s:%d: expected %d numbers (t, q, qd, f) or %d (t, q, qd, f, w)\n", path, number,
+                    NI_COL_NOISE, NI_COLUMNS);
             fclose(fh);
             return -1;
         }

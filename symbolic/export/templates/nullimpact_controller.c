@@ -9,6 +9,7 @@
 #include "ni_kernels.h"
 
 #define NI_MAGIC 0x6e1d1a7cu
+#define NI_PI 3.14159265358979323846 /* the double nearest pi, as Python's math.pi */
 
 static int all_finite(const double *x, int n)
 {
@@ -58,6 +59,30 @@ static void zero(double *x, int n)
     }
 }
 
+static int non_negative(double x)
+{
+    return x >= 0.0 && isfinite(x);
+}
+
+/* (b0, b1, a1) of y = b0 x + b1 x' + a1 y': Tustin's first-order low-pass prewarped to the
+ * cutoff (gain 1/sqrt(2) there), K = tan(pi f_c dt), b0 = b1 = K/(1+K), a1 = (1-K)/(1+K);
+ * (1, 0, 0) for a cutoff of 0. The same operations as nullimpact's tustin_lowpass (sensors.py),
+ * so a replay gets the simulator's coefficients bit for bit. */
+static void tustin_lowpass(double cutoff_hz, double dt, double *coef)
+{
+    double k;
+    if (cutoff_hz <= 0.0) {
+        coef[0] = 1.0;
+        coef[1] = 0.0;
+        coef[2] = 0.0;
+        return;
+    }
+    k = tan(NI_PI * cutoff_hz * dt);
+    coef[0] = k / (1.0 + k);
+    coef[1] = k / (1.0 + k);
+    coef[2] = (1.0 - k) / (1.0 + k);
+}
+
 /* Validate params and pack them into the kernel's parameter vector. */
 static int pack_params(double *par, const ni_params *p)
 {
@@ -71,6 +96,13 @@ static int pack_params(double *par, const ni_params *p)
         || (p->strategy == NI_STRATEGY_NORMAL && !is_unit(p->wall_normal))) {
         return NI_ERR_BAD_PARAMS;
     }
+    /* the force path: NaN fails every comparison */
+    if (!(p->trust_force >= p->impact_threshold) || !isfinite(p->trust_force) || !non_negative(p->noise_std)
+        || !all_finite(p->bias, NI_TASK_DIM) || !non_negative(p->cutoff_hz) || !(p->cutoff_hz * p->dt < 0.5)
+        || !non_negative(p->resolution) || p->sense_delay < 0 || p->sense_delay > NI_MAX_DELAY
+        || p->control_delay < 0 || p->control_delay > NI_MAX_DELAY || (p->speed_cap != 0 && p->speed_cap != 1)) {
+        return NI_ERR_BAD_PARAMS;
+    }
     copy(par + NI_PAR_START, p->start, NI_TASK_DIM);
     copy(par + NI_PAR_DIRECTION, p->direction, NI_TASK_DIM);
     par[NI_PAR_SPEED] = p->speed;
@@ -82,7 +114,28 @@ static int pack_params(double *par, const ni_params *p)
     par[NI_PAR_THRESHOLD] = p->impact_threshold;
     par[NI_PAR_FORCE_SWITCH] = p->strategy == NI_STRATEGY_VELOCITY_FORCE ? 1.0 : 0.0;
     par[NI_PAR_DT] = p->dt;
+    par[NI_PAR_TRUST_FORCE] = p->trust_force;
+    par[NI_PAR_NOISE_STD] = p->noise_std;
+    copy(par + NI_PAR_BIAS, p->bias, NI_TASK_DIM);
+    tustin_lowpass(p->cutoff_hz, p->dt, par + NI_PAR_LOWPASS);
+    par[NI_PAR_RESOLUTION] = p->resolution;
+    par[NI_PAR_SENSE_DELAY] = (double) p->sense_delay;
+    par[NI_PAR_CONTROL_DELAY] = (double) p->control_delay;
+    par[NI_PAR_SPEED_CAP] = (double) p->speed_cap;
     return NI_OK;
+}
+
+/* The public copies of the memory and of the diagnostics. */
+static void publish(ni_state *s)
+{
+    copy(s->u, s->mem_ + NI_MEM_U, NI_TASK_DIM);
+    s->impacted = s->mem_[NI_MEM_IMPACTED] > 0.5;
+    s->index = s->diag_[NI_DIAG_INDEX];
+    s->cond_ja = s->diag_[NI_DIAG_COND_JA];
+    s->cond_linv = s->diag_[NI_DIAG_COND_LINV];
+    s->force_norm = s->diag_[NI_DIAG_FORCE_NORM];
+    copy(s->force_read, s->diag_ + NI_DIAG_FORCE_READ, NI_TASK_DIM);
+    copy(s->tau_computed, s->diag_ + NI_DIAG_TAU_LAW, NI_N_JOINTS);
 }
 
 int ni_forward_kinematics(ni_state *state, const double q[NI_N_JOINTS], double p_out[NI_TASK_DIM])
@@ -126,17 +179,24 @@ int ni_init(ni_state *state, const ni_params *params, const double q0[NI_N_JOINT
     if (!(sqrt(gap) <= NI_START_TOLERANCE)) {
         return NI_ERR_START_MISMATCH;
     }
-    copy(state->u, params->strategy == NI_STRATEGY_NORMAL ? params->wall_normal : params->direction, NI_TASK_DIM);
-    state->impacted = 0;
+    /* the memory of nullimpact's initial_memory: the filter settled on the bias, empty lines */
+    zero(state->mem_, NI_MEM_SIZE);
+    copy(state->mem_ + NI_MEM_U, params->strategy == NI_STRATEGY_NORMAL ? params->wall_normal : params->direction,
+         NI_TASK_DIM);
+    copy(state->mem_ + NI_MEM_SENSOR_IN, params->bias, NI_TASK_DIM);
+    copy(state->mem_ + NI_MEM_SENSOR_OUT, params->bias, NI_TASK_DIM);
+    zero(state->diag_, NI_DIAG_SIZE);
+    zero(state->zeros_, NI_TASK_DIM);
+    publish(state);
     state->t_first_impact = -1.0;
-    state->index = state->cond_ja = state->cond_linv = state->force_norm = 0.0;
+    state->samples = 0;
     state->magic = NI_MAGIC;
     return NI_OK;
 }
 
 int ni_step(ni_state *state, const ni_params *params, double t, const double q[NI_N_JOINTS],
             const double qd[NI_N_JOINTS], const double f_sensed[NI_TASK_DIM],
-            double tau_out[NI_N_JOINTS])
+            const double noise[NI_TASK_DIM], double tau_out[NI_N_JOINTS])
 {
     int status;
     if (!tau_out) {
@@ -153,18 +213,20 @@ int ni_step(ni_state *state, const ni_params *params, double t, const double q[N
     if (status != NI_OK) {
         return status;
     }
+    if (!noise) {
+        noise = state->zeros_;
+    }
     if (!isfinite(t) || !all_finite(q, NI_N_JOINTS) || !all_finite(qd, NI_N_JOINTS)
-        || !all_finite(f_sensed, NI_TASK_DIM)) {
+        || !all_finite(f_sensed, NI_TASK_DIM) || !all_finite(noise, NI_TASK_DIM)) {
         return NI_ERR_NONFINITE_INPUT;
     }
-    copy(state->mem_ + NI_MEM_U, state->u, NI_TASK_DIM);
-    state->mem_[NI_MEM_IMPACTED] = (double) state->impacted;
     state->arg_[0] = q;
     state->arg_[1] = qd;
     state->arg_[2] = &t;
     state->arg_[3] = f_sensed;
-    state->arg_[4] = state->mem_;
-    state->arg_[5] = state->par_;
+    state->arg_[4] = noise;
+    state->arg_[5] = state->mem_;
+    state->arg_[6] = state->par_;
     state->res_[0] = state->tau_;
     state->res_[1] = state->mem_next_;
     state->res_[2] = state->diag_;
@@ -180,15 +242,12 @@ int ni_step(ni_state *state, const ni_params *params, double t, const double q[N
         || !all_finite(state->diag_, NI_DIAG_SIZE)) {
         return NI_ERR_NONFINITE_OUTPUT;
     }
-    copy(state->u, state->mem_next_ + NI_MEM_U, NI_TASK_DIM);
     if (!state->impacted && state->mem_next_[NI_MEM_IMPACTED] > 0.5) {
-        state->impacted = 1;
         state->t_first_impact = t;
     }
-    state->index = state->diag_[NI_DIAG_INDEX];
-    state->cond_ja = state->diag_[NI_DIAG_COND_JA];
-    state->cond_linv = state->diag_[NI_DIAG_COND_LINV];
-    state->force_norm = state->diag_[NI_DIAG_FORCE_NORM];
+    copy(state->mem_, state->mem_next_, NI_MEM_SIZE);
+    publish(state);
+    ++state->samples;
     copy(tau_out, state->tau_, NI_N_JOINTS);
     return NI_OK;
 }
@@ -200,7 +259,7 @@ const char *ni_status_string(int status)
     case NI_ERR_NULL_POINTER: return "a required pointer argument is NULL";
     case NI_ERR_BAD_PARAMS: return "a parameter is non-finite or out of range";
     case NI_ERR_NOT_INITIALIZED: return "the state was not initialized by ni_init";
-    case NI_ERR_NONFINITE_INPUT: return "t, q, qd or f_sensed is not finite";
+    case NI_ERR_NONFINITE_INPUT: return "t, q, qd, f_sensed or noise is not finite";
     case NI_ERR_ILL_CONDITIONED: return "cond(J_a) or cond(J M^-1 J^T) exceeds max_condition";
     case NI_ERR_NONFINITE_OUTPUT: return "the control law produced a non-finite value";
     case NI_ERR_START_MISMATCH: return "p(q0) is not at params.start";

@@ -1,6 +1,6 @@
 /*
- * Checks of the exported controller that need C: two controllers in one process, and the
- * error contract (status code, tau = 0, state unchanged). Built by tests/integration/test_export.py
+ * Checks of the exported controller that need C: two controllers in one process, the error
+ * contract (status code, tau = 0, state unchanged), the noise argument and the control delay. Built by tests/integration/test_export.py
  * against an exported package:
  *   controller_checks PARAMS.txt SAMPLES.csv
  * Prints one line per check ("ok ..." or "FAIL ...") and exits 0 when all pass.
@@ -26,7 +26,7 @@ static void check(int ok, const char *what)
 
 static int step_row(ni_state *s, const ni_params *p, const double *r, double *tau)
 {
-    return ni_step(s, p, r[0], r + 1, r + 1 + NI_N_JOINTS, r + 1 + 2 * NI_N_JOINTS, tau);
+    return ni_step(s, p, r[0], r + 1, r + 1 + NI_N_JOINTS, r + NI_COL_F, r + NI_COL_NOISE, tau);
 }
 
 static int is_zero(const double *tau)
@@ -54,16 +54,17 @@ static void expect_error(ni_state *s, const ni_params *p, const double *r, int s
         printf("(status %d, expected %d) ", got, status);
     }
     check(got == status && is_zero(tau) && memcmp(before.u, s->u, sizeof s->u) == 0
-              && before.impacted == s->impacted && before.index == s->index,
+              && before.impacted == s->impacted && before.index == s->index && before.samples == s->samples
+              && memcmp(before.mem_, s->mem_, sizeof s->mem_) == 0,
           what);
 }
 
 int main(int argc, char **argv)
 {
-    ni_params pa, pb, bad;
-    ni_state a, b, fresh;
-    double r[NI_COLUMNS], tau[NI_N_JOINTS];
-    int n, k, i, same = 1, differ = 0, ok_a = 1;
+    ni_params pa, pb, bad, pc;
+    ni_state a, b, fresh, c, d;
+    double r[NI_COLUMNS], tau[NI_N_JOINTS], tau_d[NI_N_JOINTS], computed[4][NI_N_JOINTS];
+    int n, k, i, same = 1, differ = 0, ok_a = 1, delayed = 1;
     if (argc != 3 || ni_read_params(argv[1], &pa) != 0 || (n = ni_read_samples(argv[2], rows, MAX_ROWS)) < 2) {
         fprintf(stderr, "usage: %s PARAMS.txt SAMPLES.csv (at least 2 samples)\n", argv[0]);
         return 2;
@@ -93,6 +94,7 @@ int main(int argc, char **argv)
         }
     }
     check(k < n && a.t_first_impact == rows[k][0], "t_first_impact is the first sample with |f| > impact_threshold");
+    check(a.samples == n, "state.samples counts the accepted steps");
     /* interleaved, on fresh states: the same bits as alone */
     ni_init(&a, &pa, rows[0] + 1);
     ni_init(&b, &pb, rows[0] + 1);
@@ -145,13 +147,93 @@ int main(int argc, char **argv)
     bad = pa;
     bad.max_condition = NAN;
     expect_error(&a, &bad, r, NI_ERR_BAD_PARAMS, "NaN max_condition: NI_ERR_BAD_PARAMS, tau = 0");
+    memcpy(r, rows[n / 2], sizeof r);
+    r[NI_COL_NOISE] = NAN;
+    expect_error(&a, &pa, r, NI_ERR_NONFINITE_INPUT, "NaN noise: NI_ERR_NONFINITE_INPUT, tau = 0, state kept");
+    memcpy(r, rows[n / 2], sizeof r);
+    bad = pa;
+    bad.cutoff_hz = 0.5 / pa.dt;
+    expect_error(&a, &bad, r, NI_ERR_BAD_PARAMS, "cutoff at the Nyquist frequency: NI_ERR_BAD_PARAMS, tau = 0");
+    bad = pa;
+    bad.cutoff_hz = -1.0;
+    expect_error(&a, &bad, r, NI_ERR_BAD_PARAMS, "negative cutoff: NI_ERR_BAD_PARAMS, tau = 0");
+    bad = pa;
+    bad.sense_delay = NI_MAX_DELAY + 1;
+    expect_error(&a, &bad, r, NI_ERR_BAD_PARAMS, "sense_delay past NI_MAX_DELAY: NI_ERR_BAD_PARAMS, tau = 0");
+    bad = pa;
+    bad.control_delay = -1;
+    expect_error(&a, &bad, r, NI_ERR_BAD_PARAMS, "negative control_delay: NI_ERR_BAD_PARAMS, tau = 0");
+    bad = pa;
+    bad.noise_std = -0.1;
+    expect_error(&a, &bad, r, NI_ERR_BAD_PARAMS, "negative noise_std: NI_ERR_BAD_PARAMS, tau = 0");
+    bad = pa;
+    bad.resolution = NAN;
+    expect_error(&a, &bad, r, NI_ERR_BAD_PARAMS, "NaN resolution: NI_ERR_BAD_PARAMS, tau = 0");
+    bad = pa;
+    bad.bias[0] = INFINITY;
+    expect_error(&a, &bad, r, NI_ERR_BAD_PARAMS, "infinite bias: NI_ERR_BAD_PARAMS, tau = 0");
+    bad = pa;
+    bad.speed_cap = 2;
+    expect_error(&a, &bad, r, NI_ERR_BAD_PARAMS, "speed_cap not 0 or 1: NI_ERR_BAD_PARAMS, tau = 0");
+    bad = pa;
+    bad.trust_force = 0.5 * pa.impact_threshold;
+    expect_error(&a, &bad, r, NI_ERR_BAD_PARAMS, "trust_force below impact_threshold: NI_ERR_BAD_PARAMS, tau = 0");
     check(step_row(&a, &pa, rows[n / 2], tau) == NI_OK, "a good sample after the errors is accepted again");
+
+    /* noise NULL is noise zero, bit for bit; with noise_std > 0 the samples change the force read */
+    pc = pa;
+    pc.noise_std = 1.5;
+    ni_init(&c, &pc, rows[0] + 1);
+    ni_init(&d, &pc, rows[0] + 1);
+    memcpy(r, rows[0], sizeof r);
+    for (i = 0; i < NI_TASK_DIM; ++i) {
+        r[NI_COL_NOISE + i] = 0.0;
+    }
+    same = ni_step(&c, &pc, r[0], r + 1, r + 1 + NI_N_JOINTS, r + NI_COL_F, NULL, tau) == NI_OK
+           && ni_step(&d, &pc, r[0], r + 1, r + 1 + NI_N_JOINTS, r + NI_COL_F, r + NI_COL_NOISE, tau_d) == NI_OK
+           && memcmp(tau, tau_d, sizeof tau) == 0 && memcmp(c.mem_, d.mem_, sizeof c.mem_) == 0;
+    check(same, "noise NULL steps as zero noise, bit for bit");
+    r[NI_COL_NOISE] = 1.0;
+    ni_step(&c, &pc, r[0], r + 1, r + 1 + NI_N_JOINTS, r + NI_COL_F, NULL, tau);
+    ni_step(&d, &pc, r[0], r + 1, r + 1 + NI_N_JOINTS, r + NI_COL_F, r + NI_COL_NOISE, tau_d);
+    check(fabs(d.force_read[0] - c.force_read[0] - pc.noise_std) <= 1e-12 * (1.0 + fabs(c.force_read[0])),
+          "a noise sample of 1 moves the force read by noise_std (no filter, no delay)");
+
+    /* the filter starts settled on the bias: with f = 0 and no noise it reads the bias */
+    pc = pa;
+    pc.cutoff_hz = 50.0;
+    for (i = 0; i < NI_TASK_DIM; ++i) {
+        pc.bias[i] = 0.25 * (i + 1);
+    }
+    pc.impact_threshold = pc.trust_force = 10.0;
+    ni_init(&c, &pc, rows[0] + 1);
+    memcpy(r, rows[0], sizeof r);
+    for (i = 0; i < NI_TASK_DIM; ++i) {
+        r[NI_COL_F + i] = 0.0;
+    }
+    same = ni_step(&c, &pc, r[0], r + 1, r + 1 + NI_N_JOINTS, r + NI_COL_F, NULL, tau) == NI_OK;
+    for (i = 0; i < NI_TASK_DIM; ++i) {
+        same &= fabs(c.force_read[i] - pc.bias[i]) <= 1e-14;
+    }
+    check(same, "ni_init settles the low-pass on the bias (no step at the first sample)");
+
+    /* control_delay 2: tau_out of sample k is the law's torque of sample max(k - 2, 0) */
+    pc = pa;
+    pc.control_delay = 2;
+    ni_init(&c, &pc, rows[0] + 1);
+    for (k = 0; k < 4 && k < n; ++k) {
+        delayed &= step_row(&c, &pc, rows[k], tau) == NI_OK;
+        memcpy(computed[k], c.tau_computed, sizeof computed[k]);
+        delayed &= memcmp(tau, computed[k < 2 ? 0 : k - 2], sizeof tau) == 0;
+    }
+    delayed &= memcmp(computed[0], computed[3], sizeof tau) != 0;
+    check(delayed, "control_delay 2: tau_out is tau_computed of two samples before (of the first before that)");
     memset(&fresh, 0, sizeof fresh);
     expect_error(&fresh, &pa, rows[0], NI_ERR_NOT_INITIALIZED, "uninitialised state: NI_ERR_NOT_INITIALIZED, tau = 0");
     memcpy(r, rows[0], sizeof r);
     r[1] += 0.1; /* moves the tool point by centimetres */
     check(ni_init(&fresh, &pa, r + 1) == NI_ERR_START_MISMATCH, "ni_init away from start: NI_ERR_START_MISMATCH");
-    check(ni_step(&a, &pa, 0.0, rows[0] + 1, rows[0] + 1, NULL, tau) == NI_ERR_NULL_POINTER && is_zero(tau),
+    check(ni_step(&a, &pa, 0.0, rows[0] + 1, rows[0] + 1, NULL, NULL, tau) == NI_ERR_NULL_POINTER && is_zero(tau),
           "NULL f_sensed: NI_ERR_NULL_POINTER, tau = 0");
     return failures != 0;
 }
