@@ -51,7 +51,10 @@ def normal_force(gap: ca.SX, normal_speed: ca.SX, law: WallLaw) -> ca.SX:
 def friction_force(magnitude: ca.SX, velocity: ca.SX, normal: ca.SX, law: WallLaw) -> ca.SX:
     """F_t of the normal force φ = `magnitude` at a point moving at `velocity` (the same frame as `normal`)."""
     slip = velocity - ca.dot(velocity, normal) * normal
-    return -law.friction * magnitude * slip / ca.sqrt(ca.sumsqr(slip) + law.slip_velocity**2)
+    # one division for all axes; the floor keeps 0/0 out where the slip and ε are both zero (a
+    # hand-made theta; scenarios have ε > 0)
+    scale = -law.friction * magnitude / ca.fmax(ca.sqrt(ca.sumsqr(slip) + law.slip_velocity**2), 1e-300)
+    return scale * slip
 
 
 def wall_force(p: ca.SX, pdot: ca.SX, point: ca.SX, normal: ca.SX, law: WallLaw) -> ca.SX:

@@ -43,3 +43,50 @@ def flow_cost_row(model, sc, q0: np.ndarray) -> dict[str, float]:
     return {"period_paper_us": us["paper"], "period_stable_us": us["stable"], "stable_ratio": us["stable"] / us["paper"]}
 
 
+
+
+SENSING_OVERHEAD_TARGET = 0.15
+"""The sensor model, the drives' delay line and the wall law with friction may cost at most this
+share of a paper-flow period (issue 26)."""
+
+
+def sensing_cost_row(model, sc, q0: np.ndarray) -> dict[str, float]:
+    """What the sensor, the drives' delay lines and the wall law (Hunt-Crossley, friction) add to a
+    paper-flow period, as a share of the period's operations: machine-independent, and what a
+    timing cannot resolve here (a ctypes call costs ~0.5 µs ± 0.05, the sensor ~0.05 µs).
+
+    Counted on the library's own CasADi functions, rebuilt at bench time: `sense` and `actuate`
+    once per period, and per RK4 stage (4 × substeps) the wall law's operations over the paper's
+    linear, frictionless law; the period is the paper flow's `control` kernel plus `substeps`
+    `rk4_step`s plus those. pow, sqrt and division count as 10 operations (their latency against a
+    multiply-add), the rest as 1."""
+    import casadi as ca
+
+    from nullimpact.build.key import BuildOptions
+    from nullimpact.symbolic import contact
+    from nullimpact.symbolic.functions import build_functions
+
+    f = build_functions(model.robot, BuildOptions(substeps=model.substeps), "cost")
+
+    def ops(fn) -> float:
+        if not fn.is_a("SXFunction"):
+            return sum(ops(g) for g in fn.find_functions() if g.is_a("SXFunction"))
+        heavy = {ca.OP_POW, ca.OP_SQRT, ca.OP_DIV, ca.OP_CONSTPOW}
+        return float(sum(10 if fn.instruction_id(k) in heavy else 1 for k in range(fn.n_instructions())
+                         if fn.instruction_id(k) not in (ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_CONST, ca.OP_PARAMETER)))
+
+    m = model.task_dim
+    gap, speed = ca.SX.sym("gap"), ca.SX.sym("speed")
+    p, pdot, point, normal = (ca.SX.sym(k, m) for k in ("p", "pdot", "point", "normal"))
+    syms = [ca.SX.sym(k) for k in ("k", "d", "hc", "e", "lam", "mu", "eps")]
+    law = contact.WallLaw(*syms)
+    new = ca.Function("new", [p, pdot, point, normal, *syms], [contact.wall_force(p, pdot, point, normal, law)])
+    depth = ca.fmax(0, -ca.dot(p - point, normal))
+    old_phi = ca.if_else(ca.dot(p - point, normal) < 0, ca.fmax(0, syms[0] * depth - syms[1] * ca.dot(pdot, normal)), 0)
+    old = ca.Function("old", [p, pdot, point, normal, *syms], [old_phi * normal])
+    stage = ops(new) - ops(old)
+    added = ops(f["sense"]) + ops(f["actuate"]) + 4 * model.substeps * stage
+    control = next(g for g in f["control"].find_functions() if g.name().endswith("control_paper"))
+    period = ops(control) + model.substeps * ops(f["rk4_step"]) + ops(f["contact_force"])
+    return {"sense_ops": ops(f["sense"]), "actuate_ops": ops(f["actuate"]), "wall_law_extra_ops": stage,
+            "period_ops": period, "sensing_overhead": added / period}

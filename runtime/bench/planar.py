@@ -38,7 +38,7 @@ from typing import Any, cast
 import numpy as np
 
 from nullimpact.bench.export import export_bench
-from nullimpact.bench.flow_cost import flow_cost_row, flow_periods_us
+from nullimpact.bench.flow_cost import SENSING_OVERHEAD_TARGET, flow_cost_row, flow_periods_us, sensing_cost_row
 from nullimpact.bench.spatial import format_spatial, spatial_row
 from nullimpact.build.key import BuildOptions
 from nullimpact.description.planar import RobotSpec, tapered_arm
@@ -235,7 +235,7 @@ def _scaling_row(n: int, duration: float, tmp: Path) -> dict:
     runs = [sim.run(case.theta, case.x0, case.z0, case.periods, case.sc) for _ in range(4)]  # 1 warm-up
     return {"n": n, "codegen_clean_s": clean_s, "period_us": _period_us(case.model, case.theta, case.x0, case.z0),
             "run_ms": statistics.median(r.wall_time_s for r in runs[1:]) * 1e3, "status": runs[-1].status,
-            **flow_cost_row(case.model, case.sc, case.q0)}
+            **flow_cost_row(case.model, case.sc, case.q0), **sensing_cost_row(case.model, case.sc, case.q0)}
 
 
 def period_exponent(rows: list[dict]) -> float | None:
@@ -329,6 +329,10 @@ def run_bench(rounds: int = 7, duration: float = 1.5, numpy_duration: float | No
             key = f"stable_ratio_{'n' if isinstance(which, int) else ''}{which}"
             record[key] = row["stable_ratio"]
             targets[key] = ("<=", STABLE_RATIO_TARGETS[which])
+        if "sensing_overhead" in row and (which == 3 or which == "panda"):
+            key = f"sensing_overhead_{'n' if isinstance(which, int) else ''}{which}"
+            record[key] = row["sensing_overhead"]
+            targets[key] = ("<=", SENSING_OVERHEAD_TARGET)
     record["targets"] = {k: _target(record[k], op, lim) for k, (op, lim) in targets.items()}
     if record["period_exponent"] is None:
         record["targets"]["period_exponent"]["note"] = "no fit: the scaling rows need at least two sizes (--robots)"

@@ -31,7 +31,7 @@ from typing import Any, cast
 
 import numpy as np
 
-from nullimpact.bench.flow_cost import flow_cost_row
+from nullimpact.bench.flow_cost import flow_cost_row, sensing_cost_row
 from nullimpact.description.robot import load_robot
 from nullimpact.description.scenario import Scenario, default_scenario
 from nullimpact.description.urdf_chain import SpatialChain
@@ -220,6 +220,7 @@ def spatial_row(robot: str, rounds: int, duration: float, codegen: Callable[[str
         "run_ms": med["run"],
         "control_us": control_call_us(model, sc, q0),
         **flow_cost_row(model, sc, q0),
+        **sensing_cost_row(model, sc, q0),
         "mujoco_ms": med.get("mujoco"),
         "pinocchio_ms": med.get("pinocchio"),
     }

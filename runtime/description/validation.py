@@ -59,7 +59,8 @@ def check_keys(table: Mapping[str, Any], allowed: Iterable[str], source: str, pa
 
 
 def _range_text(gt=None, ge=None, lt=None, le=None, unit: str = "") -> str:
-    bounds = [f"{op} {x:g}" for op, x in ((">", gt), (">=", ge), ("<", lt), ("<=", le)) if x is not None]
+    bounds = [f"{op} {x}" if isinstance(x, int) else f"{op} {x:g}"  # an int bound exactly (2⁶³ − 1, not 9.22e18)
+              for op, x in ((">", gt), (">=", ge), ("<", lt), ("<=", le)) if x is not None]
     return (" " + " and ".join(bounds) if bounds else "") + (f" {unit}" if unit and bounds else "")
 
 

@@ -209,11 +209,14 @@ def _field_layouts(model):
         "zs": model.memory_layout,
         "log_sub": model.substep_layout,
         "log_ctrl": model.control_layout,
+        "law_ctrl": Layout(model.control_layout.fields[:-2]),  # control and control_law: the law's row
     }
 
 
 def _scale(ref: np.ndarray, name: str, layouts) -> np.ndarray:
     layout = layouts.get(name)
+    if name == "log_ctrl" and layout is not None and layout.size != ref.shape[0]:
+        layout = layouts["law_ctrl"]
     if layout is None:
         return np.full_like(ref, np.max(np.abs(ref)))
     assert layout.size == ref.shape[0], name

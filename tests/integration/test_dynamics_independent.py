@@ -39,9 +39,9 @@ import numpy as np
 import pytest
 
 from nullimpact import load_model
+from nullimpact.build.layouts import Layout
 from nullimpact.description.planar import DDARM_II, Link, RobotSpec
 from nullimpact.errors import NullimpactError
-from nullimpact.build.layouts import Layout
 from nullimpact.oracle.numpy_reference import NumpyArm, SingularityError, pack_params, unpack_params
 
 RTOL = 1e-10

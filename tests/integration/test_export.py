@@ -16,6 +16,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from nullimpact.build.layouts import MAX_DELAY
 from nullimpact.commands.cli import main
 from nullimpact.description.scenario import Scenario, preset_sensor
 from nullimpact.experiment.run import run_scenario
@@ -119,7 +120,7 @@ def test_package_layout_and_generated_headers(package):
     for arg in ("`t`", "`q`", "`qd`", "`f_sensed`", "`noise`", "`tau_out`", "`cutoff_hz`", "`sense_delay`",
                 "`control_delay`", "`trust_force`"):
         assert arg in readme
-    assert "#define NI_MAX_DELAY 20" in (package / "ni_config.h").read_text()
+    assert f"#define NI_MAX_DELAY {MAX_DELAY}" in (package / "ni_config.h").read_text()
 
 
 def test_library_has_no_heap_no_mutable_globals_and_prefixed_symbols(package):

@@ -162,7 +162,7 @@ def test_clipped_torques_are_clipped_alike_on_both_plants(panda_model):
     qfrc_applied clipped as the generated period clips τ, so the whole runs (contacts included) stay
     equal to rounding (measured 2e-14 rad; without the clip on one side they differ by 0.015 rad)."""
     sc = default_scenario(panda_model.robot)  # the paper flow: its impacts exceed the efforts
-    sc = replace(sc, trajectory=replace(sc.trajectory, alpha_deg=30.0), limits=replace(sc.limits, clip_torques=True),
+    sc = replace(sc, trajectory=replace(sc.trajectory, alpha_deg=30.0), limits=replace(sc.limits, clip_torques=True, drives="ideal"),
                  gains=replace(sc.gains, null_flow="paper"))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

@@ -40,12 +40,11 @@ import time
 import numpy as np
 import pytest
 
+from _common import IDEAL_WORLD, initial_memory
 from nullimpact import load_model
 from nullimpact.description.planar import DDARM_II, PAPER_Q0, tapered_arm
 from nullimpact.experiment.initial import optimal_q0
 from nullimpact.oracle.numpy_reference import simulate
-
-from _common import IDEAL_WORLD, initial_memory
 
 pytestmark = pytest.mark.slow
 

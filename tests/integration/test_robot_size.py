@@ -12,13 +12,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from _common import IDEAL_WORLD, initial_memory
 from nullimpact.build.key import DEFAULT_FLAGS, BuildOptions
 from nullimpact.description.planar import MAX_LINKS, robot_from_dict, tapered_arm
 from nullimpact.errors import ConfigError
 from nullimpact.experiment.initial import optimal_q0
 from nullimpact.loader import load_model
-
-from _common import IDEAL_WORLD, initial_memory
 
 pytestmark = pytest.mark.slow
 

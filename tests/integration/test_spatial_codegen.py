@@ -13,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from _spatial import pinocchio_arm
 from _common import IDEAL_WORLD
+from _spatial import pinocchio_arm
 from conftest import SPATIAL_TEST_OPTIONS
 from nullimpact.build.library import Library
 from nullimpact.symbolic.functions import build_functions, layouts

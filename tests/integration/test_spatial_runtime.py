@@ -126,9 +126,11 @@ def _impact_soon(base, clip: bool):
 
 
 def _paper_flow(sc):
-    """The paper flow: its impacts ask more than the drives give, which the mechanics below need
-    (the default stable flow keeps the default Panda runs within the efforts and speed limits)."""
-    return dataclasses.replace(sc, gains=dataclasses.replace(sc.gains, null_flow="paper"))
+    """The paper flow with the paper's idealised drives (no speed caps): its impacts ask more than
+    the drives give, which the mechanics below need. (Capped to the joints' velocity limits, as the
+    default datasheet drives do, its impacts ask less than 0.4 of the efforts.)"""
+    return dataclasses.replace(sc, gains=dataclasses.replace(sc.gains, null_flow="paper"),
+                               limits=dataclasses.replace(sc.limits, drives="ideal"))
 
 
 def test_torque_ratio_and_clipping_in_the_plant(panda_model, base):

@@ -125,7 +125,8 @@ def test_the_fitted_default_scenario_runs_the_paper_study_with_the_impacts_reach
 
     name, _, chain = arm
     base = default_scenario(chain)
-    base = replace(base, gains=replace(base.gains, null_flow="paper"))  # as `nullimpact reproduce` runs it
+    base = replace(base, gains=replace(base.gains, null_flow="paper"),  # as `nullimpact reproduce --robot` runs it
+                   limits=replace(base.limits, drives="ideal", clip_torques=False))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         results, _ = reproduce(tmp_path / "out", base, echo=lambda *a, **k: None)
@@ -160,5 +161,7 @@ def test_its_default_scenario_runs_on_the_mujoco_plant_without_a_traceback(arm, 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = run_scenario(sc)
-    assert res.raw.status in ("ok", "singular", "joint_limit"), (name, res.raw.status, res.raw.message)
+    # velocity_limit: a drive fault of the datasheet drives (UR10, TIAGo and xArm7 fault a wrist joint
+    # in the speed ramp at 0.1 s), a status and not a traceback
+    assert res.raw.status in ("ok", "singular", "joint_limit", "velocity_limit"), (name, res.raw.status, res.raw.message)
     assert res.raw.t_sub.size > 0

@@ -107,7 +107,9 @@ def test_robustness_design_cases_are_distinct_scenarios() -> None:
     assert "drives" not in {a.name for a in design.axes}  # planar: no datasheet
     spatial = robustness_design(2, base=default_scenario(load_robot("panda")))
     drives = next(a for a in spatial.axes if a.name == "drives")
-    assert drives.cases[drives.values.index("datasheet")] == NOMINAL  # the spatial default
+    # the ideal world: ideal drives, though a spatial arm's default drives are the datasheet's
+    assert spatial.spec.base.limits.drives == "ideal" and not spatial.spec.base.limits.clip_torques
+    assert drives.cases == (NOMINAL, "drives=datasheet")
 
 
 def test_hunt_crossley_wall_matches_the_linear_one_at_the_nominal_penetration() -> None:
