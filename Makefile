@@ -50,7 +50,7 @@ study: codegen
 	rm -rf results/study
 	$(VENV)/bin/nullimpact study unknown-wall --out results/study
 
-# the planar robustness study (docs/sweeps-and-studies.md): 100 walls x 37 cases x 3 strategies x 2 flows
+# the planar robustness study (docs/sweeps-and-studies.md): 100 walls x 28 cases x 3 strategies x 2 flows
 study-robustness: codegen
 	rm -rf results/robustness
 	$(VENV)/bin/nullimpact study robustness --out results/robustness

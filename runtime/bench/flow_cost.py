@@ -76,7 +76,6 @@ def sensing_cost_row(model, sc, q0: np.ndarray) -> dict[str, float]:
                          if fn.instruction_id(k) not in (ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_CONST, ca.OP_PARAMETER)))
 
     m = model.task_dim
-    gap, speed = ca.SX.sym("gap"), ca.SX.sym("speed")
     p, pdot, point, normal = (ca.SX.sym(k, m) for k in ("p", "pdot", "point", "normal"))
     syms = [ca.SX.sym(k) for k in ("k", "d", "hc", "e", "lam", "mu", "eps")]
     law = contact.WallLaw(*syms)
