@@ -54,7 +54,7 @@ def test_every_case_runs_the_same_walls_and_its_own_values(study):
     cases = [c.label for c in design.spec.cases]
     assert len(rows) == WALLS * len(cases) * len(STRATEGIES) * len(FLOWS)
     assert sorted({r[CASE_COLUMN] for r in rows}) == sorted(cases)
-    walls = {}
+    walls: dict[int, tuple[float, float, float]] = {}
     for r in rows:
         wall = (r["wall_angle_deg"], r["wall_distance"], r["alpha_deg"])
         assert walls.setdefault(r["sample"] % WALLS, wall) == wall  # sample c·N + i is wall i at case c
