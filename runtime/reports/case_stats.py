@@ -13,7 +13,7 @@ Only runs that ended `ok` and have the peak count; `statuses` counts every run o
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import cast
 
@@ -115,3 +115,21 @@ def percent_cell(p: Paired) -> str:
 def status_cell(s: CaseStats) -> str:
     """'ok 298, diverged 2': the statuses that occurred."""
     return ", ".join(f"{k} {v}" for k, v in s.statuses.items() if v) or "no runs"
+
+
+def cases_markdown(stats: Mapping[tuple[str, str], CaseStats], cases: Sequence[str], flows: Sequence[str]) -> str:
+    """summary.md's section of a sweep with cases: per flow, one row per case."""
+    head = ("case", "runs ok", "velocity+force vs none, peak 1 (mean, 95% CI)",
+            "velocity+force vs velocity, peak 2 (mean, 95% CI)", "statuses")
+    lines = ["## Per case", "",
+             "Each case ran every sample; strategies pair within a case, on the same sample (the case's "
+             "samples are the sweep's draws, the same at every case).", ""]
+    for flow in flows:
+        lines += [f"### `{flow}`", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for case in cases:
+            s = stats[case, flow]
+            share = "—" if s.ok_share is None else f"{s.ok} / {s.runs}"
+            lines.append(f"| {case} | {share} | {percent_cell(s.reduction)} | {percent_cell(s.switch_benefit)} | "
+                         f"{status_cell(s)} |")
+        lines.append("")
+    return "\n".join(lines)

@@ -22,6 +22,7 @@ METRICS = {
     "reduction": "velocity+force vs none,\nfirst peak (mean reduction)",
     "switch_benefit": "velocity+force vs velocity,\nsecond peak (eq. 18 benefit)",
 }
+SHORT_METRICS = {"reduction": "first peak, v+f vs none", "switch_benefit": "second peak, v+f vs velocity (eq. 18)"}
 
 
 def _axes(ax: Axes | None, size: tuple[float, float] = (4.2, 3.2)) -> Axes:
@@ -140,12 +141,11 @@ def plot_paired_heatmap(rows: Sequence[Any], columns: Sequence[Any], cells: Sequ
 def plot_grid(rows: Sequence[Any], columns: Sequence[Any], series: Mapping[str, Sequence[Sequence[CaseStats]]],
               title: str, row_label: str, column_label: str, fig: Figure | None = None) -> Figure:
     """A grid of cases: per flow (rows of panels), the reduction and the switch's benefit."""
-    fig = fig if fig is not None else Figure(figsize=(9.5, 3.4 * len(series)), layout="constrained")
+    fig = fig if fig is not None else Figure(figsize=(11.0, 3.4 * len(series)), layout="constrained")
     axes = np.atleast_2d(fig.subplots(len(series), 2))
     for k, (flow, grid) in enumerate(series.items()):
-        for ax, (metric, label) in zip(axes[k], METRICS.items(), strict=False):
+        for ax, (metric, label) in zip(axes[k], SHORT_METRICS.items(), strict=False):
             plot_paired_heatmap(rows, columns, [[getattr(s, metric) for s in row] for row in grid], ax,
-                                row_label=row_label, column_label=column_label,
-                                title=f"{label.replace(chr(10), ' ')}, {flow}")
+                                row_label=row_label, column_label=column_label, title=f"{flow}: {label}")
     fig.suptitle(title + " (hatched: the 95% interval includes 0)", fontsize=10)
     return fig

@@ -43,7 +43,8 @@ STRATEGIES = (Strategy.NONE, Strategy.VELOCITY, Strategy.VELOCITY_FORCE)
 
 PLANAR_SAMPLES = 100
 SPATIAL_SAMPLES = 30
-"""Walls per case by default: the planar study in a few minutes, the Panda's in about ten, on 2 cores."""
+"""Walls per case by default: 16,800 planar runs, 5,220 on the Panda, about 2 minutes each on 2 cores
+(docs/results/2026-12-21-robustness.md)."""
 
 NOMINAL = "nominal"
 SIGMAS = (0.0, 0.5, 1.0, 2.0, 5.0)  # N per axis

@@ -10,6 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from nullimpact.reports.case_stats import case_stats, cases_markdown
 from nullimpact.reports.outputs import file_set, prepare_out_dir, save_figure, write_text
 from nullimpact.reports.sweep_plots import plot_peak_distributions, plot_peak_vs_misalignment
 from nullimpact.reports.sweep_summary import flows_markdown, stats_table, strategy_stats, summary_markdown
@@ -33,6 +34,10 @@ def sweep_and_report(spec: SweepSpec, out: Path, *, workers: int | None = None, 
         flows = spec.flows
         stats = strategy_stats(rows, spec.strategies, seed=spec.seed)
         section = flows_markdown(rows, spec.strategies, flows, seed=spec.seed) if len(flows) > 1 else None
+        if spec.cases:  # the cases apart (summary.md's main table pools them)
+            case_labels = [c.label for c in spec.cases]
+            per_case = cases_markdown(case_stats(rows, case_labels, flows, seed=spec.seed), case_labels, flows)
+            section = (section or stats_table(stats)) + "\n" + per_case
         labels, plot_rows = spec.strategies, rows
         if len(flows) > 1:  # one box / curve per (strategy, flow)
             labels = tuple(f"{s} ({f})" for s in spec.strategies for f in flows)

@@ -93,3 +93,24 @@ def test_the_report_holds_every_axis_value_and_counts_every_run(study):
     for s in stats.values():
         assert s.runs == WALLS * len(STRATEGIES) and sum(s.statuses.values()) == s.runs
         assert set(s.statuses) >= {"ok", "diverged", "singular", "joint_limit", "velocity_limit"}
+
+
+def test_a_sweep_file_with_cases_reports_each_case(tmp_path, capsys):
+    """The recipe for other robustness questions: `[sweep.cases]` in a sweep file, one row per case."""
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text('name = "cases"\n[base.timing]\nduration = 0.9\n[sweep]\nsamples = 3\nseed = 7\n'
+                     'strategies = ["none", "velocity", "velocity+force"]\n[sweep.parameters]\n'
+                     '"wall.angle_deg" = {min = -70.0, max = -20.0}\n"wall.distance" = {min = 0.10, max = 0.16}\n'
+                     '[sweep.cases]\nfrictionless = {}\n"mu=0.5" = {"wall.friction" = 0.5}\n'
+                     '"jte" = {"sensor.preset" = "joint-torque-estimate", "sensor.delay" = 2}\n', encoding="utf-8")
+    out = tmp_path / "out"
+    assert cli_main(["sweep", "--config", str(sweep), "--workers", "1", "--out", str(out), "--no-progress"]) == 0
+    rows = _rows(out)
+    assert len(rows) == 3 * 3 * 3 and {r[CASE_COLUMN] for r in rows} == {"frictionless", "mu=0.5", "jte"}
+    assert {r["param:sensor.delay"] for r in rows if r[CASE_COLUMN] == "jte"} == {2}
+    summary = (out / "summary.md").read_text()
+    assert "## Per case" in summary
+    for case in ("frictionless", "mu=0.5", "jte"):
+        line = next(x for x in summary.split("## Per case", 1)[1].splitlines() if x.startswith(f"| {case} | "))
+        assert sum(int(n) for n in re.findall(r"[a-z_]+ (\d+)", line.rsplit("|", 2)[1])) == 9, line
+    assert "## Per case" in capsys.readouterr().out
