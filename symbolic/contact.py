@@ -8,7 +8,7 @@ both clipped at zero: the wall pushes, never pulls.
 
 Friction: regularised Coulomb, F_t = −μ φ v_t / √(‖v_t‖² + ε²), with v_t the slip velocity in the
 wall's plane. ‖F_t‖ < μ φ always, opposite to the slip, and smooth, so RK4 sees no switch.
-docs/theory/contact.md.
+docs/sensing.md, "Walls".
 """
 
 from __future__ import annotations

@@ -185,6 +185,28 @@ def test_paper_scenario_matches(model, paper_run):
     assert ref.z[-1, 2] == 1.0
 
 
+@pytest.fixture(scope="module")
+def rough_run(model):
+    """A Hunt-Crossley wall as stiff as the paper's at 1 mm (k = K/√δ₀), damped (λ = 1.5 α k,
+    α = 0.2 s/m), with Coulomb friction μ = 0.5: the NumPy reference's own law (oracle/numpy_reference.py)."""
+    k = 2e5 / np.sqrt(1e-3)
+    return _compare(model, dict(PAPER, hc=1.0, hc_exponent=1.5, wall_stiffness=k, hc_damping=0.3 * k,
+                                friction=0.5, slip_velocity=0.01), 1.2)
+
+
+def test_hunt_crossley_wall_with_friction_matches(model, rough_run):
+    """The generated plant's wall law (HC + friction, in every RK4 stage) against the reference's."""
+    res = _check_logs(model, rough_run, "Hunt-Crossley, mu = 0.5")
+    _check_control(model, rough_run, "Hunt-Crossley, mu = 0.5", res["first"] // model.substeps)
+    ref = rough_run["ref"]
+    blocks = model.substep_layout.offsets()
+    f = ref.log_sub[:, slice(*blocks["force"])]
+    normal = PAPER["wall_normal"]
+    tangential = f - np.outer(f @ normal, normal)
+    assert np.abs(tangential).max() > 10.0  # the friction was there, and the comparison saw it
+    assert np.all(np.linalg.norm(tangential, axis=1) <= 0.5 * (f @ normal) * (1 + 1e-12) + 1e-12)
+
+
 def test_damped_no_switch_matches(model, damped_run):
     res = _check_logs(model, damped_run, "no switch, D = 50 N s/m")
     _check_control(model, damped_run, "no switch, D = 50", res["first"] // model.substeps)
