@@ -19,7 +19,8 @@ def test_bench_runs_and_its_implementations_agree():
                     export_robots=("DDArm-II",), spatial=())
     for key in KEYS:
         assert key in rec and rec[key] > 0
-    assert set(rec["targets"]) == set(TARGETS) | {"stable_ratio_n3"}  # the n = 3 row has a flow-cost target
+    # the n = 3 row has a flow-cost and a sensing-cost target
+    assert set(rec["targets"]) == set(TARGETS) | {"stable_ratio_n3", "sensing_overhead_n3"}
     assert all(row["stable_ratio"] > 0 and row["period_stable_us"] > 0 for row in rec["scaling"])
     assert rec["machine"]["cores"] >= 1 and rec["machine"]["cpu"]
     # the four implementations compute the same trajectory (independent NumPy to round-off)
