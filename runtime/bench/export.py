@@ -58,12 +58,13 @@ def _export_case(robot: str, flow: str):
 
 def replay_agreement(pkg: Path, result) -> float:
     """example_replay against the run's log: max over periods and joints of |Δτ_i| over the
-    run's largest |τ_i| (the scale of the law's terms; tests/integration/test_export.py `_torque_error`)."""
+    run's largest |τ_i| (the torque that acted, after the control delay; the scale of the law's
+    terms; tests/integration/test_export.py `_torque_error`)."""
 
     subprocess.run([str(pkg / "example_replay"), str(pkg / "params.txt"), str(pkg / "samples.csv"),
                     str(pkg / "torques.csv")], check=True, capture_output=True)
     out = np.loadtxt(pkg / "torques.csv", delimiter=",", skiprows=1, ndmin=2)
-    tau = result.raw.ctrl[:, slice(*result.model.control_layout.offsets()["tau"])]
+    tau = result.raw.ctrl[:, slice(*result.model.control_layout.offsets()["tau_applied"])]  # what ni_step returns
     n = tau.shape[1]
     return float(np.max(np.abs(out[:, 1:1 + n] - tau)) / np.max(np.abs(tau)))
 
@@ -92,8 +93,7 @@ def parse_bench_step(line: str) -> dict[str, float]:
 def export_bench(robots: tuple[str, ...] = ("DDArm-II", "panda", "iiwa14"), calls: int = 100_000, echo=print) -> dict:
     """Time `calls` single ni_step calls of the exported package per robot and null flow
     (bench_step.c), and replay each run through example_replay (`agreement_rel`)."""
-    from nullimpact.experiment.parameters import controller_params
-    from nullimpact.export import control_samples, write_samples_csv
+    from nullimpact.export import control_samples, package_params, write_samples_csv
     from nullimpact.symbolic.export import export_package
     from nullimpact.symbolic.export.package import params_text
 
@@ -104,10 +104,10 @@ def export_bench(robots: tuple[str, ...] = ("DDArm-II", "panda", "iiwa14"), call
             for flow in FLOWS:
                 sc, result = _export_case(name, flow)
                 if not (pkg / "bench_step").exists():
-                    export_package(sc.robot, pkg, controller_params(sc), "bench")
+                    export_package(sc.robot, pkg, package_params(sc), "bench")
                     subprocess.run(["make", "-C", str(pkg), f"OPT={EXPORT_OPT}"], check=True, capture_output=True)
                 write_samples_csv(pkg / "samples.csv", control_samples(result), sc.robot.n, len(sc.direction))
-                (pkg / "params.txt").write_text(params_text(controller_params(sc), "bench"), encoding="utf-8")
+                (pkg / "params.txt").write_text(params_text(package_params(sc), "bench"), encoding="utf-8")
                 row = {"opt": EXPORT_OPT, "cpu": cpu, "flow": flow, "run_status": result.raw.status,
                        "library_bytes": (pkg / "libnullimpact_controller.a").stat().st_size,
                        "agreement_rel": replay_agreement(pkg, result)}
