@@ -3,8 +3,7 @@
 The public face of `nullimpact.symbolic.export` (which needs CasADi and is imported only when
 a package is written). The package's example parameters come from a scenario through
 `nullimpact.experiment.parameters.controller_params`, the one mapping from a scenario to the
-controller's parameters (`package_params` adds the low-pass's cutoff, from which the C
-computes the coefficients the runtime's theta holds, and theta's speed cap).
+controller's parameters (`package_params`).
 """
 
 from __future__ import annotations
@@ -36,12 +35,12 @@ def export_package(robot: Any = None, out: str | Path = "export", scenario: Scen
 
 
 def package_params(sc: Scenario) -> dict[str, Any]:
-    """The package's `ni_params` of a scenario, by field name: `controller_params` plus the
-    sensor's low-pass cutoff (`cutoff_hz`; the C derives theta's `lowpass` from it and dt) and
-    the drives' speed cap on the null motion (`speed_cap`: theta's, 1 with the datasheet drives)."""
+    """The package's `ni_params` of a scenario, by field name: `controller_params`, the one
+    mapping from a scenario to the controller's parameters (with the low-pass's cutoff, from
+    which the C derives theta's `lowpass`, and the drives' speed cap)."""
     from nullimpact.experiment.parameters import controller_params
 
-    return {**controller_params(sc), "cutoff_hz": sc.sensor.cutoff_hz, "speed_cap": 1 if sc.datasheet_drives else 0}
+    return controller_params(sc)
 
 
 def control_samples(result: RunResult) -> np.ndarray:

@@ -58,10 +58,12 @@ def controller_params(sc: Scenario) -> dict[str, Any]:
         "max_condition": sc.limits.max_condition,
         "noise_std": sc.sensor.noise_std,
         "bias": bias,
+        "cutoff_hz": sc.sensor.cutoff_hz,  # the package's C derives `lowpass` from it and dt
         "lowpass": list(tustin_lowpass(sc.sensor.cutoff_hz, sc.timing.dt)),
         "resolution": sc.sensor.resolution,
         "sense_delay": sc.sensor.delay,
         "control_delay": sc.timing.control_delay,
+        "speed_cap": 1 if sc.datasheet_drives else 0,  # the null flows keep the joints under their velocity limits
     }
 
 
@@ -72,7 +74,7 @@ def scenario_theta(model: Model, sc: Scenario) -> np.ndarray:
                           f"the stable flow's kernels are built for arms of up to {STABLE_MAX_JOINTS} joints: use \"paper\"")
     c = controller_params(sc)
     # the drives' torque limit and speed caps, where the robot's layout has them (URDF efforts and velocities)
-    plant = ({"torque_clip": 1.0 if sc.limits.clip_torques else 0.0, "speed_cap": 1.0 if sc.datasheet_drives else 0.0}
+    plant = ({"torque_clip": 1.0 if sc.limits.clip_torques else 0.0, "speed_cap": float(c["speed_cap"])}
              if "torque_clip" in model.theta_layout.offsets() else {})
     w = sc.wall
     return model.theta(
