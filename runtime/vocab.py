@@ -41,6 +41,7 @@ class WallModel(StrEnum):
     PENALTY = "penalty"  # the paper's linear spring(-damper), K δ + D δ̇
     MUJOCO = "mujoco"  # MuJoCo's own soft contact (MuJoCo plant only)
     HUNT_CROSSLEY = "hunt-crossley"  # k δⁿ + λ δⁿ δ̇ (symbolic/contact.py)
+    BODY = "body"  # a body region of ISO/TS 15066: its spring k in series with its free mass m_H, which recoils
 
 
 class SensorPreset(StrEnum):
@@ -56,6 +57,13 @@ class Drives(StrEnum):
 
     IDEAL = "ideal"  # nothing: any torque, any speed (the paper's setting)
     DATASHEET = "datasheet"  # torques saturate at the effort, the null motion respects the velocity limits, a drive faults past them
+
+
+class SafetyMode(StrEnum):
+    """What `[safety]` does with the body region's permissible speed (docs/safety.md)."""
+
+    OFF = "off"  # the nominal path timing
+    LIMIT = "limit"  # the path speed is scaled online so that the predicted transient peak stays under the limit
 
 
 class Status(StrEnum):
@@ -92,4 +100,5 @@ PLANTS: tuple[str, ...] = tuple(x.value for x in PlantKind)
 WALL_MODELS: tuple[str, ...] = tuple(x.value for x in WallModel)
 SENSOR_PRESETS: tuple[str, ...] = tuple(x.value for x in SensorPreset)
 DRIVES: tuple[str, ...] = tuple(x.value for x in Drives)
+SAFETY_MODES: tuple[str, ...] = tuple(x.value for x in SafetyMode)
 STATUSES: tuple[str, ...] = tuple(x.value for x in Status)

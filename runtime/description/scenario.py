@@ -10,14 +10,15 @@ import hashlib
 import json
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
+from functools import lru_cache
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
 from nullimpact.build.layouts import MAX_DELAY
-from nullimpact.description import sensors, spatial_setup
+from nullimpact.description import body_model, sensors, spatial_setup
 from nullimpact.description import validation as v
 from nullimpact.description.builtin import is_spatial_robot
 from nullimpact.description.chain_store import load_chain, resolve_spatial
@@ -28,6 +29,7 @@ from nullimpact.vocab import (  # noqa: F401 (re-exported)
     DRIVES,
     NULL_FLOWS,
     PLANTS,
+    SAFETY_MODES,
     SENSOR_PRESETS,
     STRATEGIES,
     WALL_MODELS,
@@ -35,6 +37,7 @@ from nullimpact.vocab import (  # noqa: F401 (re-exported)
     NullFlow,
     PlantKind,
     RobotKind,
+    SafetyMode,
     SensorPreset,
     Strategy,
     WallModel,
@@ -63,6 +66,8 @@ class Wall:
     hc_exponent: float = 1.5  # n of k δⁿ + λ δⁿ δ̇ (Hertz)
     hc_damping: float = 0.0  # λ (N s/m^(n+1)); λ = 1.5 α k for a restitution e ≈ 1 − α v (Marhefka and Orin 1999)
     slip_velocity: float = 0.01  # m/s: ε of the regularised Coulomb law (|F_t| = μ F_n at slip ≫ ε)
+    region: str = ""  # model "body": the body region (its k replaces `stiffness`; its m_H recoils)
+    body_model: str = ""  # model "body": a body model TOML ("": the shipped ISO/TS 15066 Annex A one)
 
 
 @dataclass(frozen=True)
@@ -134,6 +139,41 @@ def preset_sensor(preset: str, m: int, seed: int = 0) -> Sensor:
     return Sensor(preset, f.noise_std, (f.bias,) * m, f.cutoff_hz, f.delay, f.resolution, seed)
 
 
+DEFAULT_CONE_DEG = 45.0
+"""The half-angle of the possible contact normals around the path: the unknown-wall study's
+largest angle between the path and the wall's inward normal."""
+
+
+@dataclass(frozen=True)
+class Safety:
+    """`[safety]`: the body region the approach must be safe for, and whether the path speed is
+    limited to its permissible transient speed (docs/safety.md)."""
+
+    mode: str = SafetyMode.OFF  # SAFETY_MODES
+    region: str = ""  # the body region ("": the wall's, with wall.model = "body")
+    body_model: str = ""  # a body model TOML ("": the shipped one)
+    cone_deg: float = DEFAULT_CONE_DEG  # θ: the contact normal lies within θ of the path direction
+    margin: float = 0.1  # the share of the transient limit kept in reserve
+
+
+@lru_cache(maxsize=16)
+def _body_model(path: str) -> body_model.BodyModel:
+    return body_model.load_body_model(path or None)
+
+
+def resolve_region(name: str, model_path: str, source: str, key: str) -> body_model.BodyRegion:
+    """The region `name` of the body model at `model_path` ("" the shipped one), or one line naming `key`."""
+    model_key = key.rsplit(".", 1)[0] + ".body_model"
+    try:
+        model = _body_model(model_path)
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {model_key}: {exc}") from None
+    try:
+        return model.region(name, key)
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+
+
 @dataclass(frozen=True)
 class Scenario:
     robot: RobotSpec | SpatialChain = DDARM_II
@@ -148,6 +188,7 @@ class Scenario:
     plant: str = "embedded"  # PLANTS
     q0_seed: tuple[float, ...] | None = None  # spatial: IPOPT's start for q0 = "optimal" (None: the robot's)
     sensor: Sensor = field(default_factory=Sensor)
+    safety: Safety = field(default_factory=Safety)
 
     @property
     def spatial(self) -> bool:
@@ -181,6 +222,20 @@ class Scenario:
         """Whether the control law needs J_a: the paper's flow does; the stable flow's law is basis-free."""
         return self.gains.null_flow == NullFlow.PAPER
 
+    @property
+    def contact_region(self) -> body_model.BodyRegion | None:
+        """The body region the wall is (`wall.model = "body"`), else None."""
+        if self.wall.model != WallModel.BODY:
+            return None
+        return resolve_region(self.wall.region, self.wall.body_model, "scenario", "wall.region")
+
+    @property
+    def safety_region(self) -> body_model.BodyRegion | None:
+        """The body region of `[safety]` (its own, else the wall's), None when neither names one."""
+        if self.safety.region:
+            return resolve_region(self.safety.region, self.safety.body_model, "scenario", "safety.region")
+        return self.contact_region
+
     def initial_index_direction(self) -> np.ndarray:
         """u at t = 0: the wall normal for the oracle, else the commanded direction."""
         return np.asarray(self.wall.normal, float) if self.strategy == Strategy.NORMAL else self.direction
@@ -196,7 +251,7 @@ class Scenario:
         if self.q0_seed is not None:
             d["q0_seed"] = list(self.q0_seed)
         keys = SPATIAL_FIELDS if self.spatial else FIELDS  # a planar scenario has no spatial-only keys
-        for name in ("wall", "trajectory", "gains", "timing", "limits", "sensor"):
+        for name in ("wall", "trajectory", "gains", "timing", "limits", "sensor", "safety"):
             d[name] = {k: list(x) if isinstance(x, tuple) else x for k, x in asdict(getattr(self, name)).items()
                        if k in keys[name]}
         return d
@@ -223,6 +278,12 @@ def _unit(size: int) -> Check:
     return lambda x, source, path: v.unit_vector(x, source, path, size)
 
 
+def _text(value: Any, source: str, path: str) -> str:
+    if not isinstance(value, str):
+        raise v.fail(source, path, value, "a string")
+    return value
+
+
 def _flag(value: Any, source: str, path: str) -> bool:
     if not isinstance(value, bool):
         raise v.fail(source, path, value, "true or false")
@@ -246,6 +307,8 @@ def fields(m: int = 2) -> dict[str, dict[str, Check]]:
             "hc_exponent": _num("", gt=0, le=10),
             "hc_damping": _num("N s/m^(n+1)", ge=0, le=1e15),
             "slip_velocity": _num("m/s", gt=0, le=10),
+            "region": _text,
+            "body_model": _text,
         },
         "trajectory": {
             "start": _vec("m", m, ge=-MAX_COORDINATE, le=MAX_COORDINATE),
@@ -279,6 +342,13 @@ def fields(m: int = 2) -> dict[str, dict[str, Check]]:
             "delay": lambda x, source, path: v.integer(x, source, path, ge=0, le=MAX_DELAY),
             "resolution": _num("N", ge=0, le=1e6),
             "seed": lambda x, source, path: v.integer(x, source, path, ge=0, le=2**63 - 1),
+        },
+        "safety": {
+            "mode": lambda x, source, path: v.choice(x, SAFETY_MODES, source, path),
+            "region": _text,
+            "body_model": _text,
+            "cone_deg": _num("degrees", gt=0, lt=90),
+            "margin": _num("", ge=0, lt=1),
         },
     }
     if m == 3:
@@ -325,7 +395,7 @@ def _values(data: Mapping[str, Any], name: str, defaults: Mapping[str, Any], sou
 def scenario_from_dict(data: Mapping[str, Any], source: str = "scenario", base_dir: Path | None = None) -> Scenario:
     """Validate a scenario table (TOML layout) on top of the defaults."""
     top = ("plant", "strategy", "q0", "q0_seed", "robot", "wall", "trajectory", "gains", "timing", "impact", "limits",
-           "sensor")
+           "sensor", "safety")
     v.check_keys(data, top, source, "")
     robot: RobotSpec | SpatialChain = DDARM_II
     if "robot" in data:
@@ -352,6 +422,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "scenario", base_d
     m = robot.task_dim
     table = SPATIAL_FIELDS if m == 3 else FIELDS
     wall = Wall(**_values(data, "wall", asdict(base.wall), source, table))
+    wall = replace(wall, body_model=_relative(wall.body_model, base_dir))
     plant = v.choice(data.get("plant", base.plant), PLANTS, source, "plant")
     check_plant(plant, wall.model, source, spatial=m == 3)
     traj = Trajectory(**_values(data, "trajectory", asdict(base.trajectory), source, table))
@@ -380,7 +451,40 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "scenario", base_d
         _check_inside(cast(SpatialChain, robot), q0, source, "q0")
     sensor = _sensor(data, m, source, table)
     _check_timing(wall, timing, sensor, source)
-    return Scenario(robot, wall, traj, gains, timing, limits, strategy, threshold, q0, plant, seed, sensor)
+    safety = Safety(**_values(data, "safety", asdict(base.safety), source, table))
+    safety = replace(safety, body_model=_relative(safety.body_model, base_dir))
+    _check_regions(wall, safety, source)
+    return Scenario(robot, wall, traj, gains, timing, limits, strategy, threshold, q0, plant, seed, sensor, safety)
+
+
+def _relative(path: str, base_dir: Path | None) -> str:
+    """A body-model path of a scenario file, relative to the file."""
+    if not path or base_dir is None or Path(path).is_absolute():
+        return path
+    return str(base_dir / path)
+
+
+def _check_regions(wall: Wall, safety: Safety, source: str) -> None:
+    """The body regions exist, and a speed limit has a region where transient contact is permitted."""
+    if wall.model == WallModel.BODY:
+        if not wall.region:
+            raise v.fail(source, "wall.region", wall.region, 'a body region with wall.model = "body" (e.g. "hands and fingers")')
+        resolve_region(wall.region, wall.body_model, source, "wall.region")
+        if wall.damping != 0:
+            raise v.fail(source, "wall.damping", wall.damping, '0 with wall.model = "body" (its damping is wall.hc_damping)')
+    elif wall.region:
+        raise v.fail(source, "wall.region", wall.region, f'"" with wall.model = "{wall.model}" (a region is a "body" wall\'s)')
+    if safety.region:
+        region = resolve_region(safety.region, safety.body_model, source, "safety.region")
+    elif wall.model == WallModel.BODY:
+        region = resolve_region(wall.region, wall.body_model, source, "wall.region")
+    elif safety.mode == SafetyMode.LIMIT:
+        raise v.fail(source, "safety.region", safety.region, 'a body region with safety.mode = "limit" (or a wall.model = "body")')
+    else:
+        return
+    if safety.mode == SafetyMode.LIMIT and region.transient_force is None:
+        raise v.fail(source, "safety.region", region.name, "a region where transient contact is permitted "
+                     "(ISO/TS 15066 allows none for the skull, forehead and face: no speed is safe there)")
 
 
 def _limits(data: Mapping[str, Any], base: Limits, source: str, table: Mapping[str, Mapping[str, Check]]) -> Limits:
@@ -563,7 +667,7 @@ def default_toml(s: Scenario | None = None, robot_name: str | None = None) -> st
         lines[4] = f"# robot: the [robot] table below ({s.robot.name}{f', from {robot_name}' if robot_name else ''})"
     if robot_table:
         lines += robot_table + [""]
-    for section in ("wall", "trajectory", "gains", "timing", "impact", "limits", "sensor"):
+    for section in ("wall", "trajectory", "gains", "timing", "impact", "limits", "sensor", "safety"):
         lines.append(f"[{section}]")
         for k, x in d[section].items():
             lines.append(f"{k} = {fmt(x)}")

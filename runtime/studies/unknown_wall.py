@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from nullimpact.description.scenario import STRATEGIES, Scenario
+from nullimpact.description.scenario import DEFAULT_CONE_DEG, STRATEGIES, Scenario
 from nullimpact.sweeps.spec import SweepSpec, sweep_from_dict
 
 UNKNOWN_WALL: dict[str, Any] = {
@@ -21,7 +21,7 @@ UNKNOWN_WALL: dict[str, Any] = {
         "parameters": {
             "wall.angle_deg": {"min": -80.0, "max": -10.0},
             "wall.distance": {"min": 0.10, "max": 0.25},
-            "trajectory.alpha_deg": {"min": -45.0, "max": 45.0},
+            "trajectory.alpha_deg": {"min": -DEFAULT_CONE_DEG, "max": DEFAULT_CONE_DEG},
         },
     },
 }
@@ -29,7 +29,7 @@ UNKNOWN_WALL: dict[str, Any] = {
 
 
 SPATIAL_UNKNOWN_WALL_PARAMETERS = {
-    "trajectory.alpha_deg": {"min": 0.0, "max": 45.0},
+    "trajectory.alpha_deg": {"min": 0.0, "max": DEFAULT_CONE_DEG},
     "trajectory.beta_deg": {"min": 0.0, "max": 360.0},
     "wall.tilt_deg": {"min": 0.0, "max": 30.0},
     "wall.azimuth_deg": {"min": 0.0, "max": 360.0},
