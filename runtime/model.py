@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from nullimpact.build.layouts import Layout
+from nullimpact.build.layouts import PARTNER_STATE, PATH_STATE, Layout
 from nullimpact.build.library import Library, LibraryError
 from nullimpact.description.planar import robot_from_dict
 from nullimpact.description.robot import Robot
@@ -197,8 +197,10 @@ class Model:
     def control(
         self, q: np.ndarray, qd: np.ndarray, t: float, u: np.ndarray, theta: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
-        """KD-JSD torque τ and the control-log row at (q, q̇, t) for index direction u."""
-        return self.library["control"](q, qd, t, u, theta)
+        """KD-JSD torque τ and the control-log row at (q, q̇, t) for index direction u (on the
+        nominal path; a paced path's state is the period's)."""
+        tau, row = self.library["control"](q, qd, t, u, theta, np.zeros(PATH_STATE))[:2]
+        return tau, row
 
     def forward_dynamics(
         self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, theta: np.ndarray
@@ -209,8 +211,10 @@ class Model:
     def rk4_period(
         self, x: np.ndarray, tau: np.ndarray, t: float, theta: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
-        """One control period of RK4 substeps with τ held: (x_next, substep log)."""
-        return self.library["rk4_period"](x, tau, t, theta)
+        """One control period of RK4 substeps with τ held, against the fixed wall (the contact
+        partner starting at rest) on the nominal path: (x_next, substep log)."""
+        x_next, _, log = self.library["rk4_period"](x, np.zeros(PARTNER_STATE), tau, t, np.zeros(PATH_STATE), theta)
+        return x_next, log
 
     def period(
         self, x: np.ndarray, z: np.ndarray, theta: np.ndarray, noise: np.ndarray | None = None

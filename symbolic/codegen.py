@@ -184,6 +184,13 @@ def _flat(value: ca.DM) -> list[float]:
     return [float(v) for v in np.asarray(ca.DM(value).full()).ravel(order="F")]
 
 
+PATH_PROBE = np.array([0.01, 0.2, 1.0])
+"""s, ṡ, s̈ of a paced path under way (m, m/s, m/s²)."""
+
+PARTNER_PROBE = np.array([-2e-4, -0.01])
+"""A partner recoiling: d, ḋ (m, m/s)."""
+
+
 def _probe(spec: Robot, functions: dict[str, ca.Function]) -> dict:
     """Known answers for the load check: every generated function at one point, by CasADi's
     interpreter (not by the C), so a compiler that changes any operation of any function is caught.
@@ -214,6 +221,8 @@ def _probe(spec: Robot, functions: dict[str, ca.Function]) -> dict:
             "trust_force": 2.0, "hc": 0.0, "hc_exponent": 1.5, "hc_damping": 0.0, "friction": 0.3,
             "slip_velocity": 0.01, "noise_std": 0.5, "bias": [0.1] * m, "lowpass": [0.2, 0.2, 0.6],
             "resolution": 0.01, "sense_delay": 1.0, "control_delay": 1.0, "speed_cap": 1.0,
+            "partner_inv_mass": 0.5, "speed_limit": 1.0, "limit_force": 250.0, "limit_stiffness": 7.5e4,
+            "limit_inv_mass": 1 / 0.6, "cone": 0.6, "limit_accel": 3.75, "limit_jerk": 57.7,
             **extra,
         }
         return np.concatenate([np.broadcast_to(np.asarray(values[name], float), (size,)) for name, size in theta_layout.fields])
@@ -221,8 +230,10 @@ def _probe(spec: Robot, functions: dict[str, ca.Function]) -> dict:
     memory = layouts(spec)["memory"]
 
     def z(time: float, periods: float, lines: float) -> np.ndarray:
-        """A memory: u, not impacted, the sensor's filter and delay lines at `lines` N (N m)."""
-        values = {"u": u, "impacted": 0.0, "t": time, "periods": periods}
+        """A memory: u, not impacted, the sensor's filter and delay lines at `lines` N (N m); a
+        paced path under way and a recoiling partner, or both at rest for lines = 0."""
+        values = {"u": u, "impacted": 0.0, "t": time, "periods": periods, "path": PATH_PROBE * bool(lines),
+                  "partner": PARTNER_PROBE * bool(lines)}
         return np.concatenate([np.atleast_1d(np.asarray(values[name], float)) if name in values else np.full(size, lines)
                                for name, size in memory.fields])
 
@@ -233,6 +244,7 @@ def _probe(spec: Robot, functions: dict[str, ca.Function]) -> dict:
         "q": q, "qd": qd, "tau": tau, "u": u, "t": np.array([t]), "kappa": np.array([kappa]), "dt": np.array([dt]),
         "theta": contact, "x": np.concatenate([q, qd]), "z": z(t, 3.0, 5.0), "cap": np.array([1.0]),
         "noise": rng.normal(size=m), "f": rng.normal(size=m) * 5.0, "p": tip, "pdot": rng.normal(size=m) * 0.3,
+        "path": PATH_PROBE, "arc": PATH_PROBE, "s": PATH_PROBE[:1], "partner": PARTNER_PROBE,
     }
     flows = [name for name in NULL_FLOWS if flow_kernel(name) in functions]
     variants: dict[str, list[dict[str, np.ndarray]]] = {

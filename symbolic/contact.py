@@ -8,7 +8,12 @@ both clipped at zero: the wall pushes, never pulls.
 
 Friction: regularised Coulomb, F_t = −μ φ v_t / √(‖v_t‖² + ε²), with v_t the slip velocity in the
 wall's plane. ‖F_t‖ < μ φ always, opposite to the slip, and smooth, so RK4 sees no switch.
-docs/sensing.md, "Walls".
+A body region (`wall.model = "body"`): the half-plane is the surface of a free mass m_H behind the
+region's spring k (the linear law, with optional Hunt–Crossley damping), displaced by d along
+the normal; the contact's reaction −φ pushes it, m_H d̈ = −φ, so it recoils. 1/m_H = 0 is the fixed
+wall exactly (d stays 0, and gap − 0 is the gap).
+
+docs/sensing.md, "Walls"; docs/safety.md.
 """
 
 from __future__ import annotations
@@ -57,8 +62,18 @@ def friction_force(magnitude: ca.SX, velocity: ca.SX, normal: ca.SX, law: WallLa
     return scale * slip
 
 
-def wall_force(p: ca.SX, pdot: ca.SX, point: ca.SX, normal: ca.SX, law: WallLaw) -> ca.SX:
-    """The force on the end-effector from the wall through `point` with unit `normal` (free side
-    (p − point)·n > 0): φ n + F_t."""
+def wall_contact(p: ca.SX, pdot: ca.SX, point: ca.SX, normal: ca.SX, law: WallLaw) -> tuple[ca.SX, ca.SX]:
+    """(F, φ): the force on the end-effector from the wall through `point` with unit `normal`
+    (free side (p − point)·n > 0), φ n + F_t, and its normal part φ."""
     magnitude = normal_force(ca.dot(p - point, normal), ca.dot(pdot, normal), law)
-    return magnitude * normal + friction_force(magnitude, pdot, normal, law)
+    return magnitude * normal + friction_force(magnitude, pdot, normal, law), magnitude
+
+
+def wall_force(p: ca.SX, pdot: ca.SX, point: ca.SX, normal: ca.SX, law: WallLaw) -> ca.SX:
+    """The force of `wall_contact` alone."""
+    return wall_contact(p, pdot, point, normal, law)[0]
+
+
+def partner_acceleration(magnitude: ca.SX, inv_mass: ca.SX) -> ca.SX:
+    """d̈ of the contact partner (a body region of mass 1/inv_mass) under the reaction −φ."""
+    return -magnitude * inv_mass

@@ -29,11 +29,19 @@ from typing import Any, cast
 import casadi as ca
 
 from nullimpact.build.key import BuildOptions
-from nullimpact.build.layouts import Layout, control_layout, memory_layout, substep_layout, theta_layout
+from nullimpact.build.layouts import (
+    PARTNER_STATE,
+    PATH_STATE,
+    Layout,
+    control_layout,
+    memory_layout,
+    substep_layout,
+    theta_layout,
+)
 from nullimpact.description.planar import RobotSpec
 from nullimpact.description.robot import Robot
 from nullimpact.description.urdf_chain import SpatialChain
-from nullimpact.symbolic import contact, kdjsd, sensing, trajectory
+from nullimpact.symbolic import contact, kdjsd, pacing, sensing, trajectory
 from nullimpact.symbolic.models.interface import ModelExpressions, kinetic_energy
 from nullimpact.symbolic.models.planar import build_arm, impact_index, planar_plant
 from nullimpact.symbolic.models.spatial import body_points, build_spatial
@@ -48,6 +56,10 @@ def _gains(th: dict) -> kdjsd.Gains:
 
 def _wall(p: ca.SX, pdot: ca.SX, th: dict) -> ca.SX:
     return contact.wall_force(p, pdot, th["wall_point"], th["wall_normal"], contact.WallLaw.from_theta(th))
+
+
+NO_PARTNER = ca.SX.zeros(2)
+"""The contact partner at rest where it started: the fixed wall's (d, ḋ)."""
 
 
 def _null_outputs(null: kdjsd.NullTerms, n: int) -> list[ca.SX]:
@@ -80,7 +92,7 @@ class ModelKit:
     dec: kdjsd.Decomposition
     theta: Layout
     memory: Layout
-    dynamics: Callable  # (q, qd, tau, th) -> (q̈, p, F) at any SX arguments (the plant)
+    dynamics: Callable  # (q, qd, tau, th, partner) -> (q̈, p, F, φ) at any SX arguments (the plant; partner = (d, ḋ))
     gravity: bool  # the plant has g, so the law adds it (τ = M q̈* + h + g)
     tau_max: tuple[float, ...] | None = None  # drive limits (spatial: URDF efforts), for `torque_clip`
     points: Callable | None = None  # q -> 3×k points to draw the arm (spatial only)
@@ -97,8 +109,17 @@ class ModelKit:
 def _planar_kit(spec: RobotSpec) -> ModelKit:
     arm = build_arm(spec)
 
-    def dynamics(q, qd, tau, th):
-        return planar_plant(spec, q, qd, tau, lambda p, pdot: _wall(p, pdot, th))
+    def dynamics(q, qd, tau, th, partner):
+        normal, phi = th["wall_normal"], []
+
+        def wall(p, pdot):  # the wall's surface displaced by d along its normal, moving at ḋ
+            force, magnitude = contact.wall_contact(p - partner[0] * normal, pdot - partner[1] * normal,
+                                                    th["wall_point"], normal, contact.WallLaw.from_theta(th))
+            phi.append(magnitude)
+            return force
+
+        qdd, p, force = planar_plant(spec, q, qd, tau, wall)
+        return qdd, p, force, phi[0]
 
     return ModelKit(arm, kdjsd.decompose(arm), theta_layout(2), memory_layout(2, spec.n), dynamics, False)
 
@@ -110,12 +131,16 @@ def _spatial_kit(chain: SpatialChain) -> ModelKit:
     plant = plant_dynamics(chain)
     fk = ca.Function("fk", [model.q], [model.p])  # for the log row only (the plant needs no world pose)
 
-    def dynamics(q, qd, tau, th):
-        law = contact.WallLaw.from_theta(th)
-        qdd, force = plant(q, qd, tau, th["wall_normal"], th["wall_point"],
-                           lambda gap, speed: contact.normal_force(gap, speed, law),
+    def dynamics(q, qd, tau, th, partner):
+        law, phi = contact.WallLaw.from_theta(th), []
+
+        def magnitude(gap, speed):  # against the partner's surface, displaced by d and moving at ḋ
+            phi.append(contact.normal_force(gap - partner[0], speed - partner[1], law))
+            return phi[0]
+
+        qdd, force = plant(q, qd, tau, th["wall_normal"], th["wall_point"], magnitude,
                            lambda phi, v, n: contact.friction_force(phi, v, n, law))
-        return qdd, fk(q), force
+        return qdd, fk(q), force, phi[0]
 
     gravity = any(chain.gravity)
     efforts = tuple(float(j.effort) for j in chain.joints)
@@ -213,8 +238,11 @@ def build_functions(spec: Robot, options: BuildOptions, prefix: str) -> dict[str
     out["desired"] = fn(
         "desired", [t, theta], [p_d, pd_dot, pd_ddot], ["t", "theta"], ["p_d", "pd_dot", "pd_ddot"]
     )
-    qdd, _, force = kit.dynamics(q, qd, tau, th)
+    qdd, _, force, _ = kit.dynamics(q, qd, tau, th, NO_PARTNER)
     out["contact_force"] = fn("contact_force", [q, qd, theta], [force], ["q", "qd", "theta"], ["F"])
+    partner = ca.SX.sym("partner", 2)
+    out["partner_force"] = fn("partner_force", [q, qd, partner, theta], [kit.dynamics(q, qd, tau, th, partner)[2]],
+                              ["q", "qd", "partner", "theta"], ["F"])
     point, velocity = ca.SX.sym("p", m), ca.SX.sym("pdot", m)  # the law on a point (the MuJoCo plant's wall)
     out["wall_law"] = fn("wall_law", [point, velocity, theta], [_wall(point, velocity, th)], ["p", "pdot", "theta"], ["F"])
     out["forward_dynamics"] = fn(
@@ -280,7 +308,9 @@ def _null_terms_stable(kernel: ca.Function, n: int, m: int, prefix: str, name: s
 
 
 def _control_law(kit: ModelKit, th: dict, theta, u, t, prefix: str) -> ca.Function:
-    """Kernel: τ and the control-log row from the state, the path and a flow's null terms.
+    """Kernel: τ and the control-log row from the state, the path and a flow's null terms; the
+    paced path's next state and the sample's arc (pacing.pace: the speed limit reads Λ⁻¹, which
+    the law has already).
 
     τ = M q̈* + h, plus the model's own g when the plant has gravity (spatial.md).
     """
@@ -291,18 +321,24 @@ def _control_law(kit: ModelKit, th: dict, theta, u, t, prefix: str) -> ca.Functi
     nu, nu_d, nu_d_dot, zhat_dot_qd, index, track_a, track_b, basis_free = null_in
     null = kdjsd.NullTerms(nu=nu, nu_d=nu_d, nu_d_dot=nu_d_dot, Zhat_dot_qd=zhat_dot_qd, index=index, grad=None,
                            tracking=(track_a, track_b), basis_free=basis_free)
-    p_d, pd_dot, pd_ddot = trajectory.desired(t, th["start"], th["direction"], th["speed"], th["ramp_time"])
-    law = kdjsd.control_law(arm, dec, _gains(th), u, p_d, pd_dot, pd_ddot, null)
+    path = ca.SX.sym("path", PATH_STATE)
+    ref = pacing.pace(t, arm.Linv, path, th)
+    law = kdjsd.control_law(arm, dec, _gains(th), u, ref.p_d, ref.pd_dot, ref.pd_ddot, null)
     tau = law.tau + arm.g if kit.gravity else law.tau
     ctrl_row = ca.vertcat(tau, u, index, nu, nu_d, kdjsd.condition(dec.Ja), kdjsd.condition(arm.Linv))
     assert ctrl_row.shape[0] == control_layout(n, m).size - m - n  # the period appends F sensed, τ applied
     return _function(
         f"{prefix}_control_law",
-        [arm.q, arm.qd, t, u, theta, *null_in],
-        [tau, ctrl_row],
-        ["q", "qd", "t", "u", "theta", *NULL_OUTPUTS[:LAW_INPUTS]],
-        ["tau", "log_ctrl"],
+        [arm.q, arm.qd, t, u, theta, path, *null_in],
+        [tau, ctrl_row, ref.path_next, ref.arc],
+        ["q", "qd", "t", "u", "theta", "path", *NULL_OUTPUTS[:LAW_INPUTS]],
+        CONTROL_OUTPUTS,
     )
+
+
+CONTROL_OUTPUTS = ["tau", "log_ctrl", "path_next", "arc"]
+"""What `control_law` and `control` return: τ, the law's log row, the paced path's next state and
+the sample's (s, ṡ, s̈ held) for the plant's log."""
 
 
 def _flow_then_law(law: ca.Function, flow: ca.Function, kit: ModelKit, name: str, fuse: bool) -> ca.Function:
@@ -311,12 +347,15 @@ def _flow_then_law(law: ca.Function, flow: ca.Function, kit: ModelKit, name: str
     MX function of two calls (for an MX flow, whose kernels fusing would inline)."""
     sym: Any = ca.SX if fuse else ca.MX  # SX or MX symbols: the same code builds either
     q, qd, t, u = sym.sym("q", kit.n), sym.sym("qd", kit.n), sym.sym("t"), sym.sym("u", kit.m)
-    theta = sym.sym("theta", kit.theta.size)
+    theta, path = sym.sym("theta", kit.theta.size), sym.sym("path", PATH_STATE)
     th = kit.theta.split(theta)
     null = flow(q, qd, u, th["kappa"], th["dt"], th.get("speed_cap", 0))
-    tau, row = law(q, qd, t, u, theta, *null[:LAW_INPUTS])
+    outs = law(q, qd, t, u, theta, path, *null[:LAW_INPUTS])
     make = _function if fuse else ca.Function
-    return make(name, [q, qd, t, u, theta], [tau, row], ["q", "qd", "t", "u", "theta"], ["tau", "log_ctrl"])
+    return make(name, [q, qd, t, u, theta, path], list(outs), CONTROL_INPUTS, CONTROL_OUTPUTS)
+
+
+CONTROL_INPUTS = ["q", "qd", "t", "u", "theta", "path"]
 
 
 FUSED_PLANAR_FLOWS = ("paper", "stable")
@@ -341,72 +380,80 @@ def _control(law: ca.Function, flows: dict[str, ca.Function], kit: ModelKit, pre
     """
     n = kit.n
     q, qd, t, u = ca.MX.sym("q", n), ca.MX.sym("qd", n), ca.MX.sym("t"), ca.MX.sym("u", kit.m)
-    theta = ca.MX.sym("theta", kit.theta.size)
+    theta, path = ca.MX.sym("theta", kit.theta.size), ca.MX.sym("path", PATH_STATE)
     th = split_mx(kit.theta, theta)
-    args, names = [q, qd, t, u, theta], ["q", "qd", "t", "u", "theta"]
+    args = [q, qd, t, u, theta, path]
     kernels = [_flow_then_law(law, flow, kit, f"{prefix}_control_{name.replace('-', '_')}", name in fused and flow.is_a("SXFunction"))
                for name, flow in flows.items()]
     if len(kernels) == 1:
-        tau, row = kernels[0](*args)
+        outs = kernels[0](*args)
     else:  # a C switch on the code; codes past the last select the last flow
-        tau, row = ca.Function.conditional(f"{prefix}_null_flow", kernels[:-1], kernels[-1])(th["null_flow"], *args)
-    return ca.Function(f"{prefix}_control", args, [tau, row], names, ["tau", "log_ctrl"])
+        outs = ca.Function.conditional(f"{prefix}_null_flow", kernels[:-1], kernels[-1])(th["null_flow"], *args)
+    return ca.Function(f"{prefix}_control", args, list(outs), CONTROL_INPUTS, CONTROL_OUTPUTS)
 
 
 def _rk4_step(kit: ModelKit, substeps: int, prefix: str) -> ca.Function:
-    """Kernel: one RK4 substep with τ held (x = [q; qd]) and the log row at its start.
+    """Kernel: one RK4 substep with τ held (x = [q; qd], the contact partner (d, ḋ) beside it) and
+    the log row at its start (p_d at time t, or at arc length s when the path is paced).
 
     The four stages inline the forward dynamics (O(n) each for long chains); the log row's
-    tip position and wall force share the first stage's kinematics.
+    tip position and wall force share the first stage's kinematics. The partner is integrated
+    with the arm, m_H d̈ = −φ (contact.partner_acceleration; 1/m_H = 0 leaves it at rest).
     """
     n = kit.n
     x0 = ca.SX.sym("x", 2 * n)
+    partner0 = ca.SX.sym("partner", PARTNER_STATE)
     tau = ca.SX.sym("tau", n)
-    t = ca.SX.sym("t")
+    t, s = ca.SX.sym("t"), ca.SX.sym("s")
     theta = ca.SX.sym("theta", kit.theta.size)
     th = kit.theta.split(theta)
     h = th["dt"] / substeps
 
-    def rhs(x):
+    def rhs(x, partner):
         q, qd = x[:n], x[n:]
-        qdd, p, force = kit.dynamics(q, qd, tau, th)
-        return ca.vertcat(qd, qdd), p, force
+        qdd, p, force, phi = kit.dynamics(q, qd, tau, th, partner)
+        partner_rate = ca.vertcat(partner[1], contact.partner_acceleration(phi, th["partner_inv_mass"]))
+        return ca.vertcat(qd, qdd), partner_rate, p, force
 
-    k1, p, force = rhs(x0)
-    k2 = rhs(x0 + 0.5 * h * k1)[0]
-    k3 = rhs(x0 + 0.5 * h * k2)[0]
-    k4 = rhs(x0 + h * k3)[0]
+    k1, l1, p, force = rhs(x0, partner0)
+    k2, l2 = rhs(x0 + 0.5 * h * k1, partner0 + 0.5 * h * l1)[:2]
+    k3, l3 = rhs(x0 + 0.5 * h * k2, partner0 + 0.5 * h * l2)[:2]
+    k4, l4 = rhs(x0 + h * k3, partner0 + h * l3)[:2]
     x = x0 + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    p_d = trajectory.desired(t, th["start"], th["direction"], th["speed"], th["ramp_time"])[0]
-    row = ca.vertcat(x0, p, p_d, force)
+    partner_next = partner0 + h / 6 * (l1 + 2 * l2 + 2 * l3 + l4)
+    row = ca.vertcat(x0, p, pacing.logged_target(t, s, th), force)
     assert row.shape[0] == substep_layout(n, kit.m).size
     return _function(
-        f"{prefix}_rk4_step", [x0, tau, t, theta], [x, row], ["x", "tau", "t", "theta"], ["x_next", "log_sub"]
+        f"{prefix}_rk4_step", [x0, partner0, tau, t, s, theta], [x, partner_next, row],
+        ["x", "partner", "tau", "t", "s", "theta"], ["x_next", "partner_next", "log_sub"]
     )
 
 
 def _rk4_period(step: ca.Function, kit: ModelKit, substeps: int, prefix: str) -> ca.Function:
-    """MX: `substeps` calls of `rk4_step`; substep j starts at t + j·dt/substeps.
+    """MX: `substeps` calls of `rk4_step`; substep j starts at t + j·dt/substeps (and at arc length
+    s + ṡτ + s̈τ²/2 of the sample's `arc`, τ = j·dt/substeps, for the log of a paced path).
 
     Unrolled calls, not `mapaccum`: each call reads τ and θ in place (a map would first copy
     them once per substep), and the C grows by one call site per substep, not by a kernel.
     """
     n = kit.n
     x = ca.MX.sym("x", 2 * n)
+    partner = ca.MX.sym("partner", PARTNER_STATE)
     tau = ca.MX.sym("tau", n)
     t0 = ca.MX.sym("t")
+    arc = ca.MX.sym("arc", PATH_STATE)
     theta = ca.MX.sym("theta", kit.theta.size)
     h = split_mx(kit.theta, theta)["dt"] / substeps
-    x0, rows = x, []
+    x0, partner0, rows = x, partner, []
     for j in range(substeps):
-        x, row = step(x, tau, t0 + j * h, theta)
+        x, partner, row = step(x, partner, tau, t0 + j * h, pacing.arc_at(arc, j * h), theta)
         rows.append(row)
     return ca.Function(
         f"{prefix}_rk4_period",
-        [x0, tau, t0, theta],
-        [x, ca.horzcat(*rows)],
-        ["x", "tau", "t", "theta"],
-        ["x_next", "log_sub"],
+        [x0, partner0, tau, t0, arc, theta],
+        [x, partner, ca.horzcat(*rows)],
+        ["x", "partner", "tau", "t", "arc", "theta"],
+        ["x_next", "partner_next", "log_sub"],
     )
 
 
@@ -438,7 +485,8 @@ def _actuate(kit: ModelKit, prefix: str) -> ca.Function:
 
 
 def _period(f: dict[str, ca.Function], kit: ModelKit, prefix: str) -> ca.Function:
-    """MX: sense, switch the index direction (eq. 18), control, actuate, integrate one period.
+    """MX: sense, switch the index direction (eq. 18), control (and pace the path), actuate,
+    integrate one period (the arm and its contact partner).
 
     The sensor reads the true force at the sample with this period's noise samples `noise`
     (unit variance; theta's σ scales them); the log keeps the demanded τ, the force the
@@ -451,12 +499,13 @@ def _period(f: dict[str, ca.Function], kit: ModelKit, prefix: str) -> ca.Functio
     th = split_mx(kit.theta, theta)
     mem = split_mx(kit.memory, z)
     q, qd, t = x[:n], x[n:], mem["t"]
-    force = f["contact_force"](q, qd, theta)
+    force = f["partner_force"](q, qd, mem["partner"], theta)
     read, u, impacted, sensor_in, sensor_out, force_line = f["sense"](force, noise, z, theta)
-    tau, ctrl_row = f["control"](q, qd, t, u, theta)
+    tau, ctrl_row, path_next, arc = f["control"](q, qd, t, u, theta, mem["path"])
     applied, torque_line = f["actuate"](tau, z, theta)
-    x_next, log_sub = f["rk4_period"](x, applied, t, theta)
-    z_next = ca.vertcat(u, impacted, t + th["dt"], sensor_in, sensor_out, force_line, torque_line, mem["periods"] + 1)
+    x_next, partner_next, log_sub = f["rk4_period"](x, mem["partner"], applied, t, arc, theta)
+    z_next = ca.vertcat(u, impacted, t + th["dt"], sensor_in, sensor_out, force_line, torque_line, mem["periods"] + 1,
+                        path_next, partner_next)
     return ca.Function(
         f"{prefix}_period",
         [x, z, theta, noise],

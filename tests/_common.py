@@ -43,9 +43,15 @@ def paper_theta(m, **overrides) -> np.ndarray:
 
 
 IDEAL_WORLD = dict(trust_force=1.0, hc=0.0, hc_exponent=1.5, hc_damping=0.0, friction=0.0, slip_velocity=0.01,
-                   noise_std=0.0, bias=0.0, lowpass=[1.0, 0.0, 0.0], resolution=0.0, sense_delay=0.0, control_delay=0.0)
-"""The theta fields of the paper's ideal world: a linear frictionless wall, the true force read
-at once, the torque acting at once (a threshold-sized trust force: the paper's switch)."""
+                   noise_std=0.0, bias=0.0, lowpass=[1.0, 0.0, 0.0], resolution=0.0, sense_delay=0.0, control_delay=0.0,
+                   partner_inv_mass=0.0, speed_limit=0.0, limit_stiffness=1.0, limit_accel=1.0, limit_jerk=1.0)
+"""The theta fields of the paper's ideal world: a linear frictionless fixed wall, the true force
+read at once, the torque acting at once (a threshold-sized trust force: the paper's switch), the
+nominal path (the speed limit off, its unused branch finite)."""
+
+
+TEXT_KEYS = ("normal", "model", "null_flow", "preset", "region", "body_model", "mode")
+"""Scenario keys that are not numbers (a unit vector, a choice, a name or a path)."""
 
 
 def initial_memory(m, u) -> np.ndarray:

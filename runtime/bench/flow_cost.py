@@ -62,19 +62,9 @@ def sensing_cost_row(model, sc, q0: np.ndarray) -> dict[str, float]:
     multiply-add), the rest as 1."""
     import casadi as ca
 
-    from nullimpact.build.key import BuildOptions
     from nullimpact.symbolic import contact
-    from nullimpact.symbolic.functions import build_functions
 
-    f = build_functions(model.robot, BuildOptions(substeps=model.substeps), "cost")
-
-    def ops(fn) -> float:
-        if not fn.is_a("SXFunction"):
-            return sum(ops(g) for g in fn.find_functions() if g.is_a("SXFunction"))
-        heavy = {ca.OP_POW, ca.OP_SQRT, ca.OP_DIV, ca.OP_CONSTPOW}
-        return float(sum(10 if fn.instruction_id(k) in heavy else 1 for k in range(fn.n_instructions())
-                         if fn.instruction_id(k) not in (ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_CONST, ca.OP_PARAMETER)))
-
+    f = _functions(model)
     m = model.task_dim
     p, pdot, point, normal = (ca.SX.sym(k, m) for k in ("p", "pdot", "point", "normal"))
     syms = [ca.SX.sym(k) for k in ("k", "d", "hc", "e", "lam", "mu", "eps")]
@@ -85,7 +75,65 @@ def sensing_cost_row(model, sc, q0: np.ndarray) -> dict[str, float]:
     old = ca.Function("old", [p, pdot, point, normal, *syms], [old_phi * normal])
     stage = ops(new) - ops(old)
     added = ops(f["sense"]) + ops(f["actuate"]) + 4 * model.substeps * stage
-    control = next(g for g in f["control"].find_functions() if g.name().endswith("control_paper"))
-    period = ops(control) + model.substeps * ops(f["rk4_step"]) + ops(f["contact_force"])
+    period = _period_ops(f, model)
     return {"sense_ops": ops(f["sense"]), "actuate_ops": ops(f["actuate"]), "wall_law_extra_ops": stage,
             "period_ops": period, "sensing_overhead": added / period}
+
+
+SPEED_LIMIT_OVERHEAD_TARGET = 0.10
+"""The speed limit (the worst reflected mass in the cone, the permissible speed, the paced path)
+may cost at most this share of a paper-flow period (issue 27)."""
+
+
+def speed_limit_cost_row(model, sc, q0: np.ndarray) -> dict[str, float]:
+    """What the speed limit adds to a paper-flow period, as a share of its weighted operations
+    (as `sensing_cost_row`): `pacing.pace` on a given Λ⁻¹ (the law computes Λ⁻¹ anyway), less the
+    nominal path it replaces; both run every period, the limit's switch only selects one."""
+    import casadi as ca
+
+    from nullimpact.build.layouts import theta_layout
+    from nullimpact.symbolic import pacing, trajectory
+
+    m = model.task_dim
+    theta = ca.SX.sym("theta", theta_layout(m).size)
+    th = theta_layout(m).split(theta)
+    linv, path, t = ca.SX.sym("linv", m, m), ca.SX.sym("path", 3), ca.SX.sym("t")
+    ref = pacing.pace(t, linv, path, th)
+    paced = ca.Function("paced", [t, linv, path, theta], [ref.p_d, ref.pd_dot, ref.pd_ddot, ref.path_next, ref.arc])
+    nominal = ca.Function("nominal", [t, theta],
+                          list(trajectory.desired(t, th["start"], th["direction"], th["speed"], th["ramp_time"])))
+    added = ops(paced) - ops(nominal)
+    period = _period_ops(_functions(model), model)
+    return {"speed_limit_ops": added, "speed_limit_overhead": added / period}
+
+
+def ops(fn) -> float:
+    """Weighted operations of a CasADi Function (SX kernels summed through MX calls): pow, sqrt and
+    division 10, the rest 1."""
+    import casadi as ca
+
+    if not fn.is_a("SXFunction"):
+        return sum(ops(g) for g in fn.find_functions() if g.is_a("SXFunction"))
+    heavy = {ca.OP_POW, ca.OP_SQRT, ca.OP_DIV, ca.OP_CONSTPOW}
+    return float(sum(10 if fn.instruction_id(k) in heavy else 1 for k in range(fn.n_instructions())
+                     if fn.instruction_id(k) not in (ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_CONST, ca.OP_PARAMETER)))
+
+
+def _functions(model) -> dict:
+    """The library's CasADi functions, rebuilt (cached per robot: the cost rows share them)."""
+    from nullimpact.build.key import BuildOptions
+    from nullimpact.symbolic.functions import build_functions
+
+    key = (model.robot, model.substeps)
+    if key not in _FUNCTIONS:
+        _FUNCTIONS[key] = build_functions(model.robot, BuildOptions(substeps=model.substeps), "cost")
+    return _FUNCTIONS[key]
+
+
+_FUNCTIONS: dict = {}
+
+
+def _period_ops(f: dict, model) -> float:
+    """A paper-flow period: the fused `control_paper` kernel, `substeps` RK4 substeps, the sample's force."""
+    control = next(g for g in f["control"].find_functions() if g.name().endswith("control_paper"))
+    return ops(control) + model.substeps * ops(f["rk4_step"]) + ops(f["partner_force"])

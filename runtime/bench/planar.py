@@ -38,7 +38,14 @@ from typing import Any, cast
 import numpy as np
 
 from nullimpact.bench.export import export_bench
-from nullimpact.bench.flow_cost import SENSING_OVERHEAD_TARGET, flow_cost_row, flow_periods_us, sensing_cost_row
+from nullimpact.bench.flow_cost import (
+    SENSING_OVERHEAD_TARGET,
+    SPEED_LIMIT_OVERHEAD_TARGET,
+    flow_cost_row,
+    flow_periods_us,
+    sensing_cost_row,
+    speed_limit_cost_row,
+)
 from nullimpact.bench.spatial import format_spatial, spatial_row
 from nullimpact.build.key import BuildOptions
 from nullimpact.description.planar import RobotSpec, tapered_arm
@@ -166,7 +173,7 @@ PLANT_TARGET_MS = 500.0
 
 def _mujoco_runs(case: _Case, rounds: int) -> dict:
     """Per-run ms of the same scenario on MuJoCo, each wall model (skipped without the extra)."""
-    from nullimpact.description.scenario import WALL_MODELS
+    from nullimpact.description.scenario import WALL_MODELS, WallModel
     from nullimpact.errors import ConfigError
     from nullimpact.plants import require_mujoco
 
@@ -178,7 +185,8 @@ def _mujoco_runs(case: _Case, rounds: int) -> dict:
 
     out = {}
     for wall in WALL_MODELS:
-        sc = replace(case.sc, plant="mujoco", wall=replace(case.sc.wall, model=wall))
+        region = "hands and fingers" if wall == WallModel.BODY else ""  # a body wall needs its region
+        sc = replace(case.sc, plant="mujoco", wall=replace(case.sc.wall, model=wall, region=region))
         sim = MujocoPlant(case.model)
         times = []
         for r in range(rounds + 1):  # round 0 is the warm-up
@@ -235,7 +243,8 @@ def _scaling_row(n: int, duration: float, tmp: Path) -> dict:
     runs = [sim.run(case.theta, case.x0, case.z0, case.periods, case.sc) for _ in range(4)]  # 1 warm-up
     return {"n": n, "codegen_clean_s": clean_s, "period_us": _period_us(case.model, case.theta, case.x0, case.z0),
             "run_ms": statistics.median(r.wall_time_s for r in runs[1:]) * 1e3, "status": runs[-1].status,
-            **flow_cost_row(case.model, case.sc, case.q0), **sensing_cost_row(case.model, case.sc, case.q0)}
+            **flow_cost_row(case.model, case.sc, case.q0), **sensing_cost_row(case.model, case.sc, case.q0),
+            **speed_limit_cost_row(case.model, case.sc, case.q0)}
 
 
 def period_exponent(rows: list[dict]) -> float | None:
@@ -333,6 +342,9 @@ def run_bench(rounds: int = 7, duration: float = 1.5, numpy_duration: float | No
             key = f"sensing_overhead_{'n' if isinstance(which, int) else ''}{which}"
             record[key] = row["sensing_overhead"]
             targets[key] = ("<=", SENSING_OVERHEAD_TARGET)
+        if "speed_limit_overhead" in row and which == "panda":
+            record["speed_limit_overhead_panda"] = row["speed_limit_overhead"]
+            targets["speed_limit_overhead_panda"] = ("<=", SPEED_LIMIT_OVERHEAD_TARGET)
     record["targets"] = {k: _target(record[k], op, lim) for k, (op, lim) in targets.items()}
     if record["period_exponent"] is None:
         record["targets"]["period_exponent"]["note"] = "no fit: the scaling rows need at least two sizes (--robots)"

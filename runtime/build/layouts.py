@@ -82,10 +82,23 @@ def theta_layout(m: int = 2) -> Layout:
             ("resolution", 1),  # N: the sensor's quantisation step (0: none)
             ("sense_delay", 1),  # control periods between the sensor's sample and the controller's read
             ("control_delay", 1),  # control periods between the controller's sample and the torque acting
+            ("partner_inv_mass", 1),  # 1/kg: 1/m_H of the body region the wall is (0: a fixed wall); it recoils along the normal
+            *SPEED_LIMIT_FIELDS,
             *spatial,
         )
     )
 
+
+SPEED_LIMIT_FIELDS: tuple[tuple[str, int], ...] = (
+    ("speed_limit", 1),  # 1: the path speed is limited to the region's permissible transient speed (symbolic/pacing.py)
+    ("limit_force", 1),  # N: the transient force the approach may reach, (1 − margin) × the region's limit
+    ("limit_stiffness", 1),  # N/m: the region's effective spring k
+    ("limit_inv_mass", 1),  # 1/kg: 1/m_H of the region
+    ("cone", 1),  # rad: the contact normal lies within this angle of the path direction
+    ("limit_accel", 1),  # m/s²: the paced path's largest acceleration
+    ("limit_jerk", 1),  # m/s³: and its largest jerk
+)
+"""The speed limit's parameters: in the runtime's theta and the exported controller's parameters alike."""
 
 MAX_DELAY = 10
 """The longest sensing or control delay (control periods) the generated period holds: the delay
@@ -96,9 +109,20 @@ period). The memory is logged every period, so each slot costs m + n doubles per
 def memory_layout(m: int = 2, n: int = 0) -> Layout:
     """Controller memory carried between periods: index direction, impact flag, time; then the
     sensor's filter state (its last input and output), the delay lines of the sensed force and of
-    the torque (slot j: j + 1 periods old; n = 0 leaves the torque line out) and the period count."""
+    the torque (slot j: j + 1 periods old; n = 0 leaves the torque line out) and the period count;
+    the paced path's arc length, speed and acceleration (symbolic/pacing.py), and the plant's
+    contact partner (a body region's displacement along the wall normal and its rate: plant state,
+    which the controller never reads)."""
     return Layout((("u", m), ("impacted", 1), ("t", 1), ("sensor_in", m), ("sensor_out", m),
-                   ("force_line", MAX_DELAY * m), ("torque_line", MAX_DELAY * n), ("periods", 1)))
+                   ("force_line", MAX_DELAY * m), ("torque_line", MAX_DELAY * n), ("periods", 1),
+                   ("path", PATH_STATE), ("partner", PARTNER_STATE)))
+
+
+PATH_STATE = 3
+"""s, ṡ, s̈ of the paced path."""
+
+PARTNER_STATE = 2
+"""d, ḋ of the contact partner."""
 
 
 THETA = theta_layout(2)

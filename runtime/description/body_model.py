@@ -126,8 +126,9 @@ def body_model_from_dict(data: Mapping[str, Any], source: str) -> BodyModel:
             if not isinstance(area.get("name"), str):
                 raise v.fail(source, f"{apath}.name", area.get("name"), "a string")
             areas.append(SpecificArea(area["name"], _number(area, "pressure", source, apath, "N/cm²")))
+        clamped = table.get("mass") == math.inf  # inf: the region cannot recoil (a fixed wall of its k)
         regions.append(BodyRegion(name, _number(table, "stiffness", source, path, "N/mm"),
-                                  _number(table, "mass", source, path, "kg"),
+                                  math.inf if clamped else _number(table, "mass", source, path, "kg (or inf: clamped)"),
                                   _number(table, "force", source, path, "N"), transient, tuple(areas), factor))
     model_name = data.get("name", source)
     if not isinstance(model_name, str):

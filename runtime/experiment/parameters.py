@@ -8,6 +8,7 @@ and nowhere else, so the simulated and the exported controller cannot drift apar
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -17,7 +18,7 @@ from nullimpact.description.scenario import NULL_FLOWS, Scenario
 from nullimpact.description.sensors import thresholds, tustin_lowpass
 from nullimpact.errors import ConfigError
 from nullimpact.model import Model
-from nullimpact.vocab import Strategy, WallModel, flow_kernel
+from nullimpact.vocab import SafetyMode, Strategy, WallModel, flow_kernel
 
 
 def sensor_bias(sc: Scenario) -> list[float]:
@@ -64,7 +65,48 @@ def controller_params(sc: Scenario) -> dict[str, Any]:
         "sense_delay": sc.sensor.delay,
         "control_delay": sc.timing.control_delay,
         "speed_cap": 1 if sc.datasheet_drives else 0,  # the null flows keep the joints under their velocity limits
+        **speed_limit_params(sc),
     }
+
+
+RAMP_PEAK_ACCEL = 1.875
+"""The quintic speed blend's largest acceleration, in units of speed / ramp_time (at its middle)."""
+
+RAMP_PEAK_JERK = 10 / math.sqrt(3)
+"""Its largest jerk, in units of speed / ramp_time²: 60 x (1 − x)(1 − 2x) at x = (3 − √3)/6, 10/√3."""
+
+
+def speed_limit_params(sc: Scenario) -> dict[str, float]:
+    """The paced approach's parameters (symbolic/pacing.py): the safety region's transient limit
+    less the margin, its k and 1/m_H, the cone, and the path's acceleration and jerk bounds, those
+    of the nominal quintic ramp (so that the paced path is no harder to track). Without a region
+    the limit is off and k = 1 keeps the unused branch finite."""
+    tr = sc.trajectory
+    region = sc.safety_region
+    on = sc.safety.mode == SafetyMode.LIMIT
+    limit = region.transient_force if region is not None else None
+    return {
+        "speed_limit": 1.0 if on else 0.0,
+        "limit_force": (1.0 - sc.safety.margin) * limit if limit is not None else 0.0,
+        "limit_stiffness": region.stiffness * 1e3 if region is not None else 1.0,
+        "limit_inv_mass": 1.0 / region.mass if region is not None else 0.0,
+        "cone": math.radians(sc.safety.cone_deg),
+        "limit_accel": RAMP_PEAK_ACCEL * tr.speed / tr.ramp_time,
+        "limit_jerk": RAMP_PEAK_JERK * tr.speed / tr.ramp_time**2,
+    }
+
+
+def wall_params(sc: Scenario) -> dict[str, float]:
+    """The plant's wall law: the scenario's wall, or a body region's spring (linear, Hunt–Crossley
+    damping λ δ δ̇ where `hc_damping` > 0) with its free mass behind it."""
+    w = sc.wall
+    region = sc.contact_region
+    if region is None:
+        return {"wall_stiffness": w.stiffness, "wall_damping": w.damping,
+                "hc": 1.0 if w.model == WallModel.HUNT_CROSSLEY else 0.0, "hc_exponent": w.hc_exponent,
+                "hc_damping": w.hc_damping, "partner_inv_mass": 0.0}
+    return {"wall_stiffness": region.stiffness * 1e3, "wall_damping": 0.0, "hc": 1.0 if w.hc_damping > 0 else 0.0,
+            "hc_exponent": 1.0, "hc_damping": w.hc_damping, "partner_inv_mass": 1.0 / region.mass}
 
 
 def scenario_theta(model: Model, sc: Scenario) -> np.ndarray:
@@ -89,16 +131,12 @@ def scenario_theta(model: Model, sc: Scenario) -> np.ndarray:
         kappa=sc.kappa_applied,  # the generated period has no strategy: "none" is kappa = 0
         wall_point=w.point,
         wall_normal=c["wall_normal"],
-        wall_stiffness=w.stiffness,
-        wall_damping=w.damping,
+        **wall_params(sc),
         threshold=c["impact_threshold"],
         force_switch=1.0 if sc.strategy == Strategy.VELOCITY_FORCE else 0.0,
         dt=c["dt"],
         null_flow=float(NULL_FLOWS.index(sc.gains.null_flow)),  # the order of kdjsd.NULL_FLOWS
         trust_force=c["trust_force"],
-        hc=1.0 if w.model == WallModel.HUNT_CROSSLEY else 0.0,
-        hc_exponent=w.hc_exponent,
-        hc_damping=w.hc_damping,
         friction=w.friction,
         slip_velocity=w.slip_velocity,
         noise_std=c["noise_std"],
@@ -107,6 +145,7 @@ def scenario_theta(model: Model, sc: Scenario) -> np.ndarray:
         resolution=c["resolution"],
         sense_delay=float(c["sense_delay"]),
         control_delay=float(c["control_delay"]),
+        **{k: c[k] for k in speed_limit_params(sc)},
     )
 
 

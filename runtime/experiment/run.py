@@ -60,6 +60,25 @@ class RunResult:
         return float(self.raw.t_ctrl[hit[0]]) if hit.size else None
 
 
+@dataclass(frozen=True)
+class Approach:
+    """The approach up to the first contact: when it began and how fast the tool got there."""
+
+    time_to_contact: float  # s: the first substep with a contact force
+    mean_speed: float  # m/s: the tool's straight-line distance from its start over that time
+
+
+def approach(result: RunResult) -> Approach | None:
+    """The run's approach, None if the tool never touched."""
+    touching = np.flatnonzero(force_norm(result) > 0)
+    if not touching.size or touching[0] == 0:
+        return None
+    i = touching[0]
+    a, b = result.model.substep_layout.offsets()["p"]
+    t = float(result.raw.t_sub[i])
+    return Approach(t, float(np.linalg.norm(result.raw.sub[i, a:b] - result.raw.sub[0, a:b])) / t)
+
+
 def force_norm(result: RunResult) -> np.ndarray:
     """|F| at every substep of a run."""
     a, b = result.model.substep_layout.offsets()["force"]

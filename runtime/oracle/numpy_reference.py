@@ -73,12 +73,17 @@ class SingularityError(NullimpactError, ArithmeticError):
 
 _DEFAULTS = {"null_flow": 0.0, "trust_force": 0.0, "hc": 0.0, "hc_exponent": 1.5, "hc_damping": 0.0, "friction": 0.0,
              "slip_velocity": 0.01, "noise_std": 0.0, "bias": np.zeros(2), "lowpass": np.array([1.0, 0.0, 0.0]),
-             "resolution": 0.0, "sense_delay": 0.0, "control_delay": 0.0}
+             "resolution": 0.0, "sense_delay": 0.0, "control_delay": 0.0, "partner_inv_mass": 0.0, "speed_limit": 0.0,
+             "limit_force": 0.0, "limit_stiffness": 1.0, "limit_inv_mass": 0.0, "cone": 0.0, "limit_accel": 1.0,
+             "limit_jerk": 1.0}
 """Fields a parameter mapping may omit: the paper's null-space flow, a trust force at the
-threshold (0 here: at most the threshold, the paper's switch), the ideal sensor and drives."""
+threshold (0 here: at most the threshold, the paper's switch), the ideal sensor and drives, a
+fixed wall and the nominal path."""
 
-IDEAL_SENSOR = {"noise_std": 0.0, "resolution": 0.0, "sense_delay": 0.0, "control_delay": 0.0}
-"""This reference reads the true force at once and applies the torque at once: it refuses other values."""
+IDEAL_SENSOR = {"noise_std": 0.0, "resolution": 0.0, "sense_delay": 0.0, "control_delay": 0.0, "partner_inv_mass": 0.0,
+                "speed_limit": 0.0}
+"""This reference reads the true force at once and applies the torque at once, against a fixed
+wall on the nominal path: it refuses other values."""
 
 IDEAL_MEMORY = Layout(MEMORY.fields[:3])
 """The reference's controller memory: u, impacted, t (it has no sensor state or delay lines)."""
@@ -527,7 +532,8 @@ def simulate(
         raise ValueError(f"x0 needs {2 * n} entries and z0 {IDEAL_MEMORY.size}, got {x.size} and {z.size}")
     other = {k: prm[k] for k, v in IDEAL_SENSOR.items() if prm[k] != v}
     if other or np.any(prm["bias"]) or not np.array_equal(prm["lowpass"], [1.0, 0.0, 0.0]):
-        raise ValueError(f"the NumPy reference has the ideal sensor and drives only, got {other or 'a bias or a filter'}")
+        raise ValueError("the NumPy reference has the ideal sensor and drives, a fixed wall and the nominal path only, "
+                         f"got {other or 'a bias or a filter'}")
     mem = IDEAL_MEMORY.offsets()
     ua, ub = mem["u"]
     i_imp, i_t = mem["impacted"][0], mem["t"][0]

@@ -39,20 +39,22 @@ Two walls (`wall.model`):
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
+from nullimpact.description.body_model import BodyRegion
 from nullimpact.description.scenario import Scenario
 from nullimpact.description.sensors import noise_samples
 from nullimpact.model import Model
 from nullimpact.plants import require_mujoco
 from nullimpact.plants.mjcf import robot_spec
 from nullimpact.verdict import RawRun, finish_run, over_speed
-from nullimpact.vocab import WallModel
+from nullimpact.vocab import SafetyMode, WallModel
 
 if TYPE_CHECKING:
     pass
@@ -88,6 +90,8 @@ def build_mj_model(mujoco, sc: Scenario):
     spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_LIMIT  # a joint limit ends a run with a status, it is no constraint
     if sc.wall.model != WallModel.MUJOCO:
         spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
+        if has_partner(sc):
+            _add_partner(spec, mujoco, sc, cast(BodyRegion, sc.contact_region).mass)
     else:
         normal = _vec3(sc.wall.normal)
         quat = np.zeros(4)
@@ -101,6 +105,25 @@ def build_mj_model(mujoco, sc: Scenario):
         spec.add_pair(geomname1=WALL_PLANE, geomname2=TOOL_SPHERE, condim=1, margin=0.0, gap=DETECTION_BAND,
                       solref=[-1.0, 0.0], solimp=[d, d, 0.001, 0.5, 2.0])
     return spec.compile(), spec
+
+
+PARTNER_BODY = "partner"
+PARTNER_INERTIA = 1e-6  # kg m²: a slide joint turns no body, but MuJoCo wants a positive inertia
+
+
+def has_partner(sc: Scenario) -> bool:
+    """Whether the wall is a body region that recoils (a finite m_H): a slide joint after the arm's."""
+    region = sc.contact_region
+    return region is not None and math.isfinite(region.mass)
+
+
+def _add_partner(spec, mujoco, sc: Scenario, mass: float) -> None:
+    """The body region as a free mass on a slide joint along the wall normal, after the arm's
+    joints (so qpos[:n] stays the arm's), weightless (gravcomp) and touching nothing: the wall
+    law's reaction is the only force on it."""
+    body = spec.worldbody.add_body(name=PARTNER_BODY, pos=list(_vec3(sc.wall.point)), mass=mass,
+                                   inertia=[PARTNER_INERTIA] * 3, gravcomp=1.0)
+    body.add_joint(name=PARTNER_BODY, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=list(_vec3(sc.wall.normal)))
 
 
 class _PenaltyWall:
@@ -139,6 +162,8 @@ def _penalty_callback(mujoco, m, d, sc: Scenario, site: int, force: np.ndarray, 
     normal = _vec3(sc.wall.normal)
     offset = float(_vec3(sc.wall.point) @ normal)
     velocity, no_torque = np.zeros(6), np.zeros(3)
+    partner = has_partner(sc)  # the region recoils: the wall is its surface, displaced by qpos[n] along the normal
+    n_arm = int(m.nv) - 1 if partner else int(m.nv)
     p_in, pdot_in = law.inputs[0], law.inputs[1]
     law.inputs[2][:, 0] = theta
     law.bind_output(0, force.ctypes.data)  # F (dim entries) straight into the force buffer
@@ -146,13 +171,19 @@ def _penalty_callback(mujoco, m, d, sc: Scenario, site: int, force: np.ndarray, 
     touching = [False]
 
     def callback(m, d) -> None:
-        if xpos.dot(normal) - offset < 0:
+        shift = d.qpos[n_arm] if partner else 0.0
+        if xpos.dot(normal) - offset - shift < 0:
             object_velocity(m, d, site_type, site, velocity, 0)  # [angular; linear], world frame
             p_in[:, 0] = xpos[:dim]
             pdot_in[:, 0] = velocity[3:3 + dim]
+            if partner:  # the law against the moving surface: the point and velocity relative to it
+                p_in[:, 0] -= shift * normal[:dim]
+                pdot_in[:, 0] -= d.qvel[n_arm] * normal[:dim]
             call()
             if force.any():
                 apply_ft(m, d, force, no_torque, xpos, body, qfrc)
+                if partner:
+                    qfrc[n_arm] -= force.dot(normal)  # the reaction along the slide
                 touching[0] = True
                 return
         if touching[0]:
@@ -243,14 +274,18 @@ class _ControllerLoop:
         ctl.bind_input(names.index("q"), d.qpos.ctypes.data)
         ctl.bind_input(names.index("qd"), d.qvel.ctypes.data)
         self._t_in, self._u_in = ctl.inputs[names.index("t")], ctl.inputs[names.index("u")]
-        for name in ("t", "u"):
+        self._path_in = ctl.inputs[names.index("path")]
+        for name in ("t", "u", "path"):
             ctl.bind_input(names.index(name), ctl.inputs[names.index(name)].ctypes.data)
         self._tau = np.zeros(model.n)
         ctl.bind_output(0, self._tau.ctypes.data)
+        self._path_next = ctl.outputs[ctl.output_names.index("path_next")]
+        self.arcs = np.zeros((len(zs), self._path_next.shape[0]))  # each period's (s, ṡ, s̈ held): the log's p_d
+        self._arc_slot = ctl.output_names.index("arc")
         self._actuate.bind_input(0, self._tau.ctypes.data)
         self._actuate.bind_input(1, self.z.ctypes.data)
         self._actuate.bind_output(0, d.qfrc_applied.ctypes.data)
-        self._qfrc = d.qfrc_applied
+        self._qfrc = d.qfrc_applied[:model.n]  # the arm's (a recoiling region's slide joint comes after)
 
     def step(self, k: int) -> None:
         """Period k: read the force, update the memory, write τ into qfrc_applied and log the rows."""
@@ -260,8 +295,10 @@ class _ControllerLoop:
         f_read, u, impacted, s_in, s_out, f_line = sense.outputs
         self._t_in[0, 0] = z[mem["t"]][0]
         self._u_in[:, 0] = u[:, 0]
+        self._path_in[:, 0] = z[mem["path"]]
         row = self._ctrl[k]
         self._control.res_table[1] = row.ctypes.data  # the law's row: the first columns of the log row
+        self._control.res_table[self._arc_slot] = self.arcs[k].ctypes.data
         self._control.call()
         self._actuate.call()  # reads the torque line of z before this period's update
         t_line = self._actuate.outputs[1]
@@ -271,6 +308,7 @@ class _ControllerLoop:
         z[mem["u"]], z[mem["impacted"]] = u[:, 0], impacted[:, 0]
         z[mem["sensor_in"]], z[mem["sensor_out"]], z[mem["force_line"]] = s_in[:, 0], s_out[:, 0], f_line[:, 0]
         z[mem["torque_line"]] = t_line[:, 0]
+        z[mem["path"]] = self._path_next[:, 0]
         z[mem["t"]] += self._dt
         z[mem["periods"]] += 1.0
         self._zs[k] = z
@@ -304,8 +342,8 @@ class MujocoPlant:
         m, d = self.mj_model(sc)
         n, N, dim = model.n, model.substeps, len(sc.wall.normal)
         mj.mj_resetData(m, d)
-        d.qpos[:] = x0[:n]
-        d.qvel[:] = x0[n:]
+        qpos, qvel = d.qpos[:n], d.qvel[:n]  # the arm's (a recoiling body region's slide joint comes after)
+        qpos[:], qvel[:] = x0[:n], x0[n:]
         sub = np.zeros((n_periods * N, model.substep_layout.size))
         ctrl = np.zeros((n_periods, model.control_layout.size))
         zs = np.zeros((n_periods, model.memory_layout.size))
@@ -323,7 +361,7 @@ class MujocoPlant:
                                             else _PenaltyWall(mj, m, d, sc, site, model.library["wall_law"], theta))
         force = wall.force[:dim]
         xpos = d.site_xpos[site][:dim]
-        qpos, qvel = d.qpos, d.qvel
+        partner = slice(*model.memory_layout.offsets()["partner"]) if has_partner(sc) else None
         loop = _ControllerLoop(model, d, theta, z0, force, ctrl, zs, noise)
         forward, forward_skip, rk4 = mj.mj_forward, mj.mj_forwardSkip, mj.mj_RungeKutta
         vel_stage = int(mj.mjtStage.mjSTAGE_VEL)
@@ -347,6 +385,8 @@ class MujocoPlant:
                     rk4(m, d, 4)
                     i += 1
                 xs[k, :n], xs[k, n:] = qpos, qvel
+                if partner is not None:
+                    zs[k, partner] = d.qpos[n], d.qvel[n]
                 done = k + 1
                 if over_speed(qvel, limit, limit_sq):  # early stop
                     break
@@ -356,6 +396,8 @@ class MujocoPlant:
             sub[i, qs], sub[i, vs] = qpos, qvel
             done += 1
         self._fill_desired(sub[: done * N], theta, dt / N, offs["p_d"][0])
+        if sc.safety.mode == SafetyMode.LIMIT:
+            _fill_paced(sub[: done * N], loop.arcs[:done], theta, model, dt / N, slice(*offs["p_d"]))
         elapsed = time.perf_counter() - start
         return finish_run(model, sc, done, sub, ctrl, zs, xs, x0, elapsed)
 
@@ -370,3 +412,14 @@ class MujocoPlant:
             t_in[0, 0] = i * h
             res[0] = base + i * stride
             fn.call()
+
+
+def _fill_paced(sub: np.ndarray, arcs: np.ndarray, theta: np.ndarray, model: Model, h: float, cols: slice) -> None:
+    """p_d of a paced path at every substep: start + s v, s from each period's (s, ṡ, s̈ held)
+    (pacing.arc_at, as the embedded plant's log)."""
+    offs = model.theta_layout.offsets()
+    start, direction = theta[slice(*offs["start"])], theta[slice(*offs["direction"])]
+    substeps = sub.shape[0] // max(len(arcs), 1)
+    tau = np.arange(substeps) * h
+    s = arcs[:, :1] + arcs[:, 1:2] * tau + 0.5 * arcs[:, 2:3] * tau**2
+    sub[:, cols] = start + s.reshape(-1, 1)[: sub.shape[0]] * direction

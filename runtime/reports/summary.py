@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from nullimpact.experiment.run import RunResult, force_norm, speed_ratios, torque_ratios
+from nullimpact.experiment.run import RunResult, approach, force_norm, speed_ratios, torque_ratios
 from nullimpact.plants import plant_name
 from nullimpact.reports.schema import SCHEMA_VERSION
 
@@ -17,6 +17,7 @@ def run_summary(result: RunResult) -> dict[str, Any]:
     sc = result.scenario
     fnorm = force_norm(result)
     ep = [e.to_dict() for e in result.episodes]
+    reach = approach(result)
     return {
         "schema_version": SCHEMA_VERSION,  # runtime/reports/schemas/summary.schema.json
         "alpha_deg": sc.trajectory.alpha_deg,
@@ -35,6 +36,8 @@ def run_summary(result: RunResult) -> dict[str, Any]:
         "n_episodes": len(ep),
         "max_force": float(fnorm.max()) if fnorm.size else 0.0,
         "final_force": float(fnorm[-1]) if fnorm.size else 0.0,
+        "time_to_contact_s": reach.time_to_contact if reach else None,
+        "mean_approach_speed": reach.mean_speed if reach else None,
         "wall_time_s": result.raw.wall_time_s,
         "setup_time_s": result.setup_s,
         "warnings": result.warnings,

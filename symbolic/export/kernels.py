@@ -15,9 +15,9 @@ import re
 
 import casadi as ca
 
-from nullimpact.build.layouts import MAX_DELAY, Layout
+from nullimpact.build.layouts import MAX_DELAY, PATH_STATE, SPEED_LIMIT_FIELDS, Layout
 from nullimpact.errors import BuildError
-from nullimpact.symbolic import kdjsd, sensing, trajectory
+from nullimpact.symbolic import kdjsd, pacing, sensing
 from nullimpact.symbolic.functions import LAW_INPUTS, NULL_OUTPUTS, ModelKit, _null_outputs, split_mx
 from nullimpact.symbolic.stable_kernels import kernel_names, stable_flow_function
 
@@ -63,6 +63,7 @@ def controller_params(m: int) -> Layout:
             ("sense_delay", 1),  # periods between the force's sample and the controller reading it
             ("control_delay", 1),  # periods between the torque computed and the torque out
             ("speed_cap", 1),  # 1: the null flows keep each joint under its velocity limit (no effect without limits)
+            *SPEED_LIMIT_FIELDS,  # the approach's speed limit for a body region (symbolic/pacing.py)
         )
     )
 
@@ -71,9 +72,10 @@ def memory_layout(m: int, n: int) -> Layout:
     """Controller memory between samples, with the runtime's field names (`layouts.memory_layout`
     without t, which `ni_step` takes as an argument): index direction, first-impact flag, the
     filter's last input and output, the delay lines of the read force and of the torque (slot j:
-    j + 1 periods old) and the number of periods so far."""
+    j + 1 periods old), the number of periods so far and the paced path's s, ṡ, s̈."""
     return Layout((("u", m), ("impacted", 1), ("sensor_in", m), ("sensor_out", m),
-                   ("force_line", MAX_DELAY * m), ("torque_line", MAX_DELAY * n), ("periods", 1)))
+                   ("force_line", MAX_DELAY * m), ("torque_line", MAX_DELAY * n), ("periods", 1),
+                   ("path", PATH_STATE)))
 
 
 def diag_layout(m: int, n: int) -> Layout:
@@ -115,9 +117,10 @@ def controller_functions(kit: ModelKit) -> dict[str, ca.Function]:
             out[symbol] = _composed_step(kit, symbol, kernel)
             continue
         terms = flow(arm, dec, s.u, p["kappa"], p["dt"], p["speed_cap"])
-        tau, cond_ja, cond_linv = _law(kit, t, s.u, p, terms)
+        tau, cond_ja, cond_linv, path_next = _law(kit, t, s.u, p, z["path"], terms)
         applied, torque_line = sensing.actuate(tau, z, p, None)
-        mem_next = _memory_next(s.u, s.impacted, s.sensor_in, s.sensor_out, s.force_line, torque_line, z["periods"])
+        mem_next = _memory_next(s.u, s.impacted, s.sensor_in, s.sensor_out, s.force_line, torque_line, z["periods"],
+                                path_next)
         out[symbol] = _function(symbol, ins, [applied, mem_next, _diag(terms.index, cond_ja, cond_linv, s.force, tau)],
                                 STEP_INPUTS, STEP_OUTPUTS)
     return out
@@ -149,19 +152,21 @@ def cheap_kernels(flows: dict) -> list[str]:
     return [k for name, flow in flows.items() if flow is kdjsd.stable_exact_null_terms for k in kernel_names(_flow_name(name))]
 
 
-def _memory_next(u, impacted, sensor_in, sensor_out, force_line, torque_line, periods):
+def _memory_next(u, impacted, sensor_in, sensor_out, force_line, torque_line, periods, path):
     """The memory after a step, in `memory_layout`'s order."""
-    return ca.vertcat(u, impacted, sensor_in, sensor_out, force_line, torque_line, periods + 1)
+    return ca.vertcat(u, impacted, sensor_in, sensor_out, force_line, torque_line, periods + 1, path)
 
 
-def _law(kit: ModelKit, t, u, p: dict, null: kdjsd.NullTerms) -> tuple:
-    """(τ, cond J_a, cond J M⁻¹Jᵀ) of the KD-JSD law with the flow's null terms `null`."""
+def _law(kit: ModelKit, t, u, p: dict, path, null: kdjsd.NullTerms) -> tuple:
+    """(τ, cond J_a, cond J M⁻¹Jᵀ, the paced path's next state) of the KD-JSD law with the flow's
+    null terms `null`, on the path reference of `pacing.pace` (the nominal one when the speed
+    limit is off), as the runtime's law."""
     arm, dec = kit.model, kit.dec
     gains = kdjsd.Gains(kp=p["kp"], kd=p["kd"], kn=p["kn"], kappa=p["kappa"])
-    p_d, pd_dot, pd_ddot = trajectory.desired(t, p["start"], p["direction"], p["speed"], p["ramp_time"])
-    law = kdjsd.control_law(arm, dec, gains, u, p_d, pd_dot, pd_ddot, null)
+    ref = pacing.pace(t, arm.Linv, path, p)
+    law = kdjsd.control_law(arm, dec, gains, u, ref.p_d, ref.pd_dot, ref.pd_ddot, null)
     tau = law.tau + arm.g if kit.gravity else law.tau
-    return tau, kdjsd.condition(dec.Ja), kdjsd.condition(arm.Linv)
+    return tau, kdjsd.condition(dec.Ja), kdjsd.condition(arm.Linv), ref.path_next
 
 
 def _diag(index, cond_ja, cond_linv, force_read, tau):
@@ -197,10 +202,11 @@ def _composed_step(kit: ModelKit, symbol: str, flow: ca.Function) -> ca.Function
     nu, nu_d, nu_d_dot, zhat_dot_qd, index, track_a, track_b, basis_free = null_in
     null = kdjsd.NullTerms(nu=nu, nu_d=nu_d, nu_d_dot=nu_d_dot, Zhat_dot_qd=zhat_dot_qd, index=index, grad=None,
                            tracking=(track_a, track_b), basis_free=basis_free)
-    t, u_sym = ca.SX.sym("t"), ca.SX.sym("u", m)
-    tau, cond_ja, cond_linv = _law(kit, t, u_sym, p, null)
-    law = _function(f"{symbol}_law", [arm.q, arm.qd, t, u_sym, par, *null_in], [tau, cond_ja, cond_linv],
-                    ["q", "qd", "t", "u", "par", *NULL_OUTPUTS[:LAW_INPUTS]], ["tau", "cond_ja", "cond_linv"])
+    t, u_sym, path = ca.SX.sym("t"), ca.SX.sym("u", m), ca.SX.sym("path", PATH_STATE)
+    tau, cond_ja, cond_linv, path_next = _law(kit, t, u_sym, p, path, null)
+    law = _function(f"{symbol}_law", [arm.q, arm.qd, t, u_sym, par, path, *null_in], [tau, cond_ja, cond_linv, path_next],
+                    ["q", "qd", "t", "u", "par", "path", *NULL_OUTPUTS[:LAW_INPUTS]],
+                    ["tau", "cond_ja", "cond_linv", "path_next"])
     tau_sym = ca.SX.sym("tau", n)
     applied, torque_line = sensing.actuate(tau_sym, z, p, None)
     actuate = _function(f"{symbol}_actuate", [tau_sym, mem, par], [applied, torque_line], ["tau", "mem", "par"],
@@ -211,9 +217,10 @@ def _composed_step(kit: ModelKit, symbol: str, flow: ca.Function) -> ca.Function
     pm, zm = split_mx(par_layout, par_mx), split_mx(mem_layout, mem_mx)
     u_mx, impacted_mx, f_read, sensor_in, sensor_out, force_line = sense(f_mx, w_mx, mem_mx, par_mx)
     res = flow(q, qd, u_mx, pm["kappa"], pm["dt"], *([pm["speed_cap"]] if flow.n_in() == 6 else []))
-    tau_mx, cja, clinv = law(q, qd, t_mx, u_mx, par_mx, *res[:LAW_INPUTS])
+    tau_mx, cja, clinv, path_next_mx = law(q, qd, t_mx, u_mx, par_mx, zm["path"], *res[:LAW_INPUTS])
     applied_mx, torque_line_mx = actuate(tau_mx, mem_mx, par_mx)
-    mem_next = _memory_next(u_mx, impacted_mx, sensor_in, sensor_out, force_line, torque_line_mx, zm["periods"])
+    mem_next = _memory_next(u_mx, impacted_mx, sensor_in, sensor_out, force_line, torque_line_mx, zm["periods"],
+                            path_next_mx)
     return ca.Function(symbol, [q, qd, t_mx, f_mx, w_mx, mem_mx, par_mx],
                        [applied_mx, mem_next, _diag(res[4], cja, clinv, f_read, tau_mx)],
                        STEP_INPUTS, STEP_OUTPUTS)

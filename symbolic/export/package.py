@@ -62,10 +62,11 @@ PARAM_FIELDS = (
     "start", "direction", "speed", "ramp_time", "kp", "kd", "kn", "kappa", "null_flow",
     "impact_threshold", "strategy", "wall_normal", "dt", "max_condition",
     "trust_force", "noise_std", "bias", "cutoff_hz", "resolution", "sense_delay", "control_delay", "speed_cap",
+    "speed_limit", "limit_force", "limit_stiffness", "limit_inv_mass", "cone", "limit_accel", "limit_jerk",
 )
 """The ni_params fields, in the order example_params.txt lists them."""
 
-INTEGER_FIELDS = ("sense_delay", "control_delay", "speed_cap")
+INTEGER_FIELDS = ("sense_delay", "control_delay", "speed_cap", "speed_limit")
 """The ni_params fields of type int (written without a decimal point)."""
 
 

@@ -57,6 +57,7 @@ FUNCTIONS = [
     "null_terms_stable",
     "desired",
     "contact_force",
+    "partner_force",
     "wall_law",
     "sense",
     "actuate",
@@ -93,13 +94,16 @@ def _kappa(model, rng, q, qd, directions):
 
 
 def _memory(model, rng, u, t: float) -> np.ndarray:
-    """A controller memory: u, a random impact flag, t, random sensor state and delay lines."""
+    """A controller memory: u, a random impact flag, t, random sensor state and delay lines, a
+    paced path and a contact partner in motion."""
     z = rng.normal(size=model.memory_layout.size) * 5.0
     offs = model.memory_layout.offsets()
     z[slice(*offs["u"])] = u
     z[offs["impacted"][0]] = float(rng.integers(2))
     z[offs["t"][0]] = t
     z[offs["periods"][0]] = float(rng.integers(6))
+    z[slice(*offs["path"])] = rng.uniform(0, 0.2), rng.uniform(0, 0.4), rng.normal()  # a paced path under way
+    z[slice(*offs["partner"])] = rng.uniform(-1e-3, 0), rng.normal() * 0.1  # a region recoiling
     return z
 
 
@@ -139,12 +143,16 @@ def _world(rng: np.random.Generator) -> dict[str, Any]:
     filtered, delayed, quantised sensor with a Hunt-Crossley or frictional wall."""
     if rng.integers(2) == 0:
         return dict(IDEAL_WORLD)
+    limit = dict(partner_inv_mass=float(rng.choice([0.0, 1 / 0.6, 1 / 40])), speed_limit=float(rng.integers(2)),
+                 limit_force=float(rng.uniform(100, 400)), limit_stiffness=float(rng.uniform(1e4, 1.5e5)),
+                 limit_inv_mass=float(rng.uniform(0, 2)), cone=float(rng.uniform(0.05, 1.5)),
+                 limit_accel=float(rng.uniform(1, 10)), limit_jerk=float(rng.uniform(10, 100)))
     k = np.tan(np.pi * rng.uniform(10, 400) * DT)
     return dict(trust_force=float(rng.uniform(1, 20)), hc=float(rng.integers(2)), hc_exponent=float(rng.uniform(1, 2)),
                 hc_damping=float(rng.uniform(0, 1e4)), friction=float(rng.uniform(0, 1)), slip_velocity=0.01,
                 noise_std=float(rng.uniform(0, 3)), bias=rng.uniform(-2, 2, 2), lowpass=[k / (1 + k), k / (1 + k), (1 - k) / (1 + k)],
                 resolution=float(rng.choice([0.0, 0.0625])), sense_delay=float(rng.integers(4)),
-                control_delay=float(rng.integers(4)))
+                control_delay=float(rng.integers(4)), **limit)
 
 
 @pytest.fixture(scope="module")
@@ -178,6 +186,10 @@ def samples(model):
             f=rng.normal(size=2) * 20.0,
             p=np.asarray(model.fk(q), float).ravel() + rng.uniform(-2e-3, 2e-3, 2),
             pdot=rng.normal(size=2) * 0.3,
+            partner=np.array([rng.uniform(-1e-3, 0), rng.normal() * 0.1]),
+            path=np.array([rng.uniform(0, 0.2), rng.uniform(0, 0.4), rng.normal()]),
+            s=rng.uniform(0, 0.2),
+            arc=np.array([rng.uniform(0, 0.2), rng.uniform(0, 0.4), rng.normal()]),
         )
         sample["chunk_noise"] = rng.normal(size=(2, model.chunk_periods))
         # control_law's null-term inputs: what the selected flow's kernel gives at this sample

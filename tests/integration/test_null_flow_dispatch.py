@@ -48,7 +48,7 @@ class _Theta:  # paper_theta needs only .theta(**fields)
 def _inputs(code: int):
     q = np.array(PAPER_Q0)
     qd = np.array([0.3, -0.2, 0.5])
-    return [q, qd, 0.3, np.array([0.0, 1.0]), paper_theta(_Theta, null_flow=code)]
+    return [q, qd, 0.3, np.array([0.0, 1.0]), paper_theta(_Theta, null_flow=code), np.zeros(3)]
 
 
 def test_code_selects_the_flow_in_the_interpreter(two_flows):
@@ -57,9 +57,9 @@ def test_code_selects_the_flow_in_the_interpreter(two_flows):
     tau1 = np.array(control.call(_inputs(1))[0]).ravel()
     law = two_flows["control_law"]
     for code, tau, kernel in ((0, tau0, "null_paper"), (1, tau1, "null_doubled")):
-        q, qd, t, u, theta = _inputs(code)
+        q, qd, t, u, theta, path = _inputs(code)
         null = two_flows[kernel].call([q, qd, u, theta[THETA.offsets()["kappa"][0]], 1e-3, 0.0])
-        want = np.array(law.call([q, qd, t, u, theta, *null[:LAW_INPUTS]])[0]).ravel()
+        want = np.array(law.call([q, qd, t, u, theta, path, *null[:LAW_INPUTS]])[0]).ravel()
         np.testing.assert_array_equal(tau, want)
     assert np.abs(tau1 - tau0).max() > 1e-3 * np.abs(tau0).max()
 

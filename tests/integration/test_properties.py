@@ -17,6 +17,7 @@ import pytest
 from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
+from _common import TEXT_KEYS
 from nullimpact.description.planar import Link, RobotSpec, robot_from_dict
 from nullimpact.description.scenario import scenario_from_dict
 from nullimpact.errors import ConfigError
@@ -186,7 +187,7 @@ from nullimpact.description.scenario import FIELDS, Scenario, with_values  # noq
 MAX_MESSAGE = 600  # characters: a message quotes at most ~80 characters of any value
 
 any_number = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-10**400, 10**400))
-NUMERIC = [(s, k) for s, keys in FIELDS.items() for k in keys if k not in ("normal", "model", "null_flow", "preset")]
+NUMERIC = [(s, k) for s, keys in FIELDS.items() for k in keys if k not in TEXT_KEYS]
 
 
 @settings(max_examples=examples(300), deadline=None)

@@ -42,7 +42,9 @@ def _theta(chain, f, q, rng):
         start=p0, direction=-normal, speed=0.4, ramp_time=0.2, kp=[150, 120, 180], kd=[30, 25, 35],
         kn=50, kappa=1.5, wall_point=p0 - 0.002 * normal, wall_normal=normal, wall_stiffness=2e5,
         wall_damping=20.0, threshold=1.0, force_switch=1, dt=1e-3, null_flow=0,
-        **{**IDEAL_WORLD, "bias": [0.0] * 3, "friction": 0.3, "noise_std": 0.5, "control_delay": 1.0},
+        **{**IDEAL_WORLD, "bias": [0.0] * 3, "friction": 0.3, "noise_std": 0.5, "control_delay": 1.0,
+           "partner_inv_mass": 1 / 0.6, "speed_limit": 1.0, "limit_force": 250.0, "limit_stiffness": 7.5e4,
+           "limit_inv_mass": 1 / 0.6, "cone": 0.7, "limit_accel": 3.75, "limit_jerk": 57.7},
     )
     for name, value in values.items():
         a, b = offsets[name]
@@ -70,18 +72,20 @@ def test_generated_functions_match_casadi_and_pinocchio(built):
         z = np.zeros(layout["memory"].size)
         z[:3] = u
         x = np.concatenate([q, qd])
+        path, partner = np.array([0.02, 0.3, 1.5]), np.array([-2e-4, -0.05])  # a paced path, a recoiling region
         noise = rng.normal(size=(3, lib["chunk"].inputs[3].shape[1]))
         calls = {
             "fk": (q,), "jacobian": (q,), "jdot_qd": (q, qd), "mass_matrix": (q,), "bias": (q, qd),
             "gravity": (q,), "inverse_task_inertia": (q,), "index_gradient": (q, u), "kdjsd": (q,),
             "null_terms": (q, qd, u, 1.5), "contact_force": (q, qd, theta),
-            "forward_dynamics": (q, qd, tau, theta), "control": (q, qd, 0.1, u, theta),
-            "rk4_step": (x, tau, 0.1, theta), "period": (x, z, theta, noise[:, 0]), "chunk": (x, z, theta, noise),
+            "forward_dynamics": (q, qd, tau, theta), "control": (q, qd, 0.1, u, theta, path),
+            "rk4_step": (x, partner, tau, 0.1, 0.02, theta), "partner_force": (q, qd, partner, theta),
+            "period": (x, z, theta, noise[:, 0]), "chunk": (x, z, theta, noise),
             "null_stable": (q, qd, u, 1.5, 1e-3, 1.0),
         }
         stable = theta.copy()  # the stable flow's kernels through the period's switch on null_flow
         stable[slice(*layout["theta"].offsets()["null_flow"])] = 1
-        calls.update({"control@stable": (q, qd, 0.1, u, stable), "period@stable": (x, z, stable, noise[:, 0])})
+        calls.update({"control@stable": (q, qd, 0.1, u, stable, path), "period@stable": (x, z, stable, noise[:, 0])})
         for key, args in calls.items():
             name = key.split("@")[0]
             ours = lib[name](*args)

@@ -122,6 +122,13 @@ static int ni_read_params(const char *path, ni_params *p)
         {"sense_delay", 1, NULL, &p->sense_delay},
         {"control_delay", 1, NULL, &p->control_delay},
         {"speed_cap", 1, NULL, &p->speed_cap},
+        {"speed_limit", 1, NULL, &p->speed_limit},
+        {"limit_force", 1, &p->limit_force, NULL},
+        {"limit_stiffness", 1, &p->limit_stiffness, NULL},
+        {"limit_inv_mass", 1, &p->limit_inv_mass, NULL},
+        {"cone", 1, &p->cone, NULL},
+        {"limit_accel", 1, &p->limit_accel, NULL},
+        {"limit_jerk", 1, &p->limit_jerk, NULL},
         {"strategy", 0, NULL, NULL},
         {"null_flow", 0, NULL, NULL}
     };

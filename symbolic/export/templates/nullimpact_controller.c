@@ -103,6 +103,13 @@ static int pack_params(double *par, const ni_params *p)
         || p->control_delay < 0 || p->control_delay > NI_MAX_DELAY || (p->speed_cap != 0 && p->speed_cap != 1)) {
         return NI_ERR_BAD_PARAMS;
     }
+    /* the speed limit */
+    if ((p->speed_limit != 0 && p->speed_limit != 1) || !non_negative(p->limit_force) || !isfinite(p->limit_force)
+        || !all_positive(&p->limit_stiffness, 1) || !non_negative(p->limit_inv_mass) || !isfinite(p->limit_inv_mass)
+        || !(p->cone > 0.0 && p->cone < 0.5 * NI_PI) || !all_positive(&p->limit_accel, 1)
+        || !all_positive(&p->limit_jerk, 1)) {
+        return NI_ERR_BAD_PARAMS;
+    }
     copy(par + NI_PAR_START, p->start, NI_TASK_DIM);
     copy(par + NI_PAR_DIRECTION, p->direction, NI_TASK_DIM);
     par[NI_PAR_SPEED] = p->speed;
@@ -122,6 +129,13 @@ static int pack_params(double *par, const ni_params *p)
     par[NI_PAR_SENSE_DELAY] = (double) p->sense_delay;
     par[NI_PAR_CONTROL_DELAY] = (double) p->control_delay;
     par[NI_PAR_SPEED_CAP] = (double) p->speed_cap;
+    par[NI_PAR_SPEED_LIMIT] = (double) p->speed_limit;
+    par[NI_PAR_LIMIT_FORCE] = p->limit_force;
+    par[NI_PAR_LIMIT_STIFFNESS] = p->limit_stiffness;
+    par[NI_PAR_LIMIT_INV_MASS] = p->limit_inv_mass;
+    par[NI_PAR_CONE] = p->cone;
+    par[NI_PAR_LIMIT_ACCEL] = p->limit_accel;
+    par[NI_PAR_LIMIT_JERK] = p->limit_jerk;
     return NI_OK;
 }
 
@@ -130,6 +144,7 @@ static void publish(ni_state *s)
 {
     copy(s->u, s->mem_ + NI_MEM_U, NI_TASK_DIM);
     s->impacted = s->mem_[NI_MEM_IMPACTED] > 0.5;
+    s->path_speed = s->mem_[NI_MEM_PATH + 1];
     s->index = s->diag_[NI_DIAG_INDEX];
     s->cond_ja = s->diag_[NI_DIAG_COND_JA];
     s->cond_linv = s->diag_[NI_DIAG_COND_LINV];

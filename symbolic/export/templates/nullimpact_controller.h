@@ -73,6 +73,17 @@ typedef struct ni_params {
     int control_delay;             /* samples between the torque computed and tau_out, 0..NI_MAX_DELAY */
     int speed_cap;                 /* 1: the null motion keeps each joint under its share of its velocity
                                     * limit (robots with limits: a URDF's); 0: uncapped */
+    /* The speed limit for a body region (ISO/TS 15066 Annex A two-body model): with speed_limit
+     * = 1 the path's speed follows min(speed, v_allow(q)), v_allow the speed at which the
+     * worst contact normal within `cone` of `direction` peaks at limit_force, with the
+     * acceleration and jerk bounded; 0: the nominal quintic path of t. */
+    int speed_limit;               /* 1: limit the path speed; 0: the nominal path */
+    double limit_force;            /* N (>= 0): the transient force allowed, the limit less its margin */
+    double limit_stiffness;        /* N/m (> 0): the region's effective spring k */
+    double limit_inv_mass;         /* 1/kg (>= 0): 1/m_H of the region (0: clamped) */
+    double cone;                   /* rad, 0 < cone < pi/2: the contact normal lies within it of direction */
+    double limit_accel;            /* m/s^2 (> 0): the paced path's largest acceleration */
+    double limit_jerk;             /* m/s^3 (> 0): and its largest jerk */
 } ni_params;
 
 typedef struct ni_state {
@@ -82,6 +93,7 @@ typedef struct ni_state {
     int impacted;           /* 1 from the first sample whose read force exceeds impact_threshold on */
     double t_first_impact;  /* s: t of that sample (-1 before) */
     long samples;           /* accepted ni_step calls since ni_init */
+    double path_speed;      /* m/s: the paced path's speed (0 with speed_limit = 0: the path is the nominal one) */
     /* Diagnostics of the last accepted step. */
     double index;           /* m(q; u) */
     double cond_ja;         /* cond(J_a) */
