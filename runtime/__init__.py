@@ -21,12 +21,14 @@ if TYPE_CHECKING:
     from nullimpact.description.robot import Robot, load_robot
     from nullimpact.description.scenario import Scenario, default_scenario, load_scenario
     from nullimpact.errors import BuildError, ConfigError, NullimpactError
+    from nullimpact.experiment.reflected_mass import crude_mass, reflected_mass, worst_cone_mass
     from nullimpact.experiment.run import RunResult, run_scenario
     from nullimpact.export import export_package
     from nullimpact.loader import StaleLibraryError, load_model
     from nullimpact.model import Model
     from nullimpact.reports.study_loader import Study, StudyLoadError, load_study
     from nullimpact.reports.summary import run_summary
+    from nullimpact.studies.safety_speeds import SafetyRecord, safety_speeds
 
 _HOMES = {
     "BuildError": "nullimpact.errors",
@@ -50,6 +52,11 @@ _HOMES = {
     "Study": "nullimpact.reports.study_loader",
     "load_study": "nullimpact.reports.study_loader",
     "export_package": "nullimpact.export",
+    "crude_mass": "nullimpact.experiment.reflected_mass",
+    "reflected_mass": "nullimpact.experiment.reflected_mass",
+    "worst_cone_mass": "nullimpact.experiment.reflected_mass",
+    "SafetyRecord": "nullimpact.studies.safety_speeds",
+    "safety_speeds": "nullimpact.studies.safety_speeds",
 }
 
 __all__ = [
@@ -60,11 +67,13 @@ __all__ = [
     "NullimpactError",
     "Robot",
     "RunResult",
+    "SafetyRecord",
     "Scenario",
     "Sensor",
     "StaleLibraryError",
     "Study",
     "StudyLoadError",
+    "crude_mass",
     "default_scenario",
     "export_package",
     "load_model",
@@ -72,8 +81,11 @@ __all__ = [
     "load_scenario",
     "load_study",
     "preset_sensor",
+    "reflected_mass",
     "run_scenario",
     "run_summary",
+    "safety_speeds",
+    "worst_cone_mass",
 ]
 """The public names; each is imported from its home module on first use (`__getattr__`)."""
 

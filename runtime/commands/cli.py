@@ -1,4 +1,4 @@
-"""`nullimpact` command line: codegen, run, reproduce, compare-plants, bench, sweep, study, export."""
+"""`nullimpact` command line: codegen, run, reproduce, compare-plants, bench, sweep, study, safety, export."""
 
 from __future__ import annotations
 
@@ -159,6 +159,36 @@ def _paper_flow_unless_asked(sc, args: argparse.Namespace):
     if getattr(args, "null_flow", None) is None:
         sc = replace(sc, gains=replace(sc.gains, null_flow="paper"))
     return sc
+
+
+def _cmd_safety(args: argparse.Namespace) -> int:
+    """`safety`: ISO/TS 15066 permissible speeds per body region and strategy (docs/safety.md)."""
+    from nullimpact.description.scenario import check_field
+    from nullimpact.reports.outputs import prepare_out_dir, save_figure, write_json
+    from nullimpact.reports.safety_plots import format_table, plot_safety_speeds
+    from nullimpact.studies.safety_speeds import body_model_of, region_names, safety_speeds
+
+    cone = None if args.cone_deg is None else check_field("safety.cone_deg", args.cone_deg, _option("--cone-deg"))
+    if args.json:
+        _check_json_path(Path(args.json), args.json)
+    sc = _robot_scenario(args) if args.robot is not None else _scenario(args)
+    model = body_model_of(sc, args.config or "scenario")
+    regions = region_names(model, args.region)
+    out = prepare_out_dir(Path(args.out), {SAFETY_FIGURE}, args.force)
+    study = safety_speeds(sc, model, regions, cone)
+    for note in study.warnings:
+        print(f"warning: {note}", file=sys.stderr)
+    records = [r.to_dict() for r in study.records]
+    print(f"{study.robot}: {study.body_model}")
+    print(format_table(records))
+    save_figure(plot_safety_speeds(records, robot=study.robot).figure, out / SAFETY_FIGURE)
+    if args.json:
+        write_json(Path(args.json), records)
+    print(f"wrote {out / SAFETY_FIGURE}" + (f" and {args.json}" if args.json else ""))
+    return 0
+
+
+SAFETY_FIGURE = "safety_speeds.png"
 
 
 def _robots(text: str) -> tuple[int, ...]:
@@ -432,6 +462,20 @@ def build_parser() -> argparse.ArgumentParser:
     _add_null_flow_arg(p, both=True)
     _add_execution_args(p, None, "results/study; robustness: results/robustness")
     p.set_defaults(func=_cmd_study)
+
+    p = sub.add_parser("safety", help="ISO/TS 15066 permissible speeds per body region and strategy, "
+                                      "from the reflected mass at contact, and the clamped quasi-static check")
+    p.add_argument("--config", metavar="FILE.toml", help="scenario TOML; its [safety] body_model and cone_deg")
+    p.add_argument("--robot", metavar="ROBOT", help=ROBOT_HELP + "; its default scenario")
+    p.add_argument("--region", nargs="+", metavar="NAME",
+                   help="body regions (default: all of the body model); case and hyphens or underscores do not matter")
+    p.add_argument("--cone-deg", type=float, metavar="D",
+                   help="half-angle of the possible contact normals around the path, in (0, 90) (default safety.cone_deg)")
+    p.add_argument("--json", metavar="FILE", help="write the records (one per region and strategy) as JSON")
+    p.add_argument("--out", default="results/safety", metavar="DIR",
+                   help=f"directory of the figure {SAFETY_FIGURE} (default results/safety)")
+    p.add_argument("--force", action="store_true", help="write into an output directory that holds other files")
+    p.set_defaults(func=_cmd_safety)
 
     from nullimpact.commands.export import add_export_parser
 
