@@ -170,7 +170,7 @@ def _cmd_safety(args: argparse.Namespace) -> int:
 
     cone = None if args.cone_deg is None else check_field("safety.cone_deg", args.cone_deg, _option("--cone-deg"))
     if args.json:
-        _check_json_path(Path(args.json), args.json)
+        _check_json_path(Path(args.json), args.json, "safety.json")
     sc = _robot_scenario(args) if args.robot is not None else _scenario(args)
     model = body_model_of(sc, args.config or "scenario")
     regions = region_names(model, args.region)
@@ -241,12 +241,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def _check_json_path(path: Path, text: str) -> None:
+def _check_json_path(path: Path, text: str, example: str = "bench.json") -> None:
     """--json FILE: a file that can be written (its directory exists or can be made, and is writable)."""
     from nullimpact.reports.outputs import ensure_writable_dir
 
     if path.is_dir() or text.endswith(("/", os.sep)):
-        raise ConfigError(f"--json = {text!r} is a directory: give a file name, e.g. {os.path.join(text, 'bench.json')}")
+        raise ConfigError(f"--json = {text!r} is a directory: give a file name, e.g. {os.path.join(text, example)}")
     if path.exists() and not os.access(path, os.W_OK):
         raise ConfigError(f"--json = {text!r}: the file exists and cannot be written")
     ensure_writable_dir(path.parent)

@@ -118,6 +118,11 @@ def test_the_records_hold_the_masses_of_the_contact_posture(panda_model, panda_s
     # the null-space strategies meet the wall lighter than the arm that keeps its posture
     none, vf = by[("chest", "none")], by[("chest", "velocity+force")]
     assert vf.m_reflected_kg < none.m_reflected_kg and vf.gain_true is not None and vf.gain_true > 1
+    # the masses are the contact posture's, not the start's: without null motion the posture drifted
+    assert none.m_reflected_kg > 2 * none.m_reflected_start_kg
+    for m in study.masses:
+        assert m.contact_time_s is not None and m.contact_time_s > 0.5  # the wall: 0.21 m along the 45° path at 0.4 m/s
+        assert np.linalg.norm(m.q_contact - m.q0) > 1e-3
 
 
 def test_contact_start_is_the_first_substep_with_force(model):
@@ -185,27 +190,48 @@ def test_cli_safety_regions_and_cone_on_the_planar_arm(model, tmp_path, capsys):
     assert "neck" not in capsys.readouterr().out
 
 
+def test_the_figure_draws_into_a_given_axes_and_the_table_marks_the_forbidden_regions(panda_study):
+    from matplotlib.figure import Figure
+
+    from nullimpact.reports.safety_plots import format_table, plot_safety_speeds
+
+    _, study = panda_study
+    records = [r.to_dict() for r in study.records]
+    json.dumps(records, allow_nan=False)  # the records are JSON as they are
+    ax = Figure().add_subplot()
+    assert plot_safety_speeds(records, ax=ax) is ax
+    bars = [p for c in ax.containers for p in c]
+    assert len(ax.containers) == 5 and len(bars) == 5 * len(TWELVE)  # crude, and true and cone of two strategies
+    heights = np.array([b.get_height() for b in bars]).reshape(5, len(TWELVE))
+    forbidden = [i for i, name in enumerate(TWELVE) if name in ("skull and forehead", "face")]
+    assert np.isnan(heights[:, forbidden]).all() and np.isfinite(np.delete(heights, forbidden, axis=1)).all()
+    chest = TWELVE.index("chest")
+    by = {(r["region"], r["strategy"]): r for r in records}
+    assert heights[3, chest] == by[("chest", "velocity+force")]["v_max_true"]
+    lines = format_table(records).splitlines()
+    assert sum("not permitted" in line for line in lines) == 8 and len(lines) == 3 + len(records)
+
+
 def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "nullimpact.commands.cli", "safety", *args], capture_output=True,
                           text=True, cwd=cwd, timeout=120)
 
 
 @pytest.mark.parametrize("args, named", [
-    (("--region", "elbow"), "'elbow'"),
-    (("--cone-deg", "0"), "--cone-deg"),
-    (("--cone-deg", "90"), "--cone-deg"),
-    (("--cone-deg", "-5"), "--cone-deg"),
-    (("--cone-deg", "nan"), "--cone-deg"),
+    (("--region", "elbow"), "--region = 'elbow'"),
+    (("--cone-deg", "0"), "option --cone-deg: safety.cone_deg = 0.0"),
+    (("--cone-deg", "90"), "option --cone-deg: safety.cone_deg = 90.0"),
+    (("--cone-deg", "-5"), "option --cone-deg: safety.cone_deg = -5.0"),
+    (("--cone-deg", "nan"), "option --cone-deg: safety.cone_deg = nan"),
+    (("--json", "."), "--json = '.' is a directory"),
 ])
 def test_bad_inputs_give_one_line_and_exit_2(tmp_path, args, named):
     proc = _cli(*args, "--out", str(tmp_path / "out"), cwd=tmp_path)
     lines = proc.stderr.splitlines()
     assert proc.returncode == 2 and len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
-    assert named in lines[0]
+    assert named in lines[0], lines[0]
     if args[0] == "--region":
-        assert "hands and fingers" in lines[0]  # the known regions are listed
-    else:
-        assert args[1] in lines[0]
+        assert "known: skull and forehead, face" in lines[0]  # the known regions are listed
     assert not (tmp_path / "out").exists()
 
 
