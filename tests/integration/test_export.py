@@ -434,3 +434,37 @@ def test_panda_replay_with_a_noisy_delayed_sensor(panda_package, panda_model, tm
 
     res = run_scenario(_noisy(default_scenario(panda_model.robot)))
     _check_noisy_replay(panda_package, tmp_path, res, n=7, m=3)
+
+
+def _check_paced_replay(pkg: Path, tmp: Path, sc: Scenario, n: int, m: int) -> None:
+    """A speed-limited run (`[safety] mode = "limit"`) against a body region, replayed: the
+    package's τ out is the runtime's τ applied to 1e-12 relative at every period; and the run is
+    one the limit shapes (its path speed ends below the nominal cruise speed)."""
+    res = run_scenario(sc)
+    assert res.raw.status == "ok", res.raw.message
+    path = res.raw.z[:, slice(*res.model.memory_layout.offsets()["path"])]
+    assert 0.1 < path[-1, 1] < 0.9 * sc.trajectory.speed, "the limit binds"
+    code, out = _replay(pkg, tmp, sc, control_samples(res), n=n, m=m)
+    assert code == 0 and np.all(out[:, 1 + n] == 0), "every sample NI_OK"
+    applied = res.raw.ctrl[:, slice(*res.model.control_layout.offsets()["tau_applied"])]
+    rel = _torque_error(out[:, 1:1 + n], applied)
+    print(f"{sc.robot.name}, speed-limited: worst relative torque difference {rel.max():.2e}")
+    assert rel.max() <= 1e-12, f"worst period {int(rel.argmax())}: {rel.max():.3e}"
+
+
+PACED = {"trajectory.speed": 1.0, "timing.duration": 0.8, "wall.model": "body", "wall.region": "lower legs",
+         "safety.mode": "limit"}
+"""A fast approach to a heavy, stiff region: the speed limit binds long before the contact."""
+
+
+def test_replay_of_a_speed_limited_run_matches_runtime(package, tmp_path):
+    from nullimpact.description.scenario import with_values
+
+    _check_paced_replay(package, tmp_path, with_values(Scenario(), PACED, "test"), n=3, m=2)
+
+
+def test_panda_replay_of_a_speed_limited_run(panda_package, panda_model, tmp_path):
+    from nullimpact.description.scenario import default_scenario, with_values
+
+    sc = with_values(default_scenario(panda_model.robot), {**PACED, "wall.region": "chest", "limits.drives": "ideal"}, "test")
+    _check_paced_replay(panda_package, tmp_path, sc, n=7, m=3)

@@ -148,3 +148,16 @@ def test_velocity_force_reaches_the_region_sooner_than_none():
 def test_cone_is_in_radians_in_the_parameters():
     sc = with_values(Scenario(), {"safety.cone_deg": 30.0}, "test")
     assert speed_limit_params(sc)["cone"] == pytest.approx(math.pi / 6)
+
+
+def test_mujoco_paces_the_path_as_the_embedded_plant():
+    """The MuJoCo plant runs the same generated controller, pacing included: the first peak within
+    1% and the logged reference p_d (from each period's paced arc) within 1 µm of the embedded run's."""
+    pytest.importorskip("mujoco")
+    runs = {plant: run_scenario(with_values(Scenario(), {**FAST, "safety.mode": "limit", "plant": plant}, "test"))
+            for plant in ("embedded", "mujoco")}
+    peaks = {k: r.episodes[0].peak_force for k, r in runs.items()}
+    assert abs(peaks["mujoco"] / peaks["embedded"] - 1) < 0.01, peaks
+    cols = slice(*runs["embedded"].model.substep_layout.offsets()["p_d"])
+    gap = np.abs(runs["mujoco"].raw.sub[:, cols] - runs["embedded"].raw.sub[:, cols]).max()
+    assert gap < 1e-6, gap
