@@ -21,8 +21,8 @@ class Episode:
     pre_impact_normal_speed: float  # m/s, ṗ·(−n_w)
     index_normal_at_onset: float  # m(q; n_w)
     index_velocity_at_onset: float  # m(q; v)
-    predicted_impulse: float  # eq. 10 with e = 1: 2 v_n / (nᵀΛ⁻¹n)
-    predicted_peak: float  # v_n √(K_s m_eff), m_eff = 1/(nᵀΛ⁻¹n)
+    predicted_impulse: float  # eq. 10 with e = 1: 2 v_n μ, μ = 1/(nᵀΛ⁻¹n) (a body region: 1/(nᵀΛ⁻¹n + 1/m_H))
+    predicted_peak: float  # v_n √(K_s μ)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -49,8 +49,13 @@ def find_episodes(
     stiffness: float,
     direction: np.ndarray,
     threshold: float,
+    partner_inv_mass: float = 0.0,
 ) -> list[Episode]:
-    """Measure every contact episode of a run (rows of `sub` per `model.substep_layout`)."""
+    """Measure every contact episode of a run (rows of `sub` per `model.substep_layout`).
+
+    The predictions are those of a collision with the wall of `stiffness` (N/m): a fixed one, or
+    a body region of mass 1/`partner_inv_mass` that recoils (the two-body model: the arm's
+    reflected mass in series with the region's, 1/μ = nᵀΛ⁻¹n + 1/m_H)."""
     offs = model.substep_layout.offsets()
     n = model.n
     force = sub[:, slice(*offs["force"])]
@@ -65,7 +70,7 @@ def find_episodes(
         vn = float(pdot @ inward)
         q_on = sub[a, :n]
         mn = model.index(q_on, inward)
-        inv_n = model.index(q, inward)  # nᵀΛ⁻¹n just before impact
+        inv_n = model.index(q, inward) + partner_inv_mass  # 1/μ: nᵀΛ⁻¹n just before impact (+ 1/m_H)
         seg = np.concatenate([[fnorm[before]] if a > 0 else [0.0], fnorm[a:b], [fnorm[b]] if b < fnorm.size else [0.0]])
         out.append(
             Episode(

@@ -27,7 +27,7 @@ from nullimpact.experiment.initial import (
     path_leaves_workspace,
     workspace_bounds,
 )
-from nullimpact.experiment.parameters import initial_memory, scenario_theta
+from nullimpact.experiment.parameters import initial_memory, scenario_theta, wall_params
 from nullimpact.loader import load_model
 from nullimpact.model import Model
 from nullimpact.plants import Plant, plant_for
@@ -246,7 +246,7 @@ def run_scenario(sc: Scenario, simulator: Plant | None = None, q0: np.ndarray | 
     diagnosis = None
     if raw.status == Status.DIVERGED:
         raw, diagnosis = explain_divergence(model, raw, sc)
-    episodes = find_episodes(
-        model, raw.t_sub, raw.sub, np.asarray(sc.wall.normal), sc.wall.stiffness, sc.direction, sc.impact_threshold
-    )
+    wall = wall_params(sc)  # a body wall's k and m_H, not the unused wall.stiffness
+    episodes = find_episodes(model, raw.t_sub, raw.sub, np.asarray(sc.wall.normal), wall["wall_stiffness"], sc.direction,
+                             sc.impact_threshold, wall["partner_inv_mass"])
     return RunResult(sc, q0, raw, model, episodes, notes, setup, diagnosis)
