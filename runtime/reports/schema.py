@@ -12,7 +12,10 @@ import json
 from importlib import resources
 from typing import Any
 
-SCHEMA_VERSION = 2  # 2: spatial runs (beta_deg, robot, torque_ratio, status joint_limit); the runs table gained `null_flow`
+SCHEMA_VERSION = 3
+# 2: spatial runs (beta_deg, robot, torque_ratio, status joint_limit); the runs table gained `null_flow`
+# 3: summary.json gained time_to_contact_s and mean_approach_speed, the runs table time_to_contact,
+#    mean_approach_speed, path_speed_max, path_speed_at_contact and simulated_s (the safety study); status velocity_limit
 
 INTEGER_COLUMNS = ("sample", "n_episodes", "schema_version")
 TEXT_COLUMNS = ("strategy", "null_flow", "run_hash", "status", "message")

@@ -31,6 +31,7 @@ import numpy as np
 from filelock import FileLock, Timeout
 
 from nullimpact.errors import NullimpactError, interrupt_behind
+from nullimpact.experiment.run import approach
 from nullimpact.paths import NotRegularFile, read_regular_text
 from nullimpact.reports.outputs import atomic_write, clean_leftovers, write_json
 from nullimpact.reports.schema import METADATA_KEY, SCHEMA_VERSION, TEXT_COLUMNS, column_type
@@ -38,10 +39,11 @@ from nullimpact.reports.summary import run_summary
 from nullimpact.sweeps.identity import check_identity, record_identity, sweep_identity
 from nullimpact.sweeps.pool import ignore_further_interrupts, run_local
 from nullimpact.sweeps.spec import SweepSpec, apply_parameters, sample_parameters
-from nullimpact.vocab import NullFlow, Status
+from nullimpact.vocab import NullFlow, SafetyMode, Status
 
 if TYPE_CHECKING:
     from nullimpact.description.scenario import Scenario
+    from nullimpact.experiment.run import RunResult
 
 @dataclass(frozen=True)
 class SweepRow:
@@ -75,6 +77,11 @@ class SweepRow:
     pre_impact_normal_speed: float | None = None
     index_normal_at_onset: float | None = None
     index_velocity_at_onset: float | None = None
+    time_to_contact: float | None = None
+    mean_approach_speed: float | None = None
+    path_speed_max: float | None = None
+    path_speed_at_contact: float | None = None
+    simulated_s: float | None = None
     params: Mapping[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
@@ -126,7 +133,25 @@ def chunked(runs: list[dict], size: int) -> Iterator[list[dict]]:
 _WORKER: dict[str, Any] = {}
 
 
-def _row(run: dict, sc: Scenario, summary: dict | None, status: str, message: str) -> dict[str, Any]:
+def path_speeds(result: RunResult) -> tuple[float | None, float | None]:
+    """The paced path's largest speed ṡ and its speed at the last control sample before the first
+    contact (m/s); (None, None) when the path is not paced (`safety.mode = "off"`): its speed is the
+    nominal one. At contact: None if the run never touched."""
+    if result.scenario.safety.mode != SafetyMode.LIMIT:
+        return None, None
+    speed = result.raw.z[:, result.model.memory_layout.offsets()["path"][0] + 1]
+    if not speed.size:
+        return None, None
+    reach = approach(result)
+    at = None
+    if reach is not None:  # the memory after period k is the state the sample at t_ctrl[k] produced
+        before = np.flatnonzero(result.raw.t_ctrl <= reach.time_to_contact)
+        at = float(speed[before[-1]]) if before.size else 0.0
+    return float(speed.max()), at
+
+
+def _row(run: dict, sc: Scenario, summary: dict | None, status: str, message: str,
+         paced: tuple[float | None, float | None] = (None, None)) -> dict[str, Any]:
     n = [sc.wall.normal[0], sc.wall.normal[1]]
     start = sc.trajectory.start
     eps = summary["episodes"] if summary else []
@@ -149,6 +174,10 @@ def _row(run: dict, sc: Scenario, summary: dict | None, status: str, message: st
         pre_impact_speed=e1.get("pre_impact_speed"), pre_impact_normal_speed=e1.get("pre_impact_normal_speed"),
         index_normal_at_onset=e1.get("index_normal_at_onset"),
         index_velocity_at_onset=e1.get("index_velocity_at_onset"),
+        time_to_contact=summary.get("time_to_contact_s") if summary else None,
+        mean_approach_speed=summary.get("mean_approach_speed") if summary else None,
+        path_speed_max=paced[0], path_speed_at_contact=paced[1],
+        simulated_s=summary.get("simulated_s") if summary else None,
         params=run["params"],
     ).to_dict()
 
@@ -176,7 +205,7 @@ def run_chunk(runs: list[dict]) -> list[dict[str, Any]]:
             summary = run_summary(res)
             notes = "; ".join(str(w.message) for w in caught)
             message = "; ".join(m for m in (summary["message"], notes) if m)
-            rows.append(_row(run, sc, summary, summary["status"], message))
+            rows.append(_row(run, sc, summary, summary["status"], message, path_speeds(res)))
         except NullimpactError as exc:
             rows.append(_row(run, sc, None, "failed", str(exc)))
         except Exception as exc:  # noqa: BLE001 - a sweep records every failure and goes on
