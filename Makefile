@@ -4,7 +4,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: all install codegen test test-fast lint fuzz run bench study study-robustness clean distclean
+.PHONY: all install codegen test test-fast lint fuzz run bench study study-robustness study-safety clean distclean
 
 all: test
 
@@ -54,6 +54,13 @@ study: codegen
 study-robustness: codegen
 	rm -rf results/robustness
 	$(VENV)/bin/nullimpact study robustness --out results/robustness
+
+# the safety study (docs/safety.md, "The safety study"): the unknown walls as ISO/TS 15066 body
+# regions, on DDArm-II (30 walls) and the Panda (20 walls), a few minutes each on 2 cores
+study-safety: codegen
+	rm -rf results/study-safety
+	$(VENV)/bin/nullimpact study safety --out results/study-safety/planar
+	$(VENV)/bin/nullimpact study safety --robot panda --out results/study-safety/panda
 
 clean:
 	rm -rf generated/ni_* generated/sources-v* generated/.tmp-* generated/.*.lock results bench.json .pytest_cache build/typecheck

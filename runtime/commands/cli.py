@@ -289,16 +289,19 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 UNKNOWN_WALL_SAMPLES = 2500
-STUDY_OUT = {"unknown-wall": "results/study", "robustness": "results/robustness"}
+STUDY_OUT = {"unknown-wall": "results/study", "robustness": "results/robustness", "safety": "results/study-safety"}
 
 
 def _cmd_study(args: argparse.Namespace) -> int:
     _budget(args)
     if args.out is None:
         args.out = STUDY_OUT[args.name]
+    _check_study_options(args)
     base = _robot_scenario(args) if args.robot is not None else None
     if args.name == "robustness":
         return _cmd_robustness(args, base)
+    if args.name == "safety":
+        return _cmd_safety_study(args, base)
     from nullimpact.studies.unknown_wall import unknown_wall_spec
 
     samples = _study_samples(args, UNKNOWN_WALL_SAMPLES)
@@ -323,6 +326,43 @@ def _cmd_robustness(args: argparse.Namespace, base) -> int:
     print(robustness_and_report(design, Path(args.out), workers=args.workers, scheduler=args.scheduler,
                                 resume=args.resume, progress=not args.no_progress, table_format=args.format,
                                 force=args.force))
+    return 0
+
+
+SAFETY_STUDY_OPTIONS = (("region", "--region"), ("cruise_speed", "--cruise-speed"), ("limited_duration", "--limited-duration"))
+
+
+def _check_study_options(args: argparse.Namespace) -> None:
+    """The safety study's own options belong to it alone."""
+    if args.name != "safety":
+        for attr, option in SAFETY_STUDY_OPTIONS:
+            if getattr(args, attr, None) is not None:
+                raise ConfigError(f"option {option}: only `study safety` takes it")
+    elif args.null_flow is not None:
+        raise ConfigError("option --null-flow: `study safety` runs the scenario's flow (the default, stable)")
+
+
+def _cmd_safety_study(args: argparse.Namespace, base) -> int:
+    """`study safety`: the unknown walls as ISO/TS 15066 body regions (docs/safety.md, "The safety study")."""
+    from nullimpact.description.scenario import check_field
+    from nullimpact.studies.safety_report import safety_study_and_report
+    from nullimpact.studies.safety_speeds import body_model_of
+    from nullimpact.studies.safety_study import default_samples, safety_design, transient_regions
+
+    _check_execution(args)
+    samples = _study_samples(args, default_samples(base))
+    cruise = None if args.cruise_speed is None else check_field("trajectory.speed", args.cruise_speed,
+                                                                   _option("--cruise-speed"))
+    duration = None if args.limited_duration is None else check_field("timing.duration", args.limited_duration,
+                                                                          _option("--limited-duration"))
+    from nullimpact.description.scenario import Scenario
+
+    model = body_model_of(base or Scenario())
+    regions = transient_regions(model, args.region)
+    design = safety_design(samples, args.seed, base, model, regions, cruise=cruise, duration=duration)
+    print(safety_study_and_report(design, Path(args.out), workers=args.workers, scheduler=args.scheduler,
+                                  resume=args.resume, progress=not args.no_progress, table_format=args.format,
+                                  force=args.force))
     return 0
 
 
@@ -452,15 +492,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_sweep)
 
     p = sub.add_parser("study", help="built-in studies; unknown-wall: random walls the controller does not know; "
-                                     "robustness: the same walls with real sensors, latency, friction, walls and drives")
-    p.add_argument("name", choices=["unknown-wall", "robustness"], help="which study")
+                                     "robustness: the same walls with real sensors, latency, friction, walls and drives; "
+                                     "safety: the same walls as ISO/TS 15066 body regions, with and without the speed limit")
+    p.add_argument("name", choices=["unknown-wall", "robustness", "safety"], help="which study")
     p.add_argument("--samples", type=int, default=None,
                    help="random walls (unknown-wall: default 2500, each runs all four strategies; robustness: walls "
-                        "per case, default 100 planar, 30 spatial)")
+                        "per case, default 100 planar, 30 spatial; safety: default 30 planar, 20 spatial)")
+    p.add_argument("--region", nargs="+", metavar="NAME",
+                   help="safety: body regions (default: every region where transient contact is permitted)")
+    p.add_argument("--cruise-speed", type=float, metavar="M/S",
+                   help="safety: the speed-limited runs' cruise speed (default 1.5)")
+    p.add_argument("--limited-duration", type=float, metavar="S",
+                   help="safety: the speed-limited runs' duration (default 1.2 planar, 1.0 spatial)")
     p.add_argument("--seed", type=int, default=None, help="sampling seed (default 2026)")
     p.add_argument("--robot", metavar="ROBOT", help=ROBOT_HELP + " (spatial: random planes and β)")
     _add_null_flow_arg(p, both=True)
-    _add_execution_args(p, None, "results/study; robustness: results/robustness")
+    _add_execution_args(p, None, "results/study; robustness: results/robustness; safety: results/study-safety")
     p.set_defaults(func=_cmd_study)
 
     p = sub.add_parser("safety", help="ISO/TS 15066 permissible speeds per body region and strategy, "

@@ -28,6 +28,7 @@ from nullimpact.experiment.reflected_mass import (
     worst_cone_mass,
 )
 from nullimpact.experiment.run import RunResult, force_norm, run_scenario
+from nullimpact.reports.safety_stats import quasi_static_ok
 from nullimpact.vocab import Status, Strategy, WallModel
 
 STRATEGY_ORDER: tuple[str, ...] = (Strategy.NONE, Strategy.VELOCITY, Strategy.VELOCITY_FORCE, Strategy.NORMAL)
@@ -233,7 +234,7 @@ def safety_speeds(sc: Scenario, body_model: BodyModel, regions: Sequence[BodyReg
                 gain_true=_ratio(v_true, base_true), gain_cone=_ratio(v_cone, base_cone),
                 f_transient_limit=region.transient_force, f_quasi_static_limit=region.force,
                 clamped_stiffness_n_per_m=region.stiffness * 1e3, final_force_n=final,
-                quasi_static_ok=clamped.status == Status.OK and final <= region.force,
+                quasi_static_ok=quasi_static_ok(clamped.status, final, region),
                 contact=m.contact_time_s is not None, contact_time_s=m.contact_time_s,
                 q_contact=tuple(float(x) for x in m.q_contact),
                 status=m.status, status_clamped=clamped.status, note=_note(m, clamped, region)))
