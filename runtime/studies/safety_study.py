@@ -45,7 +45,7 @@ Panda; a few minutes each on 2 cores (docs/results/2026-12-21-safety-study.md)."
 PLANAR_CRUISE = 1.5
 SPATIAL_CRUISE = 1.5
 """m/s: the limited case's cruise speed (docs/safety.md, "The safety study": chosen so that the
-limit binds for every strategy in most regions; the Panda's is below the 1.7 m/s Cartesian
+limit binds for every strategy in every region; the Panda's is below the 1.7 m/s Cartesian
 translational limit the Franka FCI documents)."""
 
 PLANAR_LIMITED_DURATION = 1.2
