@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from nullimpact.build.layouts import PARTNER_STATE, PATH_STATE, Layout
+from nullimpact.build.layouts import ARC_STATE, PARTNER_STATE, PATH_STATE, Layout
 from nullimpact.build.library import Library, LibraryError
 from nullimpact.description.planar import robot_from_dict
 from nullimpact.description.robot import Robot
@@ -213,7 +213,7 @@ class Model:
     ) -> tuple[np.ndarray, np.ndarray]:
         """One control period of RK4 substeps with τ held, against the fixed wall (the contact
         partner starting at rest) on the nominal path: (x_next, substep log)."""
-        x_next, _, log = self.library["rk4_period"](x, np.zeros(PARTNER_STATE), tau, t, np.zeros(PATH_STATE), theta)
+        x_next, _, log = self.library["rk4_period"](x, np.zeros(PARTNER_STATE), tau, t, np.zeros(ARC_STATE), theta)
         return x_next, log
 
     def period(

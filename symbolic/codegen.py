@@ -184,8 +184,8 @@ def _flat(value: ca.DM) -> list[float]:
     return [float(v) for v in np.asarray(ca.DM(value).full()).ravel(order="F")]
 
 
-PATH_PROBE = np.array([0.01, 0.2, 1.0])
-"""s, ṡ, s̈ of a paced path under way (m, m/s, m/s²)."""
+PATH_PROBE = np.array([0.01, 0.2, 1.0, 0.25])
+"""s, ṡ, s̈ of a paced path under way (m, m/s, m/s²) and its last target speed (m/s)."""
 
 PARTNER_PROBE = np.array([-2e-4, -0.01])
 """A partner recoiling: d, ḋ (m, m/s)."""
@@ -244,7 +244,7 @@ def _probe(spec: Robot, functions: dict[str, ca.Function]) -> dict:
         "q": q, "qd": qd, "tau": tau, "u": u, "t": np.array([t]), "kappa": np.array([kappa]), "dt": np.array([dt]),
         "theta": contact, "x": np.concatenate([q, qd]), "z": z(t, 3.0, 5.0), "cap": np.array([1.0]),
         "noise": rng.normal(size=m), "f": rng.normal(size=m) * 5.0, "p": tip, "pdot": rng.normal(size=m) * 0.3,
-        "path": PATH_PROBE, "arc": PATH_PROBE, "s": PATH_PROBE[:1], "partner": PARTNER_PROBE,
+        "path": PATH_PROBE, "arc": PATH_PROBE[:3], "s": PATH_PROBE[:1], "partner": PARTNER_PROBE,
     }
     flows = [name for name in NULL_FLOWS if flow_kernel(name) in functions]
     variants: dict[str, list[dict[str, np.ndarray]]] = {

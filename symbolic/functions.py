@@ -30,6 +30,7 @@ import casadi as ca
 
 from nullimpact.build.key import BuildOptions
 from nullimpact.build.layouts import (
+    ARC_STATE,
     PARTNER_STATE,
     PATH_STATE,
     Layout,
@@ -441,7 +442,7 @@ def _rk4_period(step: ca.Function, kit: ModelKit, substeps: int, prefix: str) ->
     partner = ca.MX.sym("partner", PARTNER_STATE)
     tau = ca.MX.sym("tau", n)
     t0 = ca.MX.sym("t")
-    arc = ca.MX.sym("arc", PATH_STATE)
+    arc = ca.MX.sym("arc", ARC_STATE)
     theta = ca.MX.sym("theta", kit.theta.size)
     h = split_mx(kit.theta, theta)["dt"] / substeps
     x0, partner0, rows = x, partner, []

@@ -82,25 +82,29 @@ class Pace:
     p_d: Any
     pd_dot: Any
     pd_ddot: Any
-    path_next: Any  # s, ṡ, s̈ after the period (the memory's `path`)
+    path_next: Any  # s, ṡ, s̈ after the period and this period's target speed (the memory's `path`)
     arc: Any  # s at the sample and the acceleration held over the period (for the plant's log)
 
 
 def pace(t: Any, linv: Any, path: Any, p: dict) -> Pace:
     """The path reference at time t and the paced path's next state.
 
-    `path` = (s, ṡ, s̈) carried in the memory; `p` the theta (or the exported parameters) by name.
-    The acceleration over the period is held constant: it follows the proportional demand
-    (j/a_max)(v* − ṡ), clipped to ±a_max, changing by at most j·dt per period; with that gain the
-    demand never changes faster than the jerk allows at full acceleration, so the speed approaches
-    v* = min(cruise, v_allow) without overshoot.
+    `path` = (s, ṡ, s̈, v*⁻) carried in the memory; `p` the theta (or the exported parameters) by
+    name. The acceleration over the period is held constant: it follows the demand
+    (j/a_max)(v* − ṡ) + (v* − v*⁻)/dt, clipped to ±a_max, changing by at most j·dt per period.
+    The proportional part's gain is such that the demand never changes faster than the jerk allows
+    at full acceleration, so the speed approaches a steady v* = min(cruise, v_allow) without
+    overshoot; the feed-forward of the target's rate (v*⁻ the last period's target) removes the
+    lag a proportional tracker has behind a falling target: a posture drifting heavier on the way in
+    lowers v_allow, and the path must be at the new v_allow when the contact comes, not 1/gain later.
     """
     start, direction, cruise, dt = p["start"], p["direction"], p["speed"], p["dt"]
     nominal = trajectory.desired(t, start, direction, cruise, p["ramp_time"])
-    s, v, a = path[0], path[1], path[2]
+    s, v, a, last = path[0], path[1], path[2], path[3]
     a_max, jerk = p["limit_accel"], p["limit_jerk"]
     target = ca.fmin(cruise, permissible_speed(linv, p))
-    demand = ca.fmin(ca.fmax(jerk / a_max * (target - v), -a_max), a_max)
+    rate = ca.if_else(last > 0, (target - last) / dt, 0)  # none at the first period (no last target)
+    demand = ca.fmin(ca.fmax(jerk / a_max * (target - v) + rate, -a_max), a_max)
     change = jerk * dt
     a_new = a + ca.fmin(ca.fmax(demand - a, -change), change)
     v_new = ca.fmin(ca.fmax(v + a_new * dt, 0), cruise)
@@ -109,7 +113,7 @@ def pace(t: Any, linv: Any, path: Any, p: dict) -> Pace:
     on = p["speed_limit"] > 0.5
     refs = [ca.if_else(on, limited, free) for limited, free in
             zip((start + s * direction, v * direction, a_held * direction), nominal, strict=True)]
-    path_next = ca.if_else(on, ca.vertcat(s_new, v_new, a_held), path)
+    path_next = ca.if_else(on, ca.vertcat(s_new, v_new, a_held, target), path)
     return Pace(refs[0], refs[1], refs[2], path_next, ca.vertcat(s, v, a_held))
 
 

@@ -91,13 +91,13 @@ def speed_limit_cost_row(model, sc, q0: np.ndarray) -> dict[str, float]:
     nominal path it replaces; both run every period, the limit's switch only selects one."""
     import casadi as ca
 
-    from nullimpact.build.layouts import theta_layout
+    from nullimpact.build.layouts import PATH_STATE, theta_layout
     from nullimpact.symbolic import pacing, trajectory
 
     m = model.task_dim
     theta = ca.SX.sym("theta", theta_layout(m).size)
     th = theta_layout(m).split(theta)
-    linv, path, t = ca.SX.sym("linv", m, m), ca.SX.sym("path", 3), ca.SX.sym("t")
+    linv, path, t = ca.SX.sym("linv", m, m), ca.SX.sym("path", PATH_STATE), ca.SX.sym("t")
     ref = pacing.pace(t, linv, path, th)
     paced = ca.Function("paced", [t, linv, path, theta], [ref.p_d, ref.pd_dot, ref.pd_ddot, ref.path_next, ref.arc])
     nominal = ca.Function("nominal", [t, theta],

@@ -32,6 +32,7 @@ from typing import Any, cast
 import numpy as np
 
 from nullimpact.bench.flow_cost import flow_cost_row, sensing_cost_row, speed_limit_cost_row
+from nullimpact.build.layouts import PATH_STATE
 from nullimpact.description.robot import load_robot
 from nullimpact.description.scenario import Scenario, default_scenario
 from nullimpact.description.urdf_chain import SpatialChain
@@ -78,7 +79,7 @@ def _project(model: Model, sc: Scenario, q0: np.ndarray) -> Callable[[], float]:
 def control_call_us(model: Model, sc: Scenario, q0: np.ndarray, calls: int = 20000) -> float:
     """Median-of-5 µs per generated `control` call on its bound buffers (the hot path's call)."""
     fn = model.library["control"]
-    fn(q0, np.zeros(model.n), 0.1, sc.initial_index_direction(), scenario_theta(model, sc), np.zeros(3))  # fills the inputs
+    fn(q0, np.zeros(model.n), 0.1, sc.initial_index_direction(), scenario_theta(model, sc), np.zeros(PATH_STATE))  # fills the inputs
     call = fn.call
     samples = []
     for _ in range(5):

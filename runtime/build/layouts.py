@@ -118,8 +118,11 @@ def memory_layout(m: int = 2, n: int = 0) -> Layout:
                    ("path", PATH_STATE), ("partner", PARTNER_STATE)))
 
 
-PATH_STATE = 3
-"""s, ṡ, s̈ of the paced path."""
+PATH_STATE = 4
+"""s, ṡ, s̈ of the paced path, and its target speed of the last period (the feed-forward's)."""
+
+ARC_STATE = 3
+"""s, ṡ and the held s̈ of the paced path at a sample (what the plant's log needs)."""
 
 PARTNER_STATE = 2
 """d, ḋ of the contact partner."""

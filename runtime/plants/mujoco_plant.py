@@ -280,8 +280,8 @@ class _ControllerLoop:
         self._tau = np.zeros(model.n)
         ctl.bind_output(0, self._tau.ctypes.data)
         self._path_next = ctl.outputs[ctl.output_names.index("path_next")]
-        self.arcs = np.zeros((len(zs), self._path_next.shape[0]))  # each period's (s, ṡ, s̈ held): the log's p_d
         self._arc_slot = ctl.output_names.index("arc")
+        self.arcs = np.zeros((len(zs), ctl.outputs[self._arc_slot].shape[0]))  # each period's (s, ṡ, s̈ held): the log's p_d
         self._actuate.bind_input(0, self._tau.ctypes.data)
         self._actuate.bind_input(1, self.z.ctypes.data)
         self._actuate.bind_output(0, d.qfrc_applied.ctypes.data)

@@ -102,7 +102,7 @@ def _memory(model, rng, u, t: float) -> np.ndarray:
     z[offs["impacted"][0]] = float(rng.integers(2))
     z[offs["t"][0]] = t
     z[offs["periods"][0]] = float(rng.integers(6))
-    z[slice(*offs["path"])] = rng.uniform(0, 0.2), rng.uniform(0, 0.4), rng.normal()  # a paced path under way
+    z[slice(*offs["path"])] = rng.uniform(0, 0.2), rng.uniform(0, 0.4), rng.normal(), rng.uniform(0, 0.5)  # a paced path
     z[slice(*offs["partner"])] = rng.uniform(-1e-3, 0), rng.normal() * 0.1  # a region recoiling
     return z
 
@@ -187,7 +187,7 @@ def samples(model):
             p=np.asarray(model.fk(q), float).ravel() + rng.uniform(-2e-3, 2e-3, 2),
             pdot=rng.normal(size=2) * 0.3,
             partner=np.array([rng.uniform(-1e-3, 0), rng.normal() * 0.1]),
-            path=np.array([rng.uniform(0, 0.2), rng.uniform(0, 0.4), rng.normal()]),
+            path=np.array([rng.uniform(0, 0.2), rng.uniform(0, 0.4), rng.normal(), rng.uniform(0, 0.5)]),
             s=rng.uniform(0, 0.2),
             arc=np.array([rng.uniform(0, 0.2), rng.uniform(0, 0.4), rng.normal()]),
         )

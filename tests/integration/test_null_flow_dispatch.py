@@ -48,7 +48,7 @@ class _Theta:  # paper_theta needs only .theta(**fields)
 def _inputs(code: int):
     q = np.array(PAPER_Q0)
     qd = np.array([0.3, -0.2, 0.5])
-    return [q, qd, 0.3, np.array([0.0, 1.0]), paper_theta(_Theta, null_flow=code), np.zeros(3)]
+    return [q, qd, 0.3, np.array([0.0, 1.0]), paper_theta(_Theta, null_flow=code), np.zeros(4)]
 
 
 def test_code_selects_the_flow_in_the_interpreter(two_flows):

@@ -72,7 +72,7 @@ def test_generated_functions_match_casadi_and_pinocchio(built):
         z = np.zeros(layout["memory"].size)
         z[:3] = u
         x = np.concatenate([q, qd])
-        path, partner = np.array([0.02, 0.3, 1.5]), np.array([-2e-4, -0.05])  # a paced path, a recoiling region
+        path, partner = np.array([0.02, 0.3, 1.5, 0.35]), np.array([-2e-4, -0.05])  # a paced path, a recoiling region
         noise = rng.normal(size=(3, lib["chunk"].inputs[3].shape[1]))
         calls = {
             "fk": (q,), "jacobian": (q,), "jdot_qd": (q, qd), "mass_matrix": (q,), "bias": (q, qd),
