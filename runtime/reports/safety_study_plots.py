@@ -34,21 +34,27 @@ def _shift(i: int, count: int, width: float = 0.8) -> float:
     return (i - (count - 1) / 2) * width / count
 
 
-def plot_peak_fractions(regions: Sequence[str], fractions: Mapping[str, Sequence[np.ndarray]], margin: float,
-                        ax: Axes | None = None, title: str = "") -> Axes:
-    """Per region, each strategy's first peak / transient limit (one dot per run, a bar at the
-    median), with the limit (1) and the controller's aim (1 − margin)."""
-    ax = _axes(ax, len(regions))
+def _strips(ax: Axes, regions: Sequence[str], values: Mapping[str, Sequence[np.ndarray]], seed: int) -> Axes:
+    """Per region, each strategy's values as jittered dots with a bar at their median (the seed
+    draws the jitter only), side by side in the strategies' colours, one legend entry each."""
     x = _region_axis(ax, regions)
-    rng = np.random.default_rng(0)  # the jitter only
-    for i, (strategy, per_region) in enumerate(fractions.items()):
-        color = STRATEGY_COLORS.get(strategy, None)
-        for xi, f in zip(x + _shift(i, len(fractions)), per_region, strict=True):
+    rng = np.random.default_rng(seed)
+    for i, (strategy, per_region) in enumerate(values.items()):
+        color = STRATEGY_COLORS.get(strategy)
+        for xi, f in zip(x + _shift(i, len(values)), per_region, strict=True):
             if not len(f):
                 continue
             ax.scatter(xi + rng.uniform(-0.04, 0.04, len(f)), f, s=6, color=color, alpha=0.5, linewidths=0)
             ax.hlines(np.median(f), xi - 0.08, xi + 0.08, color=color, lw=2)
         ax.scatter([], [], color=color, label=strategy)
+    return ax
+
+
+def plot_peak_fractions(regions: Sequence[str], fractions: Mapping[str, Sequence[np.ndarray]], margin: float,
+                        ax: Axes | None = None, title: str = "") -> Axes:
+    """Per region, each strategy's first peak / transient limit (one dot per run, a bar at the
+    median), with the limit (1) and the controller's aim (1 − margin)."""
+    ax = _strips(_axes(ax, len(regions)), regions, fractions, seed=0)
     ax.axhline(1.0, color="tab:red", lw=1, label="transient limit")
     ax.axhline(1.0 - margin, color="tab:red", lw=1, ls="--", label=f"aim, (1 − {margin:g}) × limit")
     ax.set_ylabel("first peak / transient limit")
@@ -89,17 +95,7 @@ def plot_model_agreement(regions: Sequence[str], ratios: Mapping[str, Sequence[n
                          title: str = "") -> Axes:
     """Per region, each strategy's measured first peak over the two-body model's v_n √(μ k) (the
     true reflected mass along the normal at onset): one dot per run, a bar at the median."""
-    ax = _axes(ax, len(regions))
-    x = _region_axis(ax, regions)
-    rng = np.random.default_rng(1)
-    for i, (strategy, per_region) in enumerate(ratios.items()):
-        color = STRATEGY_COLORS.get(strategy)
-        for xi, f in zip(x + _shift(i, len(ratios)), per_region, strict=True):
-            if not len(f):
-                continue
-            ax.scatter(xi + rng.uniform(-0.04, 0.04, len(f)), f, s=6, color=color, alpha=0.5, linewidths=0)
-            ax.hlines(np.median(f), xi - 0.08, xi + 0.08, color=color, lw=2)
-        ax.scatter([], [], color=color, label=strategy)
+    ax = _strips(_axes(ax, len(regions)), regions, ratios, seed=1)
     ax.axhline(1.0, color="k", lw=0.8)
     ax.set_ylabel("measured / two-body peak")
     ax.legend(fontsize=7, ncols=2)

@@ -135,6 +135,12 @@ def strategy_stats(rows: list[dict], strategies: tuple[str, ...], seed: int = 0)
     return out
 
 
+def ran_line(run_info: dict, rows: int) -> str:
+    """How many runs ran, how long, on which backend and how many a resume skipped, then the sampler."""
+    return (f"Ran {run_info.get('runs', rows)} runs in {run_info.get('seconds', 0):.1f} s ({run_info.get('backend', '')}); "
+            f"{run_info.get('skipped', 0)} were already done. {sampling_line(dict(run_info))}")
+
+
 def sampling_line(run_info: dict) -> str:
     """Which sampler drew the samples, with its seed (the study states it)."""
     sampler = {"grid": "a full grid", "uniform": "independent uniform draws",

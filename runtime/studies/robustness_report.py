@@ -13,7 +13,7 @@ from typing import Any
 from nullimpact.reports.case_stats import CaseStats, Paired, case_stats, percent_cell, status_cell
 from nullimpact.reports.outputs import file_set, prepare_out_dir, save_figure, write_text
 from nullimpact.reports.robustness_plots import plot_axis, plot_grid
-from nullimpact.reports.sweep_summary import BOOTSTRAP, INTERVAL_METHOD, sampling_line
+from nullimpact.reports.sweep_summary import BOOTSTRAP, INTERVAL_METHOD, ran_line
 from nullimpact.studies.robustness import (
     DELAYS,
     HC_ALPHA,
@@ -244,8 +244,7 @@ def robustness_markdown(design: Design, rows: list[dict], stats: Stats, info: Ma
         f"# Robustness study: {spec.base.robot.name}, {walls} walls × {len(spec.cases)} cases × "
         f"{len(spec.strategies)} strategies × {len(flows)} null flow{'s' * (len(flows) > 1)} = {len(rows)} runs",
         "",
-        f"Ran {info.get('runs', len(rows))} runs in {info.get('seconds', 0):.1f} s ({info.get('backend', '')}); "
-        f"{info.get('skipped', 0)} were already done. {sampling_line(dict(info))}",
+        ran_line(dict(info), len(rows)),
         "",
         _design_text(design),
         "",

@@ -41,7 +41,7 @@ from nullimpact.reports.safety_stats import (
     transient_share,
 )
 from nullimpact.reports.safety_study_plots import plot_approach_gains, plot_model_agreement, plot_peak_fractions
-from nullimpact.reports.sweep_summary import BOOTSTRAP, INTERVAL_METHOD, sampling_line
+from nullimpact.reports.sweep_summary import BOOTSTRAP, INTERVAL_METHOD, ran_line
 from nullimpact.studies.safety_study import CLAMPED, LIMITED, TRANSIENT, SafetyDesign
 from nullimpact.sweeps.runner import plan_runs, run_key, run_sweep
 from nullimpact.vocab import Status, Strategy
@@ -358,8 +358,7 @@ def safety_markdown(design: SafetyDesign, rows: Sequence[dict], stats: Sequence[
         "",
         headline(design, stats),
         "",
-        f"Ran {info.get('runs', len(rows))} runs in {info.get('seconds', 0):.1f} s ({info.get('backend', '')}); "
-        f"{info.get('skipped', 0)} were already done. {sampling_line(dict(info))}",
+        ran_line(dict(info), len(rows)),
         "",
         _design_text(design),
         "",
