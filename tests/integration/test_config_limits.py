@@ -55,11 +55,11 @@ def test_run_with_absurd_step_count_is_refused_with_the_estimate(tmp_path, capsy
 
 
 def test_budget_option_lowers_and_raises_the_limit(tmp_path, capsys, monkeypatch):
-    # 20 s at the default 1 kHz: 20,000 periods x 145 doubles (the memory has the sensor's and the
-    # drives' delay lines, the paced path and the contact partner) x 8 B x 6 (overhead) ~ 139 MB estimated
+    # 20 s at the default 1 kHz: 20,000 periods x 146 doubles (the memory has the sensor's and the
+    # drives' delay lines, the paced path and the contact partner) x 8 B x 6 (overhead) ~ 140 MB estimated
     out = str(tmp_path / "o")
     code, err = _cli(capsys, "run", "--duration", "20", "--max-memory", "0.05", "--out", out, "--no-plot")
-    assert code == 2 and "about 139 MB, over the memory budget of 50 MB" in err
+    assert code == 2 and "about 140 MB, over the memory budget of 50 MB" in err
     code, err = _cli(capsys, "run", "--duration", "20", "--max-memory", "0.2", "--out", out, "--no-plot", "--force")
     assert code in (0, 1) and "memory budget" not in err  # runs (status may be diverged: not this test's point)
 
@@ -85,7 +85,7 @@ def test_sweep_whose_longest_run_is_over_the_budget_is_refused_up_front():
     # the runs are few, but one may last 10 h at 2 kHz: refused before any run starts
     with pytest.raises(ConfigError, match=r"sw\.toml: the longest run, timing\.duration = 36000 s at timing\.dt = "
                                           r"0\.0005 s is 72,000,000 control periods \(360,000,000 RK4 substeps\); "
-                                          r"their logs need about 501 GB, over the memory budget"):
+                                          r"their logs need about 505 GB, over the memory budget"):
         sweep_from_dict({"sweep": {"samples": 3, "parameters": {"timing.duration": {"min": 1.0, "max": 36000.0},
                                                                 "timing.dt": [0.001, 0.0005]}}}, source="sw.toml")
 
