@@ -395,9 +395,10 @@ class MujocoPlant:
         if done < n_periods:  # stopped early: log the state that tripped the guard, so finish_run names it
             sub[i, qs], sub[i, vs] = qpos, qvel
             done += 1
-        self._fill_desired(sub[: done * N], theta, dt / N, offs["p_d"][0])
-        if sc.safety.mode == SafetyMode.LIMIT:
+        if sc.safety.mode == SafetyMode.LIMIT:  # p_d from the paced arc, else the nominal path of t
             _fill_paced(sub[: done * N], loop.arcs[:done], theta, model, dt / N, slice(*offs["p_d"]))
+        else:
+            self._fill_desired(sub[: done * N], theta, dt / N, offs["p_d"][0])
         elapsed = time.perf_counter() - start
         return finish_run(model, sc, done, sub, ctrl, zs, xs, x0, elapsed)
 
